@@ -1,0 +1,36 @@
+//! `hosig`: the command-line front end of bevy_hosig. Every subcommand that reports something takes
+//! `--json` and then prints exactly one JSON object on stdout.
+
+mod motion_cmds;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "hosig", version, about = "Human-object-scene interaction motion tools (bevy_hosig)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Import BVH motion capture onto the canonical skeleton (a file, or every .bvh in a folder).
+    ImportBvh(motion_cmds::ImportBvhArgs),
+    /// Print facts about a motion clip.
+    Info(motion_cmds::InfoArgs),
+    /// Write our skinned humanoid character as a GLB file.
+    MakeHumanoid(motion_cmds::MakeHumanoidArgs),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::ImportBvh(a) => motion_cmds::import_bvh(a),
+        Command::Info(a) => motion_cmds::info(a),
+        Command::MakeHumanoid(a) => motion_cmds::make_humanoid(a),
+    };
+    if let Err(message) = result {
+        eprintln!("hosig: {message}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,22 @@
+//! # bevy_hosig
+//!
+//! Full-body human-object-scene interaction for Bevy, after HOSIG: scene-aware grasp poses,
+//! heuristic navigation and scene-guided motion diffusion, running on the CPU.
+//!
+//! The algorithms live in engine-free modules ([`skeleton`], [`motion`], [`bvh`], [`rig`]) that can be
+//! tested and benchmarked alone; [`plugin`] only moves data between the ECS and them.
+
+pub mod bvh;
+pub mod gltf_write;
+pub mod humanoid;
+pub mod motion;
+pub mod plugin;
+pub mod rig;
+pub mod skeleton;
+
+/// The common imports for game code.
+pub mod prelude {
+    pub use crate::motion::{ActionLabel, MotionClip};
+    pub use crate::plugin::{HosigPosePlugin, PosePlayback, PoseSystems};
+    pub use crate::skeleton::{Pose, Skeleton};
+}

@@ -1,0 +1,477 @@
+//! Retargeting canonical motion onto any humanoid rig: another rest pose, other bone lengths, other
+//! joint names (given a name map). Our own humanoid is just one more rig, with the identity map.
+//!
+//! For a target joint `k` mapped to canonical joint `j`: `G_t(k) = G_c(j) * A_k * R_k`, where `R_k`
+//! is the target's rest world rotation and `A_k` turns the target's rest bone direction into the
+//! canonical rest bone direction. In the canonical T-pose the target therefore stands in a T-pose
+//! whatever its own rest pose (A-pose, bent fingers), its bones then follow the canonical bones'
+//! directions, and its own bone rolls are kept. Unmapped target joints keep their rest rotation
+//! relative to their parent. Root motion is scaled by the ratio of leg lengths.
+
+pub mod gltf_rig;
+
+use bevy::math::{Affine3A, Quat, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::skeleton::rotation::rotation_between;
+use crate::skeleton::{JOINT_COUNT, JOINT_NAMES, JointId, LEFT_ANKLE, LEFT_HIP, LEFT_KNEE, PELVIS, Pose, Skeleton};
+
+/// A rig's skeleton: joints in an order where parents precede children.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigSkeleton {
+    pub names: Vec<String>,
+    pub parents: Vec<Option<usize>>,
+    /// Rest local transform of each joint relative to its parent (translation, rotation, scale).
+    pub rest_local: Vec<(Vec3, Quat, Vec3)>,
+    /// Transform from the root joint's parent space to the character's model space (the armature
+    /// nodes above the skeleton in a glTF scene).
+    pub root_parent: Affine3A,
+}
+
+/// Errors building a rig or a retargeter.
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    #[error("the rig has no joint named {0:?} (needed by the joint map)")]
+    MissingJoint(String),
+    #[error("the joint map has no entry for the canonical {0}")]
+    Unmapped(&'static str),
+    #[error("joint {0:?}'s parent comes after it")]
+    BadOrder(String),
+    #[error("glTF error in {path}: {message}")]
+    Gltf { path: String, message: String },
+}
+
+impl RigSkeleton {
+    /// The canonical skeleton as a rig (our humanoid's rest pose).
+    pub fn canonical() -> Self {
+        let sk = Skeleton::canonical();
+        Self {
+            names: JOINT_NAMES.iter().map(|s| s.to_string()).collect(),
+            parents: crate::skeleton::PARENTS.to_vec(),
+            rest_local: sk.offsets.iter().map(|o| (*o, Quat::IDENTITY, Vec3::ONE)).collect(),
+            root_parent: Affine3A::IDENTITY,
+        }
+    }
+
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.names.iter().position(|n| n == name)
+    }
+
+    /// Model-space rest transforms of all joints.
+    pub fn rest_world(&self) -> Vec<Affine3A> {
+        let mut out: Vec<Affine3A> = Vec::with_capacity(self.names.len());
+        for (k, (t, r, s)) in self.rest_local.iter().enumerate() {
+            let local = Affine3A::from_scale_rotation_translation(*s, *r, *t);
+            let parent = self.parents[k].map_or(self.root_parent, |p| out[p]);
+            out.push(parent * local);
+        }
+        out
+    }
+
+    /// Checks that parents precede children.
+    pub fn validate(&self) -> Result<(), RigError> {
+        for (k, p) in self.parents.iter().enumerate() {
+            if p.is_some_and(|p| p >= k) {
+                return Err(RigError::BadOrder(self.names[k].clone()));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Canonical joint name -> rig joint name.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RigMap {
+    pub name: String,
+    pub joints: Vec<(String, String)>,
+}
+
+impl RigMap {
+    /// Our humanoid: canonical names.
+    pub fn humanoid() -> Self {
+        Self { name: "humanoid".into(), joints: JOINT_NAMES.iter().map(|n| (n.to_string(), n.to_string())).collect() }
+    }
+
+    /// Blender Rigify / metarig names (`spine`, `thigh.L`, `f_index.01.L`, ...).
+    pub fn rigify() -> Self {
+        let mut joints: Vec<(String, String)> = [
+            ("pelvis", "spine"),
+            ("spine1", "spine.001"),
+            ("spine2", "spine.002"),
+            ("spine3", "spine.003"),
+            ("neck", "spine.004"),
+            ("head", "spine.005"),
+        ]
+        .iter()
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect();
+        for (side, s) in [("left", "L"), ("right", "R")] {
+            for (c, r) in [
+                ("hip", "thigh"),
+                ("knee", "shin"),
+                ("ankle", "foot"),
+                ("foot", "toe"),
+                ("collar", "shoulder"),
+                ("shoulder", "upper_arm"),
+                ("elbow", "forearm"),
+                ("wrist", "hand"),
+            ] {
+                joints.push((format!("{side}_{c}"), format!("{r}.{s}")));
+            }
+            for (finger, rigify) in
+                [("thumb", "thumb"), ("index", "f_index"), ("middle", "f_middle"), ("ring", "f_ring"), ("pinky", "f_pinky")]
+            {
+                for seg in 1..=3 {
+                    joints.push((format!("{side}_{finger}{seg}"), format!("{rigify}.0{seg}.{s}")));
+                }
+            }
+        }
+        Self { name: "rigify".into(), joints }
+    }
+
+    /// Mixamo names without their `mixamorig:` prefix (the prefix is matched loosely, see
+    /// [`RigMap::resolve`]).
+    pub fn mixamo() -> Self {
+        let mut joints = vec![
+            ("pelvis".to_string(), "Hips".to_string()),
+            ("spine1".into(), "Spine".into()),
+            ("spine2".into(), "Spine1".into()),
+            ("spine3".into(), "Spine2".into()),
+            ("neck".into(), "Neck".into()),
+            ("head".into(), "Head".into()),
+        ];
+        for (side, s) in [("left", "Left"), ("right", "Right")] {
+            for (c, m) in [
+                ("hip", "UpLeg"),
+                ("knee", "Leg"),
+                ("ankle", "Foot"),
+                ("foot", "ToeBase"),
+                ("collar", "Shoulder"),
+                ("shoulder", "Arm"),
+                ("elbow", "ForeArm"),
+                ("wrist", "Hand"),
+            ] {
+                joints.push((format!("{side}_{c}"), format!("{s}{m}")));
+            }
+            for (finger, m) in [("thumb", "Thumb"), ("index", "Index"), ("middle", "Middle"), ("ring", "Ring"), ("pinky", "Pinky")] {
+                for seg in 1..=3 {
+                    joints.push((format!("{side}_{finger}{seg}"), format!("{s}Hand{m}{seg}")));
+                }
+            }
+        }
+        Self { name: "mixamo".into(), joints }
+    }
+
+    /// The built-in maps.
+    pub fn builtin() -> Vec<Self> {
+        vec![Self::humanoid(), Self::rigify(), Self::mixamo()]
+    }
+
+    /// For each canonical joint, the rig joint it drives (None when the map or the rig lacks it).
+    /// Rig names match exactly, or after a namespace prefix ending in `:` or `_` (`mixamorig:Hips`).
+    pub fn resolve(&self, rig: &RigSkeleton) -> Vec<Option<usize>> {
+        let mut out = vec![None; JOINT_COUNT];
+        for (canonical, target) in &self.joints {
+            let Some(j) = crate::skeleton::joint_by_name(canonical) else { continue };
+            out[j] = rig.names.iter().position(|n| {
+                n == target || n.strip_suffix(target.as_str()).is_some_and(|p| p.ends_with(':') || p.ends_with('_'))
+            });
+        }
+        out
+    }
+
+    /// The built-in map that resolves the most body joints of `rig`.
+    pub fn detect(rig: &RigSkeleton) -> Self {
+        Self::builtin()
+            .into_iter()
+            .max_by_key(|m| m.resolve(rig).iter().take(crate::skeleton::BODY_JOINTS).filter(|j| j.is_some()).count())
+            .expect("there are built-in maps")
+    }
+}
+
+/// A pose of a rig: local translation and rotation per rig joint (scales stay at rest).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigPose {
+    pub translations: Vec<Vec3>,
+    pub rotations: Vec<Quat>,
+}
+
+/// Precomputed retargeting from the canonical skeleton onto one rig.
+#[derive(Clone, Debug)]
+pub struct Retargeter {
+    rig: RigSkeleton,
+    /// Per rig joint: the canonical joint driving it and `A_k * R_k`.
+    drive: Vec<Option<(JointId, Quat)>>,
+    /// Yaw from the canonical forward (+Z) to the rig's forward in its model space: canonical
+    /// motion is expressed in this rotated frame, so a rig modelled facing +X walks towards +X.
+    facing: Quat,
+    root: usize,
+    /// The rig's rest pelvis position in model space, raised so its feet stand on y = 0.
+    root_rest_world: Vec3,
+    root_scale: f32,
+    canonical: Skeleton,
+}
+
+impl Retargeter {
+    /// Builds a retargeter. The map must resolve at least the pelvis, hips, knees and ankles (root
+    /// motion needs them); other unmapped joints keep their rest pose.
+    pub fn new(rig: RigSkeleton, map: &RigMap) -> Result<Self, RigError> {
+        rig.validate()?;
+        let canonical = Skeleton::canonical();
+        let resolved = map.resolve(&rig);
+        for j in [PELVIS, LEFT_HIP, LEFT_KNEE, LEFT_ANKLE] {
+            if resolved[j].is_none() {
+                let target = map.joints.iter().find(|(c, _)| c == JOINT_NAMES[j]).map(|(_, t)| t.clone());
+                return Err(match target {
+                    Some(t) => RigError::MissingJoint(t),
+                    None => RigError::Unmapped(JOINT_NAMES[j]),
+                });
+            }
+        }
+        let rest = rig.rest_world();
+        let rest_pos: Vec<Vec3> = rest.iter().map(|a| Vec3::from(a.translation)).collect();
+        let rest_world_rot: Vec<Quat> =
+            rest.iter().map(|a| Quat::from_mat3a(&orthonormal(a.matrix3)).normalize()).collect();
+        let canonical_rest = canonical.rest_positions();
+        let facing = rig_facing(&resolved, &rest_pos);
+        let mut drive = vec![None; rig.names.len()];
+        for (j, k) in resolved.iter().enumerate() {
+            let Some(k) = *k else { continue };
+            // Bone direction: towards the rig joint driven by the canonical joint's main child.
+            let align = match canonical_child(j).and_then(|c| resolved[c].map(|kc| (c, kc))) {
+                Some((c, kc)) => {
+                    rotation_between(rest_pos[kc] - rest_pos[k], facing * (canonical_rest[c] - canonical_rest[j]))
+                }
+                None => Quat::IDENTITY,
+            };
+            drive[k] = Some((j, align * rest_world_rot[k]));
+        }
+        let root = resolved[PELVIS].expect("checked");
+        let leg = |a: JointId, b: JointId| (rest_pos[resolved[b].unwrap()] - rest_pos[resolved[a].unwrap()]).length();
+        let rig_leg = leg(LEFT_HIP, LEFT_KNEE) + leg(LEFT_KNEE, LEFT_ANKLE);
+        let root_scale = if rig_leg > 1e-6 { rig_leg / canonical.leg_length() } else { 1.0 };
+        // The rig's floor in its model space: its toe (or ankle) joint's rest height minus the height
+        // that joint has above the floor on the canonical skeleton, scaled. Rigs are grounded so
+        // their feet stand on y = 0 of the character, whatever offset their file carries.
+        use crate::skeleton::LEFT_FOOT;
+        let floor_joint = if resolved[LEFT_FOOT].is_some() { LEFT_FOOT } else { LEFT_ANKLE };
+        let rig_floor = rest_pos[resolved[floor_joint].expect("checked")].y - canonical_rest[floor_joint].y * root_scale;
+        let mut root_rest_world = rest_pos[root];
+        root_rest_world.y -= rig_floor;
+        Ok(Self { root_rest_world, rig, drive, facing, root, root_scale, canonical })
+    }
+
+    pub fn rig(&self) -> &RigSkeleton {
+        &self.rig
+    }
+
+    /// The yaw from canonical forward (+Z) to the rig's forward in its model space.
+    pub fn facing(&self) -> Quat {
+        self.facing
+    }
+
+    /// How much the rig's legs are longer than the canonical ones.
+    pub fn root_scale(&self) -> f32 {
+        self.root_scale
+    }
+
+    /// The rig pose for a canonical pose.
+    pub fn retarget(&self, pose: &Pose) -> RigPose {
+        let world_c = self.canonical.forward_kinematics(pose);
+        let n = self.rig.names.len();
+        let mut world = vec![Quat::IDENTITY; n];
+        let mut rotations = vec![Quat::IDENTITY; n];
+        let mut translations: Vec<Vec3> = self.rig.rest_local.iter().map(|(t, _, _)| *t).collect();
+        let (_, parent_rot, _) = self.rig.root_parent.to_scale_rotation_translation();
+        for k in 0..n {
+            let parent_world = self.rig.parents[k].map_or(parent_rot, |p| world[p]);
+            world[k] = match self.drive[k] {
+                Some((j, offset)) => (self.facing * world_c.rotations[j] * self.facing.inverse() * offset).normalize(),
+                None => parent_world * self.rig.rest_local[k].1,
+            };
+            rotations[k] = (parent_world.inverse() * world[k]).normalize();
+        }
+        // Root: planar motion scaled by leg length, height relative to the rig's own standing height.
+        let c = self.facing * pose.root_translation;
+        let rest_h = self.canonical.rest_pelvis_height();
+        let target = Vec3::new(c.x * self.root_scale, self.root_rest_world.y + (c.y - rest_h) * self.root_scale, c.z * self.root_scale);
+        let to_parent = match self.rig.parents[self.root] {
+            Some(_) => None, // a mapped pelvis below other joints: keep its rest offset
+            None => Some(self.rig.root_parent.inverse()),
+        };
+        if let Some(inv) = to_parent {
+            translations[self.root] = inv.transform_point3(target);
+        }
+        RigPose { translations, rotations }
+    }
+}
+
+/// The rig's forward direction in its model space, from its rest pose: left (hips and shoulders,
+/// left minus right) crossed with up, flattened to the floor. Canonical: left +X, forward +Z.
+fn rig_facing(resolved: &[Option<usize>], rest_pos: &[Vec3]) -> Quat {
+    use crate::skeleton::{LEFT_SHOULDER, RIGHT_HIP, RIGHT_SHOULDER};
+    let pair = |l: JointId, r: JointId| match (resolved[l], resolved[r]) {
+        (Some(a), Some(b)) => rest_pos[a] - rest_pos[b],
+        _ => Vec3::ZERO,
+    };
+    let left = pair(LEFT_HIP, RIGHT_HIP) + pair(LEFT_SHOULDER, RIGHT_SHOULDER);
+    let forward = left.cross(Vec3::Y) * Vec3::new(1.0, 0.0, 1.0);
+    match forward.try_normalize() {
+        Some(f) => Quat::from_rotation_y(f.x.atan2(f.z)),
+        None => Quat::IDENTITY,
+    }
+}
+
+fn orthonormal(m: bevy::math::Mat3A) -> bevy::math::Mat3A {
+    // Strip scale (and any shear) so a scaled armature still yields a pure rotation.
+    let x = m.x_axis.normalize();
+    let y = (m.y_axis - x * x.dot(m.y_axis)).normalize();
+    bevy::math::Mat3A::from_cols(x, y, x.cross(y))
+}
+
+/// The canonical child whose direction defines a joint's bone (see the BVH importer for the same
+/// convention).
+pub fn canonical_child(j: JointId) -> Option<JointId> {
+    use crate::skeleton::*;
+    Some(match j {
+        PELVIS => SPINE1,
+        LEFT_HIP => LEFT_KNEE,
+        RIGHT_HIP => RIGHT_KNEE,
+        SPINE1 => SPINE2,
+        LEFT_KNEE => LEFT_ANKLE,
+        RIGHT_KNEE => RIGHT_ANKLE,
+        SPINE2 => SPINE3,
+        LEFT_ANKLE => LEFT_FOOT,
+        RIGHT_ANKLE => RIGHT_FOOT,
+        SPINE3 => NECK,
+        NECK => HEAD,
+        LEFT_COLLAR => LEFT_SHOULDER,
+        RIGHT_COLLAR => RIGHT_SHOULDER,
+        LEFT_SHOULDER => LEFT_ELBOW,
+        RIGHT_SHOULDER => RIGHT_ELBOW,
+        LEFT_ELBOW => LEFT_WRIST,
+        RIGHT_ELBOW => RIGHT_WRIST,
+        LEFT_WRIST => LEFT_HAND_FIRST + 6,
+        RIGHT_WRIST => RIGHT_HAND_FIRST + 6,
+        j if j >= LEFT_HAND_FIRST && (j - LEFT_HAND_FIRST) % 3 != 2 => j + 1,
+        _ => return None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::*;
+
+    fn bent_pose() -> Pose {
+        let sk = Skeleton::canonical();
+        let mut p = Pose::rest(&sk);
+        p.root_translation = Vec3::new(0.5, 0.9, 1.0);
+        p.local_rotations[PELVIS] = Quat::from_rotation_y(0.8);
+        p.local_rotations[LEFT_ELBOW] = Quat::from_rotation_y(1.2);
+        p.local_rotations[RIGHT_KNEE] = Quat::from_rotation_x(1.0);
+        p.local_rotations[LEFT_HAND_FIRST + 4] = Quat::from_rotation_z(-1.0);
+        p
+    }
+
+    fn rig_world_positions(rig: &RigSkeleton, pose: &RigPose) -> Vec<Vec3> {
+        let mut w: Vec<Affine3A> = Vec::new();
+        for k in 0..rig.names.len() {
+            let local = Affine3A::from_scale_rotation_translation(rig.rest_local[k].2, pose.rotations[k], pose.translations[k]);
+            w.push(rig.parents[k].map_or(rig.root_parent, |p| w[p]) * local);
+        }
+        w.iter().map(|a| Vec3::from(a.translation)).collect()
+    }
+
+    #[test]
+    fn identity_rig_reproduces_the_canonical_pose() {
+        let r = Retargeter::new(RigSkeleton::canonical(), &RigMap::humanoid()).unwrap();
+        let pose = bent_pose();
+        let out = r.retarget(&pose);
+        for j in 0..JOINT_COUNT {
+            assert!(out.rotations[j].angle_between(pose.local_rotations[j]) < 1e-4, "{}", JOINT_NAMES[j]);
+        }
+        assert!((out.translations[PELVIS] - pose.root_translation).length() < 1e-5);
+    }
+
+    #[test]
+    fn a_foreign_rig_follows_bone_directions() {
+        // A rig with other names, longer bones, an A-pose (arms 40 degrees down), rolled bone frames
+        // and a scaled, rotated armature above it.
+        let sk = Skeleton::canonical();
+        let map = RigMap::mixamo();
+        let mut rest_local = Vec::new();
+        let roll = Quat::from_rotation_x(0.7);
+        let a_pose = |j: JointId| match j {
+            LEFT_SHOULDER => Quat::from_rotation_z(-0.7),
+            RIGHT_SHOULDER => Quat::from_rotation_z(0.7),
+            _ => Quat::IDENTITY,
+        };
+        // Build world rest rotations (A-pose arms, rolled frames) and convert to locals.
+        let mut world_rot = vec![Quat::IDENTITY; JOINT_COUNT];
+        let mut world_pos = vec![Vec3::ZERO; JOINT_COUNT];
+        for j in 0..JOINT_COUNT {
+            let parent_r = PARENTS[j].map_or(Quat::IDENTITY, |p| world_rot[p]);
+            let parent_dir = PARENTS[j].map_or(Quat::IDENTITY, |p| {
+                // accumulated A-pose bend of the parent chain
+                let mut q = Quat::IDENTITY;
+                let mut c = Some(p);
+                while let Some(x) = c {
+                    q = a_pose(x) * q;
+                    c = PARENTS[x];
+                }
+                q
+            });
+            world_pos[j] = match PARENTS[j] {
+                Some(p) => world_pos[p] + parent_dir * (sk.offsets[j] * 1.2),
+                None => sk.offsets[j] * 1.2,
+            };
+            let mut bend = Quat::IDENTITY;
+            let mut c = Some(j);
+            while let Some(x) = c {
+                bend = a_pose(x) * bend;
+                c = PARENTS[x];
+            }
+            world_rot[j] = bend * roll;
+            let local_t = match PARENTS[j] {
+                Some(p) => world_rot[p].inverse() * (world_pos[j] - world_pos[p]),
+                None => world_pos[j],
+            };
+            rest_local.push((local_t, parent_r.inverse() * world_rot[j], Vec3::ONE));
+        }
+        let names: Vec<String> = JOINT_NAMES
+            .iter()
+            .map(|n| format!("mixamorig:{}", map.joints.iter().find(|(c, _)| c == n).unwrap().1))
+            .collect();
+        let armature = Affine3A::from_scale_rotation_translation(Vec3::splat(0.5), Quat::from_rotation_y(1.0), Vec3::new(0.0, 0.0, 0.0));
+        // Compensate the armature so the rig stands in model space the same way.
+        let inv = armature.inverse();
+        let (t0, r0, _) = rest_local[0];
+        let root_model = Affine3A::from_rotation_translation(r0, t0);
+        let root_local = inv * root_model;
+        let (s, r, t) = root_local.to_scale_rotation_translation();
+        rest_local[0] = (t, r, s);
+        let rig = RigSkeleton { names, parents: PARENTS.to_vec(), rest_local, root_parent: armature };
+        assert_eq!(RigMap::detect(&rig).name, "mixamo");
+        let r = Retargeter::new(rig.clone(), &map).unwrap();
+        assert!((r.root_scale() - 1.2).abs() < 1e-3);
+        let pose = bent_pose();
+        let out = r.retarget(&pose);
+        let got = rig_world_positions(&rig, &out);
+        let want = sk.forward_kinematics(&pose).positions;
+        for (j, c) in [(LEFT_ELBOW, LEFT_WRIST), (RIGHT_KNEE, RIGHT_ANKLE), (LEFT_SHOULDER, LEFT_ELBOW), (SPINE3, NECK)] {
+            let a = (got[c] - got[j]).normalize();
+            let b = (want[c] - want[j]).normalize();
+            assert!(a.angle_between(b) < 0.01, "{} -> {}: {a} vs {b}", JOINT_NAMES[j], JOINT_NAMES[c]);
+        }
+        // Planar root motion scaled by the leg ratio.
+        assert!((got[PELVIS].x - 0.5 * 1.2).abs() < 1e-3 && (got[PELVIS].z - 1.2).abs() < 1e-3, "{}", got[PELVIS]);
+    }
+
+    #[test]
+    fn missing_joints_are_errors() {
+        let mut rig = RigSkeleton::canonical();
+        rig.names[LEFT_KNEE] = "kneeee".into();
+        assert!(matches!(Retargeter::new(rig, &RigMap::humanoid()), Err(RigError::MissingJoint(n)) if n == "left_knee"));
+    }
+}
