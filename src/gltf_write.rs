@@ -37,11 +37,7 @@ const TARGET_ELEMENT_ARRAY_BUFFER: u32 = 34963;
 pub enum GlbError {
     /// An item refers to another item that does not exist.
     #[error("{what} refers to index {index}, but only {available} exist")]
-    InvalidReference {
-        what: String,
-        index: usize,
-        available: usize,
-    },
+    InvalidReference { what: String, index: usize, available: usize },
     /// Data that glTF requires to be finite holds a NaN or an infinity.
     #[error("{0} contains a non-finite value")]
     NonFinite(String),
@@ -52,8 +48,10 @@ pub enum GlbError {
     /// The file would exceed the 4 GiB a GLB length field can describe.
     #[error("the GLB file would be {0} bytes, more than its 32-bit length field can describe")]
     TooLarge(usize),
+    /// The JSON document could not be encoded.
     #[error("cannot encode the glTF JSON: {0}")]
     Json(#[from] serde_json::Error),
+    /// Writing the file failed.
     #[error(transparent)]
     Io(#[from] io::Error),
 }
@@ -90,11 +88,13 @@ impl Material {
         }
     }
 
+    /// Sets the metallic factor (0 = dielectric, 1 = metal).
     pub fn with_metallic(mut self, metallic: f32) -> Self {
         self.metallic = metallic;
         self
     }
 
+    /// Renders back faces too.
     pub fn with_double_sided(mut self, double_sided: bool) -> Self {
         self.double_sided = double_sided;
         self
@@ -119,17 +119,12 @@ pub struct Primitive {
 }
 
 impl Primitive {
+    /// A primitive with only positions; add the rest with the `with_*` methods.
     pub fn new(positions: usize) -> Self {
-        Self {
-            positions,
-            normals: None,
-            joints: None,
-            weights: None,
-            indices: None,
-            material: None,
-        }
+        Self { positions, normals: None, joints: None, weights: None, indices: None, material: None }
     }
 
+    /// Sets the `NORMAL` accessor.
     pub fn with_normals(mut self, normals: usize) -> Self {
         self.normals = Some(normals);
         self
@@ -142,11 +137,13 @@ impl Primitive {
         self
     }
 
+    /// Sets the triangle index accessor.
     pub fn with_indices(mut self, indices: usize) -> Self {
         self.indices = Some(indices);
         self
     }
 
+    /// Sets the material index.
     pub fn with_material(mut self, material: usize) -> Self {
         self.material = Some(material);
         self
@@ -169,38 +166,42 @@ pub struct Node {
 }
 
 impl Node {
+    /// A named node with the default transform and nothing attached.
     pub fn named(name: impl Into<String>) -> Self {
-        Self {
-            name: Some(name.into()),
-            ..Self::default()
-        }
+        Self { name: Some(name.into()), ..Self::default() }
     }
 
+    /// Sets the translation relative to the parent.
     pub fn with_translation(mut self, translation: Vec3) -> Self {
         self.translation = Some(translation);
         self
     }
 
+    /// Sets the rotation relative to the parent.
     pub fn with_rotation(mut self, rotation: Quat) -> Self {
         self.rotation = Some(rotation);
         self
     }
 
+    /// Sets the scale relative to the parent.
     pub fn with_scale(mut self, scale: Vec3) -> Self {
         self.scale = Some(scale);
         self
     }
 
+    /// Sets the child node indices.
     pub fn with_children(mut self, children: Vec<usize>) -> Self {
         self.children = children;
         self
     }
 
+    /// Attaches a mesh.
     pub fn with_mesh(mut self, mesh: usize) -> Self {
         self.mesh = Some(mesh);
         self
     }
 
+    /// Attaches a skin (the node must also have a mesh).
     pub fn with_skin(mut self, skin: usize) -> Self {
         self.skin = Some(skin);
         self
@@ -274,34 +275,20 @@ pub struct AnimationChannel {
 impl AnimationChannel {
     /// Linearly interpolated node translations.
     pub fn translation(node: usize, times: Vec<f32>, values: Vec<Vec3>) -> Self {
-        Self {
-            node,
-            times,
-            values: ChannelValues::Translation(values),
-            interpolation: Interpolation::Linear,
-        }
+        Self { node, times, values: ChannelValues::Translation(values), interpolation: Interpolation::Linear }
     }
 
     /// Spherically interpolated node rotations (glTF's LINEAR for rotations is a slerp).
     pub fn rotation(node: usize, times: Vec<f32>, values: Vec<Quat>) -> Self {
-        Self {
-            node,
-            times,
-            values: ChannelValues::Rotation(values),
-            interpolation: Interpolation::Linear,
-        }
+        Self { node, times, values: ChannelValues::Rotation(values), interpolation: Interpolation::Linear }
     }
 
     /// Linearly interpolated node scales.
     pub fn scale(node: usize, times: Vec<f32>, values: Vec<Vec3>) -> Self {
-        Self {
-            node,
-            times,
-            values: ChannelValues::Scale(values),
-            interpolation: Interpolation::Linear,
-        }
+        Self { node, times, values: ChannelValues::Scale(values), interpolation: Interpolation::Linear }
     }
 
+    /// Sets how the sampler interpolates between keyframes.
     pub fn with_interpolation(mut self, interpolation: Interpolation) -> Self {
         self.interpolation = interpolation;
         self
@@ -399,6 +386,7 @@ pub struct GlbBuilder {
 }
 
 impl GlbBuilder {
+    /// An empty file.
     pub fn new() -> Self {
         Self::default()
     }
@@ -449,79 +437,36 @@ impl GlbBuilder {
     pub fn add_u16_indices(&mut self, indices: &[u16]) -> usize {
         let bytes: Vec<u8> = indices.iter().flat_map(|i| i.to_le_bytes()).collect();
         let max = indices.iter().copied().max().map(u32::from);
-        self.push_accessor(
-            "u16 indices",
-            COMPONENT_U16,
-            AccessorShape::Scalar,
-            indices.len(),
-            &bytes,
-            None,
-            max,
-        )
+        self.push_accessor("u16 indices", COMPONENT_U16, AccessorShape::Scalar, indices.len(), &bytes, None, max)
     }
 
     /// A SCALAR u32 accessor of triangle indices.
     pub fn add_u32_indices(&mut self, indices: &[u32]) -> usize {
         let bytes: Vec<u8> = indices.iter().flat_map(|i| i.to_le_bytes()).collect();
         let max = indices.iter().copied().max();
-        self.push_accessor(
-            "u32 indices",
-            COMPONENT_U32,
-            AccessorShape::Scalar,
-            indices.len(),
-            &bytes,
-            None,
-            max,
-        )
+        self.push_accessor("u32 indices", COMPONENT_U32, AccessorShape::Scalar, indices.len(), &bytes, None, max)
     }
 
     /// A VEC4 u8 accessor of skin joint indices (`JOINTS_0`).
     pub fn add_u8_joints(&mut self, joints: &[[u8; 4]]) -> usize {
         let bytes: Vec<u8> = joints.iter().flatten().copied().collect();
         let max = joints.iter().flatten().copied().max().map(u32::from);
-        self.push_accessor(
-            "u8 joints",
-            COMPONENT_U8,
-            AccessorShape::Vec4,
-            joints.len(),
-            &bytes,
-            None,
-            max,
-        )
+        self.push_accessor("u8 joints", COMPONENT_U8, AccessorShape::Vec4, joints.len(), &bytes, None, max)
     }
 
     /// A VEC4 u16 accessor of skin joint indices (`JOINTS_0`).
     pub fn add_u16_joints(&mut self, joints: &[[u16; 4]]) -> usize {
-        let bytes: Vec<u8> = joints
-            .iter()
-            .flatten()
-            .flat_map(|j| j.to_le_bytes())
-            .collect();
+        let bytes: Vec<u8> = joints.iter().flatten().flat_map(|j| j.to_le_bytes()).collect();
         let max = joints.iter().flatten().copied().max().map(u32::from);
-        self.push_accessor(
-            "u16 joints",
-            COMPONENT_U16,
-            AccessorShape::Vec4,
-            joints.len(),
-            &bytes,
-            None,
-            max,
-        )
+        self.push_accessor("u16 joints", COMPONENT_U16, AccessorShape::Vec4, joints.len(), &bytes, None, max)
     }
 
-    fn push_float_accessor(
-        &mut self,
-        label: &str,
-        shape: AccessorShape,
-        components: &[f32],
-    ) -> usize {
+    fn push_float_accessor(&mut self, label: &str, shape: AccessorShape, components: &[f32]) -> usize {
         let width = shape.components();
         let count = components.len() / width;
         let index = self.accessors.len();
         if components.iter().any(|c| !c.is_finite()) {
-            self.deferred_errors.push(DeferredError::NonFinite(format!(
-                "accessor {index} ({label})"
-            )));
+            self.deferred_errors.push(DeferredError::NonFinite(format!("accessor {index} ({label})")));
         }
         let mut min = vec![f32::INFINITY; width];
         let mut max = vec![f32::NEG_INFINITY; width];
@@ -549,10 +494,7 @@ impl GlbBuilder {
     ) -> usize {
         let index = self.accessors.len();
         if count == 0 {
-            self.deferred_errors
-                .push(DeferredError::InvalidContent(format!(
-                    "accessor {index} ({label}) is empty"
-                )));
+            self.deferred_errors.push(DeferredError::InvalidContent(format!("accessor {index} ({label}) is empty")));
         }
         // Every buffer view starts on a 4-byte boundary, which satisfies the alignment of every
         // component type and glTF's rule that vertex attribute elements be 4-byte aligned.
@@ -573,19 +515,19 @@ impl GlbBuilder {
 
     // ---- materials, meshes, nodes, skins, animations, scene -------------------------------------
 
+    /// Adds a material; returns its index.
     pub fn add_material(&mut self, material: Material) -> usize {
         self.materials.push(material);
         self.materials.len() - 1
     }
 
+    /// Adds a mesh made of `primitives`; returns its index.
     pub fn add_mesh(&mut self, name: impl Into<String>, primitives: Vec<Primitive>) -> usize {
-        self.meshes.push(MeshRecord {
-            name: name.into(),
-            primitives,
-        });
+        self.meshes.push(MeshRecord { name: name.into(), primitives });
         self.meshes.len() - 1
     }
 
+    /// Adds a node; returns its index.
     pub fn add_node(&mut self, node: Node) -> usize {
         self.nodes.push(node);
         self.nodes.len() - 1
@@ -605,8 +547,8 @@ impl GlbBuilder {
 
     /// Adds a skin, writing its inverse bind matrices (if any) to the binary chunk.
     pub fn add_skin(&mut self, skin: Skin) -> usize {
-        let inverse_bind_matrices = (!skin.inverse_bind_matrices.is_empty())
-            .then(|| self.add_mat4s(&skin.inverse_bind_matrices));
+        let inverse_bind_matrices =
+            (!skin.inverse_bind_matrices.is_empty()).then(|| self.add_mat4s(&skin.inverse_bind_matrices));
         self.skins.push(SkinRecord {
             name: skin.name,
             joints: skin.joints,
@@ -619,35 +561,27 @@ impl GlbBuilder {
 
     /// Adds an animation, one sampler per channel. Channels keyed at identical times share their
     /// input accessor.
-    pub fn add_animation(
-        &mut self,
-        name: impl Into<String>,
-        channels: Vec<AnimationChannel>,
-    ) -> usize {
+    pub fn add_animation(&mut self, name: impl Into<String>, channels: Vec<AnimationChannel>) -> usize {
         let name = name.into();
         let index = self.animations.len();
         if channels.is_empty() {
             self.deferred_errors
-                .push(DeferredError::InvalidContent(format!(
-                    "animation {index} ({name}) has no channels"
-                )));
+                .push(DeferredError::InvalidContent(format!("animation {index} ({name}) has no channels")));
         }
         let mut records = Vec::with_capacity(channels.len());
         for (c, channel) in channels.into_iter().enumerate() {
             let label = format!("animation {index} ({name}) channel {c}");
             if channel.times.len() != channel.values.len() {
-                self.deferred_errors
-                    .push(DeferredError::InvalidContent(format!(
-                        "{label} has {} keyframe times but {} values",
-                        channel.times.len(),
-                        channel.values.len()
-                    )));
+                self.deferred_errors.push(DeferredError::InvalidContent(format!(
+                    "{label} has {} keyframe times but {} values",
+                    channel.times.len(),
+                    channel.values.len()
+                )));
             }
-            if channel.times.windows(2).any(|w| !(w[0] < w[1])) {
-                self.deferred_errors
-                    .push(DeferredError::InvalidContent(format!(
-                        "{label}: keyframe times are not strictly increasing"
-                    )));
+            if channel.times.windows(2).any(|w| w[0].partial_cmp(&w[1]) != Some(std::cmp::Ordering::Less)) {
+                self.deferred_errors.push(DeferredError::InvalidContent(format!(
+                    "{label}: keyframe times are not strictly increasing"
+                )));
             }
             let input = self.time_accessor(&channel.times);
             let output = match &channel.values {
@@ -662,19 +596,12 @@ impl GlbBuilder {
                 interpolation: channel.interpolation,
             });
         }
-        self.animations.push(AnimationRecord {
-            name,
-            channels: records,
-        });
+        self.animations.push(AnimationRecord { name, channels: records });
         index
     }
 
     fn time_accessor(&mut self, times: &[f32]) -> usize {
-        if let Some((_, accessor)) = self
-            .time_accessors
-            .iter()
-            .find(|(t, _)| t.as_slice() == times)
-        {
+        if let Some((_, accessor)) = self.time_accessors.iter().find(|(t, _)| t.as_slice() == times) {
             return *accessor;
         }
         let accessor = self.add_f32s(times);
@@ -695,9 +622,7 @@ impl GlbBuilder {
         let parents = self.validate()?;
         let roots = match &self.scene_roots {
             Some(roots) => roots.clone(),
-            None => (0..self.nodes.len())
-                .filter(|n| parents[*n].is_none())
-                .collect(),
+            None => (0..self.nodes.len()).filter(|n| parents[*n].is_none()).collect(),
         };
         let json = serde_json::to_vec(&self.json_document(roots))?;
 
@@ -742,24 +667,13 @@ impl GlbBuilder {
             return Err(first.clone().into());
         }
         let check = |what: &dyn Fn() -> String, index: usize, available: usize| {
-            if index < available {
-                Ok(())
-            } else {
-                Err(GlbError::InvalidReference {
-                    what: what(),
-                    index,
-                    available,
-                })
-            }
+            if index < available { Ok(()) } else { Err(GlbError::InvalidReference { what: what(), index, available }) }
         };
         let accessor_count = self.accessors.len();
 
         for (m, mesh) in self.meshes.iter().enumerate() {
             if mesh.primitives.is_empty() {
-                return Err(GlbError::InvalidContent(format!(
-                    "mesh {m} ({}) has no primitives",
-                    mesh.name
-                )));
+                return Err(GlbError::InvalidContent(format!("mesh {m} ({}) has no primitives", mesh.name)));
             }
             for (p, primitive) in mesh.primitives.iter().enumerate() {
                 let label = format!("mesh {m} ({}) primitive {p}", mesh.name);
@@ -775,46 +689,30 @@ impl GlbBuilder {
                     }
                 }
                 let position = &self.accessors[primitive.positions];
-                let expect =
-                    |attribute: &str, accessor: Option<usize>, shapes: &[(u32, AccessorShape)]| {
-                        let Some(a) = accessor else { return Ok(()) };
-                        let record = &self.accessors[a];
-                        if !shapes.contains(&(record.component_type, record.shape)) {
-                            return Err(GlbError::InvalidContent(format!(
-                                "{label} {attribute} uses accessor {a} of the wrong type"
-                            )));
-                        }
-                        if record.count != position.count {
-                            return Err(GlbError::InvalidContent(format!(
-                                "{label} {attribute} has {} elements but POSITION has {}",
-                                record.count, position.count
-                            )));
-                        }
-                        Ok(())
-                    };
-                expect(
-                    "POSITION",
-                    Some(primitive.positions),
-                    &[(COMPONENT_F32, AccessorShape::Vec3)],
-                )?;
-                expect(
-                    "NORMAL",
-                    primitive.normals,
-                    &[(COMPONENT_F32, AccessorShape::Vec3)],
-                )?;
+                let expect = |attribute: &str, accessor: Option<usize>, shapes: &[(u32, AccessorShape)]| {
+                    let Some(a) = accessor else { return Ok(()) };
+                    let record = &self.accessors[a];
+                    if !shapes.contains(&(record.component_type, record.shape)) {
+                        return Err(GlbError::InvalidContent(format!(
+                            "{label} {attribute} uses accessor {a} of the wrong type"
+                        )));
+                    }
+                    if record.count != position.count {
+                        return Err(GlbError::InvalidContent(format!(
+                            "{label} {attribute} has {} elements but POSITION has {}",
+                            record.count, position.count
+                        )));
+                    }
+                    Ok(())
+                };
+                expect("POSITION", Some(primitive.positions), &[(COMPONENT_F32, AccessorShape::Vec3)])?;
+                expect("NORMAL", primitive.normals, &[(COMPONENT_F32, AccessorShape::Vec3)])?;
                 expect(
                     "JOINTS_0",
                     primitive.joints,
-                    &[
-                        (COMPONENT_U8, AccessorShape::Vec4),
-                        (COMPONENT_U16, AccessorShape::Vec4),
-                    ],
+                    &[(COMPONENT_U8, AccessorShape::Vec4), (COMPONENT_U16, AccessorShape::Vec4)],
                 )?;
-                expect(
-                    "WEIGHTS_0",
-                    primitive.weights,
-                    &[(COMPONENT_F32, AccessorShape::Vec4)],
-                )?;
+                expect("WEIGHTS_0", primitive.weights, &[(COMPONENT_F32, AccessorShape::Vec4)])?;
                 if primitive.joints.is_some() != primitive.weights.is_some() {
                     return Err(GlbError::InvalidContent(format!(
                         "{label} needs both JOINTS_0 and WEIGHTS_0 or neither"
@@ -825,7 +723,7 @@ impl GlbBuilder {
                     let record = &self.accessors[i];
                     let integer_scalar = record.shape == AccessorShape::Scalar
                         && matches!(record.component_type, COMPONENT_U16 | COMPONENT_U32);
-                    if !integer_scalar || record.count % 3 != 0 {
+                    if !integer_scalar || !record.count.is_multiple_of(3) {
                         return Err(GlbError::InvalidContent(format!(
                             "{label} indices must be u16/u32 scalars, three per triangle"
                         )));
@@ -833,33 +731,21 @@ impl GlbBuilder {
                     if let Some(max) = record.max_integer {
                         check(&|| format!("{label} indices"), max as usize, position.count)?;
                     }
-                } else if position.count % 3 != 0 {
+                } else if !position.count.is_multiple_of(3) {
                     return Err(GlbError::InvalidContent(format!(
                         "{label} has no indices and a vertex count that is not a multiple of 3"
                     )));
                 }
                 if let Some(material) = primitive.material {
-                    check(
-                        &|| format!("{label} material"),
-                        material,
-                        self.materials.len(),
-                    )?;
+                    check(&|| format!("{label} material"), material, self.materials.len())?;
                 }
             }
         }
 
         for (m, material) in self.materials.iter().enumerate() {
             let factors = [material.metallic, material.roughness];
-            if material
-                .base_color
-                .iter()
-                .chain(&factors)
-                .any(|v| !v.is_finite())
-            {
-                return Err(GlbError::NonFinite(format!(
-                    "material {m} ({})",
-                    material.name
-                )));
+            if material.base_color.iter().chain(&factors).any(|v| !v.is_finite()) {
+                return Err(GlbError::NonFinite(format!("material {m} ({})", material.name)));
             }
         }
 
@@ -876,9 +762,7 @@ impl GlbBuilder {
             for &child in &node.children {
                 check(&|| format!("{} child", label()), child, node_count)?;
                 if parents[child].is_some() || child == n {
-                    return Err(GlbError::InvalidContent(format!(
-                        "node {child} has more than one parent"
-                    )));
+                    return Err(GlbError::InvalidContent(format!("node {child} has more than one parent")));
                 }
                 parents[child] = Some(n);
             }
@@ -888,20 +772,12 @@ impl GlbBuilder {
             if let Some(skin) = node.skin {
                 check(&|| format!("{} skin", label()), skin, self.skins.len())?;
                 let Some(mesh) = node.mesh else {
-                    return Err(GlbError::InvalidContent(format!(
-                        "{} has a skin but no mesh",
-                        label()
-                    )));
+                    return Err(GlbError::InvalidContent(format!("{} has a skin but no mesh", label())));
                 };
                 let joint_count = self.skins[skin].joints.len();
                 for primitive in &self.meshes[mesh].primitives {
-                    if let Some(max) = primitive.joints.and_then(|j| self.accessors[j].max_integer)
-                    {
-                        check(
-                            &|| format!("{} JOINTS_0", label()),
-                            max as usize,
-                            joint_count,
-                        )?;
+                    if let Some(max) = primitive.joints.and_then(|j| self.accessors[j].max_integer) {
+                        check(&|| format!("{} JOINTS_0", label()), max as usize, joint_count)?;
                     }
                 }
             }
@@ -915,9 +791,7 @@ impl GlbBuilder {
             stack.extend(self.nodes[n].children.iter().copied());
         }
         if let Some(n) = reached.iter().position(|r| !r) {
-            return Err(GlbError::InvalidContent(format!(
-                "node {n} is part of a cycle in the hierarchy"
-            )));
+            return Err(GlbError::InvalidContent(format!("node {n} is part of a cycle in the hierarchy")));
         }
 
         for (s, skin) in self.skins.iter().enumerate() {
@@ -930,16 +804,12 @@ impl GlbBuilder {
             let mut sorted = skin.joints.clone();
             sorted.sort_unstable();
             if sorted.windows(2).any(|w| w[0] == w[1]) {
-                return Err(GlbError::InvalidContent(format!(
-                    "skin {s} lists a joint twice"
-                )));
+                return Err(GlbError::InvalidContent(format!("skin {s} lists a joint twice")));
             }
             if let Some(root) = skin.skeleton {
                 check(&|| format!("skin {s} skeleton"), root, node_count)?;
             }
-            if skin.inverse_bind_matrices.is_some()
-                && skin.inverse_bind_matrix_count != skin.joints.len()
-            {
+            if skin.inverse_bind_matrices.is_some() && skin.inverse_bind_matrix_count != skin.joints.len() {
                 return Err(GlbError::InvalidContent(format!(
                     "skin {s} has {} joints but {} inverse bind matrices",
                     skin.joints.len(),
@@ -950,11 +820,7 @@ impl GlbBuilder {
 
         for (a, animation) in self.animations.iter().enumerate() {
             for channel in &animation.channels {
-                check(
-                    &|| format!("animation {a} ({}) channel", animation.name),
-                    channel.node,
-                    node_count,
-                )?;
+                check(&|| format!("animation {a} ({}) channel", animation.name), channel.node, node_count)?;
             }
         }
 
@@ -962,9 +828,7 @@ impl GlbBuilder {
             for (i, &root) in roots.iter().enumerate() {
                 check(&|| "scene root".to_string(), root, node_count)?;
                 if parents[root].is_some() || roots[..i].contains(&root) {
-                    return Err(GlbError::InvalidContent(format!(
-                        "scene root {root} has a parent or is listed twice"
-                    )));
+                    return Err(GlbError::InvalidContent(format!("scene root {root} has a parent or is listed twice")));
                 }
             }
         }
@@ -1073,37 +937,18 @@ impl GlbBuilder {
                     .channels
                     .iter()
                     .enumerate()
-                    .map(|(i, c)| JsonChannel {
-                        sampler: i,
-                        target: JsonChannelTarget {
-                            node: c.node,
-                            path: c.path,
-                        },
-                    })
+                    .map(|(i, c)| JsonChannel { sampler: i, target: JsonChannelTarget { node: c.node, path: c.path } })
                     .collect(),
                 samplers: a
                     .channels
                     .iter()
-                    .map(|c| JsonSampler {
-                        input: c.input,
-                        output: c.output,
-                        interpolation: c.interpolation.as_gltf(),
-                    })
+                    .map(|c| JsonSampler { input: c.input, output: c.output, interpolation: c.interpolation.as_gltf() })
                     .collect(),
             })
             .collect();
-        let buffers = if self.bin.is_empty() {
-            Vec::new()
-        } else {
-            vec![JsonBuffer {
-                byte_length: self.bin.len(),
-            }]
-        };
+        let buffers = if self.bin.is_empty() { Vec::new() } else { vec![JsonBuffer { byte_length: self.bin.len() }] };
         JsonDocument {
-            asset: JsonAsset {
-                version: "2.0",
-                generator: concat!("bevy_hosig ", env!("CARGO_PKG_VERSION")),
-            },
+            asset: JsonAsset { version: "2.0", generator: concat!("bevy_hosig ", env!("CARGO_PKG_VERSION")) },
             scene: 0,
             scenes: vec![JsonScene { nodes: scene_roots }],
             nodes,
@@ -1122,11 +967,7 @@ impl GlbBuilder {
 /// `io::Error`, which is not `Clone`, and the builder is.)
 #[derive(Clone, Debug)]
 enum DeferredError {
-    InvalidReference {
-        what: String,
-        index: usize,
-        available: usize,
-    },
+    InvalidReference { what: String, index: usize, available: usize },
     NonFinite(String),
     InvalidContent(String),
 }
@@ -1134,15 +975,9 @@ enum DeferredError {
 impl From<DeferredError> for GlbError {
     fn from(error: DeferredError) -> Self {
         match error {
-            DeferredError::InvalidReference {
-                what,
-                index,
-                available,
-            } => GlbError::InvalidReference {
-                what,
-                index,
-                available,
-            },
+            DeferredError::InvalidReference { what, index, available } => {
+                GlbError::InvalidReference { what, index, available }
+            }
             DeferredError::NonFinite(what) => GlbError::NonFinite(what),
             DeferredError::InvalidContent(what) => GlbError::InvalidContent(what),
         }
@@ -1337,11 +1172,7 @@ mod tests {
         let positions = glb.add_vec3s(&[Vec3::ZERO, Vec3::X, Vec3::new(0.0, 2.0, 0.0)]);
         let normals = glb.add_vec3s(&[Vec3::Z; 3]);
         let joints = glb.add_u8_joints(&[[0, 0, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0]]);
-        let weights = glb.add_f32x4s(&[
-            [1.0, 0.0, 0.0, 0.0],
-            [0.5, 0.5, 0.0, 0.0],
-            [1.0, 0.0, 0.0, 0.0],
-        ]);
+        let weights = glb.add_f32x4s(&[[1.0, 0.0, 0.0, 0.0], [0.5, 0.5, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]);
         let indices = glb.add_u16_indices(&[0, 1, 2]);
         let material = glb.add_material(Material::new("clay", [0.8, 0.5, 0.3], 0.7));
         let primitive = Primitive::new(positions)
@@ -1361,8 +1192,7 @@ mod tests {
             skeleton: Some(root_joint),
         });
         let mesh_node = glb.add_node(Node::named("triangle_mesh").with_mesh(mesh).with_skin(skin));
-        let scene_root =
-            glb.add_node(Node::named("scene_root").with_children(vec![mesh_node, root_joint]));
+        let scene_root = glb.add_node(Node::named("scene_root").with_children(vec![mesh_node, root_joint]));
         glb.set_scene_roots(vec![scene_root]);
 
         let times = vec![0.0, 0.5, 1.0];
@@ -1372,20 +1202,12 @@ mod tests {
                 AnimationChannel::rotation(
                     child_joint,
                     times.clone(),
-                    vec![
-                        Quat::IDENTITY,
-                        Quat::from_rotation_z(0.5),
-                        Quat::from_rotation_z(1.0),
-                    ],
+                    vec![Quat::IDENTITY, Quat::from_rotation_z(0.5), Quat::from_rotation_z(1.0)],
                 ),
                 AnimationChannel::translation(
                     root_joint,
                     times,
-                    vec![
-                        Vec3::ZERO,
-                        Vec3::new(0.0, 0.0, 1.0),
-                        Vec3::new(0.0, 0.0, 2.0),
-                    ],
+                    vec![Vec3::ZERO, Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, 2.0)],
                 ),
             ],
         );
@@ -1410,9 +1232,7 @@ mod tests {
         let json: serde_json::Value = serde_json::from_slice(&bytes[20..bin_header]).unwrap();
         assert_eq!(json["asset"]["version"], "2.0");
         // POSITION needs bounds.
-        let position = json["meshes"][0]["primitives"][0]["attributes"]["POSITION"]
-            .as_u64()
-            .unwrap();
+        let position = json["meshes"][0]["primitives"][0]["attributes"]["POSITION"].as_u64().unwrap();
         let accessor = &json["accessors"][position as usize];
         assert_eq!(accessor["min"], serde_json::json!([0.0, 0.0, 0.0]));
         assert_eq!(accessor["max"], serde_json::json!([1.0, 2.0, 0.0]));
@@ -1436,16 +1256,10 @@ mod tests {
         assert_eq!(document.materials().count(), 1);
 
         let scene = document.default_scene().unwrap();
-        let roots: Vec<_> = scene
-            .nodes()
-            .map(|n| n.name().unwrap().to_string())
-            .collect();
+        let roots: Vec<_> = scene.nodes().map(|n| n.name().unwrap().to_string()).collect();
         assert_eq!(roots, ["scene_root"]);
         let root = scene.nodes().next().unwrap();
-        let children: Vec<_> = root
-            .children()
-            .map(|n| n.name().unwrap().to_string())
-            .collect();
+        let children: Vec<_> = root.children().map(|n| n.name().unwrap().to_string()).collect();
         assert_eq!(children, ["triangle_mesh", "root_joint"]);
 
         let material = document.materials().next().unwrap();
@@ -1461,10 +1275,7 @@ mod tests {
         assert_eq!(primitive.material().name(), Some("clay"));
         let reader = primitive.reader(data);
         let positions: Vec<[f32; 3]> = reader.read_positions().unwrap().collect();
-        assert_eq!(
-            positions,
-            [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]]
-        );
+        assert_eq!(positions, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 2.0, 0.0]]);
         let normals: Vec<[f32; 3]> = reader.read_normals().unwrap().collect();
         assert_eq!(normals, [[0.0, 0.0, 1.0]; 3]);
         let indices: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
@@ -1476,50 +1287,23 @@ mod tests {
 
         let skin = document.skins().next().unwrap();
         assert_eq!(skin.name(), Some("rig"));
-        let joint_names: Vec<_> = skin
-            .joints()
-            .map(|j| j.name().unwrap().to_string())
-            .collect();
+        let joint_names: Vec<_> = skin.joints().map(|j| j.name().unwrap().to_string()).collect();
         assert_eq!(joint_names, ["root_joint", "child_joint"]);
-        assert_eq!(
-            skin.skeleton()
-                .and_then(|s| s.name().map(str::to_string))
-                .as_deref(),
-            Some("root_joint")
-        );
-        let matrices: Vec<[[f32; 4]; 4]> = skin
-            .reader(data)
-            .read_inverse_bind_matrices()
-            .unwrap()
-            .collect();
-        assert_eq!(
-            Mat4::from_cols_array_2d(&matrices[1]),
-            Mat4::from_translation(-Vec3::Y)
-        );
+        assert_eq!(skin.skeleton().and_then(|s| s.name().map(str::to_string)).as_deref(), Some("root_joint"));
+        let matrices: Vec<[[f32; 4]; 4]> = skin.reader(data).read_inverse_bind_matrices().unwrap().collect();
+        assert_eq!(Mat4::from_cols_array_2d(&matrices[1]), Mat4::from_translation(-Vec3::Y));
 
-        let child = document
-            .nodes()
-            .find(|n| n.name() == Some("child_joint"))
-            .unwrap();
+        let child = document.nodes().find(|n| n.name() == Some("child_joint")).unwrap();
         let (translation, rotation, scale) = child.transform().decomposed();
-        assert_eq!(
-            (translation, rotation, scale),
-            ([0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], [1.0; 3])
-        );
+        assert_eq!((translation, rotation, scale), ([0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], [1.0; 3]));
 
         let animation = document.animations().next().unwrap();
         assert_eq!(animation.name(), Some("wave"));
         let channels: Vec<_> = animation.channels().collect();
         assert_eq!(channels.len(), 2);
         assert_eq!(channels[0].target().node().name(), Some("child_joint"));
-        assert_eq!(
-            channels[0].target().property(),
-            gltf::animation::Property::Rotation
-        );
-        assert_eq!(
-            channels[0].sampler().interpolation(),
-            gltf::animation::Interpolation::Linear
-        );
+        assert_eq!(channels[0].target().property(), gltf::animation::Property::Rotation);
+        assert_eq!(channels[0].sampler().interpolation(), gltf::animation::Interpolation::Linear);
         let input = channels[0].sampler().input();
         assert_eq!(input.min(), Some(serde_json::json!([0.0])));
         assert_eq!(input.max(), Some(serde_json::json!([1.0])));
@@ -1541,8 +1325,7 @@ mod tests {
 
     #[test]
     fn write_puts_the_bytes_in_a_file() {
-        let path =
-            std::env::temp_dir().join(format!("bevy_hosig_gltf_write_{}.glb", std::process::id()));
+        let path = std::env::temp_dir().join(format!("bevy_hosig_gltf_write_{}.glb", std::process::id()));
         let glb = tiny_skinned_scene();
         glb.write(&path).unwrap();
         let on_disk = std::fs::read(&path).unwrap();
@@ -1559,12 +1342,7 @@ mod tests {
         glb.add_child(a, b);
         let bytes = glb.to_bytes().unwrap();
         let document = gltf::Gltf::from_slice(&bytes).unwrap();
-        let roots: Vec<_> = document
-            .default_scene()
-            .unwrap()
-            .nodes()
-            .map(|n| n.index())
-            .collect();
+        let roots: Vec<_> = document.default_scene().unwrap().nodes().map(|n| n.index()).collect();
         assert_eq!(roots, [a, c]);
         assert!(document.blob.is_none(), "no binary data, no BIN chunk");
     }
@@ -1574,10 +1352,7 @@ mod tests {
         // A dangling child.
         let mut glb = GlbBuilder::new();
         glb.add_node(Node::named("a").with_children(vec![5]));
-        assert!(matches!(
-            glb.to_bytes(),
-            Err(GlbError::InvalidReference { index: 5, .. })
-        ));
+        assert!(matches!(glb.to_bytes(), Err(GlbError::InvalidReference { index: 5, .. })));
 
         // A cycle.
         let mut glb = GlbBuilder::new();
@@ -1590,25 +1365,11 @@ mod tests {
         // Unsorted keyframe times and a count mismatch.
         let mut glb = GlbBuilder::new();
         let a = glb.add_node(Node::named("a"));
-        glb.add_animation(
-            "bad",
-            vec![AnimationChannel::translation(
-                a,
-                vec![1.0, 0.5],
-                vec![Vec3::ZERO; 2],
-            )],
-        );
+        glb.add_animation("bad", vec![AnimationChannel::translation(a, vec![1.0, 0.5], vec![Vec3::ZERO; 2])]);
         assert!(matches!(glb.to_bytes(), Err(GlbError::InvalidContent(_))));
         let mut glb = GlbBuilder::new();
         let a = glb.add_node(Node::named("a"));
-        glb.add_animation(
-            "bad",
-            vec![AnimationChannel::translation(
-                a,
-                vec![0.0, 0.5],
-                vec![Vec3::ZERO; 3],
-            )],
-        );
+        glb.add_animation("bad", vec![AnimationChannel::translation(a, vec![0.0, 0.5], vec![Vec3::ZERO; 3])]);
         assert!(matches!(glb.to_bytes(), Err(GlbError::InvalidContent(_))));
 
         // NaN data.
@@ -1621,27 +1382,15 @@ mod tests {
         let positions = glb.add_vec3s(&[Vec3::ZERO, Vec3::X, Vec3::Y]);
         let indices = glb.add_u32_indices(&[0, 1, 3]);
         glb.add_mesh("m", vec![Primitive::new(positions).with_indices(indices)]);
-        assert!(matches!(
-            glb.to_bytes(),
-            Err(GlbError::InvalidReference { index: 3, .. })
-        ));
+        assert!(matches!(glb.to_bytes(), Err(GlbError::InvalidReference { index: 3, .. })));
         let mut glb = GlbBuilder::new();
         let positions = glb.add_vec3s(&[Vec3::ZERO, Vec3::X, Vec3::Y]);
         let joints = glb.add_u16_joints(&[[0, 0, 0, 0], [0, 0, 0, 0], [2, 0, 0, 0]]);
         let weights = glb.add_f32x4s(&[[1.0, 0.0, 0.0, 0.0]; 3]);
-        let mesh = glb.add_mesh(
-            "m",
-            vec![Primitive::new(positions).with_skinning(joints, weights)],
-        );
+        let mesh = glb.add_mesh("m", vec![Primitive::new(positions).with_skinning(joints, weights)]);
         let joint = glb.add_node(Node::named("j"));
-        let skin = glb.add_skin(Skin {
-            joints: vec![joint],
-            ..Skin::default()
-        });
+        let skin = glb.add_skin(Skin { joints: vec![joint], ..Skin::default() });
         glb.add_node(Node::named("skinned").with_mesh(mesh).with_skin(skin));
-        assert!(matches!(
-            glb.to_bytes(),
-            Err(GlbError::InvalidReference { index: 2, .. })
-        ));
+        assert!(matches!(glb.to_bytes(), Err(GlbError::InvalidReference { index: 2, .. })));
     }
 }

@@ -2,8 +2,9 @@
 //! 52-joint skeleton, exported as a binary glTF.
 //!
 //! The body is a set of overlapping closed, convex shapes (tapered capsules along the limb bones and
-//! finger segments, ellipsoids for pelvis, abdomen, chest and head, rounded boxes for palms and feet),
-//! each with its own smooth normals. Skin weights are a function of position along the bone chain a
+//! finger segments, tapered elliptic sections for pelvis, abdomen and chest, an ellipsoid head with a
+//! small nose to show which way it faces, rounded boxes for palms and feet), each with its own smooth
+//! normals. Skin weights are a function of position along the bone chain a
 //! shape belongs to: a vertex follows the joint that drives its nearest bone segment and, within
 //! [`BLEND_FRACTION`] of a segment's ends, blends linearly towards the neighbouring segment's joint,
 //! reaching 50/50 exactly at the joint, so overlapping shapes agree where they meet and bends stay
@@ -21,9 +22,9 @@ use bevy::math::{Mat4, Vec2, Vec3};
 
 use crate::gltf_write::{GlbBuilder, GlbError, Material, Node, Primitive, Skin};
 use crate::skeleton::{
-    FINGERTIP_LENGTHS, HEAD, HEAD_TOP_OFFSET, Hand, JOINT_COUNT, JOINT_NAMES, JointId, LEFT_ANKLE,
-    LEFT_COLLAR, LEFT_ELBOW, LEFT_FOOT, LEFT_HIP, LEFT_KNEE, LEFT_SHOULDER, NECK, PARENTS, PELVIS,
-    SPINE1, SPINE2, SPINE3, Skeleton, mirror_joint,
+    FINGERTIP_LENGTHS, HEAD, HEAD_TOP_OFFSET, Hand, JOINT_COUNT, JOINT_NAMES, JointId, LEFT_ANKLE, LEFT_COLLAR,
+    LEFT_ELBOW, LEFT_FOOT, LEFT_HIP, LEFT_KNEE, LEFT_SHOULDER, NECK, PARENTS, PELVIS, SPINE1, SPINE2, SPINE3, Skeleton,
+    mirror_joint,
 };
 
 /// Name of the scene root node of the humanoid glTF.
@@ -71,10 +72,12 @@ pub struct HumanoidMesh {
 }
 
 impl HumanoidMesh {
+    /// Number of vertices.
     pub fn vertex_count(&self) -> usize {
         self.positions.len()
     }
 
+    /// Number of triangles.
     pub fn triangle_count(&self) -> usize {
         self.indices.len() / 3
     }
@@ -127,21 +130,12 @@ pub fn humanoid_glb_builder(skeleton: &Skeleton) -> GlbBuilder {
         }
     }
 
-    let material = glb.add_material(Material::new(
-        HUMANOID_MATERIAL,
-        MANNEQUIN_COLOR,
-        MANNEQUIN_ROUGHNESS,
-    ));
+    let material = glb.add_material(Material::new(HUMANOID_MATERIAL, MANNEQUIN_COLOR, MANNEQUIN_ROUGHNESS));
     let positions = glb.add_vec3s(&mesh.positions);
     let normals = glb.add_vec3s(&mesh.normals);
     let joints = glb.add_u16_joints(&mesh.joint_indices);
     let weights = glb.add_f32x4s(&mesh.joint_weights);
-    let indices = match mesh
-        .indices
-        .iter()
-        .map(|i| u16::try_from(*i))
-        .collect::<Result<Vec<u16>, _>>()
-    {
+    let indices = match mesh.indices.iter().map(|i| u16::try_from(*i)).collect::<Result<Vec<u16>, _>>() {
         Ok(small) => glb.add_u16_indices(&small),
         Err(_) => glb.add_u32_indices(&mesh.indices),
     };
@@ -159,11 +153,7 @@ pub fn humanoid_glb_builder(skeleton: &Skeleton) -> GlbBuilder {
         inverse_bind_matrices: rest.iter().map(|p| Mat4::from_translation(-*p)).collect(),
         skeleton: Some(PELVIS),
     });
-    let mesh_node = glb.add_node(
-        Node::named(HUMANOID_MESH_NODE)
-            .with_mesh(mesh_index)
-            .with_skin(skin),
-    );
+    let mesh_node = glb.add_node(Node::named(HUMANOID_MESH_NODE).with_mesh(mesh_index).with_skin(skin));
     let root = glb.add_node(Node::named(HUMANOID_ROOT_NODE).with_children(vec![mesh_node, PELVIS]));
     glb.set_scene_roots(vec![root]);
     glb
@@ -187,15 +177,7 @@ pub fn write_humanoid_glb(path: &Path) -> io::Result<()> {
 
 fn complete_offsets(skeleton: &Skeleton) -> Vec<Vec3> {
     let canonical = Skeleton::canonical();
-    (0..JOINT_COUNT)
-        .map(|j| {
-            skeleton
-                .offsets
-                .get(j)
-                .copied()
-                .unwrap_or(canonical.offsets[j])
-        })
-        .collect()
+    (0..JOINT_COUNT).map(|j| skeleton.offsets.get(j).copied().unwrap_or(canonical.offsets[j])).collect()
 }
 
 fn rest_positions(offsets: &[Vec3]) -> Vec<Vec3> {
@@ -227,11 +209,7 @@ impl BoneSpan {
     fn parameter(&self, p: Vec3) -> f32 {
         let d = self.end - self.start;
         let length_squared = d.length_squared();
-        if length_squared <= f32::EPSILON {
-            0.0
-        } else {
-            (p - self.start).dot(d) / length_squared
-        }
+        if length_squared <= f32::EPSILON { 0.0 } else { (p - self.start).dot(d) / length_squared }
     }
 
     fn distance(&self, p: Vec3) -> f32 {
@@ -261,10 +239,7 @@ impl BoneSpan {
 
 /// Skin weights of a point from the nearest span of its shape's chain.
 fn skin_weights(p: Vec3, chain: &[BoneSpan]) -> ([u16; 4], [f32; 4]) {
-    let nearest = chain
-        .iter()
-        .min_by(|a, b| a.distance(p).total_cmp(&b.distance(p)))
-        .copied();
+    let nearest = chain.iter().min_by(|a, b| a.distance(p).total_cmp(&b.distance(p))).copied();
     let mut merged: Vec<(JointId, f32)> = Vec::with_capacity(3);
     if let Some(span) = nearest {
         for (joint, weight) in span.influences(p) {
@@ -321,14 +296,7 @@ struct Tube {
 
 impl Tube {
     /// A round, tapered capsule whose section runs from `a` to `b`, with hemispherical caps.
-    fn capsule(
-        a: Vec3,
-        b: Vec3,
-        radius_a: f32,
-        radius_b: f32,
-        segments: usize,
-        ring_spacing: f32,
-    ) -> Self {
+    fn capsule(a: Vec3, b: Vec3, radius_a: f32, radius_b: f32, segments: usize, ring_spacing: f32) -> Self {
         let length = a.distance(b);
         let axis = (b - a).try_normalize().unwrap_or(Vec3::Y);
         Self {
@@ -348,14 +316,7 @@ impl Tube {
     }
 
     /// An ellipsoid with semi-axes `radii` = (along `axis`, along `side`, along `axis × side`).
-    fn ellipsoid(
-        center: Vec3,
-        axis: Vec3,
-        side: Vec3,
-        radii: Vec3,
-        segments: usize,
-        cap_rings: usize,
-    ) -> Self {
+    fn ellipsoid(center: Vec3, axis: Vec3, side: Vec3, radii: Vec3, segments: usize, cap_rings: usize) -> Self {
         let axis = axis.try_normalize().unwrap_or(Vec3::Y);
         Self {
             start: center,
@@ -375,14 +336,7 @@ impl Tube {
 
     /// A tapered elliptic section from `a` to `b` with radii (along `side`, along `axis × side`) at
     /// each end and elliptic caps bulging `caps` beyond the ends.
-    fn section(
-        a: Vec3,
-        b: Vec3,
-        side: Vec3,
-        radii: [Vec2; 2],
-        caps: [f32; 2],
-        segments: usize,
-    ) -> Self {
+    fn section(a: Vec3, b: Vec3, side: Vec3, radii: [Vec2; 2], caps: [f32; 2], segments: usize) -> Self {
         let axis = (b - a).try_normalize().unwrap_or(Vec3::Y);
         Self {
             start: a,
@@ -432,11 +386,7 @@ impl Tube {
             rings.push((self.length * s, self.radii_start.lerp(self.radii_end, s)));
         }
         // An ellipsoid's two caps share the equator ring.
-        let first_end_ring = if self.length > 1e-6 {
-            self.cap_rings
-        } else {
-            self.cap_rings - 1
-        };
+        let first_end_ring = if self.length > 1e-6 { self.cap_rings } else { self.cap_rings - 1 };
         for i in (1..=first_end_ring).rev() {
             let theta = quarter * i as f32 / self.cap_rings as f32;
             rings.push((
@@ -501,11 +451,7 @@ impl MeshBuilder {
         for ring in 0..rings.len().saturating_sub(1) {
             for k in 0..segments {
                 indices.extend([vertex(ring, k), vertex(ring, k + 1), vertex(ring + 1, k)]);
-                indices.extend([
-                    vertex(ring, k + 1),
-                    vertex(ring + 1, k + 1),
-                    vertex(ring + 1, k),
-                ]);
+                indices.extend([vertex(ring, k + 1), vertex(ring + 1, k + 1), vertex(ring + 1, k)]);
             }
         }
         let last = rings.len() - 1;
@@ -519,12 +465,7 @@ impl MeshBuilder {
             self.mesh.joint_weights.push(weights);
         }
         self.mesh.positions.extend(positions);
-        self.mesh.parts.push(MeshPart {
-            name,
-            joint,
-            vertices: first..self.mesh.positions.len(),
-            core: tube.core(),
-        });
+        self.mesh.parts.push(MeshPart { name, joint, vertices: first..self.mesh.positions.len(), core: tube.core() });
     }
 
     /// Computes smooth normals (area-weighted face normals; parts share no vertices, so each shape is
@@ -534,8 +475,7 @@ impl MeshBuilder {
         let mut normals = vec![Vec3::ZERO; mesh.positions.len()];
         for triangle in mesh.indices.chunks_exact(3) {
             let [a, b, c] = [triangle[0], triangle[1], triangle[2]].map(|i| i as usize);
-            let face = (mesh.positions[b] - mesh.positions[a])
-                .cross(mesh.positions[c] - mesh.positions[a]);
+            let face = (mesh.positions[b] - mesh.positions[a]).cross(mesh.positions[c] - mesh.positions[a]);
             for i in [a, b, c] {
                 normals[i] += face;
             }
@@ -544,18 +484,10 @@ impl MeshBuilder {
             for v in part.vertices.clone() {
                 let fallback = || {
                     let [s, e] = part.core;
-                    let t = BoneSpan {
-                        driver: part.joint,
-                        start: s,
-                        end: e,
-                        before: None,
-                        after: None,
-                    }
-                    .parameter(mesh.positions[v])
-                    .clamp(0.0, 1.0);
-                    (mesh.positions[v] - s.lerp(e, t))
-                        .try_normalize()
-                        .unwrap_or(Vec3::Y)
+                    let t = BoneSpan { driver: part.joint, start: s, end: e, before: None, after: None }
+                        .parameter(mesh.positions[v])
+                        .clamp(0.0, 1.0);
+                    (mesh.positions[v] - s.lerp(e, t)).try_normalize().unwrap_or(Vec3::Y)
                 };
                 normals[v] = normals[v].try_normalize().unwrap_or_else(fallback);
             }
@@ -576,13 +508,7 @@ const FINGER_SEGMENTS: usize = 8;
 const LIMB_RING_SPACING: f32 = 0.06;
 
 fn spine_chain(rest: &[Vec3]) -> [BoneSpan; 5] {
-    let span = |driver, end, before, after| BoneSpan {
-        driver,
-        start: rest[driver],
-        end: rest[end],
-        before,
-        after,
-    };
+    let span = |driver, end, before, after| BoneSpan { driver, start: rest[driver], end: rest[end], before, after };
     [
         span(PELVIS, SPINE1, None, Some(SPINE1)),
         span(SPINE1, SPINE2, Some(PELVIS), Some(SPINE2)),
@@ -594,15 +520,11 @@ fn spine_chain(rest: &[Vec3]) -> [BoneSpan; 5] {
 
 fn add_torso_neck_and_head(builder: &mut MeshBuilder, rest: &[Vec3]) {
     let spine = spine_chain(rest);
-    let up = (rest[NECK] - rest[PELVIS])
-        .try_normalize()
-        .unwrap_or(Vec3::Y);
+    let up = (rest[NECK] - rest[PELVIS]).try_normalize().unwrap_or(Vec3::Y);
     // Tapered, slightly boxy elliptic sections along the spine, overlapping so the waist stays
     // closed: pelvis (hip bones), abdomen, and a chest that widens towards the shoulders.
     let torso = |name: &str, joint, from: Vec3, to: Vec3, radii: [Vec2; 2], caps: [f32; 2]| {
-        let tube = Tube::section(from, to, Vec3::X, radii, caps, TORSO_SEGMENTS)
-            .with_squareness(2.3)
-            .with_rings(4, 3);
+        let tube = Tube::section(from, to, Vec3::X, radii, caps, TORSO_SEGMENTS).with_squareness(2.3).with_rings(4, 3);
         (name.to_string(), joint, tube)
     };
     let volumes = [
@@ -656,14 +578,7 @@ fn add_torso_neck_and_head(builder: &mut MeshBuilder, rest: &[Vec3]) {
     let nose_height = -0.03;
     let face_depth = head_radii.z * (1.0 - (nose_height / head_radii.x).powi(2)).sqrt();
     let nose_center = head_center + Vec3::new(0.0, nose_height, face_depth + 0.004);
-    let nose = Tube::ellipsoid(
-        nose_center,
-        Vec3::Z,
-        Vec3::X,
-        Vec3::new(0.016, 0.011, 0.018),
-        8,
-        3,
-    );
+    let nose = Tube::ellipsoid(nose_center, Vec3::Z, Vec3::X, Vec3::new(0.016, 0.011, 0.018), 8, 3);
     builder.add_part("nose".into(), HEAD, &nose, &head_chain);
 }
 
@@ -680,13 +595,7 @@ fn arm_chain(rest: &[Vec3], right: bool) -> [BoneSpan; 4] {
     let [collar, shoulder, elbow, wrist] =
         [LEFT_COLLAR, LEFT_SHOULDER, LEFT_ELBOW, Hand::Left.wrist()].map(|j| sided(j, right));
     let middle1 = hand_finger_joint(right, 2, 0);
-    let span = |driver, end, before, after| BoneSpan {
-        driver,
-        start: rest[driver],
-        end: rest[end],
-        before,
-        after,
-    };
+    let span = |driver, end, before, after| BoneSpan { driver, start: rest[driver], end: rest[end], before, after };
     [
         span(collar, shoulder, Some(SPINE3), Some(shoulder)),
         span(shoulder, elbow, Some(collar), Some(elbow)),
@@ -705,45 +614,15 @@ fn hand_finger_joint(right: bool, finger: usize, segment: usize) -> JointId {
 fn add_arm(builder: &mut MeshBuilder, rest: &[Vec3], right: bool) {
     let chain = arm_chain(rest, right);
     let side = side_name(right);
-    let [collar, shoulder, elbow, wrist] =
-        [chain[0], chain[1], chain[2], chain[3]].map(|s| s.driver);
+    let [collar, shoulder, elbow, wrist] = [chain[0], chain[1], chain[2], chain[3]].map(|s| s.driver);
     let parts = [
-        (
-            "collar",
-            collar,
-            Tube::capsule(
-                rest[collar],
-                rest[shoulder],
-                0.046,
-                0.05,
-                LIMB_SEGMENTS,
-                LIMB_RING_SPACING,
-            ),
-        ),
+        ("collar", collar, Tube::capsule(rest[collar], rest[shoulder], 0.046, 0.05, LIMB_SEGMENTS, LIMB_RING_SPACING)),
         (
             "upper_arm",
             shoulder,
-            Tube::capsule(
-                rest[shoulder],
-                rest[elbow],
-                0.047,
-                0.037,
-                LIMB_SEGMENTS,
-                LIMB_RING_SPACING,
-            ),
+            Tube::capsule(rest[shoulder], rest[elbow], 0.047, 0.037, LIMB_SEGMENTS, LIMB_RING_SPACING),
         ),
-        (
-            "forearm",
-            elbow,
-            Tube::capsule(
-                rest[elbow],
-                rest[wrist],
-                0.037,
-                0.028,
-                LIMB_SEGMENTS,
-                LIMB_RING_SPACING,
-            ),
-        ),
+        ("forearm", elbow, Tube::capsule(rest[elbow], rest[wrist], 0.037, 0.028, LIMB_SEGMENTS, LIMB_RING_SPACING)),
     ];
     for (name, joint, tube) in parts {
         builder.add_part(format!("{side}_{name}"), joint, &tube, &chain[..3]);
@@ -761,10 +640,8 @@ fn add_hand(builder: &mut MeshBuilder, rest: &[Vec3], right: bool) {
     let along = knuckles.try_normalize().unwrap_or(Vec3::X);
     let across = perpendicular(along, rest[finger_joint(1, 0)] - rest[finger_joint(4, 0)]);
     let knuckle_reach = knuckles.length();
-    let knuckle_row_middle =
-        (rest[finger_joint(1, 0)] + rest[finger_joint(4, 0)]) * 0.5 - rest[wrist];
-    let palm_start =
-        rest[wrist] + along * (0.12 * knuckle_reach) + across * knuckle_row_middle.dot(across);
+    let knuckle_row_middle = (rest[finger_joint(1, 0)] + rest[finger_joint(4, 0)]) * 0.5 - rest[wrist];
+    let palm_start = rest[wrist] + along * (0.12 * knuckle_reach) + across * knuckle_row_middle.dot(across);
     let palm = Tube {
         start: palm_start,
         axis: along,
@@ -784,9 +661,7 @@ fn add_hand(builder: &mut MeshBuilder, rest: &[Vec3], right: bool) {
     for (finger, finger_name) in crate::skeleton::FINGER_NAMES.iter().enumerate() {
         let joints = [0, 1, 2].map(|s| finger_joint(finger, s));
         let radii = FINGER_RADII[finger];
-        let last_direction = (rest[joints[2]] - rest[joints[1]])
-            .try_normalize()
-            .unwrap_or(along);
+        let last_direction = (rest[joints[2]] - rest[joints[1]]).try_normalize().unwrap_or(along);
         let tip = rest[joints[2]] + last_direction * FINGERTIP_LENGTHS[finger];
         let ends = [rest[joints[1]], rest[joints[2]], tip];
         let chain: [BoneSpan; 3] = std::array::from_fn(|s| BoneSpan {
@@ -798,85 +673,38 @@ fn add_hand(builder: &mut MeshBuilder, rest: &[Vec3], right: bool) {
         });
         for s in 0..3 {
             // The last segment's cap ends exactly at the fingertip.
-            let end = if s == 2 {
-                tip - last_direction * radii[3]
-            } else {
-                ends[s]
-            };
-            let tube = Tube::capsule(
-                rest[joints[s]],
-                end,
-                radii[s],
-                radii[s + 1],
-                FINGER_SEGMENTS,
-                1.0,
-            )
-            .with_rings(2, 2);
-            builder.add_part(
-                format!("{side}_{finger_name}{}", s + 1),
-                joints[s],
-                &tube,
-                &chain,
-            );
+            let end = if s == 2 { tip - last_direction * radii[3] } else { ends[s] };
+            let tube =
+                Tube::capsule(rest[joints[s]], end, radii[s], radii[s + 1], FINGER_SEGMENTS, 1.0).with_rings(2, 2);
+            builder.add_part(format!("{side}_{finger_name}{}", s + 1), joints[s], &tube, &chain);
         }
     }
 }
 
 fn add_leg(builder: &mut MeshBuilder, rest: &[Vec3], right: bool) {
     let side = side_name(right);
-    let [hip, knee, ankle, ball] =
-        [LEFT_HIP, LEFT_KNEE, LEFT_ANKLE, LEFT_FOOT].map(|j| sided(j, right));
+    let [hip, knee, ankle, ball] = [LEFT_HIP, LEFT_KNEE, LEFT_ANKLE, LEFT_FOOT].map(|j| sided(j, right));
     let leg_chain = [
-        BoneSpan {
-            driver: hip,
-            start: rest[hip],
-            end: rest[knee],
-            before: Some(PELVIS),
-            after: Some(knee),
-        },
-        BoneSpan {
-            driver: knee,
-            start: rest[knee],
-            end: rest[ankle],
-            before: Some(hip),
-            after: Some(ankle),
-        },
+        BoneSpan { driver: hip, start: rest[hip], end: rest[knee], before: Some(PELVIS), after: Some(knee) },
+        BoneSpan { driver: knee, start: rest[knee], end: rest[ankle], before: Some(hip), after: Some(ankle) },
     ];
-    let thigh = Tube::capsule(
-        rest[hip],
-        rest[knee],
-        0.078,
-        0.052,
-        LEG_SEGMENTS,
-        LIMB_RING_SPACING,
-    );
+    let thigh = Tube::capsule(rest[hip], rest[knee], 0.078, 0.052, LEG_SEGMENTS, LIMB_RING_SPACING);
     builder.add_part(format!("{side}_thigh"), hip, &thigh, &leg_chain);
-    let shin = Tube::capsule(
-        rest[knee],
-        rest[ankle],
-        0.052,
-        0.034,
-        LEG_SEGMENTS,
-        LIMB_RING_SPACING,
-    );
+    let shin = Tube::capsule(rest[knee], rest[ankle], 0.052, 0.034, LEG_SEGMENTS, LIMB_RING_SPACING);
     builder.add_part(format!("{side}_shin"), knee, &shin, &leg_chain);
 
     // Foot: a rounded box from heel to toe whose sole lies flat on the floor: the section's axis dips
     // towards the toe by exactly as much as the box gets thinner.
     let floor = rest[ball].y - BALL_HEIGHT_ABOVE_SOLE;
     let horizontal = |v: Vec3| Vec3::new(v.x, 0.0, v.z);
-    let forward = horizontal(rest[ball] - rest[ankle])
-        .try_normalize()
-        .unwrap_or(Vec3::Z);
+    let forward = horizontal(rest[ball] - rest[ankle]).try_normalize().unwrap_or(Vec3::Z);
     let heel = horizontal(rest[ankle]) - forward * 0.062;
     let toe = horizontal(rest[ball]) + forward * 0.068;
     let (cap_heel, cap_toe) = (0.035, 0.032);
     let (radii_heel, radii_toe) = (Vec2::new(0.033, 0.040), Vec2::new(0.045, 0.017));
     let section_start = heel + forward * cap_heel + Vec3::Y * (floor + radii_heel.y);
     let section_end = toe - forward * cap_toe + Vec3::Y * (floor + radii_toe.y);
-    let axis = (section_end - section_start)
-        .try_normalize()
-        .unwrap_or(forward);
+    let axis = (section_end - section_start).try_normalize().unwrap_or(forward);
     let foot = Tube {
         start: section_start,
         axis,
@@ -893,13 +721,7 @@ fn add_leg(builder: &mut MeshBuilder, rest: &[Vec3], right: bool) {
     };
     let foot_chain = [
         // The heel stays with the ankle: no blending towards the shin.
-        BoneSpan {
-            driver: ankle,
-            start: rest[ankle],
-            end: rest[ball],
-            before: None,
-            after: Some(ball),
-        },
+        BoneSpan { driver: ankle, start: rest[ankle], end: rest[ball], before: None, after: Some(ball) },
         BoneSpan {
             driver: ball,
             start: rest[ball],
@@ -919,11 +741,7 @@ mod tests {
 
     fn closest_on_segment(p: Vec3, [a, b]: [Vec3; 2]) -> Vec3 {
         let d = b - a;
-        let t = if d.length_squared() > 0.0 {
-            ((p - a).dot(d) / d.length_squared()).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
+        let t = if d.length_squared() > 0.0 { ((p - a).dot(d) / d.length_squared()).clamp(0.0, 1.0) } else { 0.0 };
         a.lerp(b, t)
     }
 
@@ -941,9 +759,7 @@ mod tests {
             .iter()
             .zip(mesh.joint_indices.iter().zip(&mesh.joint_weights))
             .map(|(p, (joints, weights))| {
-                (0..4)
-                    .map(|i| matrices[joints[i] as usize].transform_point3(*p) * weights[i])
-                    .sum()
+                (0..4).map(|i| matrices[joints[i] as usize].transform_point3(*p) * weights[i]).sum()
             })
             .collect()
     }
@@ -952,16 +768,9 @@ mod tests {
     fn triangle_budget() {
         let mesh = build_humanoid_mesh(&Skeleton::canonical());
         let triangles = mesh.triangle_count();
-        assert!(
-            (2_000..=10_000).contains(&triangles),
-            "{triangles} triangles"
-        );
+        assert!((2_000..=10_000).contains(&triangles), "{triangles} triangles");
         assert_eq!(mesh.indices.len() % 3, 0);
-        assert!(
-            mesh.indices
-                .iter()
-                .all(|i| (*i as usize) < mesh.vertex_count())
-        );
+        assert!(mesh.indices.iter().all(|i| (*i as usize) < mesh.vertex_count()));
         assert_eq!(mesh.normals.len(), mesh.vertex_count());
         assert_eq!(mesh.joint_indices.len(), mesh.vertex_count());
         assert_eq!(mesh.joint_weights.len(), mesh.vertex_count());
@@ -974,10 +783,7 @@ mod tests {
             let total: f32 = weights.iter().sum();
             assert!((total - 1.0).abs() < 1e-5, "weights {weights:?}");
             assert!(weights.iter().all(|w| *w >= 0.0));
-            assert!(
-                weights.windows(2).all(|w| w[0] >= w[1]),
-                "sorted {weights:?}"
-            );
+            assert!(weights.windows(2).all(|w| w[0] >= w[1]), "sorted {weights:?}");
             assert!(joints.iter().all(|j| (*j as usize) < JOINT_COUNT));
         }
     }
@@ -993,20 +799,10 @@ mod tests {
             }
         }
         for j in 22..JOINT_COUNT {
-            assert!(
-                strongest[j] >= 0.99,
-                "{} leads no vertex ({})",
-                JOINT_NAMES[j],
-                strongest[j]
-            );
+            assert!(strongest[j] >= 0.99, "{} leads no vertex ({})", JOINT_NAMES[j], strongest[j]);
         }
         for j in 0..JOINT_COUNT {
-            assert!(
-                strongest[j] >= 0.5,
-                "{} barely used ({})",
-                JOINT_NAMES[j],
-                strongest[j]
-            );
+            assert!(strongest[j] >= 0.5, "{} barely used ({})", JOINT_NAMES[j], strongest[j]);
         }
         // Blending is smooth: some vertices have three influences, e.g. around the elbows.
         assert!(mesh.joint_weights.iter().any(|w| w[1] > 0.1 && w[1] < 0.45));
@@ -1034,8 +830,7 @@ mod tests {
             .chunks_exact(3)
             .filter(|t| {
                 let [a, b, c] = [t[0], t[1], t[2]].map(|i| i as usize);
-                let face = (mesh.positions[b] - mesh.positions[a])
-                    .cross(mesh.positions[c] - mesh.positions[a]);
+                let face = (mesh.positions[b] - mesh.positions[a]).cross(mesh.positions[c] - mesh.positions[a]);
                 face.dot(mesh.normals[a] + mesh.normals[b] + mesh.normals[c]) > 0.0
             })
             .count();
@@ -1046,33 +841,22 @@ mod tests {
     fn stands_on_the_floor_at_full_height() {
         let skeleton = Skeleton::canonical();
         let mesh = build_humanoid_mesh(&skeleton);
-        let (min, max) = mesh.positions.iter().fold(
-            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-            |(lo, hi), p| (lo.min(*p), hi.max(*p)),
-        );
+        let (min, max) = mesh
+            .positions
+            .iter()
+            .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
         let head_top = skeleton.rest_positions()[HEAD].y + HEAD_TOP_OFFSET;
         assert!(min.y.abs() < 0.02, "feet at {}", min.y);
-        assert!(
-            (max.y - head_top).abs() < 0.01,
-            "top {} vs head top {head_top}",
-            max.y
-        );
+        assert!((max.y - head_top).abs() < 0.01, "top {} vs head top {head_top}", max.y);
         let height = max.y - min.y;
         assert!((height - 1.75).abs() < 0.06, "height {height}");
         // Arm span: fingertips beyond the wrists, symmetric about x = 0.
-        assert!(
-            max.x > 0.8 && (max.x + min.x).abs() < 1e-4,
-            "x range {} .. {}",
-            min.x,
-            max.x
-        );
+        assert!(max.x > 0.8 && (max.x + min.x).abs() < 1e-4, "x range {} .. {}", min.x, max.x);
         // Feet point forward and are long enough to stand on.
         let foot = mesh.parts.iter().find(|p| p.name == "left_foot").unwrap();
         let (heel, toe) = mesh.positions[foot.vertices.clone()]
             .iter()
-            .fold((f32::MAX, f32::MIN), |(lo, hi), p| {
-                (lo.min(p.z), hi.max(p.z))
-            });
+            .fold((f32::MAX, f32::MIN), |(lo, hi), p| (lo.min(p.z), hi.max(p.z)));
         assert!(toe - heel > 0.22 && toe > 0.15, "foot {heel} .. {toe}");
     }
 
@@ -1110,16 +894,7 @@ mod tests {
         let wrist_bent = skeleton.forward_kinematics(&pose).positions[LEFT_WRIST];
         assert!(wrist_rest.distance(wrist_bent) > 0.2);
 
-        for name in [
-            "pelvis",
-            "abdomen",
-            "chest",
-            "neck",
-            "head",
-            "left_collar",
-            "right_forearm",
-            "left_thigh",
-        ] {
+        for name in ["pelvis", "abdomen", "chest", "neck", "head", "left_collar", "right_forearm", "left_thigh"] {
             let p = part(name);
             assert!(p.vertices.clone().all(|v| moved(v) < 1e-5), "{name} moved");
         }
@@ -1148,31 +923,16 @@ mod tests {
         let roots: Vec<_> = scene.nodes().collect();
         assert_eq!(roots.len(), 1);
         assert_eq!(roots[0].name(), Some(HUMANOID_ROOT_NODE));
-        let children: Vec<_> = roots[0]
-            .children()
-            .map(|c| c.name().unwrap().to_string())
-            .collect();
+        let children: Vec<_> = roots[0].children().map(|c| c.name().unwrap().to_string()).collect();
         assert_eq!(children, [HUMANOID_MESH_NODE, "pelvis"]);
 
         assert_eq!(document.skins().count(), 1);
         let skin = document.skins().next().unwrap();
-        let names: Vec<_> = skin
-            .joints()
-            .map(|j| j.name().unwrap().to_string())
-            .collect();
+        let names: Vec<_> = skin.joints().map(|j| j.name().unwrap().to_string()).collect();
         assert_eq!(names, JOINT_NAMES);
-        assert_eq!(
-            skin.skeleton()
-                .and_then(|s| s.name().map(str::to_string))
-                .as_deref(),
-            Some("pelvis")
-        );
+        assert_eq!(skin.skeleton().and_then(|s| s.name().map(str::to_string)).as_deref(), Some("pelvis"));
         let rest = skeleton.rest_positions();
-        let matrices: Vec<[[f32; 4]; 4]> = skin
-            .reader(data)
-            .read_inverse_bind_matrices()
-            .unwrap()
-            .collect();
+        let matrices: Vec<[[f32; 4]; 4]> = skin.reader(data).read_inverse_bind_matrices().unwrap().collect();
         assert_eq!(matrices.len(), JOINT_COUNT);
         for (j, joint) in skin.joints().enumerate() {
             let inverse_bind = Mat4::from_cols_array_2d(&matrices[j]);
@@ -1181,36 +941,22 @@ mod tests {
             assert!((Vec3::from(translation) - skeleton.offsets[j]).length() < 1e-7);
             assert_eq!((rotation, scale), ([0.0, 0.0, 0.0, 1.0], [1.0; 3]));
             let children: Vec<usize> = joint.children().map(|c| c.index()).collect();
-            let expected: Vec<usize> = (0..JOINT_COUNT)
-                .filter(|c| PARENTS[*c] == Some(j))
-                .collect();
+            let expected: Vec<usize> = (0..JOINT_COUNT).filter(|c| PARENTS[*c] == Some(j)).collect();
             assert_eq!(children, expected, "children of {}", JOINT_NAMES[j]);
         }
 
-        let mesh_node = document
-            .nodes()
-            .find(|n| n.name() == Some(HUMANOID_MESH_NODE))
-            .unwrap();
+        let mesh_node = document.nodes().find(|n| n.name() == Some(HUMANOID_MESH_NODE)).unwrap();
         assert_eq!(mesh_node.skin().map(|s| s.index()), Some(0));
         let mesh = mesh_node.mesh().unwrap();
         let primitive = mesh.primitives().next().unwrap();
         let semantics: Vec<_> = primitive.attributes().map(|(s, _)| s).collect();
-        for semantic in [
-            gltf::Semantic::Positions,
-            gltf::Semantic::Normals,
-            gltf::Semantic::Joints(0),
-            gltf::Semantic::Weights(0),
-        ] {
+        for semantic in
+            [gltf::Semantic::Positions, gltf::Semantic::Normals, gltf::Semantic::Joints(0), gltf::Semantic::Weights(0)]
+        {
             assert!(semantics.contains(&semantic), "{semantic:?}");
         }
         assert_eq!(primitive.material().name(), Some(HUMANOID_MATERIAL));
-        assert_eq!(
-            primitive
-                .material()
-                .pbr_metallic_roughness()
-                .roughness_factor(),
-            MANNEQUIN_ROUGHNESS
-        );
+        assert_eq!(primitive.material().pbr_metallic_roughness().roughness_factor(), MANNEQUIN_ROUGHNESS);
 
         let expected = build_humanoid_mesh(&skeleton);
         let reader = primitive.reader(data);
@@ -1227,8 +973,7 @@ mod tests {
 
     #[test]
     fn write_humanoid_glb_creates_the_file() {
-        let folder =
-            std::env::temp_dir().join(format!("bevy_hosig_humanoid_{}", std::process::id()));
+        let folder = std::env::temp_dir().join(format!("bevy_hosig_humanoid_{}", std::process::id()));
         let path = folder.join("models").join("humanoid.glb");
         write_humanoid_glb(&path).unwrap();
         let on_disk = std::fs::read(&path).unwrap();
@@ -1247,13 +992,8 @@ mod tests {
         let top = mesh.positions.iter().map(|p| p.y).fold(f32::MIN, f32::max);
         assert!(top > 1.8, "top {top}");
         // A short offset list is completed from the canonical skeleton.
-        let short = Skeleton {
-            offsets: Skeleton::canonical().offsets[..10].to_vec(),
-        };
-        assert_eq!(
-            build_humanoid_mesh(&short),
-            build_humanoid_mesh(&Skeleton::canonical())
-        );
+        let short = Skeleton { offsets: Skeleton::canonical().offsets[..10].to_vec() };
+        assert_eq!(build_humanoid_mesh(&short), build_humanoid_mesh(&Skeleton::canonical()));
         // Non-finite offsets make an invalid file, which is refused rather than written.
         let mut broken = Skeleton::canonical();
         broken.offsets[LEFT_ELBOW].x = f32::NAN;

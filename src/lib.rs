@@ -10,13 +10,21 @@ pub mod bvh;
 pub mod gltf_write;
 pub mod humanoid;
 pub mod motion;
+pub mod nav;
 pub mod plugin;
 pub mod rig;
+pub mod scene;
 pub mod skeleton;
 
 /// The common imports for game code.
 pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};
-    pub use crate::plugin::{HosigPosePlugin, PosePlayback, PoseSystems};
+    pub use crate::plugin::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PosePlayback, PoseSystems};
+    pub use crate::rig::RigMap;
     pub use crate::skeleton::{Pose, Skeleton};
 }
+
+/// The README's code blocks compile as doc tests, so the front page cannot rot.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;

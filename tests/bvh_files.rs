@@ -22,14 +22,8 @@ fn bvh_files(folder: &str) -> Option<Vec<PathBuf>> {
 
 /// The `Frames:` count as written in the file, read independently of the parser.
 fn declared_frames(text: &str) -> usize {
-    let line = text
-        .lines()
-        .find(|line| line.trim_start().starts_with("Frames:"))
-        .expect("a Frames: line");
-    line.trim_start()["Frames:".len()..]
-        .trim()
-        .parse()
-        .expect("a frame count")
+    let line = text.lines().find(|line| line.trim_start().starts_with("Frames:")).expect("a Frames: line");
+    line.trim_start()["Frames:".len()..].trim().parse().expect("a frame count")
 }
 
 fn check_folder(folder: &str, joint_count: usize, rotation_order: [Channel; 3]) -> usize {
@@ -44,45 +38,19 @@ fn check_folder(folder: &str, joint_count: usize, rotation_order: [Channel; 3]) 
         let name = path.display();
         assert_eq!(bvh.joints.len(), joint_count, "{name}: joint count");
         assert_eq!(bvh.frames, declared_frames(&text), "{name}: frame count");
-        assert_eq!(
-            bvh.channels_per_frame,
-            6 + 3 * (joint_count - 1),
-            "{name}: channels per frame"
-        );
-        assert_eq!(
-            bvh.motion.len(),
-            bvh.frames * bvh.channels_per_frame,
-            "{name}: motion size"
-        );
-        assert!(
-            (bvh.frame_time - 1.0 / 120.0).abs() < 1e-5,
-            "{name}: frame time {}",
-            bvh.frame_time
-        );
+        assert_eq!(bvh.channels_per_frame, 6 + 3 * (joint_count - 1), "{name}: channels per frame");
+        assert_eq!(bvh.motion.len(), bvh.frames * bvh.channels_per_frame, "{name}: motion size");
+        assert!((bvh.frame_time - 1.0 / 120.0).abs() < 1e-5, "{name}: frame time {}", bvh.frame_time);
 
         let root = &bvh.joints[0];
         assert_eq!(root.parent, None);
         assert_eq!(root.channels.len(), 6, "{name}: root channels");
-        assert!(
-            root.channels[..3].iter().all(|c| c.is_position()),
-            "{name}: root positions first"
-        );
+        assert!(root.channels[..3].iter().all(|c| c.is_position()), "{name}: root positions first");
         for joint in &bvh.joints[1..] {
-            assert!(
-                joint.parent.is_some(),
-                "{name}: {} has no parent",
-                joint.name
-            );
-            assert_eq!(
-                joint.channels, rotation_order,
-                "{name}: {} channel order",
-                joint.name
-            );
+            assert!(joint.parent.is_some(), "{name}: {} has no parent", joint.name);
+            assert_eq!(joint.channels, rotation_order, "{name}: {} channel order", joint.name);
         }
-        assert!(
-            bvh.joints.iter().any(|joint| joint.end_site.is_some()),
-            "{name}: no End Site"
-        );
+        assert!(bvh.joints.iter().any(|joint| joint.end_site.is_some()), "{name}: no End Site");
 
         // Forward kinematics of the last frame stays finite and near the root: a skeleton a few
         // metres tall at most, in either file unit (ASF units or centimetres).
@@ -91,11 +59,7 @@ fn check_folder(folder: &str, joint_count: usize, rotation_order: [Channel; 3]) 
         let root_position = positions[0];
         for (joint, position) in bvh.joints.iter().zip(&positions) {
             assert!(position.is_finite(), "{name}: {} at {position}", joint.name);
-            assert!(
-                position.distance(root_position) < 200.0,
-                "{name}: {} at {position}",
-                joint.name
-            );
+            assert!(position.distance(root_position) < 200.0, "{name}: {} at {position}", joint.name);
         }
     }
     files.len()
@@ -135,14 +99,8 @@ fn motionbuilder_tpose_frame_matches_readme() {
     let left_up_leg = bvh.joint_by_name("LeftUpLeg").expect("LeftUpLeg");
     let joint = &bvh.joints[left_up_leg];
     let z = bvh.frame(0)[joint.channel_offset]; // Zrotation is listed first
-    assert!(
-        (z + 21.0).abs() < 0.5,
-        "LeftUpLeg Z in the T-pose frame: {z}"
-    );
+    assert!((z + 21.0).abs() < 0.5, "LeftUpLeg Z in the T-pose frame: {z}");
     let spine = bvh.joint_by_name("Spine").expect("Spine");
     let (_, rotation) = bvh.local_transform(spine, 0);
-    assert!(
-        rotation.angle_between(bevy::math::Quat::IDENTITY) < 1e-3,
-        "Spine rotated in T-pose"
-    );
+    assert!(rotation.angle_between(bevy::math::Quat::IDENTITY) < 1e-3, "Spine rotated in T-pose");
 }

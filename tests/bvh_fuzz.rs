@@ -20,18 +20,14 @@ use rand_chacha::ChaCha8Rng;
 const DATA_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/data/cmu-mocap");
 
 /// Real files used as seeds: both conversions, several subjects (so several skeletons).
-const SEED_FILES: &[&str] = &[
-    "mb-hahne-2010/02_01.bvh",
-    "mb-hahne-2010/09_12.bvh",
-    "daz-hahne/07_01.bvh",
-    "daz-hahne/14_08.bvh",
-];
+const SEED_FILES: &[&str] =
+    &["mb-hahne-2010/02_01.bvh", "mb-hahne-2010/09_12.bvh", "daz-hahne/07_01.bvh", "daz-hahne/14_08.bvh"];
 
 /// Frame rows kept per seed: enough to exercise the motion parser, few enough to stay fast.
 const ROWS_PER_SEED: usize = 40;
 
 /// Cases in a default test run.
-const DEFAULT_CASES: usize = 12_000;
+const DEFAULT_CASES: usize = 25_000;
 
 const BASE_SEED: u64 = 0xB0B5_1DE5_F022_0001;
 
@@ -123,21 +119,7 @@ const FRAME_COUNTS: &[&str] = &[
     "+40",
 ];
 
-const CHANNEL_COUNTS: &[&str] = &[
-    "0",
-    "1",
-    "2",
-    "3",
-    "4",
-    "5",
-    "6",
-    "7",
-    "8",
-    "-1",
-    "99999999999999999999",
-    "x",
-    "",
-];
+const CHANNEL_COUNTS: &[&str] = &["0", "1", "2", "3", "4", "5", "6", "7", "8", "-1", "99999999999999999999", "x", ""];
 
 /// Tokens a rename may substitute: keywords, channel names, punctuation.
 const TOKENS: &[&str] = &[
@@ -197,9 +179,7 @@ fn cut_to_rows(text: &str, rows: usize) -> String {
                 out.push_str(line);
                 *left -= 1;
             }
-            None if line.trim_start().starts_with("Frames:") => {
-                out.push_str(&format!("Frames: {rows}"))
-            }
+            None if line.trim_start().starts_with("Frames:") => out.push_str(&format!("Frames: {rows}")),
             None => {
                 out.push_str(line);
                 if line.trim_start().starts_with("Frame Time:") {
@@ -253,37 +233,21 @@ fn floor_char_boundary(text: &str, mut index: usize) -> usize {
 }
 
 /// Replaces one random word that satisfies `wanted` (or any word if none does).
-fn replace_word(
-    rng: &mut ChaCha8Rng,
-    text: &str,
-    wanted: impl Fn(&str) -> bool,
-    with: &str,
-) -> String {
+fn replace_word(rng: &mut ChaCha8Rng, text: &str, wanted: impl Fn(&str) -> bool, with: &str) -> String {
     let spans = word_spans(text);
     if spans.is_empty() {
         return with.to_string();
     }
-    let matching: Vec<(usize, usize)> = spans
-        .iter()
-        .copied()
-        .filter(|&(s, e)| wanted(&text[s..e]))
-        .collect();
-    let span = if matching.is_empty() {
-        *pick(rng, &spans)
-    } else {
-        *pick(rng, &matching)
-    };
+    let matching: Vec<(usize, usize)> = spans.iter().copied().filter(|&(s, e)| wanted(&text[s..e])).collect();
+    let span = if matching.is_empty() { *pick(rng, &spans) } else { *pick(rng, &matching) };
     replace_range(text, span, with)
 }
 
 /// The value word after a `label` word (`CHANNELS`, `Frames:`), chosen at random among all.
 fn replace_value_after(rng: &mut ChaCha8Rng, text: &str, label: &str, with: &str) -> String {
     let spans = word_spans(text);
-    let values: Vec<(usize, usize)> = spans
-        .windows(2)
-        .filter(|pair| &text[pair[0].0..pair[0].1] == label)
-        .map(|pair| pair[1])
-        .collect();
+    let values: Vec<(usize, usize)> =
+        spans.windows(2).filter(|pair| &text[pair[0].0..pair[0].1] == label).map(|pair| pair[1]).collect();
     if values.is_empty() {
         return text.to_string();
     }
@@ -319,17 +283,11 @@ fn mutate(rng: &mut ChaCha8Rng, text: &str, seeds: &[(String, String)]) -> (Stri
         }
         4 | 5 => {
             let garbage = *pick(rng, GARBAGE_NUMBERS);
-            (
-                replace_word(rng, text, looks_numeric, garbage),
-                "garbage number",
-            )
+            (replace_word(rng, text, looks_numeric, garbage), "garbage number")
         }
         6 => {
             let count = *pick(rng, CHANNEL_COUNTS);
-            (
-                replace_value_after(rng, text, "CHANNELS", count),
-                "channel count",
-            )
+            (replace_value_after(rng, text, "CHANNELS", count), "channel count")
         }
         7 => {
             let at = floor_char_boundary(text, rng.random_range(0..=text.len()));
@@ -361,10 +319,7 @@ fn mutate(rng: &mut ChaCha8Rng, text: &str, seeds: &[(String, String)]) -> (Stri
         }
         11 => {
             let count = *pick(rng, FRAME_COUNTS);
-            (
-                replace_value_after(rng, text, "Frames:", count),
-                "frame count",
-            )
+            (replace_value_after(rng, text, "Frames:", count), "frame count")
         }
         12 => {
             let variant = rng.random_range(0..4);
@@ -391,9 +346,7 @@ fn mutate(rng: &mut ChaCha8Rng, text: &str, seeds: &[(String, String)]) -> (Stri
             let depth = rng.random_range(1..=400);
             let mut chunk = String::new();
             for level in 0..depth {
-                chunk.push_str(&format!(
-                    "JOINT deep{level}\n{{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n"
-                ));
+                chunk.push_str(&format!("JOINT deep{level}\n{{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n"));
             }
             if rng.random_bool(0.5) {
                 chunk.push_str(&"}\n".repeat(depth));
@@ -417,12 +370,7 @@ fn mutate(rng: &mut ChaCha8Rng, text: &str, seeds: &[(String, String)]) -> (Stri
         }
         _ => {
             let at = floor_char_boundary(text, rng.random_range(0..=text.len()));
-            let junk = *pick(
-                rng,
-                &[
-                    " ", "\t", "\r", "\n", "\u{feff}", "\u{a0}", "\0", "é", " 0 ", ":", "\n\n\n",
-                ],
-            );
+            let junk = *pick(rng, &[" ", "\t", "\r", "\n", "\u{feff}", "\u{a0}", "\0", "é", " 0 ", ":", "\n\n\n"]);
             (replace_range(text, (at, at), junk), "insert junk")
         }
     }
@@ -431,34 +379,18 @@ fn mutate(rng: &mut ChaCha8Rng, text: &str, seeds: &[(String, String)]) -> (Stri
 /// Parses and checks the result's invariants; panics (caught by the caller) on a violation.
 fn check(text: &str) -> Result<(), BvhError> {
     let bvh = parse_bvh(text)?;
-    assert_eq!(
-        bvh.motion.len(),
-        bvh.frames * bvh.channels_per_frame,
-        "motion size"
-    );
+    assert_eq!(bvh.motion.len(), bvh.frames * bvh.channels_per_frame, "motion size");
     let mut next_channel = 0;
     for (index, joint) in bvh.joints.iter().enumerate() {
-        assert!(
-            joint.parent.is_none_or(|parent| parent < index),
-            "parent after child"
-        );
-        assert_eq!(
-            joint.channel_offset, next_channel,
-            "channel offsets not contiguous"
-        );
+        assert!(joint.parent.is_none_or(|parent| parent < index), "parent after child");
+        assert_eq!(joint.channel_offset, next_channel, "channel offsets not contiguous");
         assert!(joint.channels.len() <= 6, "more than 6 channels");
         next_channel += joint.channels.len();
         assert!(joint.offset.is_finite(), "non-finite offset");
     }
     assert_eq!(next_channel, bvh.channels_per_frame, "channels per frame");
-    assert!(
-        bvh.frame_time.is_finite() && bvh.frame_time > 0.0,
-        "frame time"
-    );
-    assert!(
-        bvh.motion.iter().all(|v| v.is_finite()),
-        "non-finite motion value"
-    );
+    assert!(bvh.frame_time.is_finite() && bvh.frame_time > 0.0, "frame time");
+    assert!(bvh.motion.iter().all(|v| v.is_finite()), "non-finite motion value");
     if bvh.frames > 0 && bvh.channels_per_frame > 0 {
         let _ = bvh.world_positions(0);
         let _ = bvh.world_positions(bvh.frames - 1);
@@ -478,11 +410,7 @@ fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
 
 fn variant_name(error: &BvhError) -> String {
     let debug = format!("{error:?}");
-    debug
-        .split([' ', '{', '('])
-        .next()
-        .unwrap_or("")
-        .to_string()
+    debug.split([' ', '{', '(']).next().unwrap_or("").to_string()
 }
 
 #[test]
@@ -496,10 +424,7 @@ fn mutated_files_never_panic() {
             panic!("seed {name} does not parse before mutation: {error}");
         }
     }
-    let cases: usize = std::env::var("BVH_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(DEFAULT_CASES);
+    let cases: usize = std::env::var("BVH_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(DEFAULT_CASES);
 
     let started = Instant::now();
     let mut ok = 0usize;
@@ -527,11 +452,7 @@ fn mutated_files_never_panic() {
                 let line_count = text.lines().count();
                 let message = error.to_string();
                 if error.line() == 0 || error.line() > line_count + 1 {
-                    Some(format!(
-                        "error line {} outside 1..={}: {message}",
-                        error.line(),
-                        line_count + 1
-                    ))
+                    Some(format!("error line {} outside 1..={}: {message}", error.line(), line_count + 1))
                 } else if message.contains('\n') || message.contains('\r') {
                     Some(format!("multi-line message: {message:?}"))
                 } else {
@@ -541,8 +462,7 @@ fn mutated_files_never_panic() {
             Err(payload) => Some(format!("panicked: {}", panic_message(payload.as_ref()))),
         };
         if let Some(problem) = problem {
-            let dump =
-                Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("bvh_fuzz_case_{case}.bvh"));
+            let dump = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("bvh_fuzz_case_{case}.bvh"));
             let _ = fs::write(&dump, &text);
             failures.push(format!(
                 "case {case} (seed {seed_name}, mutations {applied:?}): {problem}; input written to {}",
@@ -561,10 +481,5 @@ fn mutated_files_never_panic() {
     for (variant, count) in &errors {
         eprintln!("  {variant}: {count}");
     }
-    assert!(
-        failures.is_empty(),
-        "{} failing cases:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    assert!(failures.is_empty(), "{} failing cases:\n{}", failures.len(), failures.join("\n"));
 }

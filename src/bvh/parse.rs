@@ -3,7 +3,8 @@
 //! The parser accepts what real exporters write: any channel order, 0 to 6 channels on any joint
 //! (position channels on non-root joints too), `End Site` blocks, several `ROOT`s, tabs, spaces
 //! and CRLF line endings, keywords in any letter case, a UTF-8 byte order mark, `Frame Time:` with
-//! or without a leading zero and numbers in scientific notation.
+//! or without a leading zero and numbers in scientific notation. Line breaks only matter in the
+//! MOTION section (one frame row per line): a whole hierarchy on one line parses.
 //!
 //! It is meant for untrusted input: it never panics, never recurses (nesting is tracked on an
 //! explicit stack, capped at [`MAX_DEPTH`]), never preallocates from a count found in the file
@@ -63,9 +64,7 @@ impl Channel {
     /// Parses a channel name as written in BVH files, ignoring ASCII letter case
     /// (`Xrotation`, `XROTATION` and `xRotation` are all accepted).
     pub fn from_name(name: &str) -> Option<Channel> {
-        Channel::ALL
-            .into_iter()
-            .find(|channel| channel.name().eq_ignore_ascii_case(name))
+        Channel::ALL.into_iter().find(|channel| channel.name().eq_ignore_ascii_case(name))
     }
 
     /// The canonical BVH spelling, e.g. `"Zrotation"`.
@@ -82,10 +81,7 @@ impl Channel {
 
     /// Whether the channel is a translation along its axis.
     pub fn is_position(self) -> bool {
-        matches!(
-            self,
-            Channel::Xposition | Channel::Yposition | Channel::Zposition
-        )
+        matches!(self, Channel::Xposition | Channel::Yposition | Channel::Zposition)
     }
 
     /// Whether the channel is a rotation (in degrees) about its axis.
@@ -154,11 +150,7 @@ impl BvhFile {
     ///
     /// If `frame >= self.frames`, like slice indexing.
     pub fn frame(&self, frame: usize) -> &[f32] {
-        assert!(
-            frame < self.frames,
-            "BVH frame {frame} out of range: the file has {} frames",
-            self.frames
-        );
+        assert!(frame < self.frames, "BVH frame {frame} out of range: the file has {} frames", self.frames);
         let start = frame * self.channels_per_frame;
         &self.motion[start..start + self.channels_per_frame]
     }
@@ -178,12 +170,7 @@ impl BvhFile {
         let mut rotation = Quat::IDENTITY;
         for (k, &channel) in joint.channels.iter().enumerate() {
             // A hand-built BvhFile may have inconsistent offsets; a missing value reads as 0.
-            let value = joint
-                .channel_offset
-                .checked_add(k)
-                .and_then(|i| row.get(i))
-                .copied()
-                .unwrap_or(0.0);
+            let value = joint.channel_offset.checked_add(k).and_then(|i| row.get(i)).copied().unwrap_or(0.0);
             if channel.is_position() {
                 translation += channel.axis() * value;
             } else {
@@ -204,16 +191,11 @@ impl BvhFile {
             let (translation, rotation) = self.local_transform(index, frame);
             // Parents come first, so `world` already holds them; a hand-built file whose parent
             // index is not earlier is treated as a root instead of panicking.
-            let parent = joint
-                .parent
-                .filter(|&p| p < index)
-                .and_then(|p| world.get(p))
-                .copied();
+            let parent = joint.parent.filter(|&p| p < index).and_then(|p| world.get(p)).copied();
             world.push(match parent {
-                Some((parent_position, parent_rotation)) => (
-                    parent_position + parent_rotation * translation,
-                    parent_rotation * rotation,
-                ),
+                Some((parent_position, parent_rotation)) => {
+                    (parent_position + parent_rotation * translation, parent_rotation * rotation)
+                }
                 None => (translation, rotation),
             });
         }
@@ -226,10 +208,7 @@ impl BvhFile {
     ///
     /// If `frame` is out of range.
     pub fn world_positions(&self, frame: usize) -> Vec<Vec3> {
-        self.world_transforms(frame)
-            .into_iter()
-            .map(|(position, _)| position)
-            .collect()
+        self.world_transforms(frame).into_iter().map(|(position, _)| position).collect()
     }
 }
 
@@ -241,18 +220,10 @@ pub enum BvhError {
     UnexpectedEof { line: usize, expected: &'static str },
     /// A token that does not fit the grammar at this point.
     #[error("line {line}: expected {expected}, found {found:?}")]
-    UnexpectedToken {
-        line: usize,
-        expected: &'static str,
-        found: String,
-    },
+    UnexpectedToken { line: usize, expected: &'static str, found: String },
     /// A token that should be a number (of the stated kind) but is not one.
     #[error("line {line}: expected {expected}, found {found:?}")]
-    BadNumber {
-        line: usize,
-        expected: &'static str,
-        found: String,
-    },
+    BadNumber { line: usize, expected: &'static str, found: String },
     /// A number that is NaN, infinite, or too large for a 32-bit float (`1e999`).
     #[error("line {line}: number {found:?} is not finite")]
     NonFiniteNumber { line: usize, found: String },
@@ -263,25 +234,13 @@ pub enum BvhError {
     UnknownChannel { line: usize, found: String },
     /// `CHANNELS N` followed by a different number of channel names.
     #[error("line {line}: CHANNELS declares {declared} channels but lists {listed}")]
-    ChannelCountMismatch {
-        line: usize,
-        declared: usize,
-        listed: usize,
-    },
+    ChannelCountMismatch { line: usize, declared: usize, listed: usize },
     /// The same channel listed twice for one joint.
     #[error("line {line}: channel {channel} listed twice for joint {joint:?}")]
-    DuplicateChannel {
-        line: usize,
-        joint: String,
-        channel: Channel,
-    },
+    DuplicateChannel { line: usize, joint: String, channel: Channel },
     /// Two joints with the same name.
     #[error("line {line}: duplicate joint name {name:?}, first defined on line {first_line}")]
-    DuplicateJoint {
-        line: usize,
-        name: String,
-        first_line: usize,
-    },
+    DuplicateJoint { line: usize, name: String, first_line: usize },
     /// The `HIERARCHY` section holds no `ROOT`.
     #[error("line {line}: no ROOT joint in the HIERARCHY section")]
     NoRoot { line: usize },
@@ -293,32 +252,18 @@ pub enum BvhError {
     MissingMotion { line: usize },
     /// `Frames:` times the channel count does not fit in memory.
     #[error("line {line}: Frames: {frames} with {channels} channels per frame is too large")]
-    FrameCountTooLarge {
-        line: usize,
-        frames: usize,
-        channels: usize,
-    },
+    FrameCountTooLarge { line: usize, frames: usize, channels: usize },
     /// A frame row (1-based `row`) with the wrong number of values.
     #[error("line {line}: expected {expected} values in frame row {row}, found {found}")]
-    WrongRowLength {
-        line: usize,
-        row: usize,
-        expected: usize,
-        found: usize,
-    },
+    WrongRowLength { line: usize, row: usize, expected: usize, found: usize },
     /// The text ends before as many frame rows as `Frames:` declares.
-    #[error(
-        "line {line}: Frames: declares {declared} frames but the file holds only {found} frame rows"
-    )]
-    TooFewFrames {
-        line: usize,
-        declared: usize,
-        found: usize,
-    },
+    #[error("line {line}: Frames: declares {declared} frames but the file holds only {found} frame rows")]
+    TooFewFrames { line: usize, declared: usize, found: usize },
 }
 
 impl BvhError {
-    /// The 1-based line number the error refers to.
+    /// The 1-based line number the error refers to. Errors at the end of a text that ends with a
+    /// newline name the (empty) line after it, so the number is at most `text.lines().count() + 1`.
     pub fn line(&self) -> usize {
         match *self {
             BvhError::UnexpectedEof { line, .. }
@@ -386,14 +331,8 @@ pub fn parse_bvh(text: &str) -> Result<BvhFile, BvhError> {
     let frame_time = parse_frame_time(frame_time_token)?;
 
     let channels_per_frame = hierarchy.channel_count;
-    let too_large = || BvhError::FrameCountTooLarge {
-        line: frames_token.line,
-        frames,
-        channels: channels_per_frame,
-    };
-    let value_count = frames
-        .checked_mul(channels_per_frame)
-        .ok_or_else(too_large)?;
+    let too_large = || BvhError::FrameCountTooLarge { line: frames_token.line, frames, channels: channels_per_frame };
+    let value_count = frames.checked_mul(channels_per_frame).ok_or_else(too_large)?;
     if value_count > isize::MAX as usize / size_of::<f32>() {
         return Err(too_large());
     }
@@ -407,17 +346,10 @@ pub fn parse_bvh(text: &str) -> Result<BvhFile, BvhError> {
         let mut rows_read = 0;
         while rows_read < frames {
             let Some((line, row_text)) = lexer.next_line() else {
-                return Err(BvhError::TooFewFrames {
-                    line: lexer.line,
-                    declared: frames,
-                    found: rows_read,
-                });
+                return Err(BvhError::TooFewFrames { line: lexer.line, declared: frames, found: rows_read });
             };
             let mut found = 0;
-            for value in row_text
-                .split(is_space_char)
-                .filter(|value| !value.is_empty())
-            {
+            for value in row_text.split(is_space_char).filter(|value| !value.is_empty()) {
                 if found < channels_per_frame {
                     motion.push(parse_f32(value, line, "a channel value")?);
                 }
@@ -427,24 +359,13 @@ pub fn parse_bvh(text: &str) -> Result<BvhFile, BvhError> {
                 continue; // blank line between rows
             }
             if found != channels_per_frame {
-                return Err(BvhError::WrongRowLength {
-                    line,
-                    row: rows_read + 1,
-                    expected: channels_per_frame,
-                    found,
-                });
+                return Err(BvhError::WrongRowLength { line, row: rows_read + 1, expected: channels_per_frame, found });
             }
             rows_read += 1;
         }
     }
 
-    Ok(BvhFile {
-        joints: hierarchy.joints,
-        frame_time,
-        frames,
-        channels_per_frame,
-        motion,
-    })
+    Ok(BvhFile { joints: hierarchy.joints, frame_time, frames, channels_per_frame, motion })
 }
 
 fn parse_frame_time(token: Token<'_>) -> Result<f64, BvhError> {
@@ -454,10 +375,7 @@ fn parse_frame_time(token: Token<'_>) -> Result<f64, BvhError> {
         found: quote(token.text),
     })?;
     if !frame_time.is_finite() {
-        return Err(BvhError::NonFiniteNumber {
-            line: token.line,
-            found: quote(token.text),
-        });
+        return Err(BvhError::NonFiniteNumber { line: token.line, found: quote(token.text) });
     }
     if frame_time <= 0.0 {
         return Err(BvhError::BadNumber {
@@ -489,33 +407,37 @@ struct OpenJoint {
     has_children: bool,
 }
 
+impl OpenJoint {
+    /// What may come next in the block, for error messages.
+    fn expected_next(&self) -> &'static str {
+        if !self.has_offset {
+            "OFFSET"
+        } else if self.has_channels || self.has_children {
+            "JOINT, End Site or }"
+        } else {
+            "CHANNELS, JOINT, End Site or }"
+        }
+    }
+}
+
 impl Hierarchy {
     /// Parses one `ROOT name { ... }` tree, `root_keyword` already consumed. Iterative: nesting
     /// lives on `open`, not on the call stack.
-    fn parse_joint_tree(
-        &mut self,
-        lexer: &mut Lexer<'_>,
-        root_keyword: Token<'_>,
-    ) -> Result<(), BvhError> {
+    fn parse_joint_tree(&mut self, lexer: &mut Lexer<'_>, root_keyword: Token<'_>) -> Result<(), BvhError> {
         let root = self.open_joint(lexer, root_keyword, None)?;
         let mut open = vec![root];
         while let Some(top) = open.last_mut() {
             let token = lexer.next_or_eof("OFFSET, CHANNELS, JOINT, End Site or }")?;
             if token.is("OFFSET") {
-                if top.has_offset || top.has_children {
-                    return Err(unexpected("CHANNELS, JOINT, End Site or }", token));
+                if top.has_offset {
+                    return Err(unexpected(top.expected_next(), token));
                 }
                 let offset = lexer.vec3()?;
                 self.joints[top.index].offset = offset;
                 top.has_offset = true;
             } else if token.is("CHANNELS") {
                 if !top.has_offset || top.has_channels || top.has_children {
-                    let expected = if top.has_offset {
-                        "JOINT, End Site or }"
-                    } else {
-                        "OFFSET"
-                    };
-                    return Err(unexpected(expected, token));
+                    return Err(unexpected(top.expected_next(), token));
                 }
                 self.parse_channels(lexer, top.index)?;
                 top.has_channels = true;
@@ -526,10 +448,7 @@ impl Hierarchy {
                 top.has_children = true;
                 let parent = top.index;
                 if open.len() >= MAX_DEPTH {
-                    return Err(BvhError::TooDeep {
-                        line: token.line,
-                        max: MAX_DEPTH,
-                    });
+                    return Err(BvhError::TooDeep { line: token.line, max: MAX_DEPTH });
                 }
                 let child = self.open_joint(lexer, token, Some(parent))?;
                 open.push(child);
@@ -549,12 +468,7 @@ impl Hierarchy {
                 }
                 open.pop();
             } else {
-                let expected = match (top.has_offset, top.has_children) {
-                    (false, _) => "OFFSET",
-                    (true, false) => "CHANNELS, JOINT, End Site or }",
-                    (true, true) => "JOINT, End Site or }",
-                };
-                return Err(unexpected(expected, token));
+                return Err(unexpected(top.expected_next(), token));
             }
         }
         Ok(())
@@ -573,11 +487,7 @@ impl Hierarchy {
             return Err(unexpected("{", brace));
         }
         if let Some(&first_line) = self.name_lines.get(&name) {
-            return Err(BvhError::DuplicateJoint {
-                line: keyword.line,
-                name: quote(&name),
-                first_line,
-            });
+            return Err(BvhError::DuplicateJoint { line: keyword.line, name: quote(&name), first_line });
         }
         self.name_lines.insert(name.clone(), keyword.line);
         let index = self.joints.len();
@@ -589,12 +499,7 @@ impl Hierarchy {
             channel_offset: self.channel_count,
             end_site: None,
         });
-        Ok(OpenJoint {
-            index,
-            has_offset: false,
-            has_channels: false,
-            has_children: false,
-        })
+        Ok(OpenJoint { index, has_offset: false, has_channels: false, has_children: false })
     }
 
     /// Reads `N name...` after CHANNELS. Line breaks do not matter (`CHANNELS 3 Xrotation
@@ -618,10 +523,7 @@ impl Hierarchy {
                 Some(channel) if listed < declared || on_count_line => channel,
                 Some(_) => break,
                 None if listed < declared && on_count_line && !is_keyword(token) => {
-                    return Err(BvhError::UnknownChannel {
-                        line: token.line,
-                        found: quote(token.text),
-                    });
+                    return Err(BvhError::UnknownChannel { line: token.line, found: quote(token.text) });
                 }
                 None => break,
             };
@@ -637,11 +539,7 @@ impl Hierarchy {
             listed += 1;
         }
         if listed != declared {
-            return Err(BvhError::ChannelCountMismatch {
-                line: count_token.line,
-                declared,
-                listed,
-            });
+            return Err(BvhError::ChannelCountMismatch { line: count_token.line, declared, listed });
         }
         // At most six distinct channels, so this cannot overflow.
         self.channel_count += channels.len();
@@ -673,36 +571,17 @@ fn parse_end_site(lexer: &mut Lexer<'_>) -> Result<Vec3, BvhError> {
 
 /// Words that end a channel list early rather than being misspelt channel names.
 fn is_keyword(token: Token<'_>) -> bool {
-    [
-        "{", "}", "JOINT", "End", "OFFSET", "CHANNELS", "ROOT", "MOTION",
-    ]
-    .iter()
-    .any(|keyword| token.is(keyword))
+    ["{", "}", "JOINT", "End", "OFFSET", "CHANNELS", "ROOT", "MOTION"].iter().any(|keyword| token.is(keyword))
 }
 
 fn unexpected(expected: &'static str, token: Token<'_>) -> BvhError {
-    BvhError::UnexpectedToken {
-        line: token.line,
-        expected,
-        found: quote(token.text),
-    }
+    BvhError::UnexpectedToken { line: token.line, expected, found: quote(token.text) }
 }
 
 fn parse_f32(text: &str, line: usize, expected: &'static str) -> Result<f32, BvhError> {
-    let value: f32 = text.parse().map_err(|_| BvhError::BadNumber {
-        line,
-        expected,
-        found: quote(text),
-    })?;
+    let value: f32 = text.parse().map_err(|_| BvhError::BadNumber { line, expected, found: quote(text) })?;
     // `str::parse` accepts "nan", "inf" and overflowing exponents; none is usable motion data.
-    if value.is_finite() {
-        Ok(value)
-    } else {
-        Err(BvhError::NonFiniteNumber {
-            line,
-            found: quote(text),
-        })
-    }
+    if value.is_finite() { Ok(value) } else { Err(BvhError::NonFiniteNumber { line, found: quote(text) }) }
 }
 
 /// Copies user text into an error, cut to a readable length (a corrupt file can hold megabyte
@@ -751,12 +630,7 @@ struct Lexer<'a> {
 
 impl<'a> Lexer<'a> {
     fn new(text: &'a str) -> Self {
-        Lexer {
-            text,
-            pos: 0,
-            line: 1,
-            peeked: None,
-        }
+        Lexer { text, pos: 0, line: 1, peeked: None }
     }
 
     fn peek(&mut self) -> Option<Token<'a>> {
@@ -771,10 +645,7 @@ impl<'a> Lexer<'a> {
     }
 
     fn next_or_eof(&mut self, expected: &'static str) -> Result<Token<'a>, BvhError> {
-        self.next().ok_or(BvhError::UnexpectedEof {
-            line: self.line,
-            expected,
-        })
+        self.next().ok_or(BvhError::UnexpectedEof { line: self.line, expected })
     }
 
     fn scan(&mut self) -> Option<Token<'a>> {
@@ -803,11 +674,7 @@ impl<'a> Lexer<'a> {
         // Token bounds sit next to ASCII bytes or the ends, so they are char boundaries; `get`
         // keeps that an invariant rather than a panic.
         let text = self.text.get(start..self.pos)?;
-        Some(Token {
-            text,
-            line: self.line,
-            start,
-        })
+        Some(Token { text, line: self.line, start })
     }
 
     /// The rest of the current line and its number, then each following line; `None` at the end.
@@ -870,11 +737,7 @@ impl<'a> Lexer<'a> {
 
     /// Reads a header label such as `Frames:` or `Frame Time:` and returns the value token. The
     /// colon may be attached, separate or missing, and the value may be attached (`Frames:40`).
-    fn labelled_value(
-        &mut self,
-        words: &[&'static str],
-        label: &'static str,
-    ) -> Result<Token<'a>, BvhError> {
+    fn labelled_value(&mut self, words: &[&'static str], label: &'static str) -> Result<Token<'a>, BvhError> {
         for (i, word) in words.iter().enumerate() {
             let token = self.next_or_eof(label)?;
             let rest = token
@@ -893,20 +756,12 @@ impl<'a> Lexer<'a> {
                 match self.peek() {
                     Some(colon) if colon.text.starts_with(':') => {
                         self.next();
-                        Token {
-                            text: &colon.text[1..],
-                            line: colon.line,
-                            start: colon.start + 1,
-                        }
+                        Token { text: &colon.text[1..], line: colon.line, start: colon.start + 1 }
                     }
                     _ => Token { text: "", ..token },
                 }
             } else if let Some(value) = rest.strip_prefix(':') {
-                Token {
-                    text: value,
-                    line: token.line,
-                    start: token.start + word.len() + 1,
-                }
+                Token { text: value, line: token.line, start: token.start + word.len() + 1 }
             } else {
                 return Err(unexpected(label, token));
             };
@@ -964,10 +819,7 @@ Frame Time: .0083333
     }
 
     fn assert_same_rotation(actual: Quat, expected: Quat) {
-        assert!(
-            actual.dot(expected).abs() > 1.0 - 1e-6,
-            "{actual} != {expected}"
-        );
+        assert!(actual.dot(expected).abs() > 1.0 - 1e-6, "{actual} != {expected}");
     }
 
     #[test]
@@ -984,18 +836,10 @@ Frame Time: .0083333
         assert_eq!(parents, [None, Some(0), Some(1), Some(0)]);
         let offsets: Vec<usize> = bvh.joints.iter().map(|j| j.channel_offset).collect();
         assert_eq!(offsets, [0, 6, 9, 13]);
-        assert_eq!(
-            bvh.joints[1].channels,
-            [Channel::Xrotation, Channel::Yrotation, Channel::Zrotation]
-        );
+        assert_eq!(bvh.joints[1].channels, [Channel::Xrotation, Channel::Yrotation, Channel::Zrotation]);
         assert_eq!(
             bvh.joints[2].channels,
-            [
-                Channel::Yrotation,
-                Channel::Xposition,
-                Channel::Zrotation,
-                Channel::Xrotation
-            ]
+            [Channel::Yrotation, Channel::Xposition, Channel::Zrotation, Channel::Xrotation]
         );
         assert!(bvh.joints[3].channels.is_empty());
         assert_eq!(bvh.joints[2].end_site, Some(Vec3::Z));
@@ -1043,12 +887,7 @@ Frame Time: .0083333
         let (z, y, x) = (30f32, 45f32, 60f32);
         let zyx = single_joint("Zrotation Yrotation Xrotation", "30 45 60");
         let (_, q) = zyx.local_transform(0, 0);
-        let expected = Quat::from_euler(
-            EulerRot::ZYX,
-            z.to_radians(),
-            y.to_radians(),
-            x.to_radians(),
-        );
+        let expected = Quat::from_euler(EulerRot::ZYX, z.to_radians(), y.to_radians(), x.to_radians());
         assert_same_rotation(q, expected);
         let product = Quat::from_rotation_z(z.to_radians())
             * Quat::from_rotation_y(y.to_radians())
@@ -1058,15 +897,7 @@ Frame Time: .0083333
         // The Daz order.
         let zxy = single_joint("Zrotation Xrotation Yrotation", "30 60 45");
         let (_, q) = zxy.local_transform(0, 0);
-        assert_same_rotation(
-            q,
-            Quat::from_euler(
-                EulerRot::ZXY,
-                z.to_radians(),
-                x.to_radians(),
-                y.to_radians(),
-            ),
-        );
+        assert_same_rotation(q, Quat::from_euler(EulerRot::ZXY, z.to_radians(), x.to_radians(), y.to_radians()));
 
         // Column vectors: the last listed rotation acts on a vector first. `Zrotation Xrotation`:
         // Rx(90) takes Y to Z, then Rz(90) leaves Z alone.
@@ -1090,10 +921,8 @@ Frame Time: .0083333
 
     #[test]
     fn crlf_tabs_and_number_formats() {
-        let crlf_tabs = MIXED
-            .replace("  ", "\t")
-            .replace('\n', "\r\n")
-            .replace("Frame Time: .0083333", "Frame Time:\t8.3333e-3");
+        let crlf_tabs =
+            MIXED.replace("  ", "\t").replace('\n', "\r\n").replace("Frame Time: .0083333", "Frame Time:\t8.3333e-3");
         let bvh = parse_bvh(&crlf_tabs).unwrap();
         let reference = parse_bvh(MIXED).unwrap();
         assert_eq!(bvh.joints, reference.joints);
@@ -1131,14 +960,7 @@ Frame Time: .0083333
         assert_eq!(bvh.motion, [1.0, 2.0, 3.0, 90.0]);
         // Too few names before a keyword: a count mismatch, not an unknown channel "JOINT".
         let short = compact.replacen("CHANNELS 1 Zrotation", "CHANNELS 2 Zrotation", 1);
-        assert_eq!(
-            parse_bvh(&short).unwrap_err(),
-            BvhError::ChannelCountMismatch {
-                line: 1,
-                declared: 2,
-                listed: 1
-            }
-        );
+        assert_eq!(parse_bvh(&short).unwrap_err(), BvhError::ChannelCountMismatch { line: 1, declared: 2, listed: 1 });
     }
 
     #[test]
@@ -1147,10 +969,7 @@ Frame Time: .0083333
         let bvh = parse_bvh(text).unwrap();
         assert_eq!(bvh.joints[1].parent, None);
         assert_eq!(bvh.joints[1].channel_offset, 1);
-        assert_eq!(
-            bvh.world_positions(0),
-            [Vec3::new(5.0, 0.0, 0.0), Vec3::new(1.0, 6.0, 0.0)]
-        );
+        assert_eq!(bvh.world_positions(0), [Vec3::new(5.0, 0.0, 0.0), Vec3::new(1.0, 6.0, 0.0)]);
     }
 
     /// Replaces the first occurrence of `from` in MIXED, parses, and returns the error.
@@ -1167,19 +986,10 @@ Frame Time: .0083333
     fn unexpected_end_of_file() {
         let cut = &MIXED[..MIXED.find("    JOINT b").unwrap()];
         let error = parse_bvh(cut).unwrap_err();
-        assert!(
-            matches!(error, BvhError::UnexpectedEof { line: 10, .. }),
-            "{error}"
-        );
-        assert!(matches!(
-            parse_bvh("").unwrap_err(),
-            BvhError::UnexpectedEof { line: 1, .. }
-        ));
+        assert!(matches!(error, BvhError::UnexpectedEof { line: 10, .. }), "{error}");
+        assert!(matches!(parse_bvh("").unwrap_err(), BvhError::UnexpectedEof { line: 1, .. }));
         let cut = &MIXED[..MIXED.find("Frame Time").unwrap()];
-        assert!(matches!(
-            parse_bvh(cut).unwrap_err(),
-            BvhError::UnexpectedEof { line: 28, .. }
-        ));
+        assert!(matches!(parse_bvh(cut).unwrap_err(), BvhError::UnexpectedEof { line: 28, .. }));
     }
 
     #[test]
@@ -1187,90 +997,40 @@ Frame Time: .0083333
         let error = error_after("JOINT c", "BONE c");
         assert_eq!(
             error,
-            BvhError::UnexpectedToken {
-                line: 20,
-                expected: "JOINT, End Site or }",
-                found: "BONE".into()
-            }
+            BvhError::UnexpectedToken { line: 20, expected: "JOINT, End Site or }", found: "BONE".into() }
         );
-        assert!(matches!(
-            error_after("HIERARCHY", "HIERARCH"),
-            BvhError::UnexpectedToken { line: 1, .. }
-        ));
-        assert!(matches!(
-            error_after("JOINT a\n  {", "JOINT a\n  ("),
-            BvhError::UnexpectedToken { line: 7, .. }
-        ));
-        assert!(matches!(
-            error_after("Frames: 2", "Frame: 2"),
-            BvhError::UnexpectedToken { line: 27, .. }
-        ));
-        assert!(matches!(
-            error_after("    OFFSET 1 0 0\n", ""),
-            BvhError::UnexpectedToken { line: 8, .. }
-        ));
+        assert!(matches!(error_after("HIERARCHY", "HIERARCH"), BvhError::UnexpectedToken { line: 1, .. }));
+        assert!(matches!(error_after("JOINT a\n  {", "JOINT a\n  ("), BvhError::UnexpectedToken { line: 7, .. }));
+        assert!(matches!(error_after("Frames: 2", "Frame: 2"), BvhError::UnexpectedToken { line: 27, .. }));
+        assert!(matches!(error_after("    OFFSET 1 0 0\n", ""), BvhError::UnexpectedToken { line: 8, .. }));
     }
 
     #[test]
     fn bad_numbers() {
         assert_eq!(
             error_after("OFFSET 0 2 0", "OFFSET 0 2.0.1 0"),
-            BvhError::BadNumber {
-                line: 12,
-                expected: "a number",
-                found: "2.0.1".into()
-            }
+            BvhError::BadNumber { line: 12, expected: "a number", found: "2.0.1".into() }
         );
-        assert!(matches!(
-            error_after("Frames: 2", "Frames: -1"),
-            BvhError::BadNumber { line: 27, .. }
-        ));
-        assert!(matches!(
-            error_after("Frames: 2", "Frames: 1.5"),
-            BvhError::BadNumber { line: 27, .. }
-        ));
-        assert!(matches!(
-            error_after(".0083333", "0"),
-            BvhError::BadNumber { line: 28, .. }
-        ));
-        assert!(matches!(
-            error_after("CHANNELS 0", "CHANNELS x"),
-            BvhError::BadNumber { line: 23, .. }
-        ));
-        assert!(matches!(
-            error_after("0 0.5 0 0", "0 - 0 0"),
-            BvhError::BadNumber { line: 30, .. }
-        ));
+        assert!(matches!(error_after("Frames: 2", "Frames: -1"), BvhError::BadNumber { line: 27, .. }));
+        assert!(matches!(error_after("Frames: 2", "Frames: 1.5"), BvhError::BadNumber { line: 27, .. }));
+        assert!(matches!(error_after(".0083333", "0"), BvhError::BadNumber { line: 28, .. }));
+        assert!(matches!(error_after("CHANNELS 0", "CHANNELS x"), BvhError::BadNumber { line: 23, .. }));
+        assert!(matches!(error_after("0 0.5 0 0", "0 - 0 0"), BvhError::BadNumber { line: 30, .. }));
     }
 
     #[test]
     fn non_finite_numbers() {
-        assert!(matches!(
-            error_after("OFFSET -1 0 0", "OFFSET nan 0 0"),
-            BvhError::NonFiniteNumber { line: 22, .. }
-        ));
-        assert!(matches!(
-            error_after("0 0.5 0 0", "0 1e999 0 0"),
-            BvhError::NonFiniteNumber { line: 30, .. }
-        ));
-        assert!(matches!(
-            error_after("0 0.5 0 0", "0 1e39 0 0"),
-            BvhError::NonFiniteNumber { line: 30, .. }
-        ));
-        assert!(matches!(
-            error_after(".0083333", "inf"),
-            BvhError::NonFiniteNumber { line: 28, .. }
-        ));
+        assert!(matches!(error_after("OFFSET -1 0 0", "OFFSET nan 0 0"), BvhError::NonFiniteNumber { line: 22, .. }));
+        assert!(matches!(error_after("0 0.5 0 0", "0 1e999 0 0"), BvhError::NonFiniteNumber { line: 30, .. }));
+        assert!(matches!(error_after("0 0.5 0 0", "0 1e39 0 0"), BvhError::NonFiniteNumber { line: 30, .. }));
+        assert!(matches!(error_after(".0083333", "inf"), BvhError::NonFiniteNumber { line: 28, .. }));
     }
 
     #[test]
     fn unknown_channel() {
         assert_eq!(
             error_after("Yrotation Xposition", "Yrotation Wposition"),
-            BvhError::UnknownChannel {
-                line: 13,
-                found: "Wposition".into()
-            }
+            BvhError::UnknownChannel { line: 13, found: "Wposition".into() }
         );
     }
 
@@ -1278,22 +1038,11 @@ Frame Time: .0083333
     fn channel_count_mismatch() {
         assert_eq!(
             error_after("CHANNELS 3 Xrotation", "CHANNELS 2 Xrotation"),
-            BvhError::ChannelCountMismatch {
-                line: 9,
-                declared: 2,
-                listed: 3
-            }
+            BvhError::ChannelCountMismatch { line: 9, declared: 2, listed: 3 }
         );
         assert_eq!(
-            error_after(
-                "CHANNELS 3 Xrotation Yrotation Zrotation",
-                "CHANNELS 4 Xrotation Yrotation Zrotation"
-            ),
-            BvhError::ChannelCountMismatch {
-                line: 9,
-                declared: 4,
-                listed: 3
-            }
+            error_after("CHANNELS 3 Xrotation Yrotation Zrotation", "CHANNELS 4 Xrotation Yrotation Zrotation"),
+            BvhError::ChannelCountMismatch { line: 9, declared: 4, listed: 3 }
         );
         // Wrapped channel lists continue on the next line while the count is not reached.
         let wrapped = MIXED.replacen("Yrotation Zrotation\n", "Yrotation\n Zrotation\n", 1);
@@ -1303,15 +1052,8 @@ Frame Time: .0083333
     #[test]
     fn duplicate_channel() {
         assert_eq!(
-            error_after(
-                "Xrotation Yrotation Zrotation",
-                "Xrotation Yrotation Xrotation"
-            ),
-            BvhError::DuplicateChannel {
-                line: 9,
-                joint: "a".into(),
-                channel: Channel::Xrotation
-            }
+            error_after("Xrotation Yrotation Zrotation", "Xrotation Yrotation Xrotation"),
+            BvhError::DuplicateChannel { line: 9, joint: "a".into(), channel: Channel::Xrotation }
         );
     }
 
@@ -1319,24 +1061,14 @@ Frame Time: .0083333
     fn duplicate_joint() {
         assert_eq!(
             error_after("JOINT c", "JOINT a"),
-            BvhError::DuplicateJoint {
-                line: 20,
-                name: "a".into(),
-                first_line: 6
-            }
+            BvhError::DuplicateJoint { line: 20, name: "a".into(), first_line: 6 }
         );
     }
 
     #[test]
     fn no_root() {
-        assert_eq!(
-            parse_bvh("HIERARCHY\n\nMOTION\nFrames: 0\n").unwrap_err(),
-            BvhError::NoRoot { line: 3 }
-        );
-        assert_eq!(
-            parse_bvh("HIERARCHY\n").unwrap_err(),
-            BvhError::NoRoot { line: 2 }
-        );
+        assert_eq!(parse_bvh("HIERARCHY\n\nMOTION\nFrames: 0\n").unwrap_err(), BvhError::NoRoot { line: 3 });
+        assert_eq!(parse_bvh("HIERARCHY\n").unwrap_err(), BvhError::NoRoot { line: 2 });
     }
 
     #[test]
@@ -1347,99 +1079,44 @@ Frame Time: .0083333
         }
         // j256 is the 257th nested joint; its JOINT line is 4 + 3 * 255 + 1.
         let error = parse_bvh(&text).unwrap_err();
-        assert_eq!(
-            error,
-            BvhError::TooDeep {
-                line: 4 + 3 * (MAX_DEPTH - 1) + 1,
-                max: MAX_DEPTH
-            }
-        );
+        assert_eq!(error, BvhError::TooDeep { line: 4 + 3 * (MAX_DEPTH - 1) + 1, max: MAX_DEPTH });
         // A hundred thousand levels: an error, not a stack overflow.
         let mut deep = String::from("HIERARCHY\nROOT r {\nOFFSET 0 0 0\n");
         for depth in 0..100_000 {
             deep.push_str(&format!("JOINT x{depth} {{ OFFSET 0 0 0\n"));
         }
-        assert!(matches!(
-            parse_bvh(&deep).unwrap_err(),
-            BvhError::TooDeep { line: 259, .. }
-        ));
+        assert!(matches!(parse_bvh(&deep).unwrap_err(), BvhError::TooDeep { line: 259, .. }));
     }
 
     #[test]
     fn missing_motion() {
         let cut = &MIXED[..MIXED.find("MOTION").unwrap()];
-        assert_eq!(
-            parse_bvh(cut).unwrap_err(),
-            BvhError::MissingMotion { line: 26 }
-        );
-        assert!(matches!(
-            error_after("MOTION", "MOTON"),
-            BvhError::UnexpectedToken { line: 26, .. }
-        ));
+        assert_eq!(parse_bvh(cut).unwrap_err(), BvhError::MissingMotion { line: 26 });
+        assert!(matches!(error_after("MOTION", "MOTON"), BvhError::UnexpectedToken { line: 26, .. }));
     }
 
     #[test]
     fn frame_count_too_large() {
         let error = error_after("Frames: 2", "Frames: 18446744073709551615");
-        assert!(
-            matches!(
-                error,
-                BvhError::FrameCountTooLarge {
-                    line: 27,
-                    channels: 13,
-                    ..
-                }
-            ),
-            "{error}"
-        );
+        assert!(matches!(error, BvhError::FrameCountTooLarge { line: 27, channels: 13, .. }), "{error}");
     }
 
     #[test]
     fn wrong_row_length() {
         let error = error_after("0 0.5 0 0\n", "0 0.5 0\n");
-        assert_eq!(
-            error,
-            BvhError::WrongRowLength {
-                line: 30,
-                row: 2,
-                expected: 13,
-                found: 12
-            }
-        );
-        assert_eq!(
-            error.to_string(),
-            "line 30: expected 13 values in frame row 2, found 12"
-        );
+        assert_eq!(error, BvhError::WrongRowLength { line: 30, row: 2, expected: 13, found: 12 });
+        assert_eq!(error.to_string(), "line 30: expected 13 values in frame row 2, found 12");
         let error = error_after("0 0.5 0 0\n", "0 0.5 0 0 7\n");
-        assert_eq!(
-            error,
-            BvhError::WrongRowLength {
-                line: 30,
-                row: 2,
-                expected: 13,
-                found: 14
-            }
-        );
+        assert_eq!(error, BvhError::WrongRowLength { line: 30, row: 2, expected: 13, found: 14 });
     }
 
     #[test]
     fn too_few_frames() {
         assert_eq!(
             error_after("Frames: 2", "Frames: 4294967296"),
-            BvhError::TooFewFrames {
-                line: 31,
-                declared: 4294967296,
-                found: 2
-            }
+            BvhError::TooFewFrames { line: 31, declared: 4294967296, found: 2 }
         );
-        assert_eq!(
-            error_after("Frames: 2", "Frames: 3"),
-            BvhError::TooFewFrames {
-                line: 31,
-                declared: 3,
-                found: 2
-            }
-        );
+        assert_eq!(error_after("Frames: 2", "Frames: 3"), BvhError::TooFewFrames { line: 31, declared: 3, found: 2 });
     }
 
     #[test]

@@ -96,42 +96,45 @@ fn heading_rotation(heading: f32) -> Quat {
 /// Encodes a clip of the given skeleton into features.
 pub fn encode_clip(clip: &MotionClip, skeleton: &Skeleton) -> MotionFeatures {
     let n = clip.frame_count();
-    let mut data = vec![0.0f32; n * FEATURE_DIM];
-    let mut positions = vec![Vec3::ZERO; JOINT_COUNT];
-    let mut rotations = vec![Quat::IDENTITY; JOINT_COUNT];
-    let mut prev_positions: Vec<Vec3> = Vec::new();
-    let mut prev_heading = 0.0f32;
-    let mut start = RootState::default();
-    let dt = 1.0 / clip.fps;
+    // Forward kinematics once per frame; every block below reads these.
+    let mut positions = vec![Vec3::ZERO; n * JOINT_COUNT];
+    let mut rotations = vec![Quat::IDENTITY; n * JOINT_COUNT];
     for f in 0..n {
         let pose = Pose { root_translation: clip.root_translations[f], local_rotations: clip.rotations(f).to_vec() };
-        skeleton.forward_kinematics_into(&pose, &mut positions, &mut rotations);
-        let heading = heading_of(rotations[PELVIS]);
-        let to_heading = heading_rotation(heading).inverse();
-        let root = positions[PELVIS];
+        let range = f * JOINT_COUNT..(f + 1) * JOINT_COUNT;
+        skeleton.forward_kinematics_into(&pose, &mut positions[range.clone()], &mut rotations[range]);
+    }
+    let pos = |f: usize, j: usize| positions[f * JOINT_COUNT + j];
+    let rot = |f: usize, j: usize| rotations[f * JOINT_COUNT + j];
+    let heading = |f: usize| heading_of(rot(f, PELVIS));
+    let mut data = vec![0.0f32; n * FEATURE_DIM];
+    let mut start = RootState::default();
+    for f in 0..n {
+        let h = heading(f);
+        let to_heading = heading_rotation(h).inverse();
+        let root = pos(f, PELVIS);
         let out = &mut data[f * FEATURE_DIM..(f + 1) * FEATURE_DIM];
         if f == 0 {
-            start = RootState { position: [root.x, root.z], heading };
+            start = RootState { position: [root.x, root.z], heading: h };
         } else {
-            out[ROOT_ANG_VEL] = wrap_angle(heading - prev_heading);
-            let d = to_heading * (root - prev_positions[PELVIS]);
+            out[ROOT_ANG_VEL] = wrap_angle(h - heading(f - 1));
+            let d = to_heading * (root - pos(f - 1, PELVIS));
             out[ROOT_LIN_VEL.start] = d.x;
             out[ROOT_LIN_VEL.start + 1] = d.z;
         }
         out[ROOT_HEIGHT] = root.y;
         for j in 1..BODY_JOINTS {
-            let rel = positions[j] - Vec3::new(root.x, 0.0, root.z);
-            let local = to_heading * rel;
+            let local = to_heading * (pos(f, j) - Vec3::new(root.x, 0.0, root.z));
             out[LOCAL_POS.start + (j - 1) * 3..][..3].copy_from_slice(&local.to_array());
         }
-        let pelvis_rel = to_heading * rotations[PELVIS];
-        out[ROT6D.start..ROT6D.start + 6].copy_from_slice(&quat_to_6d(pelvis_rel));
+        out[ROT6D.start..ROT6D.start + 6].copy_from_slice(&quat_to_6d(to_heading * rot(f, PELVIS)));
+        let local_rotations = clip.rotations(f);
         for j in 1..BODY_JOINTS {
-            out[ROT6D.start + j * 6..][..6].copy_from_slice(&quat_to_6d(pose.local_rotations[j]));
+            out[ROT6D.start + j * 6..][..6].copy_from_slice(&quat_to_6d(local_rotations[j]));
         }
         if f > 0 {
             for j in 0..BODY_JOINTS {
-                let v = to_heading * (positions[j] - prev_positions[j]);
+                let v = to_heading * (pos(f, j) - pos(f - 1, j));
                 out[JOINT_VEL.start + j * 3..][..3].copy_from_slice(&v.to_array());
             }
         }
@@ -141,29 +144,20 @@ pub fn encode_clip(clip: &MotionClip, skeleton: &Skeleton) -> MotionFeatures {
                 0.0
             } else {
                 let (a, b) = if f == 0 { (0, 1) } else { (f - 1, f) };
-                foot_speed(clip, skeleton, j, a, b) / dt
+                (pos(b, j) - pos(a, j)).length() * clip.fps
             };
-            let low = positions[j].y < CONTACT_HEIGHT[k % 2];
+            let low = pos(f, j).y < CONTACT_HEIGHT[k % 2];
             out[FOOT_CONTACT.start + k] = if low && speed < CONTACT_SPEED { 1.0 } else { 0.0 };
         }
         for hand in Hand::BOTH {
             let range = hand_range(hand);
             let joints = std::iter::once(hand.wrist()).chain(hand.fingers());
             for (k, j) in joints.enumerate() {
-                let rel = to_heading * rotations[j];
-                out[range.start + k * 6..][..6].copy_from_slice(&quat_to_6d(rel));
+                out[range.start + k * 6..][..6].copy_from_slice(&quat_to_6d(to_heading * rot(f, j)));
             }
         }
-        prev_positions.clone_from(&positions);
-        prev_heading = heading;
     }
     MotionFeatures { start, data }
-}
-
-fn foot_speed(clip: &MotionClip, skeleton: &Skeleton, joint: usize, a: usize, b: usize) -> f32 {
-    let pa = skeleton.forward_kinematics(&clip.pose(a)).positions[joint];
-    let pb = skeleton.forward_kinematics(&clip.pose(b)).positions[joint];
-    (pb - pa).length()
 }
 
 /// Integrates the root: per frame, the pelvis floor position and heading.

@@ -75,7 +75,8 @@ pub struct BoundRig {
 #[derive(Component, Debug, Clone)]
 pub struct RigBindError(pub String);
 
-/// Plays a clip in a loop (or once) on a [`HosigRig`] character.
+/// Plays a clip in a loop (or once) on a [`HosigRig`] character. When looping, each pass starts
+/// where the previous one ended on the floor, so a walk keeps walking instead of jumping back.
 #[derive(Component, Clone, Debug)]
 pub struct PosePlayback {
     pub clip: Arc<MotionClip>,
@@ -83,11 +84,17 @@ pub struct PosePlayback {
     pub time: f32,
     pub speed: f32,
     pub looping: bool,
+    /// Planar offset accumulated over completed loops.
+    pub loop_offset: Vec3,
 }
 
 impl PosePlayback {
     pub fn looping(clip: Arc<MotionClip>) -> Self {
-        Self { clip, time: 0.0, speed: 1.0, looping: true }
+        Self { clip, time: 0.0, speed: 1.0, looping: true, loop_offset: Vec3::ZERO }
+    }
+
+    pub fn once(clip: Arc<MotionClip>) -> Self {
+        Self { looping: false, ..Self::looping(clip) }
     }
 }
 
@@ -179,12 +186,20 @@ fn advance_playback(time: Res<Time>, mut players: Query<(&mut PosePlayback, &mut
         }
         let mut t = play.time + time.delta_secs() * play.speed;
         if play.looping && duration > 0.0 {
-            t = t.rem_euclid(duration);
+            let laps = (t / duration).floor();
+            if laps != 0.0 {
+                let roots = &play.clip.root_translations;
+                let lap = (roots[roots.len() - 1] - roots[0]) * Vec3::new(1.0, 0.0, 1.0);
+                play.loop_offset += lap * laps;
+            }
+            t -= laps * duration;
         } else {
             t = t.clamp(0.0, duration);
         }
         play.time = t;
-        current.0 = Some(play.clip.sample(t));
+        let mut pose = play.clip.sample(t);
+        pose.root_translation += play.loop_offset;
+        current.0 = Some(pose);
     }
 }
 

@@ -2,6 +2,7 @@
 //! `--json` and then prints exactly one JSON object on stdout.
 
 mod motion_cmds;
+mod scene_cmds;
 
 use clap::{Parser, Subcommand};
 
@@ -20,6 +21,10 @@ enum Command {
     Info(motion_cmds::InfoArgs),
     /// Write our skinned humanoid character as a GLB file.
     MakeHumanoid(motion_cmds::MakeHumanoidArgs),
+    /// Generate a seeded apartment-like indoor scene (GLB with its metadata).
+    MakeScene(scene_cmds::MakeSceneArgs),
+    /// Plan a collision-free root path through a scene (heuristic A* on the obstacle map).
+    Nav(scene_cmds::NavArgs),
 }
 
 fn main() {
@@ -28,6 +33,8 @@ fn main() {
         Command::ImportBvh(a) => motion_cmds::import_bvh(a),
         Command::Info(a) => motion_cmds::info(a),
         Command::MakeHumanoid(a) => motion_cmds::make_humanoid(a),
+        Command::MakeScene(a) => scene_cmds::make_scene(a),
+        Command::Nav(a) => scene_cmds::nav(a),
     };
     if let Err(message) = result {
         eprintln!("hosig: {message}");

@@ -1,0 +1,265 @@
+//! Routes through key points: dense cell paths become sparse 3D root waypoints.
+//!
+//! For each pair of consecutive key points (start -> pick-up -> place -> ...): snap blocked key
+//! points to the nearest free cell, check that the goal is on the map and in the start's free
+//! region (a closed room is reported as [`NavError::Unreachable`] without searching), run the
+//! heuristic A*, then resample the dense polyline (the key point, the cell centres, the next key
+//! point) every [`PathConfig::spacing`] metres of arc length. Every straight piece between two
+//! waypoints is checked against the raw obstacles; a piece that would cut through one is split at
+//! the dense path's vertices until it does not. Heights: the pelvis height above the detected
+//! floor, or a key point's own height at interaction nodes (sitting, reaching).
+
+use bevy::math::{Vec2, Vec3};
+
+use super::astar::{CellPath, PlannerConfig, plan_cells, snap_to_free};
+use super::{NavError, ObstacleMap};
+use crate::skeleton::Skeleton;
+
+/// A point the route must pass through.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KeyPoint {
+    /// Floor position (world x, world z).
+    pub position: Vec2,
+    /// Pelvis height above the floor at this node (`None`: the walking height).
+    pub height: Option<f32>,
+}
+
+impl KeyPoint {
+    pub fn new(x: f32, z: f32) -> Self {
+        Self { position: Vec2::new(x, z), height: None }
+    }
+
+    pub fn with_height(mut self, height: f32) -> Self {
+        self.height = Some(height);
+        self
+    }
+}
+
+/// How dense paths become waypoints.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PathConfig {
+    /// Arc length between waypoints (0.5 m: one per 38 frames in the paper's controller).
+    pub spacing: f32,
+    /// Walking pelvis height above the floor; default: the canonical skeleton's rest pelvis height.
+    pub pelvis_height: f32,
+    /// Clearances are measured up to this distance (metres); farther counts as this.
+    pub clearance_cap: f32,
+}
+
+impl Default for PathConfig {
+    fn default() -> Self {
+        Self { spacing: 0.5, pelvis_height: Skeleton::canonical().rest_pelvis_height(), clearance_cap: 5.0 }
+    }
+}
+
+/// A root waypoint in world coordinates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Waypoint {
+    pub position: Vec3,
+    /// The key point this waypoint stands for, if any.
+    pub key_point: Option<usize>,
+}
+
+/// A key point that was inside an obstacle and moved to the nearest free cell.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Snap {
+    pub index: usize,
+    pub from: Vec2,
+    pub to: Vec2,
+    pub distance: f32,
+}
+
+/// Statistics of one leg.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Leg {
+    /// Index in [`Route::waypoints`] of the leg's first waypoint.
+    pub first_waypoint: usize,
+    pub dense_cells: usize,
+    pub expanded: usize,
+    pub cost: f64,
+}
+
+/// A planned route.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Route {
+    pub waypoints: Vec<Waypoint>,
+    /// The dense polyline on the floor (key points and cell centres).
+    pub dense: Vec<Vec2>,
+    pub legs: Vec<Leg>,
+    /// Length of the waypoint polyline on the floor.
+    pub length: f32,
+    /// Nodes expanded, all legs together.
+    pub expanded: usize,
+    /// Smallest distance from the waypoint polyline to a raw obstacle cell (capped).
+    pub min_clearance: f32,
+    pub snapped: Vec<Snap>,
+}
+
+impl Route {
+    /// Floor positions of the waypoints.
+    pub fn floor_points(&self) -> Vec<Vec2> {
+        self.waypoints.iter().map(|w| Vec2::new(w.position.x, w.position.z)).collect()
+    }
+}
+
+/// Plans a route through `key_points` in order. See the [module docs](self).
+pub fn plan_route(
+    map: &ObstacleMap,
+    key_points: &[KeyPoint],
+    planner: &PlannerConfig,
+    config: &PathConfig,
+) -> Result<Route, NavError> {
+    if key_points.len() < 2 {
+        return Err(NavError::TooFewKeyPoints(key_points.len()));
+    }
+    if !(config.spacing > 0.0 && config.spacing.is_finite() && config.pelvis_height.is_finite())
+        || !(config.clearance_cap > 0.0)
+    {
+        return Err(NavError::InvalidConfig("waypoint spacing and clearance cap must be positive".into()));
+    }
+    for (i, k) in key_points.iter().enumerate() {
+        if !k.position.is_finite() || k.height.is_some_and(|h| !h.is_finite()) {
+            return Err(NavError::NonFinite(i));
+        }
+    }
+    // Snap every key point first, so that errors name the right one whatever the order.
+    let mut snapped = Vec::new();
+    let mut points = Vec::with_capacity(key_points.len());
+    for (i, k) in key_points.iter().enumerate() {
+        let (p, cell, d) = if planner.allow_occupied {
+            let cell = map.cell_of(k.position).ok_or_else(|| outside(map, i, k.position))?;
+            (k.position, cell, 0.0)
+        } else {
+            snap_to_free(map, k.position, planner.snap_radius, i)?
+        };
+        if d > 0.0 {
+            snapped.push(Snap { index: i, from: k.position, to: p, distance: d });
+        }
+        points.push((p, cell));
+    }
+    let floor = map.floor();
+    let height_of = |k: &KeyPoint| floor + k.height.unwrap_or(config.pelvis_height);
+    let walk = floor + config.pelvis_height;
+
+    let mut waypoints: Vec<Waypoint> = Vec::new();
+    let mut dense_all: Vec<Vec2> = Vec::new();
+    let mut legs = Vec::new();
+    let mut expanded = 0;
+    for leg in 0..key_points.len() - 1 {
+        let ((pa, ca), (pb, cb)) = (points[leg], points[leg + 1]);
+        if !planner.allow_occupied {
+            let (ra, rb) = (map.region_of(ca), map.region_of(cb));
+            if ra != rb {
+                let reason = match (ra, rb) {
+                    (Some(ra), Some(rb)) => format!(
+                        "no free path joins them (the goal's free region has {} cells, the start's {})",
+                        map.region_size(rb),
+                        map.region_size(ra)
+                    ),
+                    _ => "one of them is inside an obstacle".to_string(),
+                };
+                return Err(unreachable(leg, leg + 1, pa, pb, reason));
+            }
+        }
+        let CellPath { cells, expanded: e, cost } = plan_cells(map, ca, cb, planner)?.ok_or_else(|| {
+            unreachable(leg, leg + 1, pa, pb, "the search ran out of cells before reaching the goal".into())
+        })?;
+        expanded += e;
+        // Dense polyline: the key point, the centres of the cells between, the next key point.
+        let mut dense = Vec::with_capacity(cells.len() + 1);
+        dense.push(pa);
+        for c in cells.iter().skip(1).take(cells.len().saturating_sub(2)) {
+            dense.push(map.center_of(*c));
+        }
+        dense.push(pb);
+        dense.dedup();
+        let mut sparse = sparsify(map, &dense, config.spacing);
+        if sparse.len() == 1 {
+            sparse.push(sparse[0]); // start and goal in one spot: a waypoint for each key point
+        }
+        let first_waypoint = waypoints.len().saturating_sub(1);
+        for (k, p) in sparse.iter().enumerate() {
+            let (key, y) = if k == 0 {
+                (Some(leg), height_of(&key_points[leg]))
+            } else if k + 1 == sparse.len() {
+                (Some(leg + 1), height_of(&key_points[leg + 1]))
+            } else {
+                (None, walk)
+            };
+            if k == 0 && !waypoints.is_empty() {
+                continue; // the previous leg ended here
+            }
+            waypoints.push(Waypoint { position: Vec3::new(p.x, y, p.y), key_point: key });
+        }
+        if !dense_all.is_empty() {
+            dense.remove(0);
+        }
+        dense_all.extend(dense);
+        legs.push(Leg { first_waypoint, dense_cells: cells.len(), expanded: e, cost });
+    }
+    let floor_points: Vec<Vec2> = waypoints.iter().map(|w| Vec2::new(w.position.x, w.position.z)).collect();
+    let length = floor_points.windows(2).map(|p| (p[1] - p[0]).length()).sum();
+    let min_clearance = polyline_clearance(map, &floor_points, config.clearance_cap);
+    Ok(Route { waypoints, dense: dense_all, legs, length, expanded, min_clearance, snapped })
+}
+
+fn outside(map: &ObstacleMap, index: usize, p: Vec2) -> NavError {
+    let [min, max] = map.extent();
+    NavError::OutsideMap { index, x: p.x, z: p.y, min_x: min.x, max_x: max.x, min_z: min.y, max_z: max.y }
+}
+
+fn unreachable(from: usize, to: usize, a: Vec2, b: Vec2, reason: String) -> NavError {
+    NavError::Unreachable { from, to, from_x: a.x, from_z: a.y, to_x: b.x, to_z: b.y, reason }
+}
+
+/// Smallest clearance of a polyline (exact, capped).
+pub fn polyline_clearance(map: &ObstacleMap, points: &[Vec2], cap: f32) -> f32 {
+    match points {
+        [] => cap,
+        [p] => map.clearance_at(*p, cap),
+        _ => points.windows(2).fold(cap, |best, s| best.min(map.segment_clearance(s[0], s[1], best))),
+    }
+}
+
+/// Resamples a dense polyline every `spacing` metres of arc length (ends kept), then splits any
+/// straight piece that is not clear at the dense vertices between its ends.
+pub fn sparsify(map: &ObstacleMap, dense: &[Vec2], spacing: f32) -> Vec<Vec2> {
+    if dense.len() < 2 {
+        return dense.to_vec();
+    }
+    // Samples as (position, index of the dense segment it lies on).
+    let mut samples: Vec<(Vec2, usize)> = vec![(dense[0], 0)];
+    let mut next = spacing;
+    for (s, seg) in dense.windows(2).enumerate() {
+        let (a, b) = (seg[0], seg[1]);
+        let len = (b - a).length();
+        while next < len - 1e-6 {
+            samples.push((a + (b - a) * (next / len), s));
+            next += spacing;
+        }
+        next = (next - len).max(0.0);
+    }
+    let last = (dense[dense.len() - 1], dense.len() - 2);
+    if samples.last().is_some_and(|(p, _)| (*p - last.0).length() < 0.25 * spacing) && samples.len() > 1 {
+        samples.pop();
+    }
+    samples.push(last);
+    let mut out = vec![samples[0].0];
+    for pair in samples.windows(2) {
+        refine(map, dense, pair[0], pair[1], &mut out);
+    }
+    out
+}
+
+/// Appends the piece from `a` to `b` (excluding `a`), split at dense vertices until clear.
+fn refine(map: &ObstacleMap, dense: &[Vec2], a: (Vec2, usize), b: (Vec2, usize), out: &mut Vec<Vec2>) {
+    // Dense vertices strictly between a and b: indices a.1 + 1 ..= b.1.
+    if b.1 <= a.1 || map.segment_is_clear(a.0, b.0) {
+        out.push(b.0);
+        return;
+    }
+    let mid = (a.1 + 1 + b.1) / 2;
+    // dense[mid] ends segment mid - 1 and starts segment mid.
+    refine(map, dense, a, (dense[mid], mid - 1), out);
+    refine(map, dense, (dense[mid], mid), b, out);
+}

@@ -1,0 +1,124 @@
+//! Headless Bevy tests of the pose pipeline: binding a skinned character, playing a clip onto its
+//! joints, and surviving game code that despawns joints.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use bevy::mesh::skinning::SkinnedMesh;
+use bevy::prelude::*;
+use bevy::time::TimeUpdateStrategy;
+use bevy_hosig::motion::{ActionLabel, MotionClip};
+use bevy_hosig::plugin::{BoundRig, HosigPosePlugin, HosigRig, PosePlayback, RigBindError};
+use bevy_hosig::skeleton::*;
+
+fn app() -> App {
+    let mut app = App::new();
+    app.add_plugins((MinimalPlugins, TransformPlugin, HosigPosePlugin))
+        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 30.0)));
+    app.finish();
+    app.cleanup();
+    app
+}
+
+/// Spawns a character the way a glTF scene would: root -> armature -> joints, plus a skinned mesh.
+fn spawn_character(world: &mut World, names: impl Fn(usize) -> String) -> (Entity, Vec<Entity>) {
+    let sk = Skeleton::canonical();
+    let character = world.spawn((HosigRig::default(), Transform::default())).id();
+    let armature = world.spawn((Name::new("armature"), Transform::default(), ChildOf(character))).id();
+    let mut joints: Vec<Entity> = Vec::new();
+    for j in 0..JOINT_COUNT {
+        let parent = PARENTS[j].map_or(armature, |p| joints[p]);
+        joints.push(world.spawn((Name::new(names(j)), Transform::from_translation(sk.offsets[j]), ChildOf(parent))).id());
+    }
+    world.spawn((SkinnedMesh { joints: joints.clone(), ..default() }, Transform::default(), ChildOf(armature)));
+    (character, joints)
+}
+
+fn walking_clip() -> MotionClip {
+    let sk = Skeleton::canonical();
+    let poses: Vec<Pose> = (0..60)
+        .map(|f| {
+            let mut p = Pose::rest(&sk);
+            p.root_translation.z = f as f32 * 0.04;
+            p.local_rotations[LEFT_ELBOW] = Quat::from_rotation_y(f as f32 * 0.02);
+            p
+        })
+        .collect();
+    MotionClip::from_poses("walk", &poses, ActionLabel::Walk)
+}
+
+#[test]
+fn a_clip_plays_onto_the_joints() {
+    let mut app = app();
+    let (character, joints) = spawn_character(app.world_mut(), |j| JOINT_NAMES[j].to_string());
+    let clip = Arc::new(walking_clip());
+    app.world_mut().entity_mut(character).insert(PosePlayback::once(clip.clone()));
+    for _ in 0..11 {
+        app.update();
+    }
+    assert!(app.world().get::<BoundRig>(character).is_some());
+    let t = app.world().get::<PosePlayback>(character).unwrap().time;
+    let want = clip.sample(t);
+    let elbow = app.world().get::<Transform>(joints[LEFT_ELBOW]).unwrap();
+    assert!(elbow.rotation.angle_between(want.local_rotations[LEFT_ELBOW]) < 1e-4);
+    let pelvis = app.world().get::<Transform>(joints[PELVIS]).unwrap();
+    assert!((pelvis.translation - want.root_translation).length() < 1e-4, "{} vs {}", pelvis.translation, want.root_translation);
+    assert!(pelvis.translation.z > 0.1, "the character walked");
+    // Propagation ran after our write: the global transform of the wrist reflects the pose.
+    let wrist = app.world().get::<GlobalTransform>(joints[LEFT_WRIST]).unwrap().translation();
+    let fk = Skeleton::canonical().forward_kinematics(&want).positions[LEFT_WRIST];
+    assert!((wrist - fk).length() < 1e-3, "{wrist} vs {fk}");
+}
+
+#[test]
+fn looping_walks_on_instead_of_jumping_back() {
+    let mut app = app();
+    let (character, joints) = spawn_character(app.world_mut(), |j| JOINT_NAMES[j].to_string());
+    app.world_mut().entity_mut(character).insert(PosePlayback::looping(Arc::new(walking_clip())));
+    let mut last = 0.0;
+    for _ in 0..150 {
+        app.update();
+        let z = app.world().get::<Transform>(joints[PELVIS]).unwrap().translation.z;
+        assert!(z + 1e-3 >= last, "pelvis went back from {last} to {z}");
+        last = z;
+    }
+    assert!(last > 4.0, "{last}");
+}
+
+#[test]
+fn foreign_joint_names_bind_through_the_mixamo_map() {
+    let mut app = app();
+    let map = bevy_hosig::rig::RigMap::mixamo();
+    let names = move |j: usize| {
+        let target = &map.joints.iter().find(|(c, _)| c == JOINT_NAMES[j]).unwrap().1;
+        format!("mixamorig:{target}")
+    };
+    let (character, joints) = spawn_character(app.world_mut(), names);
+    app.world_mut().entity_mut(character).insert(PosePlayback::once(Arc::new(walking_clip())));
+    for _ in 0..5 {
+        app.update();
+    }
+    assert!(app.world().get::<BoundRig>(character).is_some());
+    assert!(app.world().get::<Transform>(joints[PELVIS]).unwrap().translation.z > 0.05);
+}
+
+#[test]
+fn an_unmappable_rig_is_an_error_component_not_a_panic() {
+    let mut app = app();
+    let (character, _) = spawn_character(app.world_mut(), |j| format!("bone{j}"));
+    app.update();
+    let err = app.world().get::<RigBindError>(character).expect("binding failed cleanly");
+    assert!(err.0.contains("pelvis") || err.0.contains("Hips") || err.0.contains("no joint"), "{}", err.0);
+}
+
+#[test]
+fn despawned_joints_and_characters_do_not_panic() {
+    let mut app = app();
+    let (character, joints) = spawn_character(app.world_mut(), |j| JOINT_NAMES[j].to_string());
+    app.world_mut().entity_mut(character).insert(PosePlayback::looping(Arc::new(walking_clip())));
+    app.update();
+    app.world_mut().entity_mut(joints[LEFT_WRIST]).despawn();
+    app.update();
+    app.world_mut().entity_mut(character).despawn();
+    app.update();
+}
