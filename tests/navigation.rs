@@ -418,3 +418,22 @@ fn an_unreachable_goal_on_the_command_line_exits_non_zero() {
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(err.contains("cannot be reached") && err.contains("key point 1"), "{err}");
 }
+
+#[test]
+#[ignore]
+fn diagnose() {
+    let l = level(7);
+    let map = &l.map;
+    let keys = [KeyPoint::new(0.6, 11.5), KeyPoint::new(7.9, 4.9)];
+    let route = plan_route(map, &keys, &PlannerConfig::default(), &PathConfig::default()).unwrap();
+    for p in &route.dense {
+        let c = map.cell_of(*p).unwrap();
+        eprintln!("dense {p:?} raw {} smooth {:.2} clear {:.3}", map.raw(c), map.smoothed(c), map.clearance_at(*p, 5.0));
+    }
+    for w in route.floor_points() {
+        eprintln!("wp {w:?} clear {:.3}", map.clearance_at(w, 5.0));
+    }
+    let mut hist = std::collections::BTreeMap::new();
+    for &v in map.raw_values() { if v > 0 { *hist.entry((v as f32).log2() as i32).or_insert(0) += 1; } }
+    eprintln!("raw log2 histogram {hist:?}");
+}

@@ -221,8 +221,14 @@ pub fn polyline_clearance(map: &ObstacleMap, points: &[Vec2], cap: f32) -> f32 {
     }
 }
 
+/// How much closer to an obstacle than the dense path a straight piece may pass (metres).
+const CHORD_TOLERANCE: f32 = 0.03;
+/// Clearances are compared up to this distance when simplifying.
+const CHORD_CAP: f32 = 1.0;
+
 /// Resamples a dense polyline every `spacing` metres of arc length (ends kept), then splits any
-/// straight piece that is not clear at the dense vertices between its ends.
+/// straight piece that enters an obstacle, or passes more than a few centimetres closer to one than
+/// the dense path it replaces, at the dense vertices between its ends.
 pub fn sparsify(map: &ObstacleMap, dense: &[Vec2], spacing: f32) -> Vec<Vec2> {
     if dense.len() < 2 {
         return dense.to_vec();
@@ -239,27 +245,31 @@ pub fn sparsify(map: &ObstacleMap, dense: &[Vec2], spacing: f32) -> Vec<Vec2> {
         }
         next = (next - len).max(0.0);
     }
-    let last = (dense[dense.len() - 1], dense.len() - 2);
-    if samples.last().is_some_and(|(p, _)| (*p - last.0).length() < 0.25 * spacing) && samples.len() > 1 {
-        samples.pop();
-    }
-    samples.push(last);
+    samples.push((dense[dense.len() - 1], dense.len() - 2));
+    let clearance: Vec<f32> = dense.windows(2).map(|s| map.segment_clearance(s[0], s[1], CHORD_CAP)).collect();
     let mut out = vec![samples[0].0];
     for pair in samples.windows(2) {
-        refine(map, dense, pair[0], pair[1], &mut out);
+        refine(map, dense, &clearance, pair[0], pair[1], &mut out);
     }
     out
 }
 
-/// Appends the piece from `a` to `b` (excluding `a`), split at dense vertices until clear.
-fn refine(map: &ObstacleMap, dense: &[Vec2], a: (Vec2, usize), b: (Vec2, usize), out: &mut Vec<Vec2>) {
+/// Appends the piece from `a` to `b` (excluding `a`), split at dense vertices until each piece is
+/// clear and nearly as far from obstacles as the dense path under it.
+fn refine(map: &ObstacleMap, dense: &[Vec2], clearance: &[f32], a: (Vec2, usize), b: (Vec2, usize), out: &mut Vec<Vec2>) {
     // Dense vertices strictly between a and b: indices a.1 + 1 ..= b.1.
-    if b.1 <= a.1 || map.segment_is_clear(a.0, b.0) {
+    if b.1 <= a.1 {
+        out.push(b.0);
+        return;
+    }
+    let under = clearance[a.1..=b.1].iter().copied().fold(CHORD_CAP, f32::min);
+    let need = (under - CHORD_TOLERANCE).max(1e-4);
+    if map.segment_clearance(a.0, b.0, need + 1e-4) >= need {
         out.push(b.0);
         return;
     }
     let mid = (a.1 + 1 + b.1) / 2;
     // dense[mid] ends segment mid - 1 and starts segment mid.
-    refine(map, dense, a, (dense[mid], mid - 1), out);
-    refine(map, dense, (dense[mid], mid), b, out);
+    refine(map, dense, clearance, a, (dense[mid], mid - 1), out);
+    refine(map, dense, clearance, (dense[mid], mid), b, out);
 }

@@ -229,8 +229,8 @@ pub fn sample_surface_count(scene: &TriangleScene, count: usize, seed: u64) -> S
     out
 }
 
-/// One point per voxel of a world-aligned grid (centres at `(i + 1/2) * voxel`) inside the object's
-/// closed pieces.
+/// One point per voxel of a world-aligned grid (centres at `(i + 1/2) * voxel`) strictly inside the
+/// object's closed pieces (centres on a face are left to the surface samples).
 fn sample_interior_into(scene: &TriangleScene, sdf: &SceneSdf, id: ObjectId, voxel: f32, out: &mut ScenePoints) {
     let Ok(bounds) = scene.object_bounds(id) else { return };
     if bounds.is_empty() {
@@ -245,7 +245,7 @@ fn sample_interior_into(scene: &TriangleScene, sdf: &SceneSdf, id: ObjectId, vox
         for j in y0..=y1 {
             for i in x0..=x1 {
                 let p = (Vec3::new(i as f32, j as f32, k as f32) + Vec3::splat(0.5)) * voxel;
-                if sdf.is_inside_object(p, id) && seen.insert([i, j, k]) {
+                if sdf.object_depth(p, id) > 1e-4 && seen.insert([i, j, k]) {
                     out.push(p, Vec3::ZERO, id, PointKind::Interior);
                 }
             }

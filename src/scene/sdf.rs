@@ -186,6 +186,23 @@ impl SceneSdf {
         })
     }
 
+    /// Depth of `p` below the surface of object `id`'s closed pieces (0 outside them).
+    pub fn object_depth(&self, p: Vec3, id: ObjectId) -> f32 {
+        let q = pv(p);
+        let mut depth = 0.0f32;
+        for &i in self.candidate_parts(p) {
+            let part = &self.parts[i as usize];
+            if part.object != id || !part.bounds.contains(p) {
+                continue;
+            }
+            let proj = part.mesh.project_local_point(q, false);
+            if proj.is_inside {
+                depth = depth.max((bv(proj.point) - p).length());
+            }
+        }
+        depth
+    }
+
     fn containing_part(&self, p: Vec3) -> Option<usize> {
         let q = pv(p);
         self.candidate_parts(p)
