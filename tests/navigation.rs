@@ -437,3 +437,50 @@ fn diagnose() {
     for &v in map.raw_values() { if v > 0 { *hist.entry((v as f32).log2() as i32).or_insert(0) += 1; } }
     eprintln!("raw log2 histogram {hist:?}");
 }
+
+/// Calibration sweep (not part of the suite): the 100-pair evaluation for several point weights and
+/// planners. `cargo test --release --test navigation -- --ignored sweep --nocapture`
+#[test]
+#[ignore]
+fn sweep() {
+    let weights: Vec<f32> = std::env::var("HOSIG_WEIGHTS").ok().map(|s| s.split(',').map(|v| v.parse().unwrap()).collect()).unwrap_or(vec![1.0, 3.0, 10.0, 30.0]);
+    let levels: Vec<(u64, ScenePoints)> = (100_000..100_010u64)
+        .map(|seed| {
+            let a = generate_apartment(seed, &ApartmentConfig::default()).unwrap();
+            (seed, sample_scene(&a.to_scene().unwrap(), &PointCloudConfig { seed, ..Default::default() }).unwrap())
+        })
+        .collect();
+    for &w in &weights {
+        for (name, planner) in [("hosig4", PlannerConfig::default()), ("hosig8", PlannerConfig { neighbours: Neighbours::Eight, ..Default::default() }), ("plain4", PlannerConfig::plain())] {
+            let mut rng = ChaCha8Rng::seed_from_u64(2024);
+            let (mut clear, mut len, mut exp, mut ms) = (Vec::new(), 0.0, 0usize, 0.0);
+            let mut dense_clear = Vec::new();
+            for (_, points) in &levels {
+                let map = ObstacleMap::from_scene_points(points, MapConfig { point_weight: w, ..Default::default() }).unwrap();
+                let d = map.centre_distances();
+                let spots: Vec<usize> = (0..d.len()).filter(|&i| (d[i] - 0.7072) * map.cell_size() >= 0.4).collect();
+                let mut pairs = 0;
+                while pairs < 10 {
+                    let a = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
+                    let b = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
+                    if (a - b).length() < 2.0 {
+                        continue;
+                    }
+                    let t = std::time::Instant::now();
+                    if let Ok(r) = plan_route(&map, &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }], &planner, &PathConfig::default()) {
+                        ms += t.elapsed().as_secs_f64() * 1e3;
+                        pairs += 1;
+                        clear.push(r.min_clearance);
+                        dense_clear.push(polyline_clearance(&map, &r.dense, 5.0));
+                        len += r.length;
+                        exp += r.expanded;
+                    }
+                }
+            }
+            clear.sort_by(f32::total_cmp);
+            dense_clear.sort_by(f32::total_cmp);
+            eprintln!("dense median {:.3} p10 {:.3}", dense_clear[50], dense_clear[10]);
+            eprintln!("weight {w:5} {name}: median clearance {:.3} (p10 {:.3}), mean length {:.2} m, mean expanded {}, mean {:.3} ms", 0.5 * (clear[49] + clear[50]), clear[10], len / 100.0, exp / 100, ms / 100.0);
+        }
+    }
+}

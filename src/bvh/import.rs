@@ -380,35 +380,13 @@ fn root_world_translation(bvh: &BvhFile, joint: usize, frame: usize, local: Vec3
     t
 }
 
-/// Direction of a canonical joint's bone in the rest pose (towards its main child).
+/// Direction of a canonical joint's bone in the rest pose (towards its bone child; the head points
+/// up and the toes forward).
 fn canonical_bone_direction(j: JointId, rest: &[Vec3]) -> Vec3 {
-    use crate::skeleton::*;
-    let child = match j {
-        PELVIS => Some(SPINE1),
-        LEFT_HIP => Some(LEFT_KNEE),
-        RIGHT_HIP => Some(RIGHT_KNEE),
-        SPINE1 => Some(SPINE2),
-        LEFT_KNEE => Some(LEFT_ANKLE),
-        RIGHT_KNEE => Some(RIGHT_ANKLE),
-        SPINE2 => Some(SPINE3),
-        LEFT_ANKLE => Some(LEFT_FOOT),
-        RIGHT_ANKLE => Some(RIGHT_FOOT),
-        SPINE3 => Some(NECK),
-        NECK => Some(HEAD),
-        LEFT_COLLAR => Some(LEFT_SHOULDER),
-        RIGHT_COLLAR => Some(RIGHT_SHOULDER),
-        LEFT_SHOULDER => Some(LEFT_ELBOW),
-        RIGHT_SHOULDER => Some(RIGHT_ELBOW),
-        LEFT_ELBOW => Some(LEFT_WRIST),
-        RIGHT_ELBOW => Some(RIGHT_WRIST),
-        LEFT_WRIST => Some(LEFT_HAND_FIRST + 6),
-        RIGHT_WRIST => Some(RIGHT_HAND_FIRST + 6),
-        _ => None,
-    };
-    match (j, child) {
-        (_, Some(c)) => rest[c] - rest[j],
-        (HEAD, None) => Vec3::Y,
-        _ => Vec3::Z, // toes point forward
+    match crate::skeleton::bone_child(j) {
+        Some(c) => rest[c] - rest[j],
+        None if j == crate::skeleton::HEAD => Vec3::Y,
+        None => Vec3::Z,
     }
 }
 

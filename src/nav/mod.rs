@@ -72,6 +72,10 @@ pub struct MapConfig {
     pub bounds: Option<[Vec2; 2]>,
     /// A cell is an obstacle from this many points on (1).
     pub min_points: u32,
+    /// Heat each point adds to the smoothed map. The paper counts mesh vertices; our area-weighted
+    /// sample is sparser than a detailed mesh, so each sample stands for several vertices (see
+    /// `docs/NAVIGATION.md` for the measured choice). Raw counts are never weighted.
+    pub point_weight: f32,
 }
 
 impl Default for MapConfig {
@@ -84,9 +88,13 @@ impl Default for MapConfig {
             smoothing: 5,
             bounds: None,
             min_points: 1,
+            point_weight: DEFAULT_POINT_WEIGHT,
         }
     }
 }
+
+/// Default [`MapConfig::point_weight`].
+pub const DEFAULT_POINT_WEIGHT: f32 = 1.0;
 
 /// A cell of the map; may lie outside it (then no query accepts it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -227,6 +235,9 @@ impl ObstacleMap {
         if !(config.band_min < config.band_max && config.band_min.is_finite() && config.band_max.is_finite()) {
             return bad("the height band must be finite with min < max");
         }
+        if !(config.point_weight > 0.0 && config.point_weight.is_finite()) {
+            return bad("the point weight must be positive");
+        }
         if config.smoothing == 0 || config.smoothing % 2 == 0 {
             return bad("the smoothing kernel must be odd (1, 3, 5, ...)");
         }
@@ -294,7 +305,7 @@ impl ObstacleMap {
     fn smooth_all(&mut self) {
         let (w, h) = (self.width, self.height);
         let r = self.config.smoothing / 2;
-        let norm = 1.0 / (self.config.smoothing * self.config.smoothing) as f32;
+        let norm = self.config.point_weight / (self.config.smoothing * self.config.smoothing) as f32;
         // Separable box sums with zero padding: rows, then columns.
         let mut rows = vec![0u64; w * h];
         for z in 0..h {
@@ -482,7 +493,7 @@ impl ObstacleMap {
     /// Recomputes the smoothed values that depend on the cells of `rect`.
     fn resmooth(&mut self, rect: CellRect) -> usize {
         let r = (self.config.smoothing / 2) as i32;
-        let norm = 1.0 / (self.config.smoothing * self.config.smoothing) as f32;
+        let norm = self.config.point_weight / (self.config.smoothing * self.config.smoothing) as f32;
         let (w, h) = (self.width as i32, self.height as i32);
         let (x0, x1) = ((rect.min.x - r).max(0), (rect.max.x + r).min(w - 1));
         let (z0, z1) = ((rect.min.z - r).max(0), (rect.max.z + r).min(h - 1));

@@ -238,7 +238,7 @@ impl Retargeter {
         for (j, k) in resolved.iter().enumerate() {
             let Some(k) = *k else { continue };
             // Bone direction: towards the rig joint driven by the canonical joint's main child.
-            let align = match canonical_child(j).and_then(|c| resolved[c].map(|kc| (c, kc))) {
+            let align = match crate::skeleton::bone_child(j).and_then(|c| resolved[c].map(|kc| (c, kc))) {
                 Some((c, kc)) => {
                     rotation_between(rest_pos[kc] - rest_pos[k], facing * (canonical_rest[c] - canonical_rest[j]))
                 }
@@ -327,35 +327,6 @@ fn orthonormal(m: bevy::math::Mat3A) -> bevy::math::Mat3A {
     let x = m.x_axis.normalize();
     let y = (m.y_axis - x * x.dot(m.y_axis)).normalize();
     bevy::math::Mat3A::from_cols(x, y, x.cross(y))
-}
-
-/// The canonical child whose direction defines a joint's bone (see the BVH importer for the same
-/// convention).
-pub fn canonical_child(j: JointId) -> Option<JointId> {
-    use crate::skeleton::*;
-    Some(match j {
-        PELVIS => SPINE1,
-        LEFT_HIP => LEFT_KNEE,
-        RIGHT_HIP => RIGHT_KNEE,
-        SPINE1 => SPINE2,
-        LEFT_KNEE => LEFT_ANKLE,
-        RIGHT_KNEE => RIGHT_ANKLE,
-        SPINE2 => SPINE3,
-        LEFT_ANKLE => LEFT_FOOT,
-        RIGHT_ANKLE => RIGHT_FOOT,
-        SPINE3 => NECK,
-        NECK => HEAD,
-        LEFT_COLLAR => LEFT_SHOULDER,
-        RIGHT_COLLAR => RIGHT_SHOULDER,
-        LEFT_SHOULDER => LEFT_ELBOW,
-        RIGHT_SHOULDER => RIGHT_ELBOW,
-        LEFT_ELBOW => LEFT_WRIST,
-        RIGHT_ELBOW => RIGHT_WRIST,
-        LEFT_WRIST => LEFT_HAND_FIRST + 6,
-        RIGHT_WRIST => RIGHT_HAND_FIRST + 6,
-        j if j >= LEFT_HAND_FIRST && (j - LEFT_HAND_FIRST) % 3 != 2 => j + 1,
-        _ => return None,
-    })
 }
 
 #[cfg(test)]

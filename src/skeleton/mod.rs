@@ -381,6 +381,34 @@ impl Pose {
     }
 }
 
+/// The child joint whose direction defines joint `j`'s bone (None for the toes, the head and the
+/// fingertips). Retargeting aligns bones by these directions, in both directions.
+pub fn bone_child(j: JointId) -> Option<JointId> {
+    Some(match j {
+        PELVIS => SPINE1,
+        LEFT_HIP => LEFT_KNEE,
+        RIGHT_HIP => RIGHT_KNEE,
+        SPINE1 => SPINE2,
+        LEFT_KNEE => LEFT_ANKLE,
+        RIGHT_KNEE => RIGHT_ANKLE,
+        SPINE2 => SPINE3,
+        LEFT_ANKLE => LEFT_FOOT,
+        RIGHT_ANKLE => RIGHT_FOOT,
+        SPINE3 => NECK,
+        NECK => HEAD,
+        LEFT_COLLAR => LEFT_SHOULDER,
+        RIGHT_COLLAR => RIGHT_SHOULDER,
+        LEFT_SHOULDER => LEFT_ELBOW,
+        RIGHT_SHOULDER => RIGHT_ELBOW,
+        LEFT_ELBOW => LEFT_WRIST,
+        RIGHT_ELBOW => RIGHT_WRIST,
+        LEFT_WRIST => LEFT_HAND_FIRST + 6,
+        RIGHT_WRIST => RIGHT_HAND_FIRST + 6,
+        j if j >= LEFT_HAND_FIRST && (j - LEFT_HAND_FIRST) % 3 != 2 => j + 1,
+        _ => return None,
+    })
+}
+
 /// Local rotations of one hand's 15 finger joints for a curl between 0 (flat, the rest pose) and 1
 /// (a loose fist). Each segment bends towards the palm (-Y in the rest pose) about the axis
 /// perpendicular to its rest direction; the thumb bends less. `0.2` is a relaxed hand.
