@@ -31,7 +31,9 @@ fn benches(c: &mut Criterion) {
     c.bench_function("forward_kinematics_52_joints", |b| b.iter(|| sk.forward_kinematics(std::hint::black_box(&pose))));
     c.bench_function("encode_clip_300_frames", |b| b.iter(|| encode_clip(std::hint::black_box(&clip), &sk)));
     let features = encode_clip(&clip, &sk);
-    c.bench_function("decode_positions_300_frames", |b| b.iter(|| decode_positions(std::hint::black_box(&features), &sk)));
+    c.bench_function("decode_positions_300_frames", |b| {
+        b.iter(|| decode_positions(std::hint::black_box(&features), &sk))
+    });
     let r = Retargeter::new(RigSkeleton::canonical(), &RigMap::humanoid()).unwrap();
     c.bench_function("retarget_pose", |b| b.iter(|| r.retarget(std::hint::black_box(&pose))));
 }

@@ -105,9 +105,15 @@ fn main() {
             .add_systems(Update, take_screenshot);
     }
     let rig_asset = rig_path.to_string_lossy().into_owned();
-    app.add_systems(Startup, move |mut commands: Commands, assets: Res<AssetServer>, mut meshes: ResMut<Assets<Mesh>>, mut materials: ResMut<Assets<StandardMaterial>>| {
-        setup(&mut commands, &assets, &mut meshes, &mut materials, &rig_asset, clip.clone());
-    })
+    app.add_systems(
+        Startup,
+        move |mut commands: Commands,
+              assets: Res<AssetServer>,
+              mut meshes: ResMut<Assets<Mesh>>,
+              mut materials: ResMut<Assets<StandardMaterial>>| {
+            setup(&mut commands, &assets, &mut meshes, &mut materials, &rig_asset, clip.clone());
+        },
+    )
     .add_systems(PostUpdate, follow_camera.after(bevy::transform::TransformSystems::Propagate));
     app.run();
 }
@@ -125,19 +131,32 @@ fn setup(
 ) {
     // A tiled floor, so motion over the ground is visible.
     let tile = meshes.add(Plane3d::default().mesh().size(1.0, 1.0));
-    let light_tile = materials.add(StandardMaterial { base_color: Color::srgb(0.62, 0.6, 0.56), perceptual_roughness: 0.9, ..default() });
-    let dark_tile = materials.add(StandardMaterial { base_color: Color::srgb(0.5, 0.48, 0.45), perceptual_roughness: 0.9, ..default() });
+    let light_tile = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.62, 0.6, 0.56),
+        perceptual_roughness: 0.9,
+        ..default()
+    });
+    let dark_tile = materials.add(StandardMaterial {
+        base_color: Color::srgb(0.5, 0.48, 0.45),
+        perceptual_roughness: 0.9,
+        ..default()
+    });
     for x in -12..12 {
         for z in -12..12 {
             let m = if (x + z) % 2 == 0 { light_tile.clone() } else { dark_tile.clone() };
-            commands.spawn((Mesh3d(tile.clone()), MeshMaterial3d(m), Transform::from_xyz(x as f32 + 0.5, 0.0, z as f32 + 0.5)));
+            commands.spawn((
+                Mesh3d(tile.clone()),
+                MeshMaterial3d(m),
+                Transform::from_xyz(x as f32 + 0.5, 0.0, z as f32 + 0.5),
+            ));
         }
     }
     commands.spawn((
         DirectionalLight { illuminance: 9000.0, shadow_maps_enabled: true, ..default() },
         Transform::from_xyz(4.0, 8.0, 3.0).looking_at(Vec3::ZERO, Vec3::Y),
     ));
-    commands.spawn((Camera3d::default(), Transform::from_xyz(3.0, 1.6, 3.0).looking_at(Vec3::new(0.0, 0.9, 0.0), Vec3::Y)));
+    commands
+        .spawn((Camera3d::default(), Transform::from_xyz(3.0, 1.6, 3.0).looking_at(Vec3::new(0.0, 0.9, 0.0), Vec3::Y)));
     commands.spawn((
         Character,
         WorldAssetRoot(assets.load(GltfAssetLabel::Scene(0).from_asset(rig.to_string()))),

@@ -26,7 +26,10 @@ fn every_subcommand_has_help() {
 fn a_malformed_bvh_exits_non_zero_with_one_line_naming_file_and_line() {
     let bad = temp("bad.bvh");
     std::fs::write(&bad, "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 zero\n").unwrap();
-    let out = hosig().args(["import-bvh", bad.to_str().unwrap(), "--out", temp("bad.json").to_str().unwrap()]).output().unwrap();
+    let out = hosig()
+        .args(["import-bvh", bad.to_str().unwrap(), "--out", temp("bad.json").to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     let lines: Vec<&str> = err.lines().collect();

@@ -40,8 +40,8 @@ fn every_cmu_clip_imports_with_feet_on_the_floor() {
     let mut count = 0;
     for folder in ["mb-hahne-2010", "daz-hahne"] {
         for f in bvh_files(&shared.join("data/cmu-mocap").join(folder)) {
-            let (clip, report) = import_bvh_file(&f, &BvhImportOptions::default())
-                .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+            let (clip, report) =
+                import_bvh_file(&f, &BvhImportOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
             clip.validate().unwrap();
             assert!(clip.frame_count() > 30, "{}", f.display());
             *minutes.entry(folder.into()).or_default() += clip.duration_s() / 60.0;
@@ -96,7 +96,9 @@ fn both_conversions_of_one_take_agree() {
     // Same take, two skeletons: bone directions of the limbs agree closely in the middle of the clip.
     let f = mb.frame_count().min(daz.frame_count()) / 2;
     let (a, b) = (sk.forward_kinematics(&mb.pose(f)), sk.forward_kinematics(&daz.pose(f)));
-    for (j, c) in [(LEFT_KNEE, LEFT_ANKLE), (RIGHT_HIP, RIGHT_KNEE), (LEFT_SHOULDER, LEFT_ELBOW), (RIGHT_ELBOW, RIGHT_WRIST)] {
+    for (j, c) in
+        [(LEFT_KNEE, LEFT_ANKLE), (RIGHT_HIP, RIGHT_KNEE), (LEFT_SHOULDER, LEFT_ELBOW), (RIGHT_ELBOW, RIGHT_WRIST)]
+    {
         let da = (a.positions[c] - a.positions[j]).normalize();
         let db = (b.positions[c] - b.positions[j]).normalize();
         let deg = da.angle_between(db).to_degrees();
@@ -107,7 +109,8 @@ fn both_conversions_of_one_take_agree() {
 #[test]
 fn a_real_ten_second_clip_round_trips_through_features() {
     let Some(shared) = shared() else { return };
-    let (clip, _) = import_bvh_file(&shared.join("data/cmu-mocap/mb-hahne-2010/09_12.bvh"), &Default::default()).unwrap();
+    let (clip, _) =
+        import_bvh_file(&shared.join("data/cmu-mocap/mb-hahne-2010/09_12.bvh"), &Default::default()).unwrap();
     let clip = clip.slice(0..300);
     let sk = Skeleton::canonical();
     let features = encode_clip(&clip, &sk);
@@ -136,7 +139,8 @@ fn a_cmu_walk_retargets_onto_the_rigify_rig() {
     let resolved = map.resolve(&rig);
     assert!(resolved.iter().all(|r| r.is_some()), "every canonical joint has a Rigify joint");
     let r = Retargeter::new(rig.clone(), &map).unwrap();
-    let (clip, _) = import_bvh_file(&shared.join("data/cmu-mocap/mb-hahne-2010/07_01.bvh"), &Default::default()).unwrap();
+    let (clip, _) =
+        import_bvh_file(&shared.join("data/cmu-mocap/mb-hahne-2010/07_01.bvh"), &Default::default()).unwrap();
     let sk = Skeleton::canonical();
     for f in [0, clip.frame_count() / 2] {
         let pose = clip.pose(f);
@@ -145,12 +149,15 @@ fn a_cmu_walk_retargets_onto_the_rigify_rig() {
         let mut world: Vec<bevy::math::Affine3A> = Vec::new();
         for k in 0..rig.names.len() {
             let (_, _, scale) = rig.rest_local[k];
-            let local = bevy::math::Affine3A::from_scale_rotation_translation(scale, out.rotations[k], out.translations[k]);
+            let local =
+                bevy::math::Affine3A::from_scale_rotation_translation(scale, out.rotations[k], out.translations[k]);
             world.push(rig.parents[k].map_or(rig.root_parent, |p| world[p]) * local);
         }
         let w = sk.forward_kinematics(&pose);
         let pos = |j: usize| Vec3::from(world[resolved[j].unwrap()].translation);
-        for (j, c) in [(LEFT_HIP, LEFT_KNEE), (LEFT_KNEE, LEFT_ANKLE), (RIGHT_SHOULDER, RIGHT_ELBOW), (LEFT_ELBOW, LEFT_WRIST)] {
+        for (j, c) in
+            [(LEFT_HIP, LEFT_KNEE), (LEFT_KNEE, LEFT_ANKLE), (RIGHT_SHOULDER, RIGHT_ELBOW), (LEFT_ELBOW, LEFT_WRIST)]
+        {
             let a = (pos(c) - pos(j)).normalize();
             let b = r.facing() * (w.positions[c] - w.positions[j]).normalize();
             let deg = a.angle_between(b).to_degrees();

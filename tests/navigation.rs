@@ -422,65 +422,97 @@ fn an_unreachable_goal_on_the_command_line_exits_non_zero() {
 #[test]
 #[ignore]
 fn diagnose() {
-    let l = level(7);
-    let map = &l.map;
-    let keys = [KeyPoint::new(0.6, 11.5), KeyPoint::new(7.9, 4.9)];
-    let route = plan_route(map, &keys, &PlannerConfig::default(), &PathConfig::default()).unwrap();
-    for p in &route.dense {
-        let c = map.cell_of(*p).unwrap();
-        eprintln!("dense {p:?} raw {} smooth {:.2} clear {:.3}", map.raw(c), map.smoothed(c), map.clearance_at(*p, 5.0));
+    let w: f32 = std::env::var("HOSIG_W").map(|v| v.parse().unwrap()).unwrap_or(10.0);
+    let seed = 100_000;
+    let a = generate_apartment(seed, &ApartmentConfig::default()).unwrap();
+    let points = sample_scene(&a.to_scene().unwrap(), &PointCloudConfig { seed, ..Default::default() }).unwrap();
+    let map = ObstacleMap::from_scene_points(&points, MapConfig { point_weight: w, ..Default::default() }).unwrap();
+    let d = map.centre_distances();
+    for z in 16..34 {
+        let mut line = format!("{:4.1} ", z as f32 * 0.1 + map.origin().y);
+        for x in 72..95 {
+            let c = Cell::new(x, z);
+            line.push(if map.is_occupied(c) { '#' } else if map.smoothed(c) > 0.0 { '+' } else { '.' });
+        }
+        eprintln!("{line}");
     }
-    for w in route.floor_points() {
-        eprintln!("wp {w:?} clear {:.3}", map.clearance_at(w, 5.0));
+    for p in &a.parts { if p.translation.x > 7.0 && p.translation.x < 9.5 && p.translation.z > 1.0 && p.translation.z < 4.0 { eprintln!("{} {:?} {}", p.name, p.translation, p.yaw); } }
+    let spots: Vec<usize> = (0..d.len()).filter(|&i| (d[i] - 0.7072) * map.cell_size() >= 0.4).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let mut n = 0;
+    while n < 10 {
+        let pa = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
+        let pb = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
+        if (pa - pb).length() < 2.0 {
+            continue;
+        }
+        n += 1;
+        let r = plan_route(&map, &[KeyPoint { position: pa, height: None }, KeyPoint { position: pb, height: None }], &PlannerConfig::default(), &PathConfig::default()).unwrap();
+        let worst = r.dense.iter().map(|p| (map.clearance_at(*p, 5.0), *p)).min_by(|x, y| x.0.total_cmp(&y.0)).unwrap();
+        eprintln!("pair {n}: {pa} -> {pb}: clearance {:.3} dense worst {:.3} at {} heat {:.1}, expanded {}", r.min_clearance, worst.0, worst.1, map.smoothed(map.cell_of(worst.1).unwrap()), r.expanded);
+        let overlay = bevy_hosig::nav::render::Overlay { paths: vec![r.floor_points()], key_points: vec![pa, pb], marks: vec![worst.1] };
+        bevy_hosig::nav::render::write_png(&map, &overlay, 6, std::path::Path::new(&format!("/tmp/diag_{n}.png"))).unwrap();
     }
-    let mut hist = std::collections::BTreeMap::new();
-    for &v in map.raw_values() { if v > 0 { *hist.entry((v as f32).log2() as i32).or_insert(0) += 1; } }
-    eprintln!("raw log2 histogram {hist:?}");
 }
 
-/// Calibration sweep (not part of the suite): the 100-pair evaluation for several point weights and
-/// planners. `cargo test --release --test navigation -- --ignored sweep --nocapture`
+/// Calibration sweep (not part of the suite): the 100-pair evaluation for several point weights,
+/// kernels and planners. `HOSIG_WEIGHTS=1,10 HOSIG_KERNELS=5,7 cargo test --test navigation -- --ignored sweep --nocapture`
 #[test]
 #[ignore]
 fn sweep() {
-    let weights: Vec<f32> = std::env::var("HOSIG_WEIGHTS").ok().map(|s| s.split(',').map(|v| v.parse().unwrap()).collect()).unwrap_or(vec![1.0, 3.0, 10.0, 30.0]);
+    let list = |name: &str, default: &str| -> Vec<f32> {
+        std::env::var(name).unwrap_or(default.to_string()).split(',').map(|v| v.parse().unwrap()).collect()
+    };
+    let weights = list("HOSIG_WEIGHTS", "1,10");
+    let kernels = list("HOSIG_KERNELS", "5");
+    let lengths = list("HOSIG_LENGTH", "1");
     let levels: Vec<(u64, ScenePoints)> = (100_000..100_010u64)
         .map(|seed| {
             let a = generate_apartment(seed, &ApartmentConfig::default()).unwrap();
             (seed, sample_scene(&a.to_scene().unwrap(), &PointCloudConfig { seed, ..Default::default() }).unwrap())
         })
         .collect();
-    for &w in &weights {
-        for (name, planner) in [("hosig4", PlannerConfig::default()), ("hosig8", PlannerConfig { neighbours: Neighbours::Eight, ..Default::default() }), ("plain4", PlannerConfig::plain())] {
-            let mut rng = ChaCha8Rng::seed_from_u64(2024);
-            let (mut clear, mut len, mut exp, mut ms) = (Vec::new(), 0.0, 0usize, 0.0);
-            let mut dense_clear = Vec::new();
-            for (_, points) in &levels {
-                let map = ObstacleMap::from_scene_points(points, MapConfig { point_weight: w, ..Default::default() }).unwrap();
-                let d = map.centre_distances();
-                let spots: Vec<usize> = (0..d.len()).filter(|&i| (d[i] - 0.7072) * map.cell_size() >= 0.4).collect();
-                let mut pairs = 0;
-                while pairs < 10 {
-                    let a = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
-                    let b = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
-                    if (a - b).length() < 2.0 {
-                        continue;
+    for &k in &kernels {
+        for &w in &weights {
+            for &lc in &lengths {
+                let planners = [
+                    ("hosig4", PlannerConfig { length_cost: lc, ..Default::default() }),
+                    ("hosig8", PlannerConfig { neighbours: Neighbours::Eight, length_cost: lc, ..Default::default() }),
+                    ("plain4", PlannerConfig::plain()),
+                ];
+                for (name, planner) in planners {
+                    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+                    let (mut clear, mut len, mut exp, mut ms) = (Vec::new(), 0.0, Vec::new(), 0.0);
+                    for (_, points) in &levels {
+                        let config = MapConfig { point_weight: w, smoothing: k as usize, ..Default::default() };
+                        let map = ObstacleMap::from_scene_points(points, config).unwrap();
+                        let d = map.centre_distances();
+                        let spots: Vec<usize> = (0..d.len()).filter(|&i| (d[i] - 0.7072) * map.cell_size() >= 0.4).collect();
+                        let mut pairs = 0;
+                        while pairs < 10 {
+                            let a = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
+                            let b = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
+                            if (a - b).length() < 2.0 {
+                                continue;
+                            }
+                            let t = std::time::Instant::now();
+                            if let Ok(r) = plan_route(&map, &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }], &planner, &PathConfig::default()) {
+                                ms += t.elapsed().as_secs_f64() * 1e3;
+                                pairs += 1;
+                                clear.push(r.min_clearance);
+                                len += r.length;
+                                exp.push(r.expanded);
+                            }
+                        }
                     }
-                    let t = std::time::Instant::now();
-                    if let Ok(r) = plan_route(&map, &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }], &planner, &PathConfig::default()) {
-                        ms += t.elapsed().as_secs_f64() * 1e3;
-                        pairs += 1;
-                        clear.push(r.min_clearance);
-                        dense_clear.push(polyline_clearance(&map, &r.dense, 5.0));
-                        len += r.length;
-                        exp += r.expanded;
-                    }
+                    clear.sort_by(f32::total_cmp);
+                    exp.sort();
+                    eprintln!(
+                        "k {k} w {w:4} len {lc} {name}: clearance median {:.3} p25 {:.3} p10 {:.3} | length {:.2} m | expanded median {} mean {} | {:.3} ms",
+                        0.5 * (clear[49] + clear[50]), clear[25], clear[10], len / 100.0, exp[50], exp.iter().sum::<usize>() / 100, ms / 100.0
+                    );
                 }
             }
-            clear.sort_by(f32::total_cmp);
-            dense_clear.sort_by(f32::total_cmp);
-            eprintln!("dense median {:.3} p10 {:.3}", dense_clear[50], dense_clear[10]);
-            eprintln!("weight {w:5} {name}: median clearance {:.3} (p10 {:.3}), mean length {:.2} m, mean expanded {}, mean {:.3} ms", 0.5 * (clear[49] + clear[50]), clear[10], len / 100.0, exp / 100, ms / 100.0);
         }
     }
 }

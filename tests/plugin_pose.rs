@@ -28,7 +28,8 @@ fn spawn_character(world: &mut World, names: impl Fn(usize) -> String) -> (Entit
     let mut joints: Vec<Entity> = Vec::new();
     for j in 0..JOINT_COUNT {
         let parent = PARENTS[j].map_or(armature, |p| joints[p]);
-        joints.push(world.spawn((Name::new(names(j)), Transform::from_translation(sk.offsets[j]), ChildOf(parent))).id());
+        joints
+            .push(world.spawn((Name::new(names(j)), Transform::from_translation(sk.offsets[j]), ChildOf(parent))).id());
     }
     world.spawn((SkinnedMesh { joints: joints.clone(), ..default() }, Transform::default(), ChildOf(armature)));
     (character, joints)
@@ -62,7 +63,12 @@ fn a_clip_plays_onto_the_joints() {
     let elbow = app.world().get::<Transform>(joints[LEFT_ELBOW]).unwrap();
     assert!(elbow.rotation.angle_between(want.local_rotations[LEFT_ELBOW]) < 1e-4);
     let pelvis = app.world().get::<Transform>(joints[PELVIS]).unwrap();
-    assert!((pelvis.translation - want.root_translation).length() < 1e-4, "{} vs {}", pelvis.translation, want.root_translation);
+    assert!(
+        (pelvis.translation - want.root_translation).length() < 1e-4,
+        "{} vs {}",
+        pelvis.translation,
+        want.root_translation
+    );
     assert!(pelvis.translation.z > 0.1, "the character walked");
     // Propagation ran after our write: the global transform of the wrist reflects the pose.
     let wrist = app.world().get::<GlobalTransform>(joints[LEFT_WRIST]).unwrap().translation();

@@ -17,8 +17,8 @@ use crate::bvh::parse::{BvhError, BvhFile, parse_bvh};
 use crate::motion::clip::{ActionLabel, FPS, MotionClip};
 use crate::skeleton::rotation::rotation_between;
 use crate::skeleton::{
-    BODY_JOINTS, Hand, JOINT_NAMES, JointId, LEFT_ANKLE, LEFT_FOOT, PARENTS, PELVIS, Pose,
-    RELAXED_CURL, RIGHT_ANKLE, RIGHT_FOOT, Skeleton, finger_curl_rotations,
+    BODY_JOINTS, Hand, JOINT_NAMES, JointId, LEFT_ANKLE, LEFT_FOOT, PARENTS, PELVIS, Pose, RELAXED_CURL, RIGHT_ANKLE,
+    RIGHT_FOOT, Skeleton, finger_curl_rotations,
 };
 
 /// Which source point gives a canonical joint its bone direction.
@@ -228,7 +228,10 @@ pub struct BvhImportReport {
 }
 
 /// Parses and imports a BVH file; errors name the file.
-pub fn import_bvh_file(path: &Path, options: &BvhImportOptions) -> Result<(MotionClip, BvhImportReport), BvhImportError> {
+pub fn import_bvh_file(
+    path: &Path,
+    options: &BvhImportOptions,
+) -> Result<(MotionClip, BvhImportReport), BvhImportError> {
     let text = std::fs::read_to_string(path)
         .map_err(|source| BvhImportError::Io { path: path.display().to_string(), source })?;
     let bvh = parse_bvh(&text)?;
@@ -597,7 +600,10 @@ mod tests {
                 write(c, depth + 1, out);
             }
             if let Some(e) = end {
-                out.push_str(&format!("{pad}  End Site\n{pad}  {{\n{pad}    OFFSET {} {} {}\n{pad}  }}\n", e[0], e[1], e[2]));
+                out.push_str(&format!(
+                    "{pad}  End Site\n{pad}  {{\n{pad}    OFFSET {} {} {}\n{pad}  }}\n",
+                    e[0], e[1], e[2]
+                ));
             }
             out.push_str(&format!("{pad}}}\n"));
         }

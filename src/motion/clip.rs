@@ -280,7 +280,8 @@ impl MotionClip {
                 clip.local_rotations.push(Quat::from_xyzw(r.f32()?, r.f32()?, r.f32()?, r.f32()?));
             }
             let l = r.take(1)?[0] as usize;
-            clip.labels.push(ActionLabel::from_index(l).ok_or_else(|| ClipError::Invalid(format!("unknown label {l}")))?);
+            clip.labels
+                .push(ActionLabel::from_index(l).ok_or_else(|| ClipError::Invalid(format!("unknown label {l}")))?);
         }
         clip.validate()?;
         Ok(clip)

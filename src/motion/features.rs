@@ -325,7 +325,8 @@ pub(crate) mod tests {
                 let mut p = Pose::rest(&sk);
                 let heading = 0.6 * t + 0.3 * (1.3 * t).sin();
                 p.root_translation = Vec3::new(3.0 * (0.4 * t).sin(), 0.92 + 0.02 * (6.0 * t).sin(), 1.2 * t);
-                p.local_rotations[PELVIS] = Quat::from_rotation_y(heading) * Quat::from_rotation_x(0.1 * (2.0 * t).sin());
+                p.local_rotations[PELVIS] =
+                    Quat::from_rotation_y(heading) * Quat::from_rotation_x(0.1 * (2.0 * t).sin());
                 for j in 1..JOINT_COUNT {
                     let a = 0.4 * (t * (1.0 + j as f32 * 0.13) + j as f32).sin();
                     let axis = Vec3::new((j as f32).sin(), (j as f32 * 1.7).cos(), 0.5).normalize();
@@ -362,7 +363,8 @@ pub(crate) mod tests {
     fn ten_second_round_trip_within_a_millimetre() {
         let sk = Skeleton::canonical();
         let clip = synthetic_clip(300);
-        let truth: Vec<Vec3> = (0..clip.frame_count()).flat_map(|f| sk.forward_kinematics(&clip.pose(f)).positions).collect();
+        let truth: Vec<Vec3> =
+            (0..clip.frame_count()).flat_map(|f| sk.forward_kinematics(&clip.pose(f)).positions).collect();
         let features = encode_clip(&clip, &sk);
         assert_eq!(features.frame_count(), 300);
         assert!(features.data.iter().all(|v| v.is_finite()));

@@ -195,7 +195,15 @@ pub fn snap_to_free(map: &ObstacleMap, p: Vec2, radius: f32, index: usize) -> Re
         return Err(NavError::NonFinite(index));
     }
     let Some(cell) = map.cell_of(p) else {
-        return Err(NavError::OutsideMap { index, x: p.x, z: p.y, min_x: min.x, max_x: max.x, min_z: min.y, max_z: max.y });
+        return Err(NavError::OutsideMap {
+            index,
+            x: p.x,
+            z: p.y,
+            min_x: min.x,
+            max_x: max.x,
+            min_z: min.y,
+            max_z: max.y,
+        });
     };
     if map.is_free(cell) {
         return Ok((p, cell, 0.0));
@@ -230,7 +238,12 @@ pub fn snap_to_free(map: &ObstacleMap, p: Vec2, radius: f32, index: usize) -> Re
 
 /// Plans a dense cell path. Both cells must be on the map; the start may be an obstacle only when
 /// `allow_occupied` is set (otherwise snap first). `None` when the goal cannot be reached.
-pub fn plan_cells(map: &ObstacleMap, start: Cell, goal: Cell, config: &PlannerConfig) -> Result<Option<CellPath>, NavError> {
+pub fn plan_cells(
+    map: &ObstacleMap,
+    start: Cell,
+    goal: Cell,
+    config: &PlannerConfig,
+) -> Result<Option<CellPath>, NavError> {
     config.check()?;
     if !map.contains_cell(start) || !map.contains_cell(goal) {
         return Ok(None);

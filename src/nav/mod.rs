@@ -32,11 +32,15 @@ pub use path::{KeyPoint, PathConfig, Route, Snap, Waypoint, plan_route};
 /// Why a map could not be built or a route not planned. Every variant is reported, never a panic.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum NavError {
-    #[error("key point {index} ({x:.2}, {z:.2}) lies outside the map (x {min_x:.2}..{max_x:.2}, z {min_z:.2}..{max_z:.2})")]
+    #[error(
+        "key point {index} ({x:.2}, {z:.2}) lies outside the map (x {min_x:.2}..{max_x:.2}, z {min_z:.2}..{max_z:.2})"
+    )]
     OutsideMap { index: usize, x: f32, z: f32, min_x: f32, max_x: f32, min_z: f32, max_z: f32 },
     #[error("key point {index} ({x:.2}, {z:.2}) is inside an obstacle with no free cell within {radius:.2} m")]
     NoFreeCell { index: usize, x: f32, z: f32, radius: f32 },
-    #[error("key point {to} ({to_x:.2}, {to_z:.2}) cannot be reached from key point {from} ({from_x:.2}, {from_z:.2}): {reason}")]
+    #[error(
+        "key point {to} ({to_x:.2}, {to_z:.2}) cannot be reached from key point {from} ({from_x:.2}, {from_z:.2}): {reason}"
+    )]
     Unreachable { from: usize, to: usize, from_x: f32, from_z: f32, to_x: f32, to_z: f32, reason: String },
     #[error("a route needs at least two key points, got {0}")]
     TooFewKeyPoints(usize),
@@ -797,7 +801,12 @@ mod tests {
         assert!(stats.smoothed_cells <= 50, "{stats:?}");
         let mut q: Vec<Vec3> = p[..p.len() - a.len()].to_vec();
         q.extend(b.iter().copied());
-        let rebuilt = ObstacleMap::from_points(&q, None, MapConfig { bounds: Some([map.origin(), map.extent()[1] - Vec2::splat(0.05)]), ..config }).unwrap();
+        let rebuilt = ObstacleMap::from_points(
+            &q,
+            None,
+            MapConfig { bounds: Some([map.origin(), map.extent()[1] - Vec2::splat(0.05)]), ..config },
+        )
+        .unwrap();
         assert_eq!(rebuilt.size(), map.size());
         assert_eq!(rebuilt.raw_values(), map.raw_values());
         for (x, y) in rebuilt.smoothed_values().iter().zip(map.smoothed_values()) {
@@ -828,7 +837,11 @@ mod tests {
     fn segment_clearance_is_exact() {
         let (mut p, _) = floor_points(3.0, 0.0);
         p.extend(column(1.55, 1.55, 0.3, 1.5, 5));
-        let config = MapConfig { floor: FloorHeight::At(0.0), bounds: Some([Vec2::ZERO, Vec2::splat(2.99)]), ..Default::default() };
+        let config = MapConfig {
+            floor: FloorHeight::At(0.0),
+            bounds: Some([Vec2::ZERO, Vec2::splat(2.99)]),
+            ..Default::default()
+        };
         let map = ObstacleMap::from_points(&p, None, config).unwrap();
         // The obstacle square is x, z in [1.5, 1.6].
         let c = map.segment_clearance(Vec2::new(1.0, 1.55), Vec2::new(1.2, 1.55), 5.0);

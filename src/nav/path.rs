@@ -256,7 +256,14 @@ pub fn sparsify(map: &ObstacleMap, dense: &[Vec2], spacing: f32) -> Vec<Vec2> {
 
 /// Appends the piece from `a` to `b` (excluding `a`), split at dense vertices until each piece is
 /// clear and nearly as far from obstacles as the dense path under it.
-fn refine(map: &ObstacleMap, dense: &[Vec2], clearance: &[f32], a: (Vec2, usize), b: (Vec2, usize), out: &mut Vec<Vec2>) {
+fn refine(
+    map: &ObstacleMap,
+    dense: &[Vec2],
+    clearance: &[f32],
+    a: (Vec2, usize),
+    b: (Vec2, usize),
+    out: &mut Vec<Vec2>,
+) {
     // Dense vertices strictly between a and b: indices a.1 + 1 ..= b.1.
     if b.1 <= a.1 {
         out.push(b.0);

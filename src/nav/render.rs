@@ -178,9 +178,11 @@ mod tests {
 
     #[test]
     fn obstacles_paths_and_key_points_show() {
-        let mut p: Vec<Vec3> = (0..40).flat_map(|i| (0..40).map(move |j| Vec3::new(i as f32 * 0.1, 0.0, j as f32 * 0.1))).collect();
+        let mut p: Vec<Vec3> =
+            (0..40).flat_map(|i| (0..40).map(move |j| Vec3::new(i as f32 * 0.1, 0.0, j as f32 * 0.1))).collect();
         p.extend((0..10).map(|i| Vec3::new(2.05, 0.5 + i as f32 * 0.1, 2.05)));
-        let map = ObstacleMap::from_points(&p, None, MapConfig { floor: FloorHeight::At(0.0), ..Default::default() }).unwrap();
+        let map = ObstacleMap::from_points(&p, None, MapConfig { floor: FloorHeight::At(0.0), ..Default::default() })
+            .unwrap();
         let overlay = Overlay {
             paths: vec![vec![Vec2::new(0.55, 0.55), Vec2::new(3.55, 0.55)]],
             key_points: vec![Vec2::new(0.55, 0.55), Vec2::new(3.55, 0.55)],

@@ -118,9 +118,13 @@ impl RigMap {
             ] {
                 joints.push((format!("{side}_{c}"), format!("{r}.{s}")));
             }
-            for (finger, rigify) in
-                [("thumb", "thumb"), ("index", "f_index"), ("middle", "f_middle"), ("ring", "f_ring"), ("pinky", "f_pinky")]
-            {
+            for (finger, rigify) in [
+                ("thumb", "thumb"),
+                ("index", "f_index"),
+                ("middle", "f_middle"),
+                ("ring", "f_ring"),
+                ("pinky", "f_pinky"),
+            ] {
                 for seg in 1..=3 {
                     joints.push((format!("{side}_{finger}{seg}"), format!("{rigify}.0{seg}.{s}")));
                 }
@@ -153,7 +157,9 @@ impl RigMap {
             ] {
                 joints.push((format!("{side}_{c}"), format!("{s}{m}")));
             }
-            for (finger, m) in [("thumb", "Thumb"), ("index", "Index"), ("middle", "Middle"), ("ring", "Ring"), ("pinky", "Pinky")] {
+            for (finger, m) in
+                [("thumb", "Thumb"), ("index", "Index"), ("middle", "Middle"), ("ring", "Ring"), ("pinky", "Pinky")]
+            {
                 for seg in 1..=3 {
                     joints.push((format!("{side}_{finger}{seg}"), format!("{s}Hand{m}{seg}")));
                 }
@@ -255,7 +261,8 @@ impl Retargeter {
         // their feet stand on y = 0 of the character, whatever offset their file carries.
         use crate::skeleton::LEFT_FOOT;
         let floor_joint = if resolved[LEFT_FOOT].is_some() { LEFT_FOOT } else { LEFT_ANKLE };
-        let rig_floor = rest_pos[resolved[floor_joint].expect("checked")].y - canonical_rest[floor_joint].y * root_scale;
+        let rig_floor =
+            rest_pos[resolved[floor_joint].expect("checked")].y - canonical_rest[floor_joint].y * root_scale;
         let mut root_rest_world = rest_pos[root];
         root_rest_world.y -= rig_floor;
         Ok(Self { root_rest_world, rig, drive, facing, root, root_scale, canonical })
@@ -294,7 +301,11 @@ impl Retargeter {
         // Root: planar motion scaled by leg length, height relative to the rig's own standing height.
         let c = self.facing * pose.root_translation;
         let rest_h = self.canonical.rest_pelvis_height();
-        let target = Vec3::new(c.x * self.root_scale, self.root_rest_world.y + (c.y - rest_h) * self.root_scale, c.z * self.root_scale);
+        let target = Vec3::new(
+            c.x * self.root_scale,
+            self.root_rest_world.y + (c.y - rest_h) * self.root_scale,
+            c.z * self.root_scale,
+        );
         let to_parent = match self.rig.parents[self.root] {
             Some(_) => None, // a mapped pelvis below other joints: keep its rest offset
             None => Some(self.rig.root_parent.inverse()),
@@ -348,7 +359,8 @@ mod tests {
     fn rig_world_positions(rig: &RigSkeleton, pose: &RigPose) -> Vec<Vec3> {
         let mut w: Vec<Affine3A> = Vec::new();
         for k in 0..rig.names.len() {
-            let local = Affine3A::from_scale_rotation_translation(rig.rest_local[k].2, pose.rotations[k], pose.translations[k]);
+            let local =
+                Affine3A::from_scale_rotation_translation(rig.rest_local[k].2, pose.rotations[k], pose.translations[k]);
             w.push(rig.parents[k].map_or(rig.root_parent, |p| w[p]) * local);
         }
         w.iter().map(|a| Vec3::from(a.translation)).collect()
@@ -414,7 +426,11 @@ mod tests {
             .iter()
             .map(|n| format!("mixamorig:{}", map.joints.iter().find(|(c, _)| c == n).unwrap().1))
             .collect();
-        let armature = Affine3A::from_scale_rotation_translation(Vec3::splat(0.5), Quat::from_rotation_y(1.0), Vec3::new(0.0, 0.0, 0.0));
+        let armature = Affine3A::from_scale_rotation_translation(
+            Vec3::splat(0.5),
+            Quat::from_rotation_y(1.0),
+            Vec3::new(0.0, 0.0, 0.0),
+        );
         // Compensate the armature so the rig stands in model space the same way.
         let inv = armature.inverse();
         let (t0, r0, _) = rest_local[0];
@@ -430,7 +446,8 @@ mod tests {
         let out = r.retarget(&pose);
         let got = rig_world_positions(&rig, &out);
         let want = sk.forward_kinematics(&pose).positions;
-        for (j, c) in [(LEFT_ELBOW, LEFT_WRIST), (RIGHT_KNEE, RIGHT_ANKLE), (LEFT_SHOULDER, LEFT_ELBOW), (SPINE3, NECK)] {
+        for (j, c) in [(LEFT_ELBOW, LEFT_WRIST), (RIGHT_KNEE, RIGHT_ANKLE), (LEFT_SHOULDER, LEFT_ELBOW), (SPINE3, NECK)]
+        {
             let a = (got[c] - got[j]).normalize();
             let b = (want[c] - want[j]).normalize();
             assert!(a.angle_between(b) < 0.01, "{} -> {}: {a} vs {b}", JOINT_NAMES[j], JOINT_NAMES[c]);
@@ -443,6 +460,8 @@ mod tests {
     fn missing_joints_are_errors() {
         let mut rig = RigSkeleton::canonical();
         rig.names[LEFT_KNEE] = "kneeee".into();
-        assert!(matches!(Retargeter::new(rig, &RigMap::humanoid()), Err(RigError::MissingJoint(n)) if n == "left_knee"));
+        assert!(
+            matches!(Retargeter::new(rig, &RigMap::humanoid()), Err(RigError::MissingJoint(n)) if n == "left_knee")
+        );
     }
 }

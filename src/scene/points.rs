@@ -269,7 +269,8 @@ mod tests {
         let points = sample_scene(&scene, &PointCloudConfig::default()).unwrap();
         let on_top = points.positions.iter().filter(|p| p.x < 1.5 && (p.y - 0.75).abs() < 1e-4).count();
         assert!((330..=470).contains(&on_top), "{on_top} samples on a 1 m² top at 400/m²");
-        let interior = points.kinds.iter().zip(&points.positions).filter(|(k, p)| **k == PointKind::Interior && p.x > 2.0).count();
+        let interior =
+            points.kinds.iter().zip(&points.positions).filter(|(k, p)| **k == PointKind::Interior && p.x > 2.0).count();
         assert_eq!(interior, 10 * 10 * 10, "an 80 cm cube holds 10^3 voxel centres");
         // Determinism.
         assert_eq!(points, sample_scene(&scene, &PointCloudConfig::default()).unwrap());

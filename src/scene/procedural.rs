@@ -181,10 +181,16 @@ impl Rect {
         s.x.max(0.0) * s.y.max(0.0)
     }
     fn overlaps(&self, o: &Rect, gap: f32) -> bool {
-        self.min.x < o.max.x + gap && o.min.x < self.max.x + gap && self.min.y < o.max.y + gap && o.min.y < self.max.y + gap
+        self.min.x < o.max.x + gap
+            && o.min.x < self.max.x + gap
+            && self.min.y < o.max.y + gap
+            && o.min.y < self.max.y + gap
     }
     fn inside(&self, o: &Rect) -> bool {
-        self.min.x >= o.min.x - 1e-3 && self.min.y >= o.min.y - 1e-3 && self.max.x <= o.max.x + 1e-3 && self.max.y <= o.max.y + 1e-3
+        self.min.x >= o.min.x - 1e-3
+            && self.min.y >= o.min.y - 1e-3
+            && self.max.x <= o.max.x + 1e-3
+            && self.max.y <= o.max.y + 1e-3
     }
     fn shrunk(&self, m: f32) -> Rect {
         Rect { min: self.min + Vec2::splat(m), max: self.max - Vec2::splat(m) }
@@ -356,7 +362,13 @@ fn sofa(w: f32) -> Piece {
     p.boxed(Finish::Fabric, [-w / 2.0, 0.0, -d / 2.0 + 0.2], [-w / 2.0 + arm, 0.62, d / 2.0]);
     p.boxed(Finish::Fabric, [w / 2.0 - arm, 0.0, -d / 2.0 + 0.2], [w / 2.0, 0.62, d / 2.0]);
     let inner = w - 2.0 * arm;
-    let seats = if w > 1.6 { 3 } else if w > 1.2 { 2 } else { 1 };
+    let seats = if w > 1.6 {
+        3
+    } else if w > 1.2 {
+        2
+    } else {
+        1
+    };
     for k in 0..seats {
         let x = -inner / 2.0 + inner * (k as f32 + 0.5) / seats as f32;
         let kind = if seats == 1 { "armchair" } else { "sofa" };
@@ -418,8 +430,15 @@ pub const OBJECT_KINDS: [&str; 6] = ["bottle", "cup", "mouse", "book", "bowl", "
 pub fn object_mesh(kind: &str) -> Option<(Vec<(Finish, MeshData)>, Vec3)> {
     Some(match kind {
         "bottle" => {
-            let profile =
-                [(0.03, 0.0), (0.034, 0.006), (0.034, 0.17), (0.028, 0.19), (0.014, 0.215), (0.013, 0.242), (0.015, 0.25)];
+            let profile = [
+                (0.03, 0.0),
+                (0.034, 0.006),
+                (0.034, 0.17),
+                (0.028, 0.19),
+                (0.014, 0.215),
+                (0.013, 0.242),
+                (0.015, 0.25),
+            ];
             (vec![(Finish::Glass, lathe(&profile, 16))], Vec3::new(0.068, 0.25, 0.068))
         }
         "cup" => {
@@ -432,7 +451,8 @@ pub fn object_mesh(kind: &str) -> Option<(Vec<(Finish, MeshData)>, Vec3)> {
         }
         "mouse" => {
             // A dome of revolution stretched into an oval: 6.2 cm wide, 11.5 cm long, 3.8 cm high.
-            let mut m = lathe(&[(0.027, 0.0), (0.031, 0.006), (0.031, 0.018), (0.026, 0.03), (0.015, 0.036), (0.0, 0.038)], 16);
+            let mut m =
+                lathe(&[(0.027, 0.0), (0.031, 0.006), (0.031, 0.018), (0.026, 0.03), (0.015, 0.036), (0.0, 0.038)], 16);
             let stretch = 0.115 / 0.062;
             for p in &mut m.positions {
                 p.z *= stretch;
@@ -447,7 +467,8 @@ pub fn object_mesh(kind: &str) -> Option<(Vec<(Finish, MeshData)>, Vec3)> {
             (vec![(Finish::Paper, m)], Vec3::new(0.17, 0.03, 0.24))
         }
         "bowl" => {
-            let profile = [(0.04, 0.0), (0.066, 0.025), (0.08, 0.06), (0.072, 0.06), (0.056, 0.03), (0.03, 0.016), (0.0, 0.013)];
+            let profile =
+                [(0.04, 0.0), (0.066, 0.025), (0.08, 0.06), (0.072, 0.06), (0.056, 0.03), (0.03, 0.016), (0.0, 0.013)];
             (vec![(Finish::Ceramic, lathe(&profile, 20))], Vec3::new(0.16, 0.06, 0.16))
         }
         "can" => {
@@ -682,11 +703,15 @@ impl Layout {
         let half = rot(piece.size * 0.5, yaw).abs().max(rot(Vec2::new(piece.size.x, -piece.size.y) * 0.5, yaw).abs());
         let footprint = Rect::new(center - half, center + half);
         if !self.fits(room, &footprint) {
-            if std::env::var("HOSIG_DEBUG").is_ok() { eprintln!("DEBUG {} room {room} fits fail {footprint:?}", piece.kind); }
+            if std::env::var("HOSIG_DEBUG").is_ok() {
+                eprintln!("DEBUG {} room {room} fits fail {footprint:?}", piece.kind);
+            }
             return None;
         }
         if !self.navigable(Some(&footprint)) {
-            if std::env::var("HOSIG_DEBUG").is_ok() { eprintln!("DEBUG {} room {room} nav fail {footprint:?}", piece.kind); }
+            if std::env::var("HOSIG_DEBUG").is_ok() {
+                eprintln!("DEBUG {} room {room} nav fail {footprint:?}", piece.kind);
+            }
             return None;
         }
         let (name, id) = if piece.kind == "chair" {
@@ -874,7 +899,11 @@ pub fn generate_apartment(seed: u64, config: &ApartmentConfig) -> Result<Apartme
     kinds.extend(["dining", "bedroom", "study", "storage"]);
     let mut room_states: Vec<RoomState> = leaves
         .iter()
-        .map(|r| RoomState { id: String::new(), kind: "", inner: Rect::new(r.min + Vec2::splat(t / 2.0), r.max - Vec2::splat(t / 2.0)) })
+        .map(|r| RoomState {
+            id: String::new(),
+            kind: "",
+            inner: Rect::new(r.min + Vec2::splat(t / 2.0), r.max - Vec2::splat(t / 2.0)),
+        })
         .collect();
     for (rank, &leaf) in order.iter().enumerate() {
         room_states[leaf].kind = kinds[rank.min(kinds.len() - 1)];
@@ -1074,7 +1103,8 @@ fn furnish_kitchen(l: &mut Layout, room: usize) {
     l.place_somewhere(room, &fridge(), &SIDES, 12);
     if l.rng.random_bool(0.6) {
         let len = l.rng.random_range(1.2..1.8);
-        let adj: Vec<Side> = SIDES.iter().copied().filter(|s| main.is_none_or(|m| s.along_x() != m.1.along_x())).collect();
+        let adj: Vec<Side> =
+            SIDES.iter().copied().filter(|s| main.is_none_or(|m| s.along_x() != m.1.along_x())).collect();
         l.place_somewhere(room, &counter(len), &adj, 10);
     }
     // Dining table a narrow passage (0.8-1.0 m) away from the counter's front.
@@ -1253,8 +1283,18 @@ fn structure_parts(l: &Layout) -> Vec<Part> {
     let t = l.config.wall_thickness;
     let floor = cuboid(Vec3::new(-t / 2.0, -0.1, -t / 2.0), Vec3::new(l.width + t / 2.0, 0.0, l.depth + t / 2.0));
     vec![
-        Part { name: "structure:floor".into(), meshes: vec![(Finish::Floor, floor)], translation: Vec3::ZERO, yaw: 0.0 },
-        Part { name: "structure:walls".into(), meshes: vec![(Finish::Wall, wall_parts(l))], translation: Vec3::ZERO, yaw: 0.0 },
+        Part {
+            name: "structure:floor".into(),
+            meshes: vec![(Finish::Floor, floor)],
+            translation: Vec3::ZERO,
+            yaw: 0.0,
+        },
+        Part {
+            name: "structure:walls".into(),
+            meshes: vec![(Finish::Wall, wall_parts(l))],
+            translation: Vec3::ZERO,
+            yaw: 0.0,
+        },
     ]
 }
 
@@ -1297,7 +1337,8 @@ fn world_surfaces(l: &Layout) -> Vec<WorldSurface> {
     let mut out = Vec::new();
     for p in &l.placed {
         for s in &p.piece.surfaces {
-            let corners = [s.min, Vec2::new(s.max.x, s.min.y), s.max, Vec2::new(s.min.x, s.max.y)].map(|c| p.center + rot(c, p.yaw));
+            let corners = [s.min, Vec2::new(s.max.x, s.min.y), s.max, Vec2::new(s.min.x, s.max.y)]
+                .map(|c| p.center + rot(c, p.yaw));
             let min = corners.iter().fold(Vec2::splat(f32::INFINITY), |a, c| a.min(*c));
             let max = corners.iter().fold(Vec2::splat(f32::NEG_INFINITY), |a, c| a.max(*c));
             out.push(WorldSurface {
@@ -1336,16 +1377,18 @@ fn place_objects(l: &mut Layout, surfaces: &[WorldSurface]) -> Vec<(ObjectPlacem
         let fits = |s: &WorldSurface| {
             s.clear >= size.y + 0.03 && s.rect.size().x > 2.0 * radius + 0.06 && s.rect.size().y > 2.0 * radius + 0.06
         };
-        let mut candidates: Vec<usize> = (0..surfaces.len())
-            .filter(|&i| fits(&surfaces[i]) && room.is_none_or(|r| surfaces[i].room == r))
-            .collect();
+        let mut candidates: Vec<usize> =
+            (0..surfaces.len()).filter(|&i| fits(&surfaces[i]) && room.is_none_or(|r| surfaces[i].room == r)).collect();
         if kind == "mouse" {
             let desks: Vec<usize> = candidates.iter().copied().filter(|&i| surfaces[i].kind == "desk").collect();
             if !desks.is_empty() {
                 candidates = desks;
             } else {
-                let tables: Vec<usize> =
-                    candidates.iter().copied().filter(|&i| surfaces[i].kind.contains("table") || surfaces[i].kind == "counter").collect();
+                let tables: Vec<usize> = candidates
+                    .iter()
+                    .copied()
+                    .filter(|&i| surfaces[i].kind.contains("table") || surfaces[i].kind == "counter")
+                    .collect();
                 if !tables.is_empty() {
                     candidates = tables;
                 }
@@ -1506,7 +1549,12 @@ fn build(mut l: Layout, seed: u64) -> Result<Apartment, SceneError> {
         rooms: l
             .rooms
             .iter()
-            .map(|r| Room { id: r.id.clone(), kind: r.kind.to_string(), min: r.inner.min.to_array(), max: r.inner.max.to_array() })
+            .map(|r| Room {
+                id: r.id.clone(),
+                kind: r.kind.to_string(),
+                min: r.inner.min.to_array(),
+                max: r.inner.max.to_array(),
+            })
             .collect(),
         doors: l.doors.clone(),
         free_points: free_points_flat,
@@ -1576,7 +1624,8 @@ impl Apartment {
         for s in &self.metadata.surfaces {
             let c = (Vec2::from_array(s.min) + Vec2::from_array(s.max)) * 0.5;
             let y = s.height - self.metadata.floor_height;
-            children.push(b.add_node(Node::named(format!("surface:{}", s.id)).with_translation(Vec3::new(c.x, y, c.y))));
+            children
+                .push(b.add_node(Node::named(format!("surface:{}", s.id)).with_translation(Vec3::new(c.x, y, c.y))));
         }
         let root_node = Node::named("hosig_apartment")
             .with_translation(Vec3::new(0.0, self.metadata.floor_height, 0.0))
@@ -1611,7 +1660,11 @@ fn with_node_extras(glb: &[u8], node: usize, extras: serde_json::Value) -> Resul
     let json_bytes = glb.get(20..20 + json_len).ok_or_else(|| bad("truncated JSON chunk"))?;
     let mut doc: serde_json::Value =
         serde_json::from_slice(json_bytes).map_err(|e| SceneError::Metadata(format!("GLB JSON: {e}")))?;
-    let target = doc.get_mut("nodes").and_then(|n| n.get_mut(node)).and_then(|n| n.as_object_mut()).ok_or_else(|| bad("no such node"))?;
+    let target = doc
+        .get_mut("nodes")
+        .and_then(|n| n.get_mut(node))
+        .and_then(|n| n.as_object_mut())
+        .ok_or_else(|| bad("no such node"))?;
     target.insert("extras".into(), extras);
     let mut json = serde_json::to_vec(&doc).map_err(|e| SceneError::Metadata(e.to_string()))?;
     while json.len() % 4 != 0 {

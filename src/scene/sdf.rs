@@ -76,10 +76,8 @@ impl SceneSdf {
         if triangles.is_empty() {
             return Err(SceneError::Empty);
         }
-        let soup = TriMesh::new(positions, triangles).map_err(|e| SceneError::InvalidMesh {
-            object: "scene".into(),
-            message: format!("{e:?}"),
-        })?;
+        let soup = TriMesh::new(positions, triangles)
+            .map_err(|e| SceneError::InvalidMesh { object: "scene".into(), message: format!("{e:?}") })?;
         let mut parts = Vec::new();
         let mut open_pieces = 0;
         for c in scene.components() {
@@ -98,7 +96,11 @@ impl SceneSdf {
                         (verts.len() - 1) as u32
                     })
                 });
-                if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] || area2(&scene.triangles()[t as usize]) <= 1e-20 {
+                if tri[0] == tri[1]
+                    || tri[1] == tri[2]
+                    || tri[0] == tri[2]
+                    || area2(&scene.triangles()[t as usize]) <= 1e-20
+                {
                     continue;
                 }
                 if c.inverted {
@@ -181,9 +183,10 @@ impl SceneSdf {
     /// Whether `p` is inside a closed piece of object `id`.
     pub fn is_inside_object(&self, p: Vec3, id: ObjectId) -> bool {
         let q = pv(p);
-        self.candidate_parts(p).iter().map(|&i| &self.parts[i as usize]).any(|part| {
-            part.object == id && part.bounds.contains(p) && part.mesh.contains_local_point(q)
-        })
+        self.candidate_parts(p)
+            .iter()
+            .map(|&i| &self.parts[i as usize])
+            .any(|part| part.object == id && part.bounds.contains(p) && part.mesh.contains_local_point(q))
     }
 
     /// Depth of `p` below the surface of object `id`'s closed pieces (0 outside them).
@@ -361,7 +364,9 @@ mod tests {
         let b = cuboid(Vec3::ZERO, Vec3::ONE);
         scene.add_object("a", &b.positions, &b.triangles, Affine3A::IDENTITY).unwrap();
         // Overlapping the first: the union must still read as one solid.
-        scene.add_object("b", &b.positions, &b.triangles, Affine3A::from_translation(Vec3::new(0.5, 0.0, 0.0))).unwrap();
+        scene
+            .add_object("b", &b.positions, &b.triangles, Affine3A::from_translation(Vec3::new(0.5, 0.0, 0.0)))
+            .unwrap();
         let quad = [Vec3::new(-3.0, 0.0, -3.0), Vec3::new(-3.0, 0.0, -1.0), Vec3::new(-1.0, 0.0, -1.0)];
         scene.add_object("quad", &quad, &[[0, 1, 2]], Affine3A::IDENTITY).unwrap();
         scene
@@ -404,7 +409,11 @@ mod tests {
         let mut worst = 0.0f32;
         for i in 0..400 {
             let f = i as f32;
-            let p = Vec3::new(-0.4 + (f * 0.6180339).fract() * 2.3, -0.4 + (f * 0.4142135).fract() * 1.8, -0.4 + (f * 0.7320508).fract() * 1.8);
+            let p = Vec3::new(
+                -0.4 + (f * 0.6180339).fract() * 2.3,
+                -0.4 + (f * 0.4142135).fract() * 1.8,
+                -0.4 + (f * 0.7320508).fract() * 1.8,
+            );
             let exact = sdf.signed_distance_clamped(p, 0.3);
             worst = worst.max((grid.signed_distance(p) - exact).abs());
             if exact.abs() > 0.03 {

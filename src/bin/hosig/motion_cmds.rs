@@ -80,7 +80,8 @@ fn import_folder(args: &ImportBvhArgs, options: &BvhImportOptions) -> Result<(),
     let mut errors = Vec::new();
     let mut clips = Vec::new();
     for f in &files {
-        let folder = f.parent().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let folder =
+            f.parent().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         match import_bvh_file(f, options) {
             Ok((clip, report)) => {
                 *minutes.entry(folder.clone()).or_default() += report.duration_s as f64 / 60.0;
