@@ -72,6 +72,43 @@ fn path_query(c: &mut Criterion) {
             route.length, route.min_clearance, route.expanded, times[runs / 2]
         );
     }
+    // Where the time goes, for the paper's planner: search, relaxation, waypoints, clearance.
+    {
+        use bevy_hosig::nav::astar::plan_cells;
+        use bevy_hosig::nav::path::{polyline_clearance, relax, sparsify};
+        let (ca, cb) = (map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap());
+        let time = |f: &mut dyn FnMut()| {
+            let mut t: Vec<f64> = (0..30)
+                .map(|_| {
+                    let s = Instant::now();
+                    f();
+                    s.elapsed().as_secs_f64() * 1e3
+                })
+                .collect();
+            t.sort_by(f64::total_cmp);
+            t[15]
+        };
+        let cells = plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap().unwrap().cells;
+        let dense: Vec<Vec2> = cells.iter().map(|c| map.center_of(*c)).collect();
+        let mut relaxed = dense.clone();
+        relax(&map, &mut relaxed, 0.4, 30);
+        let sparse = sparsify(&map, &relaxed, 0.5);
+        let search = time(&mut || {
+            black_box(plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap());
+        });
+        let relaxing = time(&mut || {
+            let mut d = dense.clone();
+            relax(&map, &mut d, 0.4, 30);
+            black_box(d);
+        });
+        let sparsing = time(&mut || {
+            black_box(sparsify(&map, &relaxed, 0.5));
+        });
+        let clearing = time(&mut || {
+            black_box(polyline_clearance(&map, &sparse, 5.0));
+        });
+        eprintln!("phases (median ms): search {search:.3}, relax {relaxing:.3}, waypoints {sparsing:.3}, clearance {clearing:.3}");
+    }
     let mut group = c.benchmark_group("path");
     group.sample_size(50);
     group.bench_function("heuristic_200x200", |b| {

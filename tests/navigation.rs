@@ -5,14 +5,14 @@
 use std::process::Command;
 
 use bevy::math::{Affine3A, Vec2, Vec3};
-use bevy_hosig::nav::astar::snap_to_free;
+use bevy_hosig::nav::astar::{MIN_SNAP_REGION, snap_to_free, snap_to_free_in};
 use bevy_hosig::nav::path::polyline_clearance;
 use bevy_hosig::nav::{
-    Cell, FloorHeight, KeyPoint, MapConfig, NavError, Neighbours, ObstacleMap, PathConfig, PlannerConfig, Route,
+    Cell, NavScene, FloorHeight, KeyPoint, MapConfig, NavError, Neighbours, ObstacleMap, PathConfig, PlannerConfig, Route,
     plan_route, segment_box_distance,
 };
 use bevy_hosig::scene::gltf_load::load_gltf;
-use bevy_hosig::scene::points::{PointCloudConfig, ScenePoints, sample_object, sample_scene};
+use bevy_hosig::scene::points::{PointCloudConfig, ScenePoints, sample_scene};
 use bevy_hosig::scene::procedural::{Apartment, ApartmentConfig, generate_apartment};
 use bevy_hosig::scene::sdf::SceneSdf;
 use bevy_hosig::scene::shapes::cuboid;
@@ -180,14 +180,16 @@ fn routes_never_enter_obstacles_and_snapping_is_deterministic() {
     for z in 0..h as i32 {
         for x in 0..w as i32 {
             let c = Cell::new(x, z);
-            if l.map.is_free(c) {
+            let roomy = l.map.region_of(c).is_some_and(|r| l.map.region_size(r) >= MIN_SNAP_REGION);
+            if l.map.is_free(c) && roomy {
                 assert!((l.map.center_of(c) - inside).length() >= d1 - 1e-6, "{c:?} is nearer than {c1:?}");
             }
         }
     }
     let route = plan_route(&l.map, &[KeyPoint { position: fp[0], height: None }, KeyPoint { position: inside, height: Some(0.46) }], &planner, &PathConfig::default()).unwrap();
     assert_eq!(route.snapped.len(), 1);
-    assert_eq!(route.snapped[0].to, p1);
+    assert_eq!(l.map.region_of(l.map.cell_of(route.snapped[0].to).unwrap()), l.map.region_of(l.map.cell_of(fp[0]).unwrap()));
+    assert!(route.snapped[0].distance >= d1 - 1e-6);
     assert_clear(&l.map, &route);
     let last = route.waypoints.last().unwrap();
     assert_eq!(last.key_point, Some(1));
@@ -237,48 +239,57 @@ fn a_closed_room_and_an_off_map_goal_are_typed_errors() {
 
 #[test]
 fn moving_an_object_updates_the_map_locally_and_the_route_is_replanned() {
-    let mut l = level(33);
-    let original_raw = l.map.raw_values().to_vec();
-    let fp: Vec<Vec2> = l.apartment.metadata.free_points.iter().map(|p| Vec2::from_array(*p)).collect();
+    let seed = 33;
+    let apartment = generate_apartment(seed, &ApartmentConfig::default()).unwrap();
+    let cloud = PointCloudConfig { seed, ..Default::default() };
+    let mut nav = NavScene::new(apartment.to_scene().unwrap(), cloud, MapConfig::default()).unwrap();
+    let original_raw = nav.map().raw_values().to_vec();
+    let fp: Vec<Vec2> = apartment.metadata.free_points.iter().map(|p| Vec2::from_array(*p)).collect();
     let keys = |a: Vec2, b: Vec2| [KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }];
     // The longest route between free points.
-    let mut best: Option<(Route, Vec2, Vec2)> = None;
+    let mut best: Option<(Route, Vec2)> = None;
     for a in &fp {
         for b in &fp {
-            if let Ok(r) = plan_route(&l.map, &keys(*a, *b), &PlannerConfig::default(), &PathConfig::default())
-                && best.as_ref().is_none_or(|(br, _, _)| r.length > br.length)
+            if let Ok(r) = nav.plan(&keys(*a, *b), &PlannerConfig::default(), &PathConfig::default())
+                && best.as_ref().is_none_or(|(br, _)| r.length > br.length)
             {
-                best = Some((r, *a, *b));
+                best = Some((r, *b));
             }
         }
     }
-    let (route, _, goal) = best.unwrap();
+    let (route, goal) = best.unwrap();
     // Drop a cabinet-sized box onto the middle of the route, as a new object.
     let mid = route.floor_points()[route.waypoints.len() / 2];
     let block = cuboid(Vec3::new(-0.3, 0.0, -0.3), Vec3::new(0.3, 0.9, 0.3));
-    let id = l.scene.add_object("furniture:crate:moved", &block.positions, &block.triangles, Affine3A::from_translation(Vec3::new(mid.x, 0.0, mid.y))).unwrap();
-    let sdf = SceneSdf::new(&l.scene).unwrap();
-    let new_points = sample_object(&l.scene, Some(&sdf), id, &PointCloudConfig { seed: 33, ..Default::default() }).unwrap();
-    l.map.add_points(&new_points.positions);
-    let stats = l.map.last_update();
+    let at = |p: Vec2| Affine3A::from_translation(Vec3::new(p.x, 0.0, p.y));
+    let (id, stats) = nav.add_object("furniture:crate:new", &block.positions, &block.triangles, at(mid)).unwrap();
     assert!(stats.raw_cells > 10 && stats.raw_cells <= 7 * 7, "{stats:?}");
     assert!(stats.smoothed_cells <= 11 * 11, "only cells near the box are re-smoothed: {stats:?}");
-    l.points.extend(&new_points);
-    let rebuilt = ObstacleMap::from_scene_points(&l.points, MapConfig { floor: FloorHeight::At(l.map.floor()), bounds: Some([l.map.origin(), l.map.origin() + Vec2::new((l.map.size().0 - 1) as f32, (l.map.size().1 - 1) as f32) * l.map.cell_size() + Vec2::splat(0.05)]), ..Default::default() }).unwrap();
-    assert_eq!(rebuilt.raw_values(), l.map.raw_values(), "incremental update equals a rebuild");
+    let rebuild = |nav: &NavScene| {
+        let m = nav.map();
+        let max = m.origin() + Vec2::new((m.size().0 - 1) as f32, (m.size().1 - 1) as f32) * m.cell_size() + Vec2::splat(0.05);
+        let config = MapConfig { floor: FloorHeight::At(m.floor()), bounds: Some([m.origin(), max]), ..Default::default() };
+        ObstacleMap::from_scene_points(nav.points(), config).unwrap()
+    };
+    let rebuilt = rebuild(&nav);
+    assert_eq!(rebuilt.raw_values(), nav.map().raw_values(), "an incremental update equals a rebuild");
+    for (a, b) in rebuilt.smoothed_values().iter().zip(nav.map().smoothed_values()) {
+        assert!((a - b).abs() < 1e-3);
+    }
     // Re-plan from where the character is now (a quarter of the way) to the same goal.
     let here = route.floor_points()[route.waypoints.len() / 4];
-    let replanned = plan_route(&l.map, &keys(here, goal), &PlannerConfig::default(), &PathConfig::default()).unwrap();
-    assert_clear(&l.map, &replanned);
+    let replanned = nav.replan_from(here, &keys(goal, goal)[..1], &PlannerConfig::default(), &PathConfig::default()).unwrap();
+    assert_clear(nav.map(), &replanned);
     for p in replanned.floor_points() {
         assert!((p - mid).abs().max_element() > 0.3, "the new route avoids the box");
     }
-    // Move it away again: the map returns to what it was.
-    let motion = l.scene.set_object_transform(id, Affine3A::from_translation(Vec3::new(mid.x + 100.0, 0.0, mid.y))).unwrap();
-    let mut moved = new_points.clone();
-    let (old, new) = moved.transform_object(id, motion);
-    l.map.move_points(&old, &new);
-    assert_eq!(original_raw, l.map.raw_values());
+    // Move it half a metre, then take it away: the map follows and ends as it began.
+    let stats = nav.move_object(id, at(mid + Vec2::new(0.5, 0.0))).unwrap();
+    assert!(stats.raw_cells <= 2 * 7 * 7 && stats.smoothed_cells <= 2 * 11 * 11, "{stats:?}");
+    assert_eq!(rebuild(&nav).raw_values(), nav.map().raw_values());
+    nav.remove_object(id).unwrap();
+    assert_eq!(original_raw, nav.map().raw_values());
+    assert!(nav.move_object(id, at(mid)).is_err(), "a removed object is gone");
 }
 
 #[test]
@@ -326,7 +337,8 @@ fn a_hundred_random_pairs_in_ten_evaluation_scenes() {
             let p = |rng: &mut ChaCha8Rng| Vec2::new(rng.random_range(min.x + 0.3..max.x - 0.3), rng.random_range(min.y + 0.3..max.y - 0.3));
             let (a, b) = (p(&mut rng), p(&mut rng));
             let planner = PlannerConfig::default();
-            let (Ok((_, ca, _)), Ok((_, cb, _))) = (snap_to_free(map, a, planner.snap_radius, 0), snap_to_free(map, b, planner.snap_radius, 1)) else { continue };
+            let Ok((_, ca, _)) = snap_to_free(map, a, planner.snap_radius, 0) else { continue };
+            let Ok((_, cb, _)) = snap_to_free_in(map, b, planner.snap_radius, 1, map.region_of(ca)) else { continue };
             let reachable = map.region_of(ca) == map.region_of(cb);
             let result = plan_route(map, &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }], &planner, &PathConfig::default());
             assert_eq!(result.is_ok(), reachable, "seed {seed}: {a} -> {b}: {result:?}");
@@ -419,42 +431,6 @@ fn an_unreachable_goal_on_the_command_line_exits_non_zero() {
     assert!(err.contains("cannot be reached") && err.contains("key point 1"), "{err}");
 }
 
-#[test]
-#[ignore]
-fn diagnose() {
-    let w: f32 = std::env::var("HOSIG_W").map(|v| v.parse().unwrap()).unwrap_or(10.0);
-    let seed = 100_000;
-    let a = generate_apartment(seed, &ApartmentConfig::default()).unwrap();
-    let points = sample_scene(&a.to_scene().unwrap(), &PointCloudConfig { seed, ..Default::default() }).unwrap();
-    let map = ObstacleMap::from_scene_points(&points, MapConfig { point_weight: w, ..Default::default() }).unwrap();
-    let d = map.centre_distances();
-    for z in 16..34 {
-        let mut line = format!("{:4.1} ", z as f32 * 0.1 + map.origin().y);
-        for x in 72..95 {
-            let c = Cell::new(x, z);
-            line.push(if map.is_occupied(c) { '#' } else if map.smoothed(c) > 0.0 { '+' } else { '.' });
-        }
-        eprintln!("{line}");
-    }
-    for p in &a.parts { if p.translation.x > 7.0 && p.translation.x < 9.5 && p.translation.z > 1.0 && p.translation.z < 4.0 { eprintln!("{} {:?} {}", p.name, p.translation, p.yaw); } }
-    let spots: Vec<usize> = (0..d.len()).filter(|&i| (d[i] - 0.7072) * map.cell_size() >= 0.4).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(2024);
-    let mut n = 0;
-    while n < 10 {
-        let pa = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
-        let pb = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
-        if (pa - pb).length() < 2.0 {
-            continue;
-        }
-        n += 1;
-        let r = plan_route(&map, &[KeyPoint { position: pa, height: None }, KeyPoint { position: pb, height: None }], &PlannerConfig::default(), &PathConfig::default()).unwrap();
-        let worst = r.dense.iter().map(|p| (map.clearance_at(*p, 5.0), *p)).min_by(|x, y| x.0.total_cmp(&y.0)).unwrap();
-        eprintln!("pair {n}: {pa} -> {pb}: clearance {:.3} dense worst {:.3} at {} heat {:.1}, expanded {}", r.min_clearance, worst.0, worst.1, map.smoothed(map.cell_of(worst.1).unwrap()), r.expanded);
-        let overlay = bevy_hosig::nav::render::Overlay { paths: vec![r.floor_points()], key_points: vec![pa, pb], marks: vec![worst.1] };
-        bevy_hosig::nav::render::write_png(&map, &overlay, 6, std::path::Path::new(&format!("/tmp/diag_{n}.png"))).unwrap();
-    }
-}
-
 /// Calibration sweep (not part of the suite): the 100-pair evaluation for several point weights,
 /// kernels and planners. `HOSIG_WEIGHTS=1,10 HOSIG_KERNELS=5,7 cargo test --test navigation -- --ignored sweep --nocapture`
 #[test]
@@ -483,6 +459,7 @@ fn sweep() {
                 for (name, planner) in planners {
                     let mut rng = ChaCha8Rng::seed_from_u64(2024);
                     let (mut clear, mut len, mut exp, mut ms) = (Vec::new(), 0.0, Vec::new(), 0.0);
+                    let mut raw_clear = Vec::new();
                     for (_, points) in &levels {
                         let config = MapConfig { point_weight: w, smoothing: k as usize, ..Default::default() };
                         let map = ObstacleMap::from_scene_points(points, config).unwrap();
@@ -500,16 +477,19 @@ fn sweep() {
                                 ms += t.elapsed().as_secs_f64() * 1e3;
                                 pairs += 1;
                                 clear.push(r.min_clearance);
+                                let centres: Vec<Vec2> = r.cells.iter().map(|c| map.center_of(*c)).collect();
+                                raw_clear.push(polyline_clearance(&map, &centres, 5.0));
                                 len += r.length;
                                 exp.push(r.expanded);
                             }
                         }
                     }
                     clear.sort_by(f32::total_cmp);
+                    raw_clear.sort_by(f32::total_cmp);
                     exp.sort();
                     eprintln!(
-                        "k {k} w {w:4} len {lc} {name}: clearance median {:.3} p25 {:.3} p10 {:.3} | length {:.2} m | expanded median {} mean {} | {:.3} ms",
-                        0.5 * (clear[49] + clear[50]), clear[25], clear[10], len / 100.0, exp[50], exp.iter().sum::<usize>() / 100, ms / 100.0
+                        "k {k} w {w:4} len {lc} {name}: clearance median {:.3} p25 {:.3} p10 {:.3} (cells {:.3}) | length {:.2} m | expanded median {} mean {} | {:.3} ms",
+                        0.5 * (clear[49] + clear[50]), clear[25], clear[10], 0.5 * (raw_clear[49] + raw_clear[50]), len / 100.0, exp[50], exp.iter().sum::<usize>() / 100, ms / 100.0
                     );
                 }
             }

@@ -171,6 +171,34 @@ impl Iterator for Bresenham {
     }
 }
 
+/// Sum of row-major `values` (rows of `width`) over the cells of the Bresenham line from `a` to
+/// `b` (exactly the cells [`Bresenham`] visits), both ends on the grid. The heuristic's inner loop.
+pub fn line_sum(values: &[f32], width: usize, a: Cell, b: Cell) -> f32 {
+    let (dx, dz) = ((b.x - a.x) as i64, (b.z - a.z) as i64);
+    let x_major = dx.abs() >= dz.abs();
+    let w = width as i64;
+    let (n, d_minor, major_stride, minor_stride) =
+        if x_major { (dx.abs(), dz, dx.signum(), w) } else { (dz.abs(), dx, dz.signum() * w, 1) };
+    let den = (2 * n).max(1);
+    let inc = 2 * d_minor;
+    let mut num = n;
+    let mut index = a.x as i64 + a.z as i64 * w;
+    let mut sum = 0.0f32;
+    for _ in 0..=n {
+        sum += values[index as usize];
+        index += major_stride;
+        num += inc;
+        if num >= den {
+            num -= den;
+            index += minor_stride;
+        } else if num < 0 {
+            num += den;
+            index -= minor_stride;
+        }
+    }
+    sum
+}
+
 /// The Bresenham line from `a` to `b` as a vector (see [`Bresenham`]).
 pub fn bresenham(a: Cell, b: Cell) -> Vec<Cell> {
     Bresenham::new(a, b).collect()
@@ -186,31 +214,39 @@ pub struct CellPath {
     pub cost: f64,
 }
 
+/// Free regions smaller than this (cells) are pockets nobody can stand in; snapping avoids them.
+pub const MIN_SNAP_REGION: usize = 50;
+
 /// Moves a point inside an obstacle to the centre of the nearest free cell (by distance from the
-/// point to the cell centre; ties broken by row, then column), within `radius`. Free points come
-/// back unchanged. The result is deterministic.
+/// point to the cell centre; ties broken by row, then column) within `radius`, preferring cells of
+/// free regions of at least [`MIN_SNAP_REGION`] cells (a pocket between table legs is no place to
+/// stand). Free points come back unchanged. Deterministic.
 pub fn snap_to_free(map: &ObstacleMap, p: Vec2, radius: f32, index: usize) -> Result<(Vec2, Cell, f32), NavError> {
+    snap_to_free_in(map, p, radius, index, None)
+}
+
+/// Like [`snap_to_free`], but when `region` is given, the nearest free cell of that region wins if
+/// one lies within `radius` (a goal snaps to where the start can get to).
+pub fn snap_to_free_in(
+    map: &ObstacleMap,
+    p: Vec2,
+    radius: f32,
+    index: usize,
+    region: Option<u32>,
+) -> Result<(Vec2, Cell, f32), NavError> {
     let [min, max] = map.extent();
     if !p.is_finite() {
         return Err(NavError::NonFinite(index));
     }
     let Some(cell) = map.cell_of(p) else {
-        return Err(NavError::OutsideMap {
-            index,
-            x: p.x,
-            z: p.y,
-            min_x: min.x,
-            max_x: max.x,
-            min_z: min.y,
-            max_z: max.y,
-        });
+        return Err(NavError::OutsideMap { index, x: p.x, z: p.y, min_x: min.x, max_x: max.x, min_z: min.y, max_z: max.y });
     };
     if map.is_free(cell) {
         return Ok((p, cell, 0.0));
     }
     let cs = map.cell_size();
     let reach = (radius / cs).ceil() as i32 + 1;
-    let mut best: Option<(f32, Cell)> = None;
+    let mut candidates: Vec<(f32, Cell)> = Vec::new();
     for dz in -reach..=reach {
         for dx in -reach..=reach {
             let c = Cell::new(cell.x + dx, cell.z + dz);
@@ -218,20 +254,21 @@ pub fn snap_to_free(map: &ObstacleMap, p: Vec2, radius: f32, index: usize) -> Re
                 continue;
             }
             let d = (map.center_of(c) - p).length();
-            if d > radius {
-                continue;
-            }
-            let better = match best {
-                None => true,
-                Some((bd, bc)) => d < bd || (d == bd && (c.z, c.x) < (bc.z, bc.x)),
-            };
-            if better {
-                best = Some((d, c));
+            if d <= radius {
+                candidates.push((d, c));
             }
         }
     }
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1.z, a.1.x).cmp(&(b.1.z, b.1.x))));
+    let in_region = |c: &Cell| region.is_some() && map.region_of(*c) == region;
+    let roomy = |c: &Cell| map.region_of(*c).is_some_and(|r| map.region_size(r) >= MIN_SNAP_REGION);
+    let best = candidates
+        .iter()
+        .find(|(_, c)| in_region(c))
+        .or_else(|| candidates.iter().find(|(_, c)| roomy(c)))
+        .or_else(|| candidates.first());
     match best {
-        Some((d, c)) => Ok((map.center_of(c), c, d)),
+        Some(&(d, c)) => Ok((map.center_of(c), c, d)),
         None => Err(NavError::NoFreeCell { index, x: p.x, z: p.y, radius }),
     }
 }
@@ -283,7 +320,7 @@ pub fn plan_cells(
         let (dx, dz) = ((goal.x - c.x) as f64, (goal.z - c.z) as f64);
         let euclid = (dx * dx + dz * dz).sqrt();
         let v = if hosig {
-            let line: f64 = Bresenham::new(*c, goal).map(|l| smooth[idx(l)] as f64).sum();
+            let line = line_sum(smooth, width, *c, goal) as f64;
             let mut v = fixed(config.distance_weight as f64 * euclid + config.line_weight as f64 * line);
             if occupied(*c) {
                 v += penalty;
@@ -298,28 +335,33 @@ pub fn plan_cells(
     let mut expanded = 0usize;
     let eight = config.neighbours == Neighbours::Eight;
     let allow = config.allow_occupied;
+    // Expanded cells are closed for good: with an inconsistent heuristic, re-opening them can
+    // expand the same cells over and over; without it every cell is expanded at most once.
+    let mut closed = vec![false; raw.len()];
     let successors = |c: &Cell| {
         expanded += 1;
-        let mut out: Vec<(Cell, u64)> = Vec::with_capacity(8);
+        closed[idx(*c)] = true;
+        let mut out: [Option<(Cell, u64)>; 8] = [None; 8];
         let inside = |n: Cell| n.x >= 0 && n.z >= 0 && n.x < w && n.z < h;
-        let passable = |n: Cell| inside(n) && (allow || !occupied(n));
-        for (dx, dz) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+        let walkable = |n: Cell| inside(n) && (allow || !occupied(n));
+        let open = |n: Cell| walkable(n) && !closed[idx(n)];
+        for (k, (dx, dz)) in [(1, 0), (-1, 0), (0, 1), (0, -1)].into_iter().enumerate() {
             let n = Cell::new(c.x + dx, c.z + dz);
-            if passable(n) {
-                out.push((n, step_cost(n, false)));
+            if open(n) {
+                out[k] = Some((n, step_cost(n, false)));
             }
         }
         if eight {
-            for (dx, dz) in [(1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            for (k, (dx, dz)) in [(1, 1), (1, -1), (-1, 1), (-1, -1)].into_iter().enumerate() {
                 let n = Cell::new(c.x + dx, c.z + dz);
-                let (a, b) = (Cell::new(c.x + dx, c.z), Cell::new(c.x, c.z + dz));
-                let corner_free = allow || (passable(a) && passable(b));
-                if passable(n) && corner_free {
-                    out.push((n, step_cost(n, true)));
+                // Never across an obstacle's corner.
+                let corner_free = walkable(Cell::new(c.x + dx, c.z)) && walkable(Cell::new(c.x, c.z + dz));
+                if open(n) && corner_free {
+                    out[4 + k] = Some((n, step_cost(n, true)));
                 }
             }
         }
-        out
+        out.into_iter().flatten()
     };
     let result = pathfinding::directed::astar::astar(&start, successors, &mut heuristic, |c| *c == goal);
     Ok(result.map(|(cells, cost)| CellPath { cells, expanded, cost: cost as f64 / SCALE }))
@@ -385,6 +427,17 @@ mod tests {
                 .map(|(x, z)| Cell::new(x, z))
                 .collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn the_fast_line_sum_sums_exactly_the_bresenham_cells() {
+        let (w, h) = (37usize, 29usize);
+        let values: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 101) as f32).collect();
+        for (ax, az, bx, bz) in [(0, 0, 36, 28), (36, 0, 0, 28), (5, 20, 30, 3), (10, 10, 10, 10), (3, 27, 4, 0), (20, 1, 2, 2)] {
+            let (a, b) = (Cell::new(ax, az), Cell::new(bx, bz));
+            let slow: f32 = bresenham(a, b).iter().map(|c| values[c.x as usize + c.z as usize * w]).sum();
+            assert_eq!(line_sum(&values, w, a, b), slow, "{a:?} -> {b:?}");
+        }
     }
 
     #[test]

@@ -17,6 +17,7 @@
 //! X and likewise on Z. `Vec2` positions on the floor are `(world x, world z)`.
 
 pub mod astar;
+pub mod dynamic;
 pub mod path;
 pub mod render;
 
@@ -27,7 +28,8 @@ use bevy::math::{Vec2, Vec3};
 use crate::scene::points::ScenePoints;
 
 pub use astar::{Heuristic, Neighbours, PlannerConfig};
-pub use path::{KeyPoint, PathConfig, Route, Snap, Waypoint, plan_route};
+pub use dynamic::{DynamicError, NavScene};
+pub use path::{KeyPoint, PathConfig, Route, Snap, Waypoint, plan_route, replan_from};
 
 /// Why a map could not be built or a route not planned. Every variant is reported, never a panic.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -98,7 +100,7 @@ impl Default for MapConfig {
 }
 
 /// Default [`MapConfig::point_weight`].
-pub const DEFAULT_POINT_WEIGHT: f32 = 1.0;
+pub const DEFAULT_POINT_WEIGHT: f32 = 10.0;
 
 /// A cell of the map; may lie outside it (then no query accepts it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -149,7 +151,7 @@ pub struct ObstacleMap {
     floor: f32,
     raw: Vec<u32>,
     smooth: Vec<f32>,
-    regions: OnceLock<Vec<u32>>,
+    regions: OnceLock<(Vec<u32>, Vec<usize>)>,
     clearance: OnceLock<Vec<f32>>,
     last_update: UpdateStats,
 }
@@ -518,6 +520,10 @@ impl ObstacleMap {
 
     /// Connected regions of free cells (4-neighbour), one label per cell; `u32::MAX` on obstacles.
     pub fn regions(&self) -> &[u32] {
+        &self.region_table().0
+    }
+
+    fn region_table(&self) -> &(Vec<u32>, Vec<usize>) {
         self.regions.get_or_init(|| {
             let mut label = vec![u32::MAX; self.raw.len()];
             let mut next = 0u32;
@@ -551,7 +557,13 @@ impl ObstacleMap {
                 }
                 next += 1;
             }
-            label
+            let mut sizes = vec![0usize; next as usize];
+            for &l in &label {
+                if l != u32::MAX {
+                    sizes[l as usize] += 1;
+                }
+            }
+            (label, sizes)
         })
     }
 
@@ -566,7 +578,7 @@ impl ObstacleMap {
 
     /// Number of cells in a region.
     pub fn region_size(&self, region: u32) -> usize {
-        self.regions().iter().filter(|&&r| r == region).count()
+        self.region_table().1.get(region as usize).copied().unwrap_or(0)
     }
 
     /// Distance in cells from each cell's centre to the nearest obstacle cell's centre (exact
@@ -590,8 +602,15 @@ impl ObstacleMap {
         let (ca, cb) = (self.cell_of(a), self.cell_of(b));
         let (Some(ca), Some(cb)) = (ca, cb) else { return 0.0 };
         let d = self.centre_distances();
+        let (da, db) = (d[self.index(ca)], d[self.index(cb)]);
+        // Every point of the piece is within half its length of an end, and each end is at least
+        // (centre distance - half a diagonal) from any obstacle: far pieces need no search.
+        let lower = (da.min(db) - std::f32::consts::FRAC_1_SQRT_2) * cs - 0.5 * (b - a).length();
+        if lower >= cap {
+            return cap;
+        }
         // Some obstacle lies within (centre distance + half a diagonal) of each end.
-        let bound = (d[self.index(ca)].min(d[self.index(cb)]) + 0.75) * cs;
+        let bound = (da.min(db) + 0.75) * cs;
         let radius = bound.min(cap);
         let lo = self.cell_of_unchecked(a.min(b) - Vec2::splat(radius));
         let hi = self.cell_of_unchecked(a.max(b) + Vec2::splat(radius));

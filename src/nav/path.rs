@@ -11,7 +11,7 @@
 
 use bevy::math::{Vec2, Vec3};
 
-use super::astar::{CellPath, PlannerConfig, plan_cells, snap_to_free};
+use super::astar::{CellPath, PlannerConfig, plan_cells, snap_to_free_in};
 use super::{NavError, ObstacleMap};
 use crate::skeleton::Skeleton;
 
@@ -44,11 +44,22 @@ pub struct PathConfig {
     pub pelvis_height: f32,
     /// Clearances are measured up to this distance (metres); farther counts as this.
     pub clearance_cap: f32,
+    /// Path relaxation: dense path vertices nearer than this to an obstacle are pushed away (and the
+    /// staircase of cell steps is smoothed) before waypoints are taken; 0 turns it off.
+    pub relax_clearance: f32,
+    /// Relaxation sweeps over the dense path.
+    pub relax_iterations: usize,
 }
 
 impl Default for PathConfig {
     fn default() -> Self {
-        Self { spacing: 0.5, pelvis_height: Skeleton::canonical().rest_pelvis_height(), clearance_cap: 5.0 }
+        Self {
+            spacing: 0.5,
+            pelvis_height: Skeleton::canonical().rest_pelvis_height(),
+            clearance_cap: 5.0,
+            relax_clearance: 0.4,
+            relax_iterations: 30,
+        }
     }
 }
 
@@ -83,8 +94,10 @@ pub struct Leg {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Route {
     pub waypoints: Vec<Waypoint>,
-    /// The dense polyline on the floor (key points and cell centres).
+    /// The dense polyline on the floor (key points and cell centres, after relaxation).
     pub dense: Vec<Vec2>,
+    /// The cells the search returned, all legs in order.
+    pub cells: Vec<super::Cell>,
     pub legs: Vec<Leg>,
     /// Length of the waypoint polyline on the floor.
     pub length: f32,
@@ -114,6 +127,7 @@ pub fn plan_route(
     }
     if !(config.spacing > 0.0 && config.spacing.is_finite() && config.pelvis_height.is_finite())
         || !(config.clearance_cap > 0.0)
+        || !(config.relax_clearance >= 0.0 && config.relax_clearance.is_finite())
     {
         return Err(NavError::InvalidConfig("waypoint spacing and clearance cap must be positive".into()));
     }
@@ -130,7 +144,9 @@ pub fn plan_route(
             let cell = map.cell_of(k.position).ok_or_else(|| outside(map, i, k.position))?;
             (k.position, cell, 0.0)
         } else {
-            snap_to_free(map, k.position, planner.snap_radius, i)?
+            // Later key points prefer cells the first one can reach.
+            let region = points.first().and_then(|(_, c): &(Vec2, super::Cell)| map.region_of(*c));
+            snap_to_free_in(map, k.position, planner.snap_radius, i, region)?
         };
         if d > 0.0 {
             snapped.push(Snap { index: i, from: k.position, to: p, distance: d });
@@ -143,6 +159,7 @@ pub fn plan_route(
 
     let mut waypoints: Vec<Waypoint> = Vec::new();
     let mut dense_all: Vec<Vec2> = Vec::new();
+    let mut cells_all = Vec::new();
     let mut legs = Vec::new();
     let mut expanded = 0;
     for leg in 0..key_points.len() - 1 {
@@ -173,6 +190,9 @@ pub fn plan_route(
         }
         dense.push(pb);
         dense.dedup();
+        if config.relax_clearance > 0.0 {
+            relax(map, &mut dense, config.relax_clearance, config.relax_iterations);
+        }
         let mut sparse = sparsify(map, &dense, config.spacing);
         if sparse.len() == 1 {
             sparse.push(sparse[0]); // start and goal in one spot: a waypoint for each key point
@@ -196,11 +216,12 @@ pub fn plan_route(
         }
         dense_all.extend(dense);
         legs.push(Leg { first_waypoint, dense_cells: cells.len(), expanded: e, cost });
+        cells_all.extend(cells.iter().skip(usize::from(!cells_all.is_empty())));
     }
     let floor_points: Vec<Vec2> = waypoints.iter().map(|w| Vec2::new(w.position.x, w.position.z)).collect();
     let length = floor_points.windows(2).map(|p| (p[1] - p[0]).length()).sum();
     let min_clearance = polyline_clearance(map, &floor_points, config.clearance_cap);
-    Ok(Route { waypoints, dense: dense_all, legs, length, expanded, min_clearance, snapped })
+    Ok(Route { waypoints, dense: dense_all, cells: cells_all, legs, length, expanded, min_clearance, snapped })
 }
 
 fn outside(map: &ObstacleMap, index: usize, p: Vec2) -> NavError {
@@ -224,7 +245,7 @@ pub fn polyline_clearance(map: &ObstacleMap, points: &[Vec2], cap: f32) -> f32 {
 /// How much closer to an obstacle than the dense path a straight piece may pass (metres).
 const CHORD_TOLERANCE: f32 = 0.03;
 /// Clearances are compared up to this distance when simplifying.
-const CHORD_CAP: f32 = 1.0;
+const CHORD_CAP: f32 = 0.6;
 
 /// Resamples a dense polyline every `spacing` metres of arc length (ends kept), then splits any
 /// straight piece that enters an obstacle, or passes more than a few centimetres closer to one than
@@ -279,4 +300,105 @@ fn refine(
     // dense[mid] ends segment mid - 1 and starts segment mid.
     refine(map, dense, clearance, a, (dense[mid], mid - 1), out);
     refine(map, dense, clearance, (dense[mid], mid), b, out);
+}
+
+/// A smooth estimate of clearance (metres) and its gradient: the cell-centre distance transform,
+/// interpolated bilinearly, less half a cell.
+fn clearance_field(map: &ObstacleMap, p: Vec2) -> (f32, Vec2) {
+    let cs = map.cell_size();
+    let d = map.centre_distances();
+    let (w, h) = map.size();
+    let u = (p - map.origin()) / cs - Vec2::splat(0.5);
+    let (x0, z0) = (u.x.floor(), u.y.floor());
+    let t = u - Vec2::new(x0, z0);
+    let at = |x: f32, z: f32| {
+        let (xi, zi) = ((x as i64).clamp(0, w as i64 - 1) as usize, (z as i64).clamp(0, h as i64 - 1) as usize);
+        d[xi + zi * w].min(1e4)
+    };
+    let (a, b, c, e) = (at(x0, z0), at(x0 + 1.0, z0), at(x0, z0 + 1.0), at(x0 + 1.0, z0 + 1.0));
+    let value = a * (1.0 - t.x) * (1.0 - t.y) + b * t.x * (1.0 - t.y) + c * (1.0 - t.x) * t.y + e * t.x * t.y;
+    let gx = (b - a) * (1.0 - t.y) + (e - c) * t.y;
+    let gz = (c - a) * (1.0 - t.x) + (e - b) * t.x;
+    ((value - 0.5) * cs, Vec2::new(gx, gz))
+}
+
+/// A lower bound of the exact clearance at `p` (the centre distance of its cell less half a
+/// diagonal), so that a piece shorter than it cannot reach an obstacle.
+fn clearance_lower_bound(map: &ObstacleMap, p: Vec2) -> f32 {
+    match map.cell_of(p) {
+        Some(c) if map.is_free(c) => (map.centre_distances()[map.index(c)] - std::f32::consts::FRAC_1_SQRT_2) * map.cell_size(),
+        _ => 0.0,
+    }
+}
+
+/// Relaxes a dense polyline (ends fixed): every sweep pulls each vertex a little towards the middle
+/// of its neighbours (straightening cell staircases) and pushes it up the clearance field while it
+/// is nearer than `target` to an obstacle. A move is kept only if the vertex stays in a free cell
+/// and both pieces next to it stay clear, so the path never enters an obstacle and keeps its way
+/// around them.
+pub fn relax(map: &ObstacleMap, dense: &mut [Vec2], target: f32, iterations: usize) {
+    let n = dense.len();
+    if n < 3 {
+        return;
+    }
+    let cs = map.cell_size();
+    let max_step = 0.3 * cs;
+    let clear = |a: Vec2, b: Vec2| clearance_lower_bound(map, a) > (b - a).length() || map.segment_is_clear(a, b);
+    for _ in 0..iterations {
+        let mut moved = 0.0f32;
+        for i in 1..n - 1 {
+            let p = dense[i];
+            let (prev, next) = (dense[i - 1], dense[i + 1]);
+            let smooth = 0.35 * ((prev + next) * 0.5 - p);
+            let lower = clearance_lower_bound(map, p);
+            let reach = (prev - p).length().max((next - p).length()) + max_step;
+            let q = if lower >= target + reach {
+                // Far from everything: straighten only; the move cannot reach an obstacle.
+                let step = smooth.clamp_length_max(max_step);
+                if step.length() < 1e-5 {
+                    continue;
+                }
+                p + step
+            } else {
+                let (c, g) = clearance_field(map, p);
+                let mut step = smooth;
+                if c < target && g.length() > 1e-6 {
+                    step += g.normalize() * (target - c).min(max_step);
+                }
+                let step = step.clamp_length_max(max_step);
+                if step.length() < 1e-5 {
+                    continue;
+                }
+                let q = p + step;
+                let free = map.cell_of(q).is_some_and(|c| map.is_free(c));
+                // Never trade clearance away below the target to straighten.
+                let keeps = c >= target || clearance_field(map, q).0 >= c - 1e-4;
+                if !(free && keeps && clear(prev, q) && clear(q, next)) {
+                    continue;
+                }
+                q
+            };
+            moved = moved.max((q - p).length());
+            dense[i] = q;
+        }
+        if moved < 5e-4 {
+            break;
+        }
+    }
+}
+
+/// Re-plans from the character's current floor position through the key points still ahead (a
+/// position that brushed into an obstacle is snapped like any key point). Errors number the key
+/// points with the current position as 0.
+pub fn replan_from(
+    map: &ObstacleMap,
+    position: Vec2,
+    remaining: &[KeyPoint],
+    planner: &PlannerConfig,
+    config: &PathConfig,
+) -> Result<Route, NavError> {
+    let mut keys = Vec::with_capacity(remaining.len() + 1);
+    keys.push(KeyPoint { position, height: None });
+    keys.extend_from_slice(remaining);
+    plan_route(map, &keys, planner, config)
 }

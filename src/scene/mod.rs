@@ -377,6 +377,15 @@ impl TriangleScene {
         }
         out
     }
+
+    /// The connected pieces of one object (none for a removed or unknown id).
+    pub fn components_of(&self, id: ObjectId) -> Vec<MeshComponent> {
+        let mut out = Vec::new();
+        if self.object(id).is_ok() {
+            components_of_object(self, id, &mut out);
+        }
+        out
+    }
 }
 
 /// A connected piece of one object's mesh.

@@ -702,16 +702,7 @@ impl Layout {
     fn place_at(&mut self, room: usize, piece: &Piece, center: Vec2, yaw: f32) -> Option<usize> {
         let half = rot(piece.size * 0.5, yaw).abs().max(rot(Vec2::new(piece.size.x, -piece.size.y) * 0.5, yaw).abs());
         let footprint = Rect::new(center - half, center + half);
-        if !self.fits(room, &footprint) {
-            if std::env::var("HOSIG_DEBUG").is_ok() {
-                eprintln!("DEBUG {} room {room} fits fail {footprint:?}", piece.kind);
-            }
-            return None;
-        }
-        if !self.navigable(Some(&footprint)) {
-            if std::env::var("HOSIG_DEBUG").is_ok() {
-                eprintln!("DEBUG {} room {room} nav fail {footprint:?}", piece.kind);
-            }
+        if !self.fits(room, &footprint) || !self.navigable(Some(&footprint)) {
             return None;
         }
         let (name, id) = if piece.kind == "chair" {
@@ -840,7 +831,9 @@ pub fn generate_apartment(seed: u64, config: &ApartmentConfig) -> Result<Apartme
     let width = snap(config.width.unwrap_or_else(|| rng.random_range(9.0..15.0)), 0.1);
     let depth = snap(config.depth.unwrap_or_else(|| rng.random_range(8.0..12.0)), 0.1);
     let max_rooms = ((width * depth) / 9.0).floor().max(2.0) as usize;
-    let rooms = config.rooms.unwrap_or_else(|| rng.random_range(4..=6)).clamp(2, max_rooms.max(2));
+    // 4-6 rooms, more in large apartments (no room much above 30 m²).
+    let by_area = ((width * depth) / 30.0).ceil() as usize;
+    let rooms = config.rooms.unwrap_or_else(|| rng.random_range(4..=6usize).max(by_area).min(8)).clamp(2, max_rooms.max(2));
     let t = config.wall_thickness;
 
     let (leaves, mut walls) = partition(&mut rng, width, depth, rooms);
@@ -1031,7 +1024,10 @@ fn in_front(p: &Placed, dist: f32) -> Vec2 {
     p.center + rot(Vec2::new(0.0, p.piece.size.y / 2.0 + dist), p.yaw)
 }
 
+/// Clutter: plants, lamps, boxes and cabinets along the walls; `n` plus one per 12 m² of floor.
 fn extras(l: &mut Layout, room: usize, n: usize) {
+    let area = l.rooms[room].inner.area();
+    let n = n + (area / 12.0).floor() as usize;
     for _ in 0..n {
         let pick = l.rng.random_range(0..4);
         let piece = match pick {
@@ -1225,8 +1221,8 @@ fn furnish_storage(l: &mut Layout, room: usize) {
             l.place_at(room, &piece, centre, yaw);
         }
     }
-    // Boxes in the corners and along the short walls.
-    let n = l.rng.random_range(2..=4);
+    // Boxes along the walls, one per 4 m² or so.
+    let n = l.rng.random_range(2..=4) + (inner.area() / 4.0) as usize;
     for _ in 0..n {
         let s = l.rng.random_range(0.35..0.6);
         let stacked = l.rng.random_bool(0.5);

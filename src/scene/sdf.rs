@@ -67,20 +67,50 @@ impl SceneSdf {
     /// Builds the query structures for the scene as it is now (rebuild after moving objects; it
     /// takes milliseconds).
     pub fn new(scene: &TriangleScene) -> Result<Self, SceneError> {
+        Self::build(scene, None)
+    }
+
+    /// The same queries against some objects only (for example one just added, to sample its
+    /// interior without rebuilding the whole scene's structures).
+    pub fn for_objects(scene: &TriangleScene, objects: &[ObjectId]) -> Result<Self, SceneError> {
+        for &id in objects {
+            scene.object(id)?;
+        }
+        Self::build(scene, Some(objects))
+    }
+
+    fn build(scene: &TriangleScene, only: Option<&[ObjectId]>) -> Result<Self, SceneError> {
         let positions: Vec<parry3d::math::Vector> = scene.positions().iter().map(|p| pv(*p)).collect();
         let area2 = |t: &[u32; 3]| {
             let [a, b, c] = t.map(|i| scene.positions()[i as usize]);
             (b - a).cross(c - a).length_squared()
         };
-        let triangles: Vec<[u32; 3]> = scene.triangles().iter().copied().filter(|t| area2(t) > 1e-20).collect();
+        let wanted = |t: usize| only.is_none_or(|ids| ids.contains(&ObjectId(scene.triangle_objects()[t])));
+        let triangles: Vec<[u32; 3]> = scene
+            .triangles()
+            .iter()
+            .enumerate()
+            .filter(|(i, t)| wanted(*i) && area2(t) > 1e-20)
+            .map(|(_, t)| *t)
+            .collect();
         if triangles.is_empty() {
             return Err(SceneError::Empty);
+        }
+        let mut bounds = Aabb::EMPTY;
+        for t in &triangles {
+            for &v in t {
+                bounds.extend(scene.positions()[v as usize]);
+            }
         }
         let soup = TriMesh::new(positions, triangles)
             .map_err(|e| SceneError::InvalidMesh { object: "scene".into(), message: format!("{e:?}") })?;
         let mut parts = Vec::new();
         let mut open_pieces = 0;
-        for c in scene.components() {
+        let components = match only {
+            None => scene.components(),
+            Some(ids) => ids.iter().flat_map(|id| scene.components_of(*id)).collect(),
+        };
+        for c in components {
             if !c.closed {
                 open_pieces += 1;
                 continue;
@@ -119,7 +149,6 @@ impl SceneSdf {
                 _ => open_pieces += 1,
             }
         }
-        let bounds = scene.bounds();
         let origin = [bounds.min.x, bounds.min.z];
         let buckets_x = ((bounds.size().x / BUCKET).ceil() as usize).max(1);
         let buckets_z = ((bounds.size().z / BUCKET).ceil() as usize).max(1);
