@@ -171,34 +171,6 @@ impl Iterator for Bresenham {
     }
 }
 
-/// Sum of row-major `values` (rows of `width`) over the cells of the Bresenham line from `a` to
-/// `b` (exactly the cells [`Bresenham`] visits), both ends on the grid. The heuristic's inner loop.
-pub fn line_sum(values: &[f32], width: usize, a: Cell, b: Cell) -> f32 {
-    let (dx, dz) = ((b.x - a.x) as i64, (b.z - a.z) as i64);
-    let x_major = dx.abs() >= dz.abs();
-    let w = width as i64;
-    let (n, d_minor, major_stride, minor_stride) =
-        if x_major { (dx.abs(), dz, dx.signum(), w) } else { (dz.abs(), dx, dz.signum() * w, 1) };
-    let den = (2 * n).max(1);
-    let inc = 2 * d_minor;
-    let mut num = n;
-    let mut index = a.x as i64 + a.z as i64 * w;
-    let mut sum = 0.0f32;
-    for _ in 0..=n {
-        sum += values[index as usize];
-        index += major_stride;
-        num += inc;
-        if num >= den {
-            num -= den;
-            index += minor_stride;
-        } else if num < 0 {
-            num += den;
-            index -= minor_stride;
-        }
-    }
-    sum
-}
-
 /// The Bresenham line from `a` to `b` as a vector (see [`Bresenham`]).
 pub fn bresenham(a: Cell, b: Cell) -> Vec<Cell> {
     Bresenham::new(a, b).collect()
@@ -320,7 +292,7 @@ pub fn plan_cells(
         let (dx, dz) = ((goal.x - c.x) as f64, (goal.z - c.z) as f64);
         let euclid = (dx * dx + dz * dz).sqrt();
         let v = if hosig {
-            let line = line_sum(smooth, width, *c, goal) as f64;
+            let line = map.line_heat(*c, goal) as f64;
             let mut v = fixed(config.distance_weight as f64 * euclid + config.line_weight as f64 * line);
             if occupied(*c) {
                 v += penalty;
@@ -427,17 +399,6 @@ mod tests {
                 .map(|(x, z)| Cell::new(x, z))
                 .collect::<Vec<_>>()
         );
-    }
-
-    #[test]
-    fn the_fast_line_sum_sums_exactly_the_bresenham_cells() {
-        let (w, h) = (37usize, 29usize);
-        let values: Vec<f32> = (0..w * h).map(|i| ((i * 7919) % 101) as f32).collect();
-        for (ax, az, bx, bz) in [(0, 0, 36, 28), (36, 0, 0, 28), (5, 20, 30, 3), (10, 10, 10, 10), (3, 27, 4, 0), (20, 1, 2, 2)] {
-            let (a, b) = (Cell::new(ax, az), Cell::new(bx, bz));
-            let slow: f32 = bresenham(a, b).iter().map(|c| values[c.x as usize + c.z as usize * w]).sum();
-            assert_eq!(line_sum(&values, w, a, b), slow, "{a:?} -> {b:?}");
-        }
     }
 
     #[test]

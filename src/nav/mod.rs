@@ -151,6 +151,10 @@ pub struct ObstacleMap {
     floor: f32,
     raw: Vec<u32>,
     smooth: Vec<f32>,
+    /// The smoothing window's raw sums (smoothed = window * weight / kernel²), row by row and,
+    /// for lines that step along Z, column by column: the heuristic sums lines over these.
+    window: Vec<u32>,
+    window_t: Vec<u32>,
     regions: OnceLock<(Vec<u32>, Vec<usize>)>,
     clearance: OnceLock<Vec<f32>>,
     last_update: UpdateStats,
@@ -166,6 +170,8 @@ impl Clone for ObstacleMap {
             floor: self.floor,
             raw: self.raw.clone(),
             smooth: self.smooth.clone(),
+            window: self.window.clone(),
+            window_t: self.window_t.clone(),
             regions: OnceLock::new(),
             clearance: OnceLock::new(),
             last_update: self.last_update,
@@ -285,6 +291,8 @@ impl ObstacleMap {
             floor,
             raw: vec![0; width * height],
             smooth: vec![0.0; width * height],
+            window: vec![0; width * height],
+            window_t: vec![0; width * height],
             regions: OnceLock::new(),
             clearance: OnceLock::new(),
             last_update: UpdateStats::default(),
@@ -330,7 +338,10 @@ impl ObstacleMap {
                 prefix[z + 1] = prefix[z] + rows[z * w + x];
             }
             for z in 0..h {
-                self.smooth[z * w + x] = (prefix[(z + r + 1).min(h)] - prefix[z.saturating_sub(r)]) as f32 * norm;
+                let sum = (prefix[(z + r + 1).min(h)] - prefix[z.saturating_sub(r)]) as u32;
+                self.window[z * w + x] = sum;
+                self.window_t[x * h + z] = sum;
+                self.smooth[z * w + x] = sum as f32 * norm;
             }
         }
     }
@@ -412,6 +423,43 @@ impl ObstacleMap {
     /// All raw counts, row by row (z major).
     pub fn raw_values(&self) -> &[u32] {
         &self.raw
+    }
+
+    /// Sum of the smoothed values of the cells on the Bresenham line from `a` to `b` (both on the
+    /// map; exactly the cells of [`astar::Bresenham`]), computed exactly in integers. The paper's
+    /// heuristic term, and its inner loop: lines along X walk rows, lines along Z walk a transposed
+    /// copy, so memory is read in order.
+    pub fn line_heat(&self, a: Cell, b: Cell) -> f32 {
+        let norm = self.config.point_weight as f64 / (self.config.smoothing * self.config.smoothing) as f64;
+        (self.line_window_sum(a, b) as f64 * norm) as f32
+    }
+
+    fn line_window_sum(&self, a: Cell, b: Cell) -> u64 {
+        let (dx, dz) = ((b.x - a.x) as i64, (b.z - a.z) as i64);
+        let x_major = dx.abs() >= dz.abs();
+        let (values, n, d_minor, major_stride, minor_stride, start) = if x_major {
+            let w = self.width as i64;
+            (&self.window, dx.abs(), dz, dx.signum(), w, a.x as i64 + a.z as i64 * w)
+        } else {
+            let h = self.height as i64;
+            (&self.window_t, dz.abs(), dx, dz.signum(), h, a.z as i64 + a.x as i64 * h)
+        };
+        let den = (2 * n).max(1);
+        // Count the minor coordinate's steps in its own direction so that the update is branch-free
+        // (a line's carries are as unpredictable as its slope).
+        // (For a falling minor coordinate, num' = den - 1 - num turns "num < 0" into "num' >= den".)
+        let (inc, minor_stride, mut num) =
+            if d_minor >= 0 { (2 * d_minor, minor_stride, n) } else { (-2 * d_minor, -minor_stride, n - 1) };
+        let mut index = start;
+        let mut sum = 0u64;
+        for _ in 0..=n {
+            sum += values[index as usize] as u64;
+            num += inc;
+            let carry = (num >= den) as i64;
+            num -= carry * den;
+            index += major_stride + carry * minor_stride;
+        }
+        sum
     }
 
     /// All smoothed values, row by row (z major).
@@ -512,7 +560,10 @@ impl ObstacleMap {
                         sum += self.raw[row + xx as usize] as u64;
                     }
                 }
-                self.smooth[z as usize * self.width + x as usize] = sum as f32 * norm;
+                let (xi, zi) = (x as usize, z as usize);
+                self.window[zi * self.width + xi] = sum as u32;
+                self.window_t[xi * self.height + zi] = sum as u32;
+                self.smooth[zi * self.width + xi] = sum as f32 * norm;
             }
         }
         ((x1 - x0 + 1) * (z1 - z0 + 1)) as usize
@@ -794,7 +845,7 @@ mod tests {
         p.extend(column(0.55, 0.55, 1.0, 1.19, 10));
         p.extend(column(0.55, 0.55, 3.01, 3.5, 10));
         n.extend(vec![Vec3::ZERO; 45]);
-        let map = ObstacleMap::from_points(&p, Some(&n), MapConfig::default()).unwrap();
+        let map = ObstacleMap::from_points(&p, Some(&n), MapConfig { point_weight: 1.0, ..Default::default() }).unwrap();
         assert!((map.floor() - 1.0).abs() < 0.011);
         assert_eq!(map.raw(Cell::new(15, 15)), 25);
         assert_eq!(map.raw(Cell::new(5, 5)), 0);
@@ -831,6 +882,27 @@ mod tests {
         for (x, y) in rebuilt.smoothed_values().iter().zip(map.smoothed_values()) {
             assert!((x - y).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn line_heat_sums_the_smoothed_cells_of_the_bresenham_line_also_after_updates() {
+        let (mut p, _) = floor_points(4.0, 0.0);
+        for k in 0..12 {
+            p.extend(column(0.35 + k as f32 * 0.29, 0.15 + (k * 7 % 11) as f32 * 0.33, 0.3, 1.5, 3 + k));
+        }
+        let mut map = ObstacleMap::from_points(&p, None, MapConfig { floor: FloorHeight::At(0.0), ..Default::default() }).unwrap();
+        let check = |map: &ObstacleMap| {
+            let (w, h) = map.size();
+            for (ax, az, bx, bz) in [(0, 0, w - 1, h - 1), (w - 1, 0, 0, h - 1), (5, 30, 33, 2), (10, 10, 10, 10), (3, 38, 4, 0), (30, 1, 2, 3)] {
+                let (a, b) = (Cell::new(ax as i32, az as i32), Cell::new(bx as i32, bz as i32));
+                let slow: f32 = astar::bresenham(a, b).iter().map(|c| map.smoothed(*c)).sum();
+                let fast = map.line_heat(a, b);
+                assert!((fast - slow).abs() <= 1e-4 * slow.max(1.0), "{a:?} -> {b:?}: {fast} vs {slow}");
+            }
+        };
+        check(&map);
+        map.add_points(&column(2.05, 2.05, 0.3, 1.5, 50));
+        check(&map);
     }
 
     #[test]

@@ -191,6 +191,8 @@ pub fn plan_route(
         dense.push(pb);
         dense.dedup();
         if config.relax_clearance > 0.0 {
+            // Pull the string (the greedy search leaves detours), then push it off obstacles.
+            dense = densify(&shortcut(map, &dense, config.relax_clearance), map.cell_size());
             relax(map, &mut dense, config.relax_clearance, config.relax_iterations);
         }
         let mut sparse = sparsify(map, &dense, config.spacing);
@@ -353,12 +355,8 @@ pub fn relax(map: &ObstacleMap, dense: &mut [Vec2], target: f32, iterations: usi
             let lower = clearance_lower_bound(map, p);
             let reach = (prev - p).length().max((next - p).length()) + max_step;
             let q = if lower >= target + reach {
-                // Far from everything: straighten only; the move cannot reach an obstacle.
-                let step = smooth.clamp_length_max(max_step);
-                if step.length() < 1e-5 {
-                    continue;
-                }
-                p + step
+                // Far from everything: the waypoint chords straighten it anyway.
+                continue;
             } else {
                 let (c, g) = clearance_field(map, p);
                 let mut step = smooth;
@@ -401,4 +399,62 @@ pub fn replan_from(
     keys.push(KeyPoint { position, height: None });
     keys.extend_from_slice(remaining);
     plan_route(map, &keys, planner, config)
+}
+
+/// Pulls a polyline tight: from each kept vertex, jumps to the farthest later vertex (up to a few
+/// metres of path ahead) that a straight piece reaches while staying clear and at least as far
+/// from obstacles as the vertices it replaces were (or `floor`, whichever is less), less 2 cm.
+/// Removes the detours and staircases a greedy search leaves, without cutting corners closer.
+pub fn shortcut(map: &ObstacleMap, dense: &[Vec2], floor: f32) -> Vec<Vec2> {
+    let n = dense.len();
+    if n < 3 {
+        return dense.to_vec();
+    }
+    const LOOKAHEAD: usize = 120;
+    const STRIDE: usize = 8;
+    let clearance: Vec<f32> = dense.iter().map(|p| map.clearance_at(*p, floor)).collect();
+    let ok = |i: usize, j: usize| {
+        let need = (clearance[i..=j].iter().copied().fold(floor, f32::min) - 0.02).max(1e-4);
+        map.segment_clearance(dense[i], dense[j], need + 1e-4) >= need
+    };
+    let mut out = vec![dense[0]];
+    let mut i = 0;
+    while i < n - 1 {
+        let last = (i + LOOKAHEAD).min(n - 1);
+        // The farthest good jump on a coarse stride (a detour can hide a visible vertex behind
+        // invisible ones), then the farthest good one up to the next stride.
+        let mut good = i + 1;
+        let mut j = last;
+        while j > i + 1 {
+            if ok(i, j) {
+                good = j;
+                break;
+            }
+            j = j.saturating_sub(STRIDE).max(i + 1);
+        }
+        let mut hi = (good + STRIDE).min(last + 1);
+        while hi - good > 1 {
+            let mid = (good + hi) / 2;
+            if ok(i, mid) { good = mid } else { hi = mid }
+        }
+        out.push(dense[good]);
+        i = good;
+    }
+    out
+}
+
+/// Splits every piece of a polyline into pieces no longer than `step`.
+pub fn densify(points: &[Vec2], step: f32) -> Vec<Vec2> {
+    let mut out = Vec::with_capacity(points.len() * 2);
+    for (k, p) in points.iter().enumerate() {
+        if k > 0 {
+            let a = points[k - 1];
+            let parts = ((*p - a).length() / step).ceil().max(1.0) as usize;
+            for s in 1..parts {
+                out.push(a + (*p - a) * (s as f32 / parts as f32));
+            }
+        }
+        out.push(*p);
+    }
+    out
 }
