@@ -75,7 +75,7 @@ fn path_query(c: &mut Criterion) {
     // Where the time goes, for the paper's planner: search, relaxation, waypoints, clearance.
     {
         use bevy_hosig::nav::astar::plan_cells;
-        use bevy_hosig::nav::path::{polyline_clearance, relax, sparsify};
+        use bevy_hosig::nav::path::{densify, polyline_clearance, relax, shortcut, sparsify};
         let (ca, cb) = (map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap());
         let time = |f: &mut dyn FnMut()| {
             let mut t: Vec<f64> = (0..30)
@@ -90,14 +90,18 @@ fn path_query(c: &mut Criterion) {
         };
         let cells = plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap().unwrap().cells;
         let dense: Vec<Vec2> = cells.iter().map(|c| map.center_of(*c)).collect();
-        let mut relaxed = dense.clone();
+        let pulled = densify(&shortcut(&map, &dense, 0.4), 0.1);
+        let mut relaxed = pulled.clone();
         relax(&map, &mut relaxed, 0.4, 30);
         let sparse = sparsify(&map, &relaxed, 0.5);
         let search = time(&mut || {
             black_box(plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap());
         });
+        let pulling = time(&mut || {
+            black_box(densify(&shortcut(&map, &dense, 0.4), 0.1));
+        });
         let relaxing = time(&mut || {
-            let mut d = dense.clone();
+            let mut d = pulled.clone();
             relax(&map, &mut d, 0.4, 30);
             black_box(d);
         });
@@ -107,7 +111,9 @@ fn path_query(c: &mut Criterion) {
         let clearing = time(&mut || {
             black_box(polyline_clearance(&map, &sparse, 5.0));
         });
-        eprintln!("phases (median ms): search {search:.3}, relax {relaxing:.3}, waypoints {sparsing:.3}, clearance {clearing:.3}");
+        eprintln!(
+            "phases (median ms): search {search:.3}, string pulling {pulling:.3}, relax {relaxing:.3}, waypoints {sparsing:.3}, clearance {clearing:.3}"
+        );
     }
     let mut group = c.benchmark_group("path");
     group.sample_size(50);
