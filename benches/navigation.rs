@@ -56,7 +56,9 @@ fn path_query(c: &mut Criterion) {
     let keys = [KeyPoint { position: pair.0, height: None }, KeyPoint { position: pair.1, height: None }];
     let (w, h) = map.size();
     eprintln!("map {w} x {h} cells; query {:?} -> {:?} ({:.1} m apart)", pair.0, pair.1, (pair.0 - pair.1).length());
-    for (name, planner) in [("heuristic (paper)", PlannerConfig::default()), ("plain A* (Euclidean)", PlannerConfig::plain())] {
+    for (name, planner) in
+        [("heuristic (paper)", PlannerConfig::default()), ("plain A* (Euclidean)", PlannerConfig::plain())]
+    {
         let route = plan_route(&map, &keys, &planner, &PathConfig::default()).unwrap();
         let runs = 50;
         let mut times: Vec<f64> = (0..runs)
@@ -69,7 +71,10 @@ fn path_query(c: &mut Criterion) {
         times.sort_by(f64::total_cmp);
         eprintln!(
             "{name:22} length {:6.2} m  min clearance {:.3} m  expanded {:6}  median {:.3} ms",
-            route.length, route.min_clearance, route.expanded, times[runs / 2]
+            route.length,
+            route.min_clearance,
+            route.expanded,
+            times[runs / 2]
         );
     }
     // Where the time goes, for the paper's planner: search, relaxation, waypoints, clearance.
@@ -90,19 +95,19 @@ fn path_query(c: &mut Criterion) {
         };
         let cells = plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap().unwrap().cells;
         let dense: Vec<Vec2> = cells.iter().map(|c| map.center_of(*c)).collect();
-        let pulled = densify(&shortcut(&map, &dense, 0.4), 0.1);
+        let pulled = densify(&shortcut(&map, &dense, 0.4), 0.2);
         let mut relaxed = pulled.clone();
-        relax(&map, &mut relaxed, 0.4, 30);
+        relax(&map, &mut relaxed, 0.4, 12);
         let sparse = sparsify(&map, &relaxed, 0.5);
         let search = time(&mut || {
             black_box(plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap());
         });
         let pulling = time(&mut || {
-            black_box(densify(&shortcut(&map, &dense, 0.4), 0.1));
+            black_box(densify(&shortcut(&map, &dense, 0.4), 0.2));
         });
         let relaxing = time(&mut || {
             let mut d = pulled.clone();
-            relax(&map, &mut d, 0.4, 30);
+            relax(&map, &mut d, 0.4, 12);
             black_box(d);
         });
         let sparsing = time(&mut || {
@@ -134,7 +139,9 @@ fn sdf_queries(c: &mut Criterion) {
     let centre = Vec3::new(table.min[0], 0.9, table.min[1]);
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let body: Vec<Vec3> = (0..10_000)
-        .map(|_| centre + Vec3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.9..0.9), rng.random_range(-0.3..0.3)))
+        .map(|_| {
+            centre + Vec3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.9..0.9), rng.random_range(-0.3..0.3))
+        })
         .collect();
     let bounds = scene.bounds();
     let grid = SdfGrid::new(&sdf, bounds, 0.02, 0.3).unwrap();

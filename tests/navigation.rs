@@ -8,8 +8,8 @@ use bevy::math::{Affine3A, Vec2, Vec3};
 use bevy_hosig::nav::astar::{MIN_SNAP_REGION, snap_to_free, snap_to_free_in};
 use bevy_hosig::nav::path::polyline_clearance;
 use bevy_hosig::nav::{
-    Cell, NavScene, FloorHeight, KeyPoint, MapConfig, NavError, Neighbours, ObstacleMap, PathConfig, PlannerConfig, Route,
-    plan_route, segment_box_distance,
+    Cell, FloorHeight, KeyPoint, MapConfig, NavError, NavScene, Neighbours, ObstacleMap, PathConfig, PlannerConfig,
+    Route, plan_route, segment_box_distance,
 };
 use bevy_hosig::scene::gltf_load::load_gltf;
 use bevy_hosig::scene::points::{PointCloudConfig, ScenePoints, sample_scene};
@@ -51,7 +51,7 @@ fn assert_clear(map: &ObstacleMap, route: &Route) {
     }
     for s in pts.windows(2) {
         let (a, b) = (s[0], s[1]);
-        let lo = map.cell_of_unchecked(a.min(b)) ;
+        let lo = map.cell_of_unchecked(a.min(b));
         let hi = map.cell_of_unchecked(a.max(b));
         for z in lo.z - 1..=hi.z + 1 {
             for x in lo.x - 1..=hi.x + 1 {
@@ -97,7 +97,12 @@ fn generated_apartments_are_deterministic_furnished_and_round_trip_through_glb()
     for o in &m.objects {
         let s = m.surface(&o.surface).unwrap();
         assert!((o.position[1] - s.height).abs() < 1e-4);
-        assert!(o.position[0] >= s.min[0] && o.position[0] <= s.max[0] && o.position[2] >= s.min[1] && o.position[2] <= s.max[1]);
+        assert!(
+            o.position[0] >= s.min[0]
+                && o.position[0] <= s.max[0]
+                && o.position[2] >= s.min[1]
+                && o.position[2] <= s.max[1]
+        );
     }
     // Free points in every room.
     for r in &m.rooms {
@@ -155,7 +160,13 @@ fn routes_never_enter_obstacles_and_snapping_is_deterministic() {
         let planner = PlannerConfig { neighbours, ..Default::default() };
         for (i, a) in fp.iter().enumerate() {
             let b = fp[(i * 7 + 3) % fp.len()];
-            let route = plan_route(&l.map, &[KeyPoint { position: *a, height: None }, KeyPoint { position: b, height: None }], &planner, &PathConfig::default()).unwrap();
+            let route = plan_route(
+                &l.map,
+                &[KeyPoint { position: *a, height: None }, KeyPoint { position: b, height: None }],
+                &planner,
+                &PathConfig::default(),
+            )
+            .unwrap();
             assert_clear(&l.map, &route);
             assert!(route.min_clearance > 0.0);
             // Waypoints every 0.5 m of path at most (pieces may be shorter where a corner is split).
@@ -186,9 +197,18 @@ fn routes_never_enter_obstacles_and_snapping_is_deterministic() {
             }
         }
     }
-    let route = plan_route(&l.map, &[KeyPoint { position: fp[0], height: None }, KeyPoint { position: inside, height: Some(0.46) }], &planner, &PathConfig::default()).unwrap();
+    let route = plan_route(
+        &l.map,
+        &[KeyPoint { position: fp[0], height: None }, KeyPoint { position: inside, height: Some(0.46) }],
+        &planner,
+        &PathConfig::default(),
+    )
+    .unwrap();
     assert_eq!(route.snapped.len(), 1);
-    assert_eq!(l.map.region_of(l.map.cell_of(route.snapped[0].to).unwrap()), l.map.region_of(l.map.cell_of(fp[0]).unwrap()));
+    assert_eq!(
+        l.map.region_of(l.map.cell_of(route.snapped[0].to).unwrap()),
+        l.map.region_of(l.map.cell_of(fp[0]).unwrap())
+    );
     assert!(route.snapped[0].distance >= d1 - 1e-6);
     assert_clear(&l.map, &route);
     let last = route.waypoints.last().unwrap();
@@ -219,21 +239,60 @@ fn a_closed_room_and_an_off_map_goal_are_typed_errors() {
     let points = sample_scene(&scene, &PointCloudConfig::default()).unwrap();
     let map = ObstacleMap::from_scene_points(&points, MapConfig::default()).unwrap();
     let keys = |a: Vec2, b: Vec2| [KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }];
-    let err = plan_route(&map, &keys(Vec2::new(1.0, 1.0), Vec2::new(4.0, 4.0)), &PlannerConfig::default(), &PathConfig::default()).unwrap_err();
+    let err = plan_route(
+        &map,
+        &keys(Vec2::new(1.0, 1.0), Vec2::new(4.0, 4.0)),
+        &PlannerConfig::default(),
+        &PathConfig::default(),
+    )
+    .unwrap_err();
     assert!(matches!(err, NavError::Unreachable { from: 0, to: 1, .. }), "{err}");
     assert!(err.to_string().contains("cannot be reached"));
     // The plain planner reports it too (it searches and runs out of cells).
-    let err = plan_route(&map, &keys(Vec2::new(4.0, 4.0), Vec2::new(7.0, 7.0)), &PlannerConfig::plain(), &PathConfig::default()).unwrap_err();
+    let err = plan_route(
+        &map,
+        &keys(Vec2::new(4.0, 4.0), Vec2::new(7.0, 7.0)),
+        &PlannerConfig::plain(),
+        &PathConfig::default(),
+    )
+    .unwrap_err();
     assert!(matches!(err, NavError::Unreachable { .. }));
-    let err = plan_route(&map, &keys(Vec2::new(1.0, 1.0), Vec2::new(40.0, 1.0)), &PlannerConfig::default(), &PathConfig::default()).unwrap_err();
+    let err = plan_route(
+        &map,
+        &keys(Vec2::new(1.0, 1.0), Vec2::new(40.0, 1.0)),
+        &PlannerConfig::default(),
+        &PathConfig::default(),
+    )
+    .unwrap_err();
     assert!(matches!(err, NavError::OutsideMap { index: 1, .. }), "{err}");
-    let err = plan_route(&map, &keys(Vec2::new(1.0, 1.0), Vec2::new(f32::NAN, 1.0)), &PlannerConfig::default(), &PathConfig::default()).unwrap_err();
+    let err = plan_route(
+        &map,
+        &keys(Vec2::new(1.0, 1.0), Vec2::new(f32::NAN, 1.0)),
+        &PlannerConfig::default(),
+        &PathConfig::default(),
+    )
+    .unwrap_err();
     assert!(matches!(err, NavError::NonFinite(1)));
-    assert!(matches!(plan_route(&map, &keys(Vec2::ONE, Vec2::ONE)[..1], &PlannerConfig::default(), &PathConfig::default()), Err(NavError::TooFewKeyPoints(1))));
+    assert!(matches!(
+        plan_route(&map, &keys(Vec2::ONE, Vec2::ONE)[..1], &PlannerConfig::default(), &PathConfig::default()),
+        Err(NavError::TooFewKeyPoints(1))
+    ));
     // Inside the room, and outside it, routes work.
-    let r = plan_route(&map, &keys(Vec2::new(1.0, 1.0), Vec2::new(7.0, 7.0)), &PlannerConfig::default(), &PathConfig::default()).unwrap();
+    let r = plan_route(
+        &map,
+        &keys(Vec2::new(1.0, 1.0), Vec2::new(7.0, 7.0)),
+        &PlannerConfig::default(),
+        &PathConfig::default(),
+    )
+    .unwrap();
     assert_clear(&map, &r);
-    let r = plan_route(&map, &keys(Vec2::new(3.5, 3.5), Vec2::new(4.5, 4.5)), &PlannerConfig::default(), &PathConfig::default()).unwrap();
+    let r = plan_route(
+        &map,
+        &keys(Vec2::new(3.5, 3.5), Vec2::new(4.5, 4.5)),
+        &PlannerConfig::default(),
+        &PathConfig::default(),
+    )
+    .unwrap();
     assert_clear(&map, &r);
 }
 
@@ -267,8 +326,11 @@ fn moving_an_object_updates_the_map_locally_and_the_route_is_replanned() {
     assert!(stats.smoothed_cells <= 11 * 11, "only cells near the box are re-smoothed: {stats:?}");
     let rebuild = |nav: &NavScene| {
         let m = nav.map();
-        let max = m.origin() + Vec2::new((m.size().0 - 1) as f32, (m.size().1 - 1) as f32) * m.cell_size() + Vec2::splat(0.05);
-        let config = MapConfig { floor: FloorHeight::At(m.floor()), bounds: Some([m.origin(), max]), ..Default::default() };
+        let max = m.origin()
+            + Vec2::new((m.size().0 - 1) as f32, (m.size().1 - 1) as f32) * m.cell_size()
+            + Vec2::splat(0.05);
+        let config =
+            MapConfig { floor: FloorHeight::At(m.floor()), bounds: Some([m.origin(), max]), ..Default::default() };
         ObstacleMap::from_scene_points(nav.points(), config).unwrap()
     };
     let rebuilt = rebuild(&nav);
@@ -278,7 +340,8 @@ fn moving_an_object_updates_the_map_locally_and_the_route_is_replanned() {
     }
     // Re-plan from where the character is now (a quarter of the way) to the same goal.
     let here = route.floor_points()[route.waypoints.len() / 4];
-    let replanned = nav.replan_from(here, &keys(goal, goal)[..1], &PlannerConfig::default(), &PathConfig::default()).unwrap();
+    let replanned =
+        nav.replan_from(here, &keys(goal, goal)[..1], &PlannerConfig::default(), &PathConfig::default()).unwrap();
     assert_clear(nav.map(), &replanned);
     for p in replanned.floor_points() {
         assert!((p - mid).abs().max_element() > 0.3, "the new route avoids the box");
@@ -315,7 +378,12 @@ fn a_hundred_random_pairs_in_ten_evaluation_scenes() {
                 continue;
             }
             let reachable = map.region_of(map.cell_of(a).unwrap()) == map.region_of(map.cell_of(b).unwrap());
-            let result = plan_route(map, &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }], &PlannerConfig::default(), &PathConfig::default());
+            let result = plan_route(
+                map,
+                &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }],
+                &PlannerConfig::default(),
+                &PathConfig::default(),
+            );
             match result {
                 Ok(route) => {
                     assert!(reachable);
@@ -334,13 +402,20 @@ fn a_hundred_random_pairs_in_ten_evaluation_scenes() {
         // Arbitrary floor positions too: a path exactly when the (snapped) ends share a free region.
         let [min, max] = map.extent();
         for _ in 0..10 {
-            let p = |rng: &mut ChaCha8Rng| Vec2::new(rng.random_range(min.x + 0.3..max.x - 0.3), rng.random_range(min.y + 0.3..max.y - 0.3));
+            let p = |rng: &mut ChaCha8Rng| {
+                Vec2::new(rng.random_range(min.x + 0.3..max.x - 0.3), rng.random_range(min.y + 0.3..max.y - 0.3))
+            };
             let (a, b) = (p(&mut rng), p(&mut rng));
             let planner = PlannerConfig::default();
             let Ok((_, ca, _)) = snap_to_free(map, a, planner.snap_radius, 0) else { continue };
             let Ok((_, cb, _)) = snap_to_free_in(map, b, planner.snap_radius, 1, map.region_of(ca)) else { continue };
             let reachable = map.region_of(ca) == map.region_of(cb);
-            let result = plan_route(map, &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }], &planner, &PathConfig::default());
+            let result = plan_route(
+                map,
+                &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }],
+                &planner,
+                &PathConfig::default(),
+            );
             assert_eq!(result.is_ok(), reachable, "seed {seed}: {a} -> {b}: {result:?}");
             if let Ok(route) = result {
                 assert_clear(map, &route);
@@ -350,7 +425,11 @@ fn a_hundred_random_pairs_in_ten_evaluation_scenes() {
     assert_eq!(clearances.len(), 100, "every reachable pair got a path");
     clearances.sort_by(f32::total_cmp);
     let median = 0.5 * (clearances[49] + clearances[50]);
-    eprintln!("100 pairs: median min clearance {median:.3} m, min {:.3} m, mean length {:.2} m", clearances[0], lengths / 100.0);
+    eprintln!(
+        "100 pairs: median min clearance {median:.3} m, min {:.3} m, mean length {:.2} m",
+        clearances[0],
+        lengths / 100.0
+    );
     assert!(median >= 0.25, "median minimum clearance {median}");
 }
 
@@ -370,16 +449,44 @@ fn the_command_line_contract() {
     let free = v["free_points"].as_array().unwrap();
     assert!(free.len() >= 8 && free[0].as_array().unwrap().len() == 2);
     let s = &v["surfaces"][0];
-    assert!(s["id"].is_string() && s["height"].is_number() && s["min"].as_array().unwrap().len() == 2 && s["max"].as_array().unwrap().len() == 2);
+    assert!(
+        s["id"].is_string()
+            && s["height"].is_number()
+            && s["min"].as_array().unwrap().len() == 2
+            && s["max"].as_array().unwrap().len() == 2
+    );
     let c = &v["chairs"][0];
-    assert!(c["id"].is_string() && c["seat_height"].is_number() && c["position"].as_array().unwrap().len() == 3 && c["facing_deg"].is_number());
+    assert!(
+        c["id"].is_string()
+            && c["seat_height"].is_number()
+            && c["position"].as_array().unwrap().len() == 3
+            && c["facing_deg"].is_number()
+    );
     let o = &v["objects"][0];
-    assert!(o["id"].is_string() && o["kind"].is_string() && o["position"].as_array().unwrap().len() == 3 && o["yaw_deg"].is_number());
+    assert!(
+        o["id"].is_string()
+            && o["kind"].is_string()
+            && o["position"].as_array().unwrap().len() == 3
+            && o["yaw_deg"].is_number()
+    );
 
     let xz = |p: &serde_json::Value| format!("{},{}", p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
     let (from, via, to) = (xz(&free[0]), xz(&free[free.len() / 2]), xz(&free[free.len() - 1]));
     let out = hosig()
-        .args(["nav", "--scene", glb.to_str().unwrap(), "--from", &from, "--via", &via, "--to", &to, "--png", png.to_str().unwrap(), "--json"])
+        .args([
+            "nav",
+            "--scene",
+            glb.to_str().unwrap(),
+            "--from",
+            &from,
+            "--via",
+            &via,
+            "--to",
+            &to,
+            "--png",
+            png.to_str().unwrap(),
+            "--json",
+        ])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -395,7 +502,10 @@ fn the_command_line_contract() {
     assert!(img.width() > 100 && img.height() > 100);
 
     // Off the map: one line saying which key point and why, non-zero exit.
-    let out = hosig().args(["nav", "--scene", glb.to_str().unwrap(), "--from", &from, "--to", "500,-3", "--json"]).output().unwrap();
+    let out = hosig()
+        .args(["nav", "--scene", glb.to_str().unwrap(), "--from", &from, "--to", "500,-3", "--json"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
@@ -416,7 +526,8 @@ fn an_unreachable_goal_on_the_command_line_exits_non_zero() {
         let o = scene.object(id).unwrap();
         let r = o.vertex_range();
         let pos = b.add_vec3s(&scene.positions()[r.clone()]);
-        let tris: Vec<u32> = scene.triangles()[o.triangle_range()].iter().flatten().map(|i| i - r.start as u32).collect();
+        let tris: Vec<u32> =
+            scene.triangles()[o.triangle_range()].iter().flatten().map(|i| i - r.start as u32).collect();
         let ind = b.add_u32_indices(&tris);
         let mesh = b.add_mesh(o.name.clone(), vec![bevy_hosig::gltf_write::Primitive::new(pos).with_indices(ind)]);
         nodes.push(b.add_node(bevy_hosig::gltf_write::Node::named(o.name.clone()).with_mesh(mesh)));
@@ -424,7 +535,10 @@ fn an_unreachable_goal_on_the_command_line_exits_non_zero() {
     b.set_scene_roots(nodes);
     let glb = temp("closed_room.glb");
     b.write(&glb).unwrap();
-    let out = hosig().args(["nav", "--scene", glb.to_str().unwrap(), "--from", "1,1", "--to", "4,4", "--json"]).output().unwrap();
+    let out = hosig()
+        .args(["nav", "--scene", glb.to_str().unwrap(), "--from", "1,1", "--to", "4,4", "--json"])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
@@ -442,6 +556,7 @@ fn sweep() {
     let weights = list("HOSIG_WEIGHTS", "1,10");
     let kernels = list("HOSIG_KERNELS", "5");
     let lengths = list("HOSIG_LENGTH", "1");
+    let relax_iterations = list("HOSIG_RELAX", "30");
     let levels: Vec<(u64, ScenePoints)> = (100_000..100_010u64)
         .map(|seed| {
             let a = generate_apartment(seed, &ApartmentConfig::default()).unwrap();
@@ -450,7 +565,8 @@ fn sweep() {
         .collect();
     for &k in &kernels {
         for &w in &weights {
-            for &lc in &lengths {
+            for (&lc, &ri) in lengths.iter().flat_map(|l| relax_iterations.iter().map(move |r| (l, r))) {
+                let path_config = PathConfig { relax_iterations: ri as usize, ..Default::default() };
                 let planners = [
                     ("hosig4", PlannerConfig { length_cost: lc, ..Default::default() }),
                     ("hosig8", PlannerConfig { neighbours: Neighbours::Eight, length_cost: lc, ..Default::default() }),
@@ -464,7 +580,8 @@ fn sweep() {
                         let config = MapConfig { point_weight: w, smoothing: k as usize, ..Default::default() };
                         let map = ObstacleMap::from_scene_points(points, config).unwrap();
                         let d = map.centre_distances();
-                        let spots: Vec<usize> = (0..d.len()).filter(|&i| (d[i] - 0.7072) * map.cell_size() >= 0.4).collect();
+                        let spots: Vec<usize> =
+                            (0..d.len()).filter(|&i| (d[i] - 0.7072) * map.cell_size() >= 0.4).collect();
                         let mut pairs = 0;
                         while pairs < 10 {
                             let a = map.center_of(map.cell_at(spots[rng.random_range(0..spots.len())]));
@@ -473,7 +590,12 @@ fn sweep() {
                                 continue;
                             }
                             let t = std::time::Instant::now();
-                            if let Ok(r) = plan_route(&map, &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }], &planner, &PathConfig::default()) {
+                            if let Ok(r) = plan_route(
+                                &map,
+                                &[KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }],
+                                &planner,
+                                &path_config,
+                            ) {
                                 ms += t.elapsed().as_secs_f64() * 1e3;
                                 pairs += 1;
                                 clear.push(r.min_clearance);
@@ -488,8 +610,15 @@ fn sweep() {
                     raw_clear.sort_by(f32::total_cmp);
                     exp.sort();
                     eprintln!(
-                        "k {k} w {w:4} len {lc} {name}: clearance median {:.3} p25 {:.3} p10 {:.3} (cells {:.3}) | length {:.2} m | expanded median {} mean {} | {:.3} ms",
-                        0.5 * (clear[49] + clear[50]), clear[25], clear[10], 0.5 * (raw_clear[49] + raw_clear[50]), len / 100.0, exp[50], exp.iter().sum::<usize>() / 100, ms / 100.0
+                        "k {k} w {w:4} len {lc} relax {ri} {name}: clearance median {:.3} p25 {:.3} p10 {:.3} (cells {:.3}) | length {:.2} m | expanded median {} mean {} | {:.3} ms",
+                        0.5 * (clear[49] + clear[50]),
+                        clear[25],
+                        clear[10],
+                        0.5 * (raw_clear[49] + raw_clear[50]),
+                        len / 100.0,
+                        exp[50],
+                        exp.iter().sum::<usize>() / 100,
+                        ms / 100.0
                     );
                 }
             }

@@ -94,7 +94,8 @@ impl PlannerConfig {
 const SCALE: f64 = 1000.0;
 
 fn fixed(v: f64) -> u64 {
-    (v * SCALE).round().clamp(0.0, 1e18) as u64
+    // Costs are never negative; `as` saturates (and takes NaN to 0).
+    (v * SCALE + 0.5).min(1e18) as u64
 }
 
 /// The cells of a Bresenham line from `a` to `b`, both included.
@@ -211,7 +212,15 @@ pub fn snap_to_free_in(
         return Err(NavError::NonFinite(index));
     }
     let Some(cell) = map.cell_of(p) else {
-        return Err(NavError::OutsideMap { index, x: p.x, z: p.y, min_x: min.x, max_x: max.x, min_z: min.y, max_z: max.y });
+        return Err(NavError::OutsideMap {
+            index,
+            x: p.x,
+            z: p.y,
+            min_x: min.x,
+            max_x: max.x,
+            min_z: min.y,
+            max_z: max.y,
+        });
     };
     if map.is_free(cell) {
         return Ok((p, cell, 0.0));
@@ -283,60 +292,92 @@ pub fn plan_cells(
         }
         cost
     };
-    let mut memo = vec![u64::MAX; map.raw_values().len()];
-    let mut heuristic = |c: &Cell| -> u64 {
-        let i = idx(*c);
-        if memo[i] != u64::MAX {
-            return memo[i];
+    // Per-thread scratch (memoised heuristic, closed cells), reset by bumping a generation instead
+    // of clearing map-sized arrays on every query.
+    SCRATCH.with_borrow_mut(|scratch| {
+        let cells = raw.len();
+        if scratch.generation.len() != cells || scratch.current == u32::MAX {
+            *scratch = Scratch { generation: vec![0; cells], memo: vec![0; cells], closed: vec![0; cells], current: 0 };
         }
-        let (dx, dz) = ((goal.x - c.x) as f64, (goal.z - c.z) as f64);
-        let euclid = (dx * dx + dz * dz).sqrt();
-        let v = if hosig {
-            let line = map.line_heat(*c, goal) as f64;
-            let mut v = fixed(config.distance_weight as f64 * euclid + config.line_weight as f64 * line);
-            if occupied(*c) {
-                v += penalty;
+        scratch.current += 1;
+        let Scratch { generation, memo, closed, current } = scratch;
+        let current = *current;
+        // Search nodes are flat cell indices (cheap to hash), turned back into cells at the end.
+        let cell = |i: u32| Cell::new((i as usize % width) as i32, (i as usize / width) as i32);
+        let mut heuristic = |&i: &u32| -> u64 {
+            let i = i as usize;
+            if generation[i] == current {
+                return memo[i];
             }
+            let c = cell(i as u32);
+            let (dx, dz) = ((goal.x - c.x) as f64, (goal.z - c.z) as f64);
+            let euclid = (dx * dx + dz * dz).sqrt();
+            let v = if hosig {
+                let line = map.line_heat(c, goal) as f64;
+                let mut v = fixed(config.distance_weight as f64 * euclid + config.line_weight as f64 * line);
+                if raw[i] >= min_points {
+                    v += penalty;
+                }
+                v
+            } else {
+                fixed(euclid)
+            };
+            generation[i] = current;
+            memo[i] = v;
             v
-        } else {
-            fixed(euclid)
         };
-        memo[i] = v;
-        v
-    };
-    let mut expanded = 0usize;
-    let eight = config.neighbours == Neighbours::Eight;
-    let allow = config.allow_occupied;
-    // Expanded cells are closed for good: with an inconsistent heuristic, re-opening them can
-    // expand the same cells over and over; without it every cell is expanded at most once.
-    let mut closed = vec![false; raw.len()];
-    let successors = |c: &Cell| {
-        expanded += 1;
-        closed[idx(*c)] = true;
-        let mut out: [Option<(Cell, u64)>; 8] = [None; 8];
-        let inside = |n: Cell| n.x >= 0 && n.z >= 0 && n.x < w && n.z < h;
-        let walkable = |n: Cell| inside(n) && (allow || !occupied(n));
-        let open = |n: Cell| walkable(n) && !closed[idx(n)];
-        for (k, (dx, dz)) in [(1, 0), (-1, 0), (0, 1), (0, -1)].into_iter().enumerate() {
-            let n = Cell::new(c.x + dx, c.z + dz);
-            if open(n) {
-                out[k] = Some((n, step_cost(n, false)));
-            }
-        }
-        if eight {
-            for (k, (dx, dz)) in [(1, 1), (1, -1), (-1, 1), (-1, -1)].into_iter().enumerate() {
+        let mut expanded = 0usize;
+        let eight = config.neighbours == Neighbours::Eight;
+        let allow = config.allow_occupied;
+        // Expanded cells are closed for good: with an inconsistent heuristic, re-opening them can
+        // expand the same cells over and over; without it every cell is expanded at most once.
+        let successors = |&i: &u32| {
+            expanded += 1;
+            closed[i as usize] = current;
+            let c = cell(i);
+            let mut out: [Option<(u32, u64)>; 8] = [None; 8];
+            let inside = |n: Cell| n.x >= 0 && n.z >= 0 && n.x < w && n.z < h;
+            let walkable = |n: Cell| inside(n) && (allow || !occupied(n));
+            let open = |n: Cell| walkable(n) && closed[idx(n)] != current;
+            for (k, (dx, dz)) in [(1, 0), (-1, 0), (0, 1), (0, -1)].into_iter().enumerate() {
                 let n = Cell::new(c.x + dx, c.z + dz);
-                // Never across an obstacle's corner.
-                let corner_free = walkable(Cell::new(c.x + dx, c.z)) && walkable(Cell::new(c.x, c.z + dz));
-                if open(n) && corner_free {
-                    out[4 + k] = Some((n, step_cost(n, true)));
+                if open(n) {
+                    out[k] = Some((idx(n) as u32, step_cost(n, false)));
                 }
             }
-        }
-        out.into_iter().flatten()
-    };
-    let result = pathfinding::directed::astar::astar(&start, successors, &mut heuristic, |c| *c == goal);
-    Ok(result.map(|(cells, cost)| CellPath { cells, expanded, cost: cost as f64 / SCALE }))
+            if eight {
+                for (k, (dx, dz)) in [(1, 1), (1, -1), (-1, 1), (-1, -1)].into_iter().enumerate() {
+                    let n = Cell::new(c.x + dx, c.z + dz);
+                    // Never across an obstacle's corner.
+                    let corner_free = walkable(Cell::new(c.x + dx, c.z)) && walkable(Cell::new(c.x, c.z + dz));
+                    if open(n) && corner_free {
+                        out[4 + k] = Some((idx(n) as u32, step_cost(n, true)));
+                    }
+                }
+            }
+            out.into_iter().flatten()
+        };
+        let (start, goal_index) = (idx(start) as u32, idx(goal) as u32);
+        let result = pathfinding::directed::astar::astar(&start, successors, &mut heuristic, |i| *i == goal_index);
+        Ok(result.map(|(path, cost)| CellPath {
+            cells: path.into_iter().map(cell).collect(),
+            expanded,
+            cost: cost as f64 / SCALE,
+        }))
+    })
+}
+
+/// Map-sized working memory of [`plan_cells`], one per thread.
+struct Scratch {
+    generation: Vec<u32>,
+    memo: Vec<u64>,
+    closed: Vec<u32>,
+    current: u32,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> =
+        const { std::cell::RefCell::new(Scratch { generation: Vec::new(), memo: Vec::new(), closed: Vec::new(), current: 0 }) };
 }
 
 #[cfg(test)]

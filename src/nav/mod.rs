@@ -184,41 +184,64 @@ impl Clone for ObstacleMap {
 /// normals, a bin up to 0.3 m higher with at least half the count wins (the top of a floor slab,
 /// not its underside). `None` for no finite points.
 pub fn detect_floor(positions: &[Vec3], normals: Option<&[Vec3]>) -> Option<f32> {
+    let scan = Scan::of(positions, normals);
+    floor_from_scan(positions, normals, &scan)
+}
+
+/// What one pass over the points finds: the floor-plane extent and the lowest heights.
+struct Scan {
+    min: Vec2,
+    max: Vec2,
+    /// Lowest finite height, and lowest among points facing up.
+    lowest: f32,
+    lowest_up: f32,
+}
+
+impl Scan {
+    fn of(positions: &[Vec3], normals: Option<&[Vec3]>) -> Self {
+        let (mut min, mut max) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
+        let (mut lowest, mut lowest_up) = (f32::INFINITY, f32::INFINITY);
+        for (i, p) in positions.iter().enumerate() {
+            if !p.is_finite() {
+                continue;
+            }
+            min = min.min(Vec2::new(p.x, p.z));
+            max = max.max(Vec2::new(p.x, p.z));
+            lowest = lowest.min(p.y);
+            if normals.is_some_and(|n| n.get(i).is_some_and(|n| n.y > 0.9)) {
+                lowest_up = lowest_up.min(p.y);
+            }
+        }
+        Self { min, max, lowest, lowest_up }
+    }
+}
+
+fn floor_from_scan(positions: &[Vec3], normals: Option<&[Vec3]>, scan: &Scan) -> Option<f32> {
     const BIN: f32 = 0.02;
     const RANGE: f32 = 1.5;
-    let up = |i: usize| normals.is_none_or(|n| n.get(i).is_some_and(|n| n.y > 0.9));
-    let mut any_up = normals.is_some() && (0..positions.len()).any(up);
-    let mut lowest = f32::INFINITY;
-    for (i, p) in positions.iter().enumerate() {
-        if p.is_finite() && (!any_up || up(i)) {
-            lowest = lowest.min(p.y);
-        }
-    }
+    let use_up = normals.is_some() && scan.lowest_up.is_finite();
+    let lowest = if use_up { scan.lowest_up } else { scan.lowest };
     if !lowest.is_finite() {
-        if !any_up {
-            return None;
-        }
-        any_up = false;
-        lowest = positions.iter().filter(|p| p.is_finite()).map(|p| p.y).fold(f32::INFINITY, f32::min);
-        if !lowest.is_finite() {
-            return None;
-        }
+        return None;
     }
     let bins = (RANGE / BIN) as usize + 1;
     let mut count = vec![0u32; bins];
     let mut sum = vec![0.0f64; bins];
-    for (i, p) in positions.iter().enumerate() {
-        if !p.is_finite() || (any_up && !up(i)) {
-            continue;
+    let inv = 1.0 / BIN;
+    let mut add = |p: &Vec3| {
+        // Non-finite points fail the range test.
+        let b = (p.y - lowest) * inv;
+        if b >= 0.0 && b < bins as f32 && p.x.is_finite() && p.z.is_finite() {
+            count[b as usize] += 1;
+            sum[b as usize] += p.y as f64;
         }
-        let b = ((p.y - lowest) / BIN) as usize;
-        if b < bins {
-            count[b] += 1;
-            sum[b] += p.y as f64;
-        }
+    };
+    match normals {
+        Some(n) if use_up => positions.iter().zip(n).filter(|(_, n)| n.y > 0.9).for_each(|(p, _)| add(p)),
+        _ => positions.iter().for_each(&mut add),
     }
     let mut best = (0..bins).max_by_key(|&b| (count[b], std::cmp::Reverse(b)))?;
-    if !any_up {
+    if !use_up {
         let reach = (0.3 / BIN) as usize;
         for b in best + 1..(best + reach + 1).min(bins) {
             if count[b] * 2 >= count[best] {
@@ -256,24 +279,20 @@ impl ObstacleMap {
         if normals.is_some_and(|n| n.len() != positions.len()) {
             return bad("normals must match the points one to one");
         }
+        // One pass for the extent and the lowest heights, one for the floor, one for the counts.
+        let scan =
+            (config.bounds.is_none() || config.floor == FloorHeight::Detect).then(|| Scan::of(positions, normals));
         let floor = match config.floor {
             FloorHeight::At(y) if y.is_finite() => y,
             FloorHeight::At(_) => return bad("the floor height must be finite"),
-            FloorHeight::Detect => detect_floor(positions, normals).ok_or(NavError::NoPoints)?,
-        };
-        let [min, max] = match config.bounds {
-            Some(b) => b,
-            None => {
-                let (mut min, mut max) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
-                for p in positions.iter().filter(|p| p.is_finite()) {
-                    min = min.min(Vec2::new(p.x, p.z));
-                    max = max.max(Vec2::new(p.x, p.z));
-                }
-                if !min.is_finite() {
-                    return Err(NavError::NoPoints);
-                }
-                [min, max]
+            FloorHeight::Detect => {
+                scan.as_ref().and_then(|s| floor_from_scan(positions, normals, s)).ok_or(NavError::NoPoints)?
             }
+        };
+        let [min, max] = match (config.bounds, &scan) {
+            (Some(b), _) => b,
+            (None, Some(s)) if s.min.is_finite() => [s.min, s.max],
+            _ => return Err(NavError::NoPoints),
         };
         if !(min.is_finite() && max.is_finite() && min.x <= max.x && min.y <= max.y) {
             return bad("the map bounds must be finite with min <= max");
@@ -297,9 +316,19 @@ impl ObstacleMap {
             clearance: OnceLock::new(),
             last_update: UpdateStats::default(),
         };
+        let (lo, hi) = map.band();
+        let inv = 1.0 / map.config.cell_size;
+        let (ox, oz) = (map.origin.x, map.origin.y);
         for p in positions {
-            if let Some(i) = map.counted_index(*p) {
-                map.raw[i] += 1;
+            // The same arithmetic as `counted_index`, inlined; NaNs fail every comparison.
+            if p.y > lo && p.y < hi {
+                let (u, v) = ((p.x - ox) * inv, (p.z - oz) * inv);
+                if u >= 0.0 && v >= 0.0 {
+                    let (x, z) = (u as usize, v as usize);
+                    if x < width && z < height {
+                        map.raw[x + z * width] += 1;
+                    }
+                }
             }
         }
         map.smooth_all();
@@ -308,12 +337,17 @@ impl ObstacleMap {
 
     /// The cell index a point counts in, if it is in the band and on the map.
     fn counted_index(&self, p: Vec3) -> Option<usize> {
-        let h = p.y - self.floor;
-        if !(h > self.config.band_min && h < self.config.band_max) {
+        let (lo, hi) = self.band();
+        if !(p.y > lo && p.y < hi) {
             return None;
         }
         let c = self.cell_of(Vec2::new(p.x, p.z))?;
         Some(self.index(c))
+    }
+
+    /// World heights between which points count.
+    fn band(&self) -> (f32, f32) {
+        (self.floor + self.config.band_min, self.floor + self.config.band_max)
     }
 
     fn smooth_all(&mut self) {
@@ -381,7 +415,7 @@ impl ObstacleMap {
 
     /// The cell holding a floor position, or `None` off the map.
     pub fn cell_of(&self, p: Vec2) -> Option<Cell> {
-        let u = (p - self.origin) / self.config.cell_size;
+        let u = (p - self.origin) * (1.0 / self.config.cell_size);
         if !(u.x >= 0.0 && u.y >= 0.0) {
             return None;
         }
@@ -391,7 +425,7 @@ impl ObstacleMap {
 
     /// The cell a position falls in, even off the map.
     pub fn cell_of_unchecked(&self, p: Vec2) -> Cell {
-        let u = (p - self.origin) / self.config.cell_size;
+        let u = (p - self.origin) * (1.0 / self.config.cell_size);
         Cell::new(u.x.floor() as i32, u.y.floor() as i32)
     }
 
@@ -448,18 +482,9 @@ impl ObstacleMap {
         // Count the minor coordinate's steps in its own direction so that the update is branch-free
         // (a line's carries are as unpredictable as its slope).
         // (For a falling minor coordinate, num' = den - 1 - num turns "num < 0" into "num' >= den".)
-        let (inc, minor_stride, mut num) =
+        let (inc, minor_stride, num) =
             if d_minor >= 0 { (2 * d_minor, minor_stride, n) } else { (-2 * d_minor, -minor_stride, n - 1) };
-        let mut index = start;
-        let mut sum = 0u64;
-        for _ in 0..=n {
-            sum += values[index as usize] as u64;
-            num += inc;
-            let carry = (num >= den) as i64;
-            num -= carry * den;
-            index += major_stride + carry * minor_stride;
-        }
-        sum
+        walk_line(values, start, n as usize + 1, major_stride, minor_stride, num, inc, den)
     }
 
     /// All smoothed values, row by row (z major).
@@ -649,37 +674,70 @@ impl ObstacleMap {
 
     /// Exact distance (metres) from a straight piece to the nearest obstacle cell, up to `cap`.
     pub fn segment_clearance(&self, a: Vec2, b: Vec2, cap: f32) -> f32 {
+        self.segment_clearance_until(a, b, cap, 0.0)
+    }
+
+    /// Whether a straight piece keeps at least `need` metres from every obstacle cell (it may
+    /// stop looking at the first obstacle nearer than that).
+    pub fn segment_keeps(&self, a: Vec2, b: Vec2, need: f32) -> bool {
+        self.segment_clearance_until(a, b, need + 1e-4, need) >= need
+    }
+
+    /// [`ObstacleMap::segment_clearance`], which may return early with any value below `stop` as
+    /// soon as it knows the clearance is below `stop`. Long pieces are searched in short sections,
+    /// each only where the distance transform says an obstacle can be near.
+    fn segment_clearance_until(&self, a: Vec2, b: Vec2, cap: f32, stop: f32) -> f32 {
         let cs = self.config.cell_size;
-        let (ca, cb) = (self.cell_of(a), self.cell_of(b));
-        let (Some(ca), Some(cb)) = (ca, cb) else { return 0.0 };
+        if self.cell_of(a).is_none() || self.cell_of(b).is_none() {
+            return 0.0;
+        }
         let d = self.centre_distances();
-        let (da, db) = (d[self.index(ca)], d[self.index(cb)]);
-        // Every point of the piece is within half its length of an end, and each end is at least
-        // (centre distance - half a diagonal) from any obstacle: far pieces need no search.
-        let lower = (da.min(db) - std::f32::consts::FRAC_1_SQRT_2) * cs - 0.5 * (b - a).length();
-        if lower >= cap {
-            return cap;
-        }
-        // Some obstacle lies within (centre distance + half a diagonal) of each end.
-        let bound = (da.min(db) + 0.75) * cs;
-        let radius = bound.min(cap);
-        let lo = self.cell_of_unchecked(a.min(b) - Vec2::splat(radius));
-        let hi = self.cell_of_unchecked(a.max(b) + Vec2::splat(radius));
+        // Lower and upper bounds of the exact clearance at a point, from its cell's centre distance.
+        let centre = |p: Vec2| self.cell_of(p).map_or(0.0, |c| d[self.index(c)]);
         let mut best = cap;
-        for z in lo.z.max(0)..=hi.z.min(self.height as i32 - 1) {
-            for x in lo.x.max(0)..=hi.x.min(self.width as i32 - 1) {
-                let c = Cell::new(x, z);
-                if !self.occupied_index(self.index(c)) {
-                    continue;
-                }
-                let min = self.origin + Vec2::new(x as f32, z as f32) * cs;
-                best = best.min(segment_box_distance(a, b, min, min + Vec2::splat(cs)));
-            }
-        }
-        // Off-map space counts as an obstacle too.
+        // Off-map space counts as an obstacle too (its distance is least at an end).
         let [emin, emax] = self.extent();
         for p in [a, b] {
             best = best.min((p.x - emin.x).min(emax.x - p.x).min(p.y - emin.y).min(emax.y - p.y).max(0.0));
+        }
+        let length = (b - a).length();
+        let section = (best.max(2.0 * cs)).min(1.0);
+        let sections = ((length / section).ceil() as usize).max(1);
+        let half = 0.5 * cs;
+        for k in 0..sections {
+            if best < stop {
+                return best;
+            }
+            let (pa, pb) =
+                (a + (b - a) * (k as f32 / sections as f32), a + (b - a) * ((k + 1) as f32 / sections as f32));
+            let (da, db) = (centre(pa), centre(pb));
+            // Every point of the section is within half its length of an end, and each end is at
+            // least (centre distance - half a diagonal) from any obstacle: far sections need no search.
+            let lower = (da.min(db) - std::f32::consts::FRAC_1_SQRT_2) * cs - 0.5 * (pb - pa).length();
+            if lower >= best {
+                continue;
+            }
+            // Some obstacle lies within (centre distance + half a diagonal) of each end.
+            let radius = ((da.min(db) + 0.75) * cs).min(best);
+            let lo = self.cell_of_unchecked(pa.min(pb) - Vec2::splat(radius));
+            let hi = self.cell_of_unchecked(pa.max(pb) + Vec2::splat(radius));
+            let (dir, len2) = (pb - pa, (pb - pa).length_squared());
+            for z in lo.z.max(0)..=hi.z.min(self.height as i32 - 1) {
+                let row = z as usize * self.width;
+                for x in lo.x.max(0)..=hi.x.min(self.width as i32 - 1) {
+                    if self.raw[row + x as usize] < self.config.min_points {
+                        continue;
+                    }
+                    let min = self.origin + Vec2::new(x as f32, z as f32) * cs;
+                    // Cheap rejection: the cell's centre is farther than best + half a diagonal.
+                    let c = min + Vec2::splat(half);
+                    let t = if len2 > 0.0 { ((c - pa).dot(dir) / len2).clamp(0.0, 1.0) } else { 0.0 };
+                    if (pa + dir * t - c).length() - std::f32::consts::FRAC_1_SQRT_2 * cs >= best {
+                        continue;
+                    }
+                    best = best.min(segment_box_distance(pa, pb, min, min + Vec2::splat(cs)));
+                }
+            }
         }
         best.max(0.0)
     }
@@ -687,8 +745,57 @@ impl ObstacleMap {
     /// Whether a straight piece passes only through free cells (touching obstacle boundaries is
     /// allowed; entering an obstacle's interior is not).
     pub fn segment_is_clear(&self, a: Vec2, b: Vec2) -> bool {
-        self.segment_clearance(a, b, self.config.cell_size) > 1e-5
+        self.segment_keeps(a, b, 1e-5)
     }
+}
+
+/// Sums `count` values along a digital line: each step moves `major` and, when the error term
+/// `num` (advanced by `inc`, kept in `[0, den)`) reaches `den`, also `minor`. Long lines are
+/// walked as four interleaved quarters (each started from the closed form of the error term), so
+/// that four independent dependency chains keep the CPU busy; the sum is the same.
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn walk_line(values: &[u32], start: i64, count: usize, major: i64, minor: i64, num: i64, inc: i64, den: i64) -> u64 {
+    // State after k steps: carries q = floor((num + k inc) / den).
+    let state = |k: i64| {
+        let t = num + k * inc;
+        let q = t.div_euclid(den);
+        (start + k * major + q * minor, t - q * den)
+    };
+    let step = |index: &mut i64, num: &mut i64| {
+        *num += inc;
+        let carry = ((*num >= den) as i64).wrapping_neg(); // all ones on a carry
+        *num -= carry & den;
+        *index += major + (carry & minor);
+    };
+    let mut sum = 0u64;
+    let quarter = count / 4;
+    let (mut done, mut index, mut n) = (0usize, start, num);
+    if quarter >= 16 {
+        let (mut i0, mut n0) = (start, num);
+        let (mut i1, mut n1) = state(quarter as i64);
+        let (mut i2, mut n2) = state(2 * quarter as i64);
+        let (mut i3, mut n3) = state(3 * quarter as i64);
+        let (mut s0, mut s1, mut s2, mut s3) = (0u64, 0u64, 0u64, 0u64);
+        for _ in 0..quarter {
+            s0 += values[i0 as usize] as u64;
+            s1 += values[i1 as usize] as u64;
+            s2 += values[i2 as usize] as u64;
+            s3 += values[i3 as usize] as u64;
+            step(&mut i0, &mut n0);
+            step(&mut i1, &mut n1);
+            step(&mut i2, &mut n2);
+            step(&mut i3, &mut n3);
+        }
+        sum = s0 + s1 + s2 + s3;
+        done = 4 * quarter;
+        (index, n) = (i3, n3);
+    }
+    for _ in done..count {
+        sum += values[index as usize] as u64;
+        step(&mut index, &mut n);
+    }
+    sum
 }
 
 /// Distance between a segment and an axis-aligned box (0 when they meet).
@@ -845,7 +952,8 @@ mod tests {
         p.extend(column(0.55, 0.55, 1.0, 1.19, 10));
         p.extend(column(0.55, 0.55, 3.01, 3.5, 10));
         n.extend(vec![Vec3::ZERO; 45]);
-        let map = ObstacleMap::from_points(&p, Some(&n), MapConfig { point_weight: 1.0, ..Default::default() }).unwrap();
+        let map =
+            ObstacleMap::from_points(&p, Some(&n), MapConfig { point_weight: 1.0, ..Default::default() }).unwrap();
         assert!((map.floor() - 1.0).abs() < 0.011);
         assert_eq!(map.raw(Cell::new(15, 15)), 25);
         assert_eq!(map.raw(Cell::new(5, 5)), 0);
@@ -886,14 +994,28 @@ mod tests {
 
     #[test]
     fn line_heat_sums_the_smoothed_cells_of_the_bresenham_line_also_after_updates() {
-        let (mut p, _) = floor_points(4.0, 0.0);
-        for k in 0..12 {
-            p.extend(column(0.35 + k as f32 * 0.29, 0.15 + (k * 7 % 11) as f32 * 0.33, 0.3, 1.5, 3 + k));
+        // 16 m across: lines long enough to be walked in interleaved quarters.
+        let (mut p, _) = floor_points(16.0, 0.0);
+        for k in 0..40 {
+            p.extend(column(0.35 + k as f32 * 0.39, 0.15 + (k * 7 % 41) as f32 * 0.38, 0.3, 1.5, 3 + k));
         }
-        let mut map = ObstacleMap::from_points(&p, None, MapConfig { floor: FloorHeight::At(0.0), ..Default::default() }).unwrap();
+        let mut map =
+            ObstacleMap::from_points(&p, None, MapConfig { floor: FloorHeight::At(0.0), ..Default::default() })
+                .unwrap();
         let check = |map: &ObstacleMap| {
             let (w, h) = map.size();
-            for (ax, az, bx, bz) in [(0, 0, w - 1, h - 1), (w - 1, 0, 0, h - 1), (5, 30, 33, 2), (10, 10, 10, 10), (3, 38, 4, 0), (30, 1, 2, 3)] {
+            let lines = [
+                (0, 0, w - 1, h - 1),
+                (w - 1, 0, 0, h - 1),
+                (5, 130, 153, 2),
+                (10, 10, 10, 10),
+                (3, 158, 4, 0),
+                (150, 1, 2, 3),
+                (7, 0, 159, 70),
+                (159, 100, 0, 101),
+                (80, 159, 81, 0),
+            ];
+            for (ax, az, bx, bz) in lines {
                 let (a, b) = (Cell::new(ax as i32, az as i32), Cell::new(bx as i32, bz as i32));
                 let slow: f32 = astar::bresenham(a, b).iter().map(|c| map.smoothed(*c)).sum();
                 let fast = map.line_heat(a, b);
@@ -901,7 +1023,7 @@ mod tests {
             }
         };
         check(&map);
-        map.add_points(&column(2.05, 2.05, 0.3, 1.5, 50));
+        map.add_points(&column(8.05, 6.05, 0.3, 1.5, 50));
         check(&map);
     }
 

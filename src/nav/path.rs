@@ -58,7 +58,7 @@ impl Default for PathConfig {
             pelvis_height: Skeleton::canonical().rest_pelvis_height(),
             clearance_cap: 5.0,
             relax_clearance: 0.4,
-            relax_iterations: 30,
+            relax_iterations: 12,
         }
     }
 }
@@ -192,7 +192,7 @@ pub fn plan_route(
         dense.dedup();
         if config.relax_clearance > 0.0 {
             // Pull the string (the greedy search leaves detours), then push it off obstacles.
-            dense = densify(&shortcut(map, &dense, config.relax_clearance), map.cell_size());
+            dense = densify(&shortcut(map, &dense, config.relax_clearance), 2.0 * map.cell_size());
             relax(map, &mut dense, config.relax_clearance, config.relax_iterations);
         }
         let mut sparse = sparsify(map, &dense, config.spacing);
@@ -294,7 +294,7 @@ fn refine(
     }
     let under = clearance[a.1..=b.1].iter().copied().fold(CHORD_CAP, f32::min);
     let need = (under - CHORD_TOLERANCE).max(1e-4);
-    if map.segment_clearance(a.0, b.0, need + 1e-4) >= need {
+    if map.segment_keeps(a.0, b.0, need) {
         out.push(b.0);
         return;
     }
@@ -328,7 +328,9 @@ fn clearance_field(map: &ObstacleMap, p: Vec2) -> (f32, Vec2) {
 /// diagonal), so that a piece shorter than it cannot reach an obstacle.
 fn clearance_lower_bound(map: &ObstacleMap, p: Vec2) -> f32 {
     match map.cell_of(p) {
-        Some(c) if map.is_free(c) => (map.centre_distances()[map.index(c)] - std::f32::consts::FRAC_1_SQRT_2) * map.cell_size(),
+        Some(c) if map.is_free(c) => {
+            (map.centre_distances()[map.index(c)] - std::f32::consts::FRAC_1_SQRT_2) * map.cell_size()
+        }
         _ => 0.0,
     }
 }
@@ -410,12 +412,12 @@ pub fn shortcut(map: &ObstacleMap, dense: &[Vec2], floor: f32) -> Vec<Vec2> {
     if n < 3 {
         return dense.to_vec();
     }
-    const LOOKAHEAD: usize = 120;
+    const LOOKAHEAD: usize = 80;
     const STRIDE: usize = 8;
     let clearance: Vec<f32> = dense.iter().map(|p| map.clearance_at(*p, floor)).collect();
     let ok = |i: usize, j: usize| {
         let need = (clearance[i..=j].iter().copied().fold(floor, f32::min) - 0.02).max(1e-4);
-        map.segment_clearance(dense[i], dense[j], need + 1e-4) >= need
+        map.segment_keeps(dense[i], dense[j], need)
     };
     let mut out = vec![dense[0]];
     let mut i = 0;

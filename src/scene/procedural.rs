@@ -833,7 +833,8 @@ pub fn generate_apartment(seed: u64, config: &ApartmentConfig) -> Result<Apartme
     let max_rooms = ((width * depth) / 9.0).floor().max(2.0) as usize;
     // 4-6 rooms, more in large apartments (no room much above 30 m²).
     let by_area = ((width * depth) / 30.0).ceil() as usize;
-    let rooms = config.rooms.unwrap_or_else(|| rng.random_range(4..=6usize).max(by_area).min(8)).clamp(2, max_rooms.max(2));
+    let rooms =
+        config.rooms.unwrap_or_else(|| rng.random_range(4..=6usize).max(by_area).min(8)).clamp(2, max_rooms.max(2));
     let t = config.wall_thickness;
 
     let (leaves, mut walls) = partition(&mut rng, width, depth, rooms);

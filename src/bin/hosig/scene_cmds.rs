@@ -189,7 +189,11 @@ pub fn nav(args: NavArgs) -> Result<(), String> {
             route.min_clearance,
             route.expanded,
             plan_ms,
-            if route.snapped.is_empty() { String::new() } else { format!(", {} key point(s) snapped", route.snapped.len()) }
+            if route.snapped.is_empty() {
+                String::new()
+            } else {
+                format!(", {} key point(s) snapped", route.snapped.len())
+            }
         );
     }
     Ok(())
