@@ -9,10 +9,12 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use bevy::math::{Vec2, Vec3};
+use bevy_hosig::humanoid::build_humanoid_mesh;
 use bevy_hosig::nav::{KeyPoint, MapConfig, ObstacleMap, PathConfig, PlannerConfig, plan_route};
 use bevy_hosig::scene::points::{PointCloudConfig, sample_scene, sample_surface_count};
 use bevy_hosig::scene::procedural::{ApartmentConfig, generate_apartment};
 use bevy_hosig::scene::sdf::{SceneSdf, SdfGrid};
+use bevy_hosig::skeleton::Skeleton;
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -28,23 +30,65 @@ fn level() -> (bevy_hosig::scene::procedural::Apartment, bevy_hosig::scene::Tria
 
 fn map_build(c: &mut Criterion) {
     let (_, scene) = level();
-    let points = sample_surface_count(&scene, 1_000_000, 1);
+    // One million points as the sampler makes them (object by object, triangle by triangle): the
+    // scene's own cloud, cut or topped up to exactly 1,000,000 with area-weighted surface samples.
+    let mut points = sample_scene(&scene, &PointCloudConfig { seed: SEED, ..Default::default() }).unwrap();
+    points.positions.truncate(1_000_000);
+    points.normals.truncate(1_000_000);
+    let extra = sample_surface_count(&scene, 1_000_000 - points.positions.len(), 1);
+    points.positions.extend(&extra.positions);
+    points.normals.extend(&extra.normals);
+    // The same points in random order (no locality at all), for comparison.
+    let (mut positions, mut normals) = (points.positions.clone(), points.normals.clone());
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for i in (1..positions.len()).rev() {
+        let j = rng.random_range(0..=i);
+        positions.swap(i, j);
+        normals.swap(i, j);
+    }
     let mut group = c.benchmark_group("map");
     group.sample_size(30);
     group.bench_function("build_1m_points_20x20m", |b| {
-        b.iter(|| ObstacleMap::from_scene_points(black_box(&points), MapConfig::default()).unwrap())
+        b.iter(|| {
+            ObstacleMap::from_points(black_box(&points.positions), Some(&points.normals), MapConfig::default()).unwrap()
+        })
+    });
+    group.bench_function("build_1m_shuffled_points_20x20m", |b| {
+        b.iter(|| ObstacleMap::from_points(black_box(&positions), Some(&normals), MapConfig::default()).unwrap())
     });
     group.finish();
 }
 
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn time_ms(runs: usize, f: &mut dyn FnMut()) -> f64 {
+    median(
+        (0..runs)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect(),
+    )
+}
+
 fn path_query(c: &mut Criterion) {
+    use bevy_hosig::nav::astar::plan_cells;
+    use bevy_hosig::nav::path::{densify, polyline_clearance, relax, shortcut, sparsify};
+
     let (apartment, scene) = level();
     let points = sample_scene(&scene, &PointCloudConfig { seed: SEED, ..Default::default() }).unwrap();
     let map = ObstacleMap::from_scene_points(&points, MapConfig::default()).unwrap();
     map.regions();
     map.centre_distances();
-    // Across the level: the two free points farthest apart.
+    let (w, h) = map.size();
+    let keys = |a: Vec2, b: Vec2| [KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }];
     let fp: Vec<Vec2> = apartment.metadata.free_points.iter().map(|p| Vec2::from_array(*p)).collect();
+    // The worst case: the two free points farthest apart, corner to corner through several rooms.
     let mut pair = (fp[0], fp[1]);
     for a in &fp {
         for b in &fp {
@@ -53,111 +97,152 @@ fn path_query(c: &mut Criterion) {
             }
         }
     }
-    let keys = [KeyPoint { position: pair.0, height: None }, KeyPoint { position: pair.1, height: None }];
-    let (w, h) = map.size();
-    eprintln!("map {w} x {h} cells; query {:?} -> {:?} ({:.1} m apart)", pair.0, pair.1, (pair.0 - pair.1).length());
+    let far = keys(pair.0, pair.1);
+    eprintln!(
+        "map {w} x {h} cells; farthest pair {:?} -> {:?} ({:.1} m apart)",
+        pair.0,
+        pair.1,
+        (pair.0 - pair.1).length()
+    );
+    let unrelaxed = PathConfig { relax_clearance: 0.0, ..Default::default() };
     for (name, planner) in
         [("heuristic (paper)", PlannerConfig::default()), ("plain A* (Euclidean)", PlannerConfig::plain())]
     {
-        let route = plan_route(&map, &keys, &planner, &PathConfig::default()).unwrap();
-        let runs = 50;
-        let mut times: Vec<f64> = (0..runs)
-            .map(|_| {
-                let t = Instant::now();
-                black_box(plan_route(&map, &keys, &planner, &PathConfig::default()).unwrap());
-                t.elapsed().as_secs_f64() * 1e3
-            })
-            .collect();
-        times.sort_by(f64::total_cmp);
+        let route = plan_route(&map, &far, &planner, &PathConfig::default()).unwrap();
+        let raw = plan_route(&map, &far, &planner, &unrelaxed).unwrap();
+        let full = time_ms(50, &mut || {
+            black_box(plan_route(&map, &far, &planner, &PathConfig::default()).unwrap());
+        });
+        let search = time_ms(50, &mut || {
+            black_box(plan_cells(&map, map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap(), &planner).unwrap());
+        });
         eprintln!(
-            "{name:22} length {:6.2} m  min clearance {:.3} m  expanded {:6}  median {:.3} ms",
-            route.length,
-            route.min_clearance,
-            route.expanded,
-            times[runs / 2]
+            "  {name:22} length {:6.2} m  min clearance {:.3} m (unrelaxed {:.3} m)  expanded {:6}  search {search:.3} ms  route {full:.3} ms",
+            route.length, route.min_clearance, raw.min_clearance, route.expanded
         );
     }
-    // Where the time goes, for the paper's planner: search, relaxation, waypoints, clearance.
+    // Where the time goes, for the paper's planner.
+    let (ca, cb) = (map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap());
+    let cells = plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap().unwrap().cells;
+    let dense: Vec<Vec2> = cells.iter().map(|c| map.center_of(*c)).collect();
+    let pulled = densify(&shortcut(&map, &dense, 0.4), 0.2);
+    let mut relaxed = pulled.clone();
+    relax(&map, &mut relaxed, 0.4, 12);
+    let sparse = sparsify(&map, &relaxed, 0.5);
+    let pulling = time_ms(30, &mut || {
+        black_box(densify(&shortcut(&map, &dense, 0.4), 0.2));
+    });
+    let relaxing = time_ms(30, &mut || {
+        let mut d = pulled.clone();
+        relax(&map, &mut d, 0.4, 12);
+        black_box(d);
+    });
+    let sparsing = time_ms(30, &mut || {
+        black_box(sparsify(&map, &relaxed, 0.5));
+    });
+    let clearing = time_ms(30, &mut || {
+        black_box(polyline_clearance(&map, &sparse, 5.0));
+    });
+    eprintln!(
+        "  after the search (median ms): string pulling {pulling:.3}, relaxation {relaxing:.3}, waypoints {sparsing:.3}, clearance {clearing:.3}"
+    );
+    // Typical queries across the map: 20 random pairs of free points at least 10 m apart.
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut pairs = Vec::new();
+    while pairs.len() < 20 {
+        let (a, b) = (fp[rng.random_range(0..fp.len())], fp[rng.random_range(0..fp.len())]);
+        if (a - b).length() >= 10.0 {
+            pairs.push(keys(a, b));
+        }
+    }
+    for (name, planner) in
+        [("heuristic (paper)", PlannerConfig::default()), ("plain A* (Euclidean)", PlannerConfig::plain())]
     {
-        use bevy_hosig::nav::astar::plan_cells;
-        use bevy_hosig::nav::path::{densify, polyline_clearance, relax, shortcut, sparsify};
-        let (ca, cb) = (map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap());
-        let time = |f: &mut dyn FnMut()| {
-            let mut t: Vec<f64> = (0..30)
-                .map(|_| {
-                    let s = Instant::now();
-                    f();
-                    s.elapsed().as_secs_f64() * 1e3
-                })
-                .collect();
-            t.sort_by(f64::total_cmp);
-            t[15]
-        };
-        let cells = plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap().unwrap().cells;
-        let dense: Vec<Vec2> = cells.iter().map(|c| map.center_of(*c)).collect();
-        let pulled = densify(&shortcut(&map, &dense, 0.4), 0.2);
-        let mut relaxed = pulled.clone();
-        relax(&map, &mut relaxed, 0.4, 12);
-        let sparse = sparsify(&map, &relaxed, 0.5);
-        let search = time(&mut || {
-            black_box(plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap());
-        });
-        let pulling = time(&mut || {
-            black_box(densify(&shortcut(&map, &dense, 0.4), 0.2));
-        });
-        let relaxing = time(&mut || {
-            let mut d = pulled.clone();
-            relax(&map, &mut d, 0.4, 12);
-            black_box(d);
-        });
-        let sparsing = time(&mut || {
-            black_box(sparsify(&map, &relaxed, 0.5));
-        });
-        let clearing = time(&mut || {
-            black_box(polyline_clearance(&map, &sparse, 5.0));
-        });
+        let (mut times, mut clear, mut length) = (Vec::new(), Vec::new(), 0.0);
+        for k in &pairs {
+            let r = plan_route(&map, k, &planner, &PathConfig::default()).unwrap();
+            clear.push(r.min_clearance as f64);
+            length += r.length;
+            times.push(time_ms(15, &mut || {
+                black_box(plan_route(&map, k, &planner, &PathConfig::default()).unwrap());
+            }));
+        }
         eprintln!(
-            "phases (median ms): search {search:.3}, string pulling {pulling:.3}, relax {relaxing:.3}, waypoints {sparsing:.3}, clearance {clearing:.3}"
+            "  20 pairs >= 10 m, {name:22}: median route {:.3} ms (max {:.3}), median min clearance {:.3} m, mean length {:.2} m",
+            median(times.clone()),
+            times.iter().copied().fold(0.0, f64::max),
+            median(clear),
+            length / 20.0
         );
     }
     let mut group = c.benchmark_group("path");
     group.sample_size(50);
-    group.bench_function("heuristic_200x200", |b| {
-        b.iter(|| plan_route(&map, black_box(&keys), &PlannerConfig::default(), &PathConfig::default()).unwrap())
+    group.bench_function("heuristic_200x200_farthest", |b| {
+        b.iter(|| plan_route(&map, black_box(&far), &PlannerConfig::default(), &PathConfig::default()).unwrap())
     });
-    group.bench_function("plain_astar_200x200", |b| {
-        b.iter(|| plan_route(&map, black_box(&keys), &PlannerConfig::plain(), &PathConfig::default()).unwrap())
+    group.bench_function("heuristic_search_only_200x200_farthest", |b| {
+        b.iter(|| plan_cells(&map, black_box(ca), cb, &PlannerConfig::default()).unwrap())
+    });
+    group.bench_function("plain_astar_200x200_farthest", |b| {
+        b.iter(|| plan_route(&map, black_box(&far), &PlannerConfig::plain(), &PathConfig::default()).unwrap())
+    });
+    group.bench_function("heuristic_200x200_20_pairs", |b| {
+        b.iter(|| {
+            for k in &pairs {
+                black_box(plan_route(&map, k, &PlannerConfig::default(), &PathConfig::default()).unwrap());
+            }
+        })
     });
     group.finish();
 }
 
 fn sdf_queries(c: &mut Criterion) {
     let (apartment, scene) = level();
+    let t = Instant::now();
     let sdf = SceneSdf::new(&scene).unwrap();
-    // A body-sized cloud (10,000 points) standing next to a table: the per-frame workload.
-    let table = apartment.metadata.surfaces.iter().find(|s| s.height > 0.7).expect("a table");
-    let centre = Vec3::new(table.min[0], 0.9, table.min[1]);
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let body: Vec<Vec3> = (0..10_000)
-        .map(|_| {
-            centre + Vec3::new(rng.random_range(-0.3..0.3), rng.random_range(-0.9..0.9), rng.random_range(-0.3..0.3))
-        })
+    eprintln!(
+        "SceneSdf::new: {:.1} ms for {} triangles, pieces {:?}",
+        t.elapsed().as_secs_f64() * 1e3,
+        scene.triangle_count(),
+        sdf.piece_counts()
+    );
+    // The per-frame workload: our humanoid's vertices, standing at a table with its hands over and
+    // into the top (rest pose, arms out).
+    let table = apartment.metadata.surfaces.iter().find(|s| s.furniture.contains("dining_table")).expect("a table");
+    let edge = Vec3::new((table.min[0] + table.max[0]) * 0.5, 0.0, table.min[1] - 0.15);
+    let body: Vec<Vec3> = build_humanoid_mesh(&Skeleton::canonical())
+        .positions
+        .iter()
+        .map(|p| Vec3::new(p.x, p.y - 0.62, p.z) + edge) // crouched so the hands reach the top
         .collect();
+    let inside = body.iter().filter(|p| sdf.is_inside(**p)).count();
+    eprintln!("body: {} vertices, {} inside the scene", body.len(), inside);
     let bounds = scene.bounds();
     let grid = SdfGrid::new(&sdf, bounds, 0.02, 0.3).unwrap();
-    // Warm the bricks the cloud touches (a character's neighbourhood is reused frame after frame).
+    // Warm the bricks the body touches (a character's neighbourhood is reused frame after frame).
+    let t = Instant::now();
     for p in &body {
         black_box(grid.signed_distance(*p));
     }
+    eprintln!(
+        "grid bricks for the body filled in {:.1} ms ({:?} filled)",
+        t.elapsed().as_secs_f64() * 1e3,
+        grid.filled_bricks()
+    );
+    let worst = body
+        .iter()
+        .map(|p| (grid.signed_distance(*p) - sdf.signed_distance_clamped(*p, 0.3)).abs())
+        .fold(0.0f32, f32::max);
+    eprintln!("grid vs exact (clamped to 0.3 m): largest difference {:.4} m", worst);
     let mut group = c.benchmark_group("sdf");
     group.sample_size(20);
-    group.bench_function("exact_signed_distance_10k", |b| {
+    group.bench_function("exact_signed_distance_body", |b| {
         b.iter(|| body.iter().map(|p| sdf.signed_distance(*p)).sum::<f32>())
     });
-    group.bench_function("exact_clamped_0.3m_10k", |b| {
+    group.bench_function("exact_clamped_0.3m_body", |b| {
         b.iter(|| body.iter().map(|p| sdf.signed_distance_clamped(*p, 0.3)).sum::<f32>())
     });
-    group.bench_function("grid_2cm_10k", |b| b.iter(|| body.iter().map(|p| grid.signed_distance(*p)).sum::<f32>()));
+    group.bench_function("grid_2cm_body", |b| b.iter(|| body.iter().map(|p| grid.signed_distance(*p)).sum::<f32>()));
     group.finish();
 }
 

@@ -180,7 +180,8 @@ impl Clone for ObstacleMap {
 }
 
 /// Finds the floor height from scene points: the most populated 2 cm height bin among points that
-/// face up (normal y > 0.9; all points when no normals are given) within the lowest 1.5 m. Without
+/// face up (normal y > 0.9; all points when no normals are given) within the lowest 1.5 m, counted
+/// over an even sample of at most 200,000 points. Without
 /// normals, a bin up to 0.3 m higher with at least half the count wins (the top of a floor slab,
 /// not its underside). `None` for no finite points.
 pub fn detect_floor(positions: &[Vec3], normals: Option<&[Vec3]>) -> Option<f32> {
@@ -188,31 +189,47 @@ pub fn detect_floor(positions: &[Vec3], normals: Option<&[Vec3]>) -> Option<f32>
     floor_from_scan(positions, normals, &scan)
 }
 
-/// What one pass over the points finds: the floor-plane extent and the lowest heights.
+/// At most this many points (an even stride through them) are used to find the floor.
+const FLOOR_SAMPLE: usize = 200_000;
+
+/// What one pass over the points finds: the floor-plane extent and the lowest heights (the heights
+/// from the floor sample only).
 struct Scan {
     min: Vec2,
     max: Vec2,
-    /// Lowest finite height, and lowest among points facing up.
+    /// Lowest finite height, and lowest among points facing up, in the floor sample.
     lowest: f32,
     lowest_up: f32,
+    stride: usize,
 }
 
 impl Scan {
     fn of(positions: &[Vec3], normals: Option<&[Vec3]>) -> Self {
+        // f32::min and max skip NaNs by themselves; infinities need the slower filtered pass.
         let (mut min, mut max) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
-        let (mut lowest, mut lowest_up) = (f32::INFINITY, f32::INFINITY);
-        for (i, p) in positions.iter().enumerate() {
-            if !p.is_finite() {
-                continue;
-            }
+        for p in positions {
             min = min.min(Vec2::new(p.x, p.z));
             max = max.max(Vec2::new(p.x, p.z));
-            lowest = lowest.min(p.y);
-            if normals.is_some_and(|n| n.get(i).is_some_and(|n| n.y > 0.9)) {
-                lowest_up = lowest_up.min(p.y);
+        }
+        if !(min.is_finite() && max.is_finite()) {
+            (min, max) = (Vec2::splat(f32::INFINITY), Vec2::splat(f32::NEG_INFINITY));
+            for p in positions.iter().filter(|p| p.is_finite()) {
+                min = min.min(Vec2::new(p.x, p.z));
+                max = max.max(Vec2::new(p.x, p.z));
             }
         }
-        Self { min, max, lowest, lowest_up }
+        let stride = positions.len().div_ceil(FLOOR_SAMPLE).max(1);
+        let (mut lowest, mut lowest_up) = (f32::INFINITY, f32::INFINITY);
+        for i in (0..positions.len()).step_by(stride) {
+            let p = positions[i];
+            if p.is_finite() {
+                lowest = lowest.min(p.y);
+                if normals.is_some_and(|n| n.get(i).is_some_and(|n| n.y > 0.9)) {
+                    lowest_up = lowest_up.min(p.y);
+                }
+            }
+        }
+        Self { min, max, lowest, lowest_up, stride }
     }
 }
 
@@ -228,17 +245,19 @@ fn floor_from_scan(positions: &[Vec3], normals: Option<&[Vec3]>, scan: &Scan) ->
     let mut count = vec![0u32; bins];
     let mut sum = vec![0.0f64; bins];
     let inv = 1.0 / BIN;
-    let mut add = |p: &Vec3| {
-        // Non-finite points fail the range test.
-        let b = (p.y - lowest) * inv;
-        if b >= 0.0 && b < bins as f32 && p.x.is_finite() && p.z.is_finite() {
-            count[b as usize] += 1;
-            sum[b as usize] += p.y as f64;
-        }
+    // Branch-free: a point that does not count adds zero to bin 0.
+    let mut add = |p: &Vec3, up: bool| {
+        let b = (p.y - lowest) * inv; // non-finite points fail the range test
+        let take = up & (b >= 0.0) & (b < bins as f32) & p.x.is_finite() & p.z.is_finite();
+        let i = if take { b as usize } else { 0 };
+        count[i] += take as u32;
+        sum[i] += if take { p.y as f64 } else { 0.0 };
     };
-    match normals {
-        Some(n) if use_up => positions.iter().zip(n).filter(|(_, n)| n.y > 0.9).for_each(|(p, _)| add(p)),
-        _ => positions.iter().for_each(&mut add),
+    for i in (0..positions.len()).step_by(scan.stride) {
+        match normals {
+            Some(n) if use_up => add(&positions[i], n[i].y > 0.9),
+            _ => add(&positions[i], true),
+        }
     }
     let mut best = (0..bins).max_by_key(|&b| (count[b], std::cmp::Reverse(b)))?;
     if !use_up {
@@ -320,16 +339,13 @@ impl ObstacleMap {
         let inv = 1.0 / map.config.cell_size;
         let (ox, oz) = (map.origin.x, map.origin.y);
         for p in positions {
-            // The same arithmetic as `counted_index`, inlined; NaNs fail every comparison.
-            if p.y > lo && p.y < hi {
-                let (u, v) = ((p.x - ox) * inv, (p.z - oz) * inv);
-                if u >= 0.0 && v >= 0.0 {
-                    let (x, z) = (u as usize, v as usize);
-                    if x < width && z < height {
-                        map.raw[x + z * width] += 1;
-                    }
-                }
-            }
+            // The same arithmetic as `counted_index`, inlined and branch-free (the points come in
+            // no particular order); NaNs fail every comparison and `as` saturates.
+            let (u, v) = ((p.x - ox) * inv, (p.z - oz) * inv);
+            let (x, z) = (u as usize, v as usize);
+            let take = (p.y > lo) & (p.y < hi) & (u >= 0.0) & (v >= 0.0) & (x < width) & (z < height);
+            let i = if take { x + z * width } else { 0 };
+            map.raw[i] += take as u32;
         }
         map.smooth_all();
         Ok(map)

@@ -424,8 +424,9 @@ fn components_of_object(scene: &TriangleScene, id: ObjectId, out: &mut Vec<MeshC
     }
     let base = o.vertices.start;
     let corner = |t: usize| scene.triangles[t].map(|i| welded[(i - base) as usize]);
-    // Union-find over welded vertices.
-    let mut parent: Vec<u32> = (0..weld.len() as u32).collect();
+    // Union-find over triangles that share an edge (pieces touching at a corner stay apart).
+    let first = tris.start;
+    let mut parent: Vec<u32> = (0..tris.len() as u32).collect();
     fn find(parent: &mut [u32], mut x: u32) -> u32 {
         while parent[x as usize] != x {
             parent[x as usize] = parent[parent[x as usize] as usize];
@@ -433,19 +434,25 @@ fn components_of_object(scene: &TriangleScene, id: ObjectId, out: &mut Vec<MeshC
         }
         x
     }
+    let mut edge_owner: HashMap<(u32, u32), u32> = HashMap::new();
     for t in tris.clone() {
         let [a, b, c] = corner(t);
-        for (x, y) in [(a, b), (b, c)] {
-            let (rx, ry) = (find(&mut parent, x), find(&mut parent, y));
-            if rx != ry {
-                parent[rx.max(ry) as usize] = rx.min(ry);
+        let me = (t - first) as u32;
+        for (x, y) in [(a, b), (b, c), (c, a)] {
+            if x == y {
+                continue;
+            }
+            let other = *edge_owner.entry((x.min(y), x.max(y))).or_insert(me);
+            let (ra, rb) = (find(&mut parent, me), find(&mut parent, other));
+            if ra != rb {
+                parent[ra.max(rb) as usize] = ra.min(rb);
             }
         }
     }
     let mut groups: Vec<(u32, Vec<u32>)> = Vec::new();
     let mut group_of_root: HashMap<u32, usize> = HashMap::new();
     for t in tris.clone() {
-        let root = find(&mut parent, corner(t)[0]);
+        let root = find(&mut parent, (t - first) as u32);
         let g = *group_of_root.entry(root).or_insert_with(|| {
             groups.push((root, Vec::new()));
             groups.len() - 1
@@ -677,6 +684,16 @@ mod tests {
         assert_eq!(c.len(), 2);
         assert!(!c[0].closed);
         assert!(c[1].closed && c[1].inverted);
+    }
+
+    #[test]
+    fn boxes_touching_at_a_corner_are_two_closed_pieces() {
+        let mut m = cuboid(Vec3::ZERO, Vec3::ONE);
+        m.append(&cuboid(Vec3::ONE, Vec3::splat(2.0)));
+        let scene = TriangleScene::from_triangles(m.positions, m.triangles).unwrap();
+        let c = scene.components();
+        assert_eq!(c.len(), 2);
+        assert!(c.iter().all(|c| c.closed));
     }
 
     #[test]
