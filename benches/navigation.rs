@@ -105,22 +105,36 @@ fn path_query(c: &mut Criterion) {
         (pair.0 - pair.1).length()
     );
     let unrelaxed = PathConfig { relax_clearance: 0.0, ..Default::default() };
-    for (name, planner) in
-        [("heuristic (paper)", PlannerConfig::default()), ("plain A* (Euclidean)", PlannerConfig::plain())]
-    {
-        let route = plan_route(&map, &far, &planner, &PathConfig::default()).unwrap();
-        let raw = plan_route(&map, &far, &planner, &unrelaxed).unwrap();
+    let planners = [
+        ("heuristic + coarse pass", PlannerConfig::default()),
+        ("heuristic, no coarse", PlannerConfig { coarse: false, ..Default::default() }),
+        ("plain A* (Euclidean)", PlannerConfig::plain()),
+    ];
+    for (name, planner) in &planners {
+        let route = plan_route(&map, &far, planner, &PathConfig::default()).unwrap();
+        let raw = plan_route(&map, &far, planner, &unrelaxed).unwrap();
         let full = time_ms(50, &mut || {
-            black_box(plan_route(&map, &far, &planner, &PathConfig::default()).unwrap());
+            black_box(plan_route(&map, &far, planner, &PathConfig::default()).unwrap());
         });
         let search = time_ms(50, &mut || {
-            black_box(plan_cells(&map, map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap(), &planner).unwrap());
+            black_box(plan_cells(&map, map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap(), planner).unwrap());
         });
         eprintln!(
-            "  {name:22} length {:6.2} m  min clearance {:.3} m (unrelaxed {:.3} m)  expanded {:6}  search {search:.3} ms  route {full:.3} ms",
+            "  {name:24} length {:6.2} m  min clearance {:.3} m (unrelaxed {:.3} m)  expanded {:6}  search {search:.3} ms  route {full:.3} ms",
             route.length, route.min_clearance, raw.min_clearance, route.expanded
         );
     }
+    // The coarse graph is built once per map (and after changes), like the distance field.
+    let built = time_ms(20, &mut || {
+        black_box(bevy_hosig::nav::coarse::CoarseGraph::build(&map));
+    });
+    let graph = map.coarse_graph();
+    eprintln!(
+        "  coarse graph: {} components, {} portals, {}-cell clusters, built in {built:.3} ms",
+        graph.component_count(),
+        graph.portals().len(),
+        graph.cluster_side()
+    );
     // Where the time goes, for the paper's planner.
     let (ca, cb) = (map.cell_of(pair.0).unwrap(), map.cell_of(pair.1).unwrap());
     let cells = plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap().unwrap().cells;
@@ -155,26 +169,34 @@ fn path_query(c: &mut Criterion) {
             pairs.push(keys(a, b));
         }
     }
-    for (name, planner) in
-        [("heuristic (paper)", PlannerConfig::default()), ("plain A* (Euclidean)", PlannerConfig::plain())]
-    {
-        let (mut times, mut clear, mut length) = (Vec::new(), Vec::new(), 0.0);
+    let mut median_pair = 0;
+    for (p, (name, planner)) in planners.iter().enumerate() {
+        let (mut times, mut clear, mut length, mut expanded) = (Vec::new(), Vec::new(), 0.0, Vec::new());
         for k in &pairs {
-            let r = plan_route(&map, k, &planner, &PathConfig::default()).unwrap();
+            let r = plan_route(&map, k, planner, &PathConfig::default()).unwrap();
             clear.push(r.min_clearance as f64);
             length += r.length;
+            expanded.push(r.expanded as f64);
             times.push(time_ms(15, &mut || {
-                black_box(plan_route(&map, k, &planner, &PathConfig::default()).unwrap());
+                black_box(plan_route(&map, k, planner, &PathConfig::default()).unwrap());
             }));
         }
+        if p == 0 {
+            let mut order: Vec<usize> = (0..times.len()).collect();
+            order.sort_by(|a, b| times[*a].total_cmp(&times[*b]));
+            median_pair = order[order.len() / 2];
+        }
         eprintln!(
-            "  20 pairs >= 10 m, {name:22}: median route {:.3} ms (max {:.3}), median min clearance {:.3} m, mean length {:.2} m",
+            "  20 pairs >= 10 m, {name:24}: median route {:.3} ms (max {:.3}), median expanded {:.0}, median min clearance {:.3} m, mean length {:.2} m",
             median(times.clone()),
             times.iter().copied().fold(0.0, f64::max),
+            median(expanded),
             median(clear),
             length / 20.0
         );
     }
+    let typical = pairs[median_pair];
+    eprintln!("  median pair (coarse pass): {:?} -> {:?}", typical[0].position, typical[1].position);
     let mut group = c.benchmark_group("path");
     group.sample_size(50);
     group.bench_function("heuristic_200x200_farthest", |b| {
@@ -185,6 +207,13 @@ fn path_query(c: &mut Criterion) {
     });
     group.bench_function("plain_astar_200x200_farthest", |b| {
         b.iter(|| plan_route(&map, black_box(&far), &PlannerConfig::plain(), &PathConfig::default()).unwrap())
+    });
+    group.bench_function("heuristic_no_coarse_200x200_farthest", |b| {
+        let planner = PlannerConfig { coarse: false, ..Default::default() };
+        b.iter(|| plan_route(&map, black_box(&far), &planner, &PathConfig::default()).unwrap())
+    });
+    group.bench_function("heuristic_200x200_median_pair", |b| {
+        b.iter(|| plan_route(&map, black_box(&typical), &PlannerConfig::default(), &PathConfig::default()).unwrap())
     });
     group.bench_function("heuristic_200x200_20_pairs", |b| {
         b.iter(|| {

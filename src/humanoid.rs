@@ -173,6 +173,39 @@ pub fn write_humanoid_glb(path: &Path) -> io::Result<()> {
     std::fs::write(path, bytes)
 }
 
+// ---- posing -------------------------------------------------------------------------------------------
+
+/// Linear-blend-skinning transforms of the mannequin built for `skeleton`: joint `j`'s transform
+/// takes a rest-pose vertex to where joint `j` carries it in `world` (from
+/// [`Skeleton::forward_kinematics`] of the same skeleton).
+pub fn skinning_transforms(skeleton: &Skeleton, world: &crate::skeleton::WorldPose) -> Vec<bevy::math::Affine3A> {
+    let rest = rest_positions(&complete_offsets(skeleton));
+    (0..JOINT_COUNT.min(world.positions.len()).min(world.rotations.len()))
+        .map(|j| {
+            bevy::math::Affine3A::from_rotation_translation(world.rotations[j], world.positions[j])
+                * bevy::math::Affine3A::from_translation(-rest[j])
+        })
+        .collect()
+}
+
+/// One vertex of `mesh` posed with [`skinning_transforms`] (`transforms` must cover every joint the
+/// vertex names; a missing one counts as the identity).
+pub fn posed_vertex(mesh: &HumanoidMesh, transforms: &[bevy::math::Affine3A], vertex: usize) -> Vec3 {
+    let p = mesh.positions[vertex];
+    let (joints, weights) = (mesh.joint_indices[vertex], mesh.joint_weights[vertex]);
+    (0..4)
+        .filter(|&i| weights[i] > 0.0)
+        .map(|i| transforms.get(joints[i] as usize).map_or(p, |t| t.transform_point3(p)) * weights[i])
+        .sum()
+}
+
+/// Every vertex of `mesh` (built for `skeleton`) posed by `world`: the mesh as the glTF skin would
+/// draw it, for body-scene penetration and contact checks.
+pub fn posed_vertices(mesh: &HumanoidMesh, skeleton: &Skeleton, world: &crate::skeleton::WorldPose) -> Vec<Vec3> {
+    let transforms = skinning_transforms(skeleton, world);
+    (0..mesh.vertex_count()).map(|v| posed_vertex(mesh, &transforms, v)).collect()
+}
+
 // ---- skeleton helpers -------------------------------------------------------------------------------
 
 fn complete_offsets(skeleton: &Skeleton) -> Vec<Vec3> {
@@ -762,6 +795,24 @@ mod tests {
                 (0..4).map(|i| matrices[joints[i] as usize].transform_point3(*p) * weights[i]).sum()
             })
             .collect()
+    }
+
+    #[test]
+    fn posed_vertices_match_linear_blend_skinning() {
+        let sk = Skeleton::canonical();
+        let mesh = build_humanoid_mesh(&sk);
+        let mut pose = Pose::rest(&sk);
+        pose.root_translation += Vec3::new(0.5, -0.1, 2.0);
+        pose.local_rotations[crate::skeleton::PELVIS] = Quat::from_rotation_y(1.1);
+        pose.local_rotations[LEFT_ELBOW] = Quat::from_rotation_y(0.9);
+        let expected = skin(&mesh, &sk, &pose);
+        let posed = posed_vertices(&mesh, &sk, &sk.forward_kinematics(&pose));
+        assert_eq!(posed.len(), mesh.vertex_count());
+        for (a, b) in posed.iter().zip(&expected) {
+            assert!(a.distance(*b) < 1e-5);
+        }
+        let rest = posed_vertices(&mesh, &sk, &sk.forward_kinematics(&Pose::rest(&sk)));
+        assert!(rest.iter().zip(&mesh.positions).all(|(a, b)| a.distance(*b) < 1e-5));
     }
 
     #[test]

@@ -7,8 +7,12 @@
 //! tested and benchmarked alone; [`plugin`] only moves data between the ECS and them.
 
 pub mod bvh;
+pub mod corpus;
+pub mod diffusion;
 pub mod gltf_write;
+pub mod grasp;
 pub mod humanoid;
+pub mod learn;
 pub mod motion;
 pub mod nav;
 pub mod plugin;

@@ -433,6 +433,60 @@ fn a_hundred_random_pairs_in_ten_evaluation_scenes() {
     assert!(median >= 0.25, "median minimum clearance {median}");
 }
 
+#[test]
+fn the_coarse_pass_goes_through_its_key_cells_and_saves_expansions() {
+    // The map alone drives the coarse pass: build it from the triangles, no scene metadata.
+    let apartment = generate_apartment(100_004, &ApartmentConfig::default()).unwrap();
+    let mut scene = TriangleScene::new();
+    let source = apartment.to_scene().unwrap();
+    for id in source.object_ids() {
+        let o = source.object(id).unwrap();
+        let r = o.vertex_range();
+        let tris: Vec<[u32; 3]> =
+            source.triangles()[o.triangle_range()].iter().map(|t| t.map(|i| i - r.start as u32)).collect();
+        scene.add_object(&o.name, &source.positions()[r], &tris, Affine3A::IDENTITY).unwrap();
+    }
+    let points = sample_scene(&scene, &PointCloudConfig { seed: 4, ..Default::default() }).unwrap();
+    let map = ObstacleMap::from_scene_points(&points, MapConfig::default()).unwrap();
+    let fp: Vec<Vec2> = apartment.metadata.free_points.iter().map(|p| Vec2::from_array(*p)).collect();
+    let flat = PlannerConfig { coarse: false, ..Default::default() };
+    let (mut with, mut without, mut keyed) = (0, 0, 0);
+    let (mut clear_with, mut clear_without) = (Vec::new(), Vec::new());
+    for (i, a) in fp.iter().enumerate() {
+        for b in fp.iter().skip(i + 1) {
+            let keys = [KeyPoint { position: *a, height: None }, KeyPoint { position: *b, height: None }];
+            let route = plan_route(&map, &keys, &PlannerConfig::default(), &PathConfig::default()).unwrap();
+            let plain = plan_route(&map, &keys, &flat, &PathConfig::default()).unwrap();
+            assert_clear(&map, &route);
+            let (ca, cb) = (map.cell_of(*a).unwrap(), map.cell_of(*b).unwrap());
+            let cells = bevy_hosig::nav::astar::plan_cells(&map, ca, cb, &PlannerConfig::default()).unwrap().unwrap();
+            assert_eq!(cells.cells, route.cells);
+            // A 4-connected path of free cells through every key cell, in order.
+            assert_eq!((cells.cells[0], *cells.cells.last().unwrap()), (ca, cb));
+            for pair in cells.cells.windows(2) {
+                assert_eq!((pair[0].x - pair[1].x).abs() + (pair[0].z - pair[1].z).abs(), 1);
+                assert!(map.is_free(pair[1]));
+            }
+            let mut at = 0;
+            for v in &cells.via {
+                at += cells.cells[at..].iter().position(|c| c == v).expect("the path passes the key cell") + 1;
+            }
+            keyed += usize::from(!cells.via.is_empty());
+            with += route.expanded;
+            without += plain.expanded;
+            clear_with.push(route.min_clearance);
+            clear_without.push(plain.min_clearance);
+        }
+    }
+    assert!(keyed > 10, "{keyed} routes needed key cells");
+    assert!(with * 2 < without, "expanded {with} with the coarse pass, {without} without");
+    clear_with.sort_by(f32::total_cmp);
+    clear_without.sort_by(f32::total_cmp);
+    let (mw, mo) = (clear_with[clear_with.len() / 2], clear_without[clear_without.len() / 2]);
+    eprintln!("coarse pass: expanded {with} vs {without}, median min clearance {mw:.3} vs {mo:.3} m");
+    assert!(mw >= 0.9 * mo, "median min clearance {mw} with the coarse pass, {mo} without");
+}
+
 fn hosig() -> Command {
     Command::new(env!("CARGO_BIN_EXE_hosig"))
 }
@@ -569,6 +623,7 @@ fn sweep() {
                 let path_config = PathConfig { relax_iterations: ri as usize, ..Default::default() };
                 let planners = [
                     ("hosig4", PlannerConfig { length_cost: lc, ..Default::default() }),
+                    ("hosig4-flat", PlannerConfig { length_cost: lc, coarse: false, ..Default::default() }),
                     ("hosig8", PlannerConfig { neighbours: Neighbours::Eight, length_cost: lc, ..Default::default() }),
                     ("plain4", PlannerConfig::plain()),
                 ];

@@ -1,7 +1,9 @@
-//! Motion data: clips of canonical poses and the per-frame feature vectors the diffusion model learns.
+//! Motion data: clips of canonical poses, the per-frame feature vectors the diffusion model learns,
+//! and the quality metrics measured on both.
 
 pub mod clip;
 pub mod features;
+pub mod metrics;
 
 pub use clip::*;
 pub use features::*;

@@ -56,6 +56,10 @@ pub struct PlannerConfig {
     pub allow_occupied: bool,
     /// How far a key point inside an obstacle may be moved to a free cell (metres).
     pub snap_radius: f32,
+    /// Run the coarse pass first ([`super::coarse`]): find the doorways and gaps the route
+    /// crosses on a graph of ~1 m clusters, then search from key cell to key cell, so the line
+    /// heuristic never looks through walls. Ignored with `allow_occupied`.
+    pub coarse: bool,
 }
 
 impl Default for PlannerConfig {
@@ -69,14 +73,15 @@ impl Default for PlannerConfig {
             occupied_penalty: 1e6,
             allow_occupied: false,
             snap_radius: 1.5,
+            coarse: true,
         }
     }
 }
 
 impl PlannerConfig {
-    /// Plain A* with a Euclidean heuristic (the benchmark's baseline).
+    /// Plain A* with a Euclidean heuristic and no coarse pass (the benchmark's baseline).
     pub fn plain() -> Self {
-        Self { heuristic: Heuristic::Euclidean, ..Self::default() }
+        Self { heuristic: Heuristic::Euclidean, coarse: false, ..Self::default() }
     }
 
     fn check(&self) -> Result<(), NavError> {
@@ -181,10 +186,15 @@ pub fn bresenham(a: Cell, b: Cell) -> Vec<Cell> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct CellPath {
     pub cells: Vec<Cell>,
-    /// Nodes the search expanded.
+    /// Nodes the fine search expanded (all its pieces together).
     pub expanded: usize,
     /// Total cost in the planner's units.
     pub cost: f64,
+    /// The key cells the coarse pass chose, in order (empty without it, or when the start sees
+    /// the goal or shares its cluster component); the path passes through each.
+    pub via: Vec<Cell>,
+    /// Nodes the coarse search expanded.
+    pub coarse_expanded: usize,
 }
 
 /// Free regions smaller than this (cells) are pockets nobody can stand in; snapping avoids them.
@@ -256,6 +266,9 @@ pub fn snap_to_free_in(
 
 /// Plans a dense cell path. Both cells must be on the map; the start may be an obstacle only when
 /// `allow_occupied` is set (otherwise snap first). `None` when the goal cannot be reached.
+///
+/// With [`PlannerConfig::coarse`], the coarse pass picks key cells first (unless the start sees
+/// the goal) and the search runs from key cell to key cell; the pieces are joined into one path.
 pub fn plan_cells(
     map: &ObstacleMap,
     start: Cell,
@@ -269,6 +282,30 @@ pub fn plan_cells(
     if !config.allow_occupied && (map.is_occupied(start) || map.is_occupied(goal)) {
         return Ok(None);
     }
+    if !config.coarse || config.allow_occupied {
+        return Ok(search(map, start, goal, config));
+    }
+    let length_cost = if config.heuristic == Heuristic::Hosig { config.length_cost as f64 } else { 1.0 };
+    let heat_weight = if config.heuristic == Heuristic::Hosig { 1.0 } else { 0.0 };
+    let cost = super::coarse::CoarseCost { length_cost: length_cost.max(1e-3), heat_weight };
+    // The coarse graph joins exactly the cells the map joins: no coarse route, no path.
+    let Some(coarse) = map.coarse_graph().route(map, start, goal, cost) else { return Ok(None) };
+    let mut path = CellPath { cells: vec![start], expanded: 0, cost: 0.0, via: Vec::new(), coarse_expanded: 0 };
+    let mut from = start;
+    for to in coarse.key_cells.iter().copied().chain([goal]) {
+        let Some(piece) = search(map, from, to, config) else { return Ok(None) };
+        path.cells.extend(piece.cells.into_iter().skip(1));
+        path.expanded += piece.expanded;
+        path.cost += piece.cost;
+        from = to;
+    }
+    path.via = coarse.key_cells;
+    path.coarse_expanded = coarse.expanded;
+    Ok(Some(path))
+}
+
+/// One A* search from `start` to `goal` (checked by [`plan_cells`]).
+fn search(map: &ObstacleMap, start: Cell, goal: Cell, config: &PlannerConfig) -> Option<CellPath> {
     let (w, h) = (map.size().0 as i32, map.size().1 as i32);
     let raw = map.raw_values();
     let smooth = map.smoothed_values();
@@ -359,11 +396,13 @@ pub fn plan_cells(
         };
         let (start, goal_index) = (idx(start) as u32, idx(goal) as u32);
         let result = pathfinding::directed::astar::astar(&start, successors, &mut heuristic, |i| *i == goal_index);
-        Ok(result.map(|(path, cost)| CellPath {
+        result.map(|(path, cost)| CellPath {
             cells: path.into_iter().map(cell).collect(),
             expanded,
             cost: cost as f64 / SCALE,
-        }))
+            via: Vec::new(),
+            coarse_expanded: 0,
+        })
     })
 }
 

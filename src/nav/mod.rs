@@ -8,7 +8,9 @@
 //!    [`ObstacleMap::remove_points`]).
 //! 2. [`astar`]: A* with the dual heuristic `w * |n - goal| + lambda * sum(smoothed cells on the
 //!    Bresenham line n -> goal)`, 4 or 8 neighbours, blocked key points snapped to the nearest free
-//!    cell, unreachable goals reported as [`NavError`].
+//!    cell, unreachable goals reported as [`NavError`]. By default a [`coarse`] pass first finds the
+//!    doorways and gaps the route crosses (on clusters of the map itself) and the search runs from
+//!    key cell to key cell, so the line heuristic never looks through walls.
 //! 3. [`path`]: the dense cell path becomes sparse 3D root waypoints every 0.5 m of arc length with
 //!    every straight piece checked clear; multi-keypoint routes; re-planning from anywhere.
 //! 4. [`render`]: a top-view PNG of the heat map, the obstacles, the path and the key points.
@@ -17,6 +19,7 @@
 //! X and likewise on Z. `Vec2` positions on the floor are `(world x, world z)`.
 
 pub mod astar;
+pub mod coarse;
 pub mod dynamic;
 pub mod path;
 pub mod render;
@@ -157,6 +160,7 @@ pub struct ObstacleMap {
     window_t: Vec<u32>,
     regions: OnceLock<(Vec<u32>, Vec<usize>)>,
     clearance: OnceLock<Vec<f32>>,
+    coarse: OnceLock<coarse::CoarseGraph>,
     last_update: UpdateStats,
 }
 
@@ -174,6 +178,7 @@ impl Clone for ObstacleMap {
             window_t: self.window_t.clone(),
             regions: OnceLock::new(),
             clearance: OnceLock::new(),
+            coarse: OnceLock::new(),
             last_update: self.last_update,
         }
     }
@@ -333,6 +338,7 @@ impl ObstacleMap {
             window_t: vec![0; width * height],
             regions: OnceLock::new(),
             clearance: OnceLock::new(),
+            coarse: OnceLock::new(),
             last_update: UpdateStats::default(),
         };
         let (lo, hi) = map.band();
@@ -581,6 +587,7 @@ impl ObstacleMap {
         if rect.is_some() {
             self.regions = OnceLock::new();
             self.clearance = OnceLock::new();
+            self.coarse = OnceLock::new();
         }
         rect
     }
@@ -671,6 +678,12 @@ impl ObstacleMap {
     /// Number of cells in a region.
     pub fn region_size(&self, region: u32) -> usize {
         self.region_table().1.get(region as usize).copied().unwrap_or(0)
+    }
+
+    /// The coarse graph of clusters, components and portals the planner's coarse pass searches
+    /// ([`coarse`]); built on first use (with [`ObstacleMap::centre_distances`]) and after changes.
+    pub fn coarse_graph(&self) -> &coarse::CoarseGraph {
+        self.coarse.get_or_init(|| coarse::CoarseGraph::build(self))
     }
 
     /// Distance in cells from each cell's centre to the nearest obstacle cell's centre (exact

@@ -178,7 +178,7 @@ pub fn plan_route(
                 return Err(unreachable(leg, leg + 1, pa, pb, reason));
             }
         }
-        let CellPath { cells, expanded: e, cost } = plan_cells(map, ca, cb, planner)?.ok_or_else(|| {
+        let CellPath { cells, expanded: e, cost, .. } = plan_cells(map, ca, cb, planner)?.ok_or_else(|| {
             unreachable(leg, leg + 1, pa, pb, "the search ran out of cells before reaching the goal".into())
         })?;
         expanded += e;

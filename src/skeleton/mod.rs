@@ -4,6 +4,8 @@
 //! character's left side at +X, and every joint's rest rotation is the identity, so a local rotation
 //! of `Quat::IDENTITY` everywhere *is* the rest pose.
 
+pub mod ik;
+pub mod limits;
 pub mod rotation;
 
 use bevy::math::{Quat, Vec3};

@@ -1,10 +1,19 @@
 //! `hosig`: the command-line front end of bevy_hosig. Every subcommand that reports something takes
 //! `--json` and then prints exactly one JSON object on stdout.
 
+mod diffusion_cmds;
+mod grasp_cmds;
 mod motion_cmds;
 mod scene_cmds;
 
 use clap::{Parser, Subcommand};
+
+/// `hosig train ...`: one subcommand per model.
+#[derive(Subcommand)]
+enum TrainCommand {
+    /// Train SCoMoGen, the motion diffusion model (stage `main`, then stage `control`).
+    Scomogen(diffusion_cmds::TrainScomogenArgs),
+}
 
 #[derive(Parser)]
 #[command(name = "hosig", version, about = "Human-object-scene interaction motion tools (bevy_hosig)")]
@@ -25,6 +34,11 @@ enum Command {
     MakeScene(scene_cmds::MakeSceneArgs),
     /// Plan a collision-free root path through a scene (heuristic A* on the obstacle map).
     Nav(scene_cmds::NavArgs),
+    /// Build the SGAP grasp training set with the grasp synthesis optimizer.
+    GraspDataset(grasp_cmds::GraspDatasetArgs),
+    /// Train a model.
+    #[command(subcommand)]
+    Train(TrainCommand),
 }
 
 fn main() {
@@ -35,6 +49,8 @@ fn main() {
         Command::MakeHumanoid(a) => motion_cmds::make_humanoid(a),
         Command::MakeScene(a) => scene_cmds::make_scene(a),
         Command::Nav(a) => scene_cmds::nav(a),
+        Command::GraspDataset(a) => grasp_cmds::grasp_dataset(a),
+        Command::Train(TrainCommand::Scomogen(a)) => diffusion_cmds::train_scomogen(a),
     };
     if let Err(message) = result {
         eprintln!("hosig: {message}");

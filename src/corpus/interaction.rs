@@ -1,0 +1,1680 @@
+//! Synthesized interactions on top of real locomotion: pick-and-place (reach, grasp, lift, carry, put
+//! down, release), sitting down on a chair or sofa and standing up, and idling with weight shifts.
+//!
+//! Everything is kinematic. The walks come from the locomotion synthesizer (real walking bent along
+//! paths); around them the body is keyframed relative to the standing pose the walk ends in (pelvis
+//! drop and pitch, spine bend), the feet stay planted by leg IK, the arms reach by arm IK, and fingers
+//! close on the object by a collision search against the object's primitive (the same primitive the
+//! quality check measures with). Knees and elbows are solved as hinges about the axes of the joint
+//! limits, and every frame is clamped into the limits.
+//!
+//! Timing is eased (minimum-jerk) so that phases start and end at rest and join without jumps; each
+//! phase starts from the exact last pose of the one before.
+
+use bevy::math::{Mat3, Quat, Vec2, Vec3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::corpus::quality::{hand_contact_points, object_surface_distance};
+use crate::corpus::{CorpusClip, GraspEvent, ObjectTrack};
+use crate::motion::{ActionLabel, FPS, MotionClip};
+use crate::scene::procedural::{OBJECT_KINDS, object_mesh};
+use crate::skeleton::ik::{TwoBoneChain, set_world_rotation};
+use crate::skeleton::limits::{JointLimits, joint_limits};
+use crate::skeleton::rotation::{heading_of, wrap_angle};
+use crate::skeleton::{
+    FINGER_JOINTS_PER_HAND, HEAD, Hand, LEFT_ANKLE, LEFT_HIP, NECK, PARENTS, PELVIS, Pose, RELAXED_CURL,
+    RIGHT_ANKLE, RIGHT_HIP, SPINE1, SPINE2, SPINE3, Skeleton, WorldPose, finger_curl_rotations,
+};
+
+/// What to synthesize: minutes of pick-and-place episodes and of sit episodes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InteractionSetSpec {
+    pub pick_place_minutes: f32,
+    pub sit_minutes: f32,
+    pub seed: u64,
+}
+
+/// A walk to synthesize (the fields of `locomotion::PathRequest`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct WalkRequest {
+    pub points: Vec<Vec2>,
+    pub speed: f32,
+    pub start_heading: Option<f32>,
+    pub end_heading: Option<f32>,
+    pub start_idle_frames: usize,
+    pub end_idle_frames: usize,
+}
+
+/// What the interaction synthesizer needs from locomotion. Implemented by the locomotion library;
+/// tests use a procedural walker.
+pub trait Locomotion {
+    /// A standing pose of real capture.
+    fn idle_pose(&self, rng: &mut ChaCha8Rng) -> Pose;
+    /// A walk along `req.points` (x, z on the floor), starting and ending idle.
+    fn walk(&self, req: &WalkRequest, rng: &mut ChaCha8Rng) -> Result<MotionClip, InteractionError>;
+}
+
+/// Why an episode could not be synthesized.
+#[derive(Debug, thiserror::Error)]
+pub enum InteractionError {
+    #[error("locomotion failed: {0}")]
+    Locomotion(String),
+    #[error("the walk clip has no frames")]
+    EmptyWalk,
+    #[error("unknown object kind {0:?}")]
+    UnknownObject(String),
+    #[error("the synthesized {0} episode is not finite")]
+    NonFinite(&'static str),
+}
+
+/// Frames over which the fingers close before contact (and open after release).
+pub const FINGER_CLOSE_FRAMES: usize = 8;
+/// Gap the closing fingers stop at, from the object's surface (m).
+const FINGER_CONTACT_GAP: f32 = 0.003;
+/// Gap the fingers and hand keep above a supporting surface (m).
+const SURFACE_CLEARANCE: f32 = 0.006;
+/// Heights of the surfaces objects are taken from and put on (m).
+pub const SURFACE_HEIGHTS: (f32, f32) = (0.4, 1.3);
+/// Seat heights of chairs (m); sofas are a little lower.
+pub const CHAIR_SEAT_HEIGHTS: (f32, f32) = (0.40, 0.50);
+pub const SOFA_SEAT_HEIGHTS: (f32, f32) = (0.38, 0.45);
+
+/// The palm's centre on its skin, in the wrist frame of the left hand (the right mirrors x).
+const LEFT_PALM: Vec3 = Vec3::new(0.05, -0.02, -0.005);
+
+// ---- timing ------------------------------------------------------------------------------------
+
+/// Minimum-jerk ease 0 -> 1 (zero velocity and acceleration at both ends).
+fn ease(t: f32) -> f32 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * t * (t * (6.0 * t - 15.0) + 10.0)
+}
+
+/// `ease` over the sub-interval `[a, b]` of `s`.
+fn window(s: f32, a: f32, b: f32) -> f32 {
+    ease((s - a) / (b - a).max(1e-6))
+}
+
+/// A smooth 0 -> 1 -> 0 bump peaking at `peak`.
+fn bump(s: f32, peak: f32) -> f32 {
+    if s < peak { ease(s / peak.max(1e-6)) } else { 1.0 - ease((s - peak) / (1.0 - peak).max(1e-6)) }
+}
+
+fn frames_of(seconds: f32) -> usize {
+    (seconds * FPS).round().max(2.0) as usize
+}
+
+fn yaw(a: f32) -> Quat {
+    Quat::from_rotation_y(a)
+}
+
+/// A C1 path through three points (eased parameter `s`, zero velocity at both ends through the
+/// caller's easing): two cubic Hermite pieces joined at `via` at `s = split`.
+fn path3(from: Vec3, via: Vec3, to: Vec3, split: f32, s: f32) -> Vec3 {
+    let v = to - from; // velocity at the joint, per unit of s
+    let hermite = |p0: Vec3, m0: Vec3, p1: Vec3, m1: Vec3, u: f32| {
+        let (u2, u3) = (u * u, u * u * u);
+        p0 * (2.0 * u3 - 3.0 * u2 + 1.0) + m0 * (u3 - 2.0 * u2 + u) + p1 * (-2.0 * u3 + 3.0 * u2) + m1 * (u3 - u2)
+    };
+    if s < split {
+        hermite(from, Vec3::ZERO, via, v * split, s / split)
+    } else {
+        hermite(via, v * (1.0 - split), to, Vec3::ZERO, (s - split) / (1.0 - split))
+    }
+}
+
+// ---- the rig: IK that respects the limits --------------------------------------------------------
+
+/// A planted foot: where its ankle is and how it is turned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct FootPlant {
+    ankle: Vec3,
+    rotation: Quat,
+}
+
+struct Rig {
+    sk: Skeleton,
+    limits: &'static JointLimits,
+}
+
+impl Rig {
+    fn new() -> Self {
+        Self { sk: Skeleton::canonical(), limits: joint_limits() }
+    }
+
+    fn fk(&self, pose: &Pose) -> WorldPose {
+        self.sk.forward_kinematics(pose)
+    }
+
+    /// Two-bone IK with the middle joint a hinge about its limit's flex axis: flexes it by the angle that
+    /// puts the end at `target`, then turns the root so the chain points at the target with the middle
+    /// joint bulging towards `pole`. `flex_sign` is the sign of a flexion about the axis (knees +,
+    /// elbows -). Returns the residual distance.
+    fn hinge_ik(&self, pose: &mut Pose, chain: TwoBoneChain, flex_sign: f32, target: Vec3, pole: Vec3) -> f32 {
+        let w = self.fk(pose);
+        let h = self.limits.flex_axis(chain.mid).unwrap_or(Vec3::X).normalize();
+        let a = w.positions[chain.root];
+        let o1 = self.sk.offsets[chain.mid];
+        let o2 = self.sk.offsets[chain.end];
+        let (l1, l2) = (o1.length(), o2.length());
+        // |o1 + R_h(theta) o2|^2 = l1^2 + l2^2 + 2 (c0 + rho cos(theta - phi)).
+        let o2_par = h * h.dot(o2);
+        let o2_perp = o2 - o2_par;
+        let (ca, cb, c0) = (o1.dot(o2_perp), o1.dot(h.cross(o2_perp)), o1.dot(o2_par));
+        let rho = (ca * ca + cb * cb).sqrt().max(1e-9);
+        let phi = cb.atan2(ca);
+        let reach_max = (l1 * l1 + l2 * l2 + 2.0 * (c0 + rho)).max(0.0).sqrt();
+        let reach_min = (l1 * l1 + l2 * l2 + 2.0 * (c0 - rho)).max(0.0).sqrt();
+        let to = target - a;
+        let raw = to.length();
+        let d = raw.clamp(reach_min + 1e-3, reach_max * 0.9995);
+        let k = 0.5 * (d * d - l1 * l1 - l2 * l2);
+        let delta = ((k - c0) / rho).clamp(-1.0, 1.0).acos();
+        let theta = phi + flex_sign * delta;
+        let mid_local = Quat::from_axis_angle(h, theta);
+        let e1 = (o1 + mid_local * o2).normalize();
+        let h_perp = (h - e1 * h.dot(e1)).normalize_or(e1.any_orthonormal_vector());
+        let big_e1 = if raw > 1e-6 { to / raw } else { (w.positions[chain.end] - a).normalize_or(Vec3::NEG_Y) };
+        let mut pw = pole - a;
+        pw -= big_e1 * pw.dot(big_e1);
+        let pw = pw.try_normalize().unwrap_or(big_e1.any_orthonormal_vector()) * flex_sign;
+        let m_local = Mat3::from_cols(e1, h_perp, e1.cross(h_perp));
+        let m_world = Mat3::from_cols(big_e1, pw.cross(big_e1), pw);
+        let root_world = Quat::from_mat3(&(m_world * m_local.transpose())).normalize();
+        let parent = PARENTS[chain.root].map_or(Quat::IDENTITY, |p| w.rotations[p]);
+        pose.local_rotations[chain.root] = (parent.inverse() * root_world).normalize();
+        pose.local_rotations[chain.mid] = mid_local;
+        let after = self.fk(pose);
+        after.positions[chain.end].distance(target)
+    }
+
+    fn foot_plants(&self, pose: &Pose) -> [FootPlant; 2] {
+        let w = self.fk(pose);
+        [LEFT_ANKLE, RIGHT_ANKLE].map(|j| FootPlant { ankle: w.positions[j], rotation: w.rotations[j] })
+    }
+
+    /// Solves both legs so the ankles sit at the plants, knees pointing over the feet.
+    fn plant_legs(&self, pose: &mut Pose, plants: &[FootPlant; 2]) {
+        for (side, plant) in Hand::BOTH.into_iter().zip(plants) {
+            let chain = TwoBoneChain::leg(side);
+            let w = self.fk(pose);
+            let foot_forward = yaw(heading_of(plant.rotation)) * Vec3::Z;
+            let pole = (w.positions[chain.root] + plant.ankle) * 0.5 + foot_forward;
+            self.hinge_ik(pose, chain, 1.0, plant.ankle, pole);
+            let w = self.fk(pose);
+            set_world_rotation(pose, &w.rotations, chain.end, plant.rotation);
+            for j in [chain.root, chain.mid, chain.end] {
+                pose.local_rotations[j] = self.limits.clamp(j, pose.local_rotations[j]);
+            }
+        }
+    }
+
+    /// Puts a hand's wrist at `position` (arm IK, elbow towards `pole`) turned as `turn` says, without
+    /// clamping. Returns how far the arm's joints are outside their limits (rad, summed).
+    fn solve_arm(&self, pose: &mut Pose, hand: Hand, position: Vec3, turn: WristTurn, pole: Vec3) -> f32 {
+        let chain = TwoBoneChain::arm(hand);
+        self.hinge_ik(pose, chain, -1.0, position, pole);
+        match turn {
+            WristTurn::World(rotation) => {
+                let w = self.fk(pose);
+                set_world_rotation(pose, &w.rotations, chain.end, rotation);
+            }
+            WristTurn::Local(local) => pose.local_rotations[chain.end] = local,
+        }
+        [chain.root, chain.mid, chain.end].iter().map(|&j| self.limits.excess(j, pose.local_rotations[j])).sum()
+    }
+
+    /// [`Rig::solve_arm`], then clamped into the limits. Returns the wrist's residual distance.
+    fn place_hand(&self, pose: &mut Pose, hand: Hand, position: Vec3, turn: WristTurn, pole: Vec3) -> f32 {
+        let chain = TwoBoneChain::arm(hand);
+        self.solve_arm(pose, hand, position, turn, pole);
+        for j in [chain.root, chain.mid, chain.end] {
+            pose.local_rotations[j] = self.limits.clamp(j, pose.local_rotations[j]);
+        }
+        self.fk(pose).positions[chain.end].distance(position)
+    }
+
+    /// Where a hand's elbow should point: down, out and back, in the body's heading frame.
+    fn arm_pole(&self, w: &WorldPose, hand: Hand, heading: f32) -> Vec3 {
+        let out = if hand == Hand::Left { 1.0 } else { -1.0 };
+        w.positions[TwoBoneChain::arm(hand).root] + yaw(heading) * Vec3::new(0.6 * out, -1.0, -0.45)
+    }
+
+    fn clamp(&self, pose: &mut Pose) {
+        self.limits.clamp_pose(pose);
+    }
+}
+
+/// How a wrist is turned: in the world, or relative to the forearm (its local rotation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum WristTurn {
+    World(Quat),
+    Local(Quat),
+}
+
+fn palm_local(hand: Hand) -> Vec3 {
+    match hand {
+        Hand::Left => LEFT_PALM,
+        Hand::Right => Vec3::new(-LEFT_PALM.x, LEFT_PALM.y, LEFT_PALM.z),
+    }
+}
+
+/// The world rotation of a hand whose fingers point along `fingers` and whose palm faces `palm_normal`
+/// (the thumb follows). The left hand's fingers run along +X of its frame, the right's along -X, both
+/// palms face -Y.
+fn hand_rotation(hand: Hand, fingers: Vec3, palm_normal: Vec3) -> Quat {
+    let f = fingers.normalize();
+    let n = (palm_normal - f * f.dot(palm_normal)).normalize();
+    let m = match hand {
+        Hand::Left => Mat3::from_cols(f, -n, n.cross(f)),
+        Hand::Right => Mat3::from_cols(-f, -n, f.cross(n)),
+    };
+    Quat::from_mat3(&m).normalize()
+}
+
+/// A body posture relative to a standing pose: pelvis drop/back shift, trunk flexion, a turn and roll
+/// of the spine towards a target, and the head looking.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Bend {
+    drop: f32,
+    back: f32,
+    lateral: f32,
+    pelvis_pitch: f32,
+    spine_pitch: f32,
+    spine_yaw: f32,
+    spine_roll: f32,
+    neck_pitch: f32,
+}
+
+impl Bend {
+    fn scaled(self, k: f32) -> Self {
+        Self {
+            drop: self.drop * k,
+            back: self.back * k,
+            lateral: self.lateral * k,
+            pelvis_pitch: self.pelvis_pitch * k,
+            spine_pitch: self.spine_pitch * k,
+            spine_yaw: self.spine_yaw * k,
+            spine_roll: self.spine_roll * k,
+            neck_pitch: self.neck_pitch * k,
+        }
+    }
+
+    /// A reaching posture for bend amount `b` (0 upright, 1 deep), turning the trunk by `turn`.
+    fn reach(b: f32, turn: f32) -> Self {
+        Self {
+            drop: 0.30 * b * b,
+            back: 0.10 * b,
+            lateral: 0.0,
+            pelvis_pitch: 0.50 * b,
+            spine_pitch: 0.70 * b,
+            spine_yaw: turn * b.max(0.3),
+            spine_roll: 0.0,
+            neck_pitch: -0.35 * b,
+        }
+    }
+
+    /// Applies the bend to `pose` (a standing pose); the legs must be re-planted afterwards.
+    fn apply(&self, pose: &mut Pose) {
+        let h = heading_of(pose.local_rotations[PELVIS]);
+        let (fwd, left) = (yaw(h) * Vec3::Z, yaw(h) * Vec3::X);
+        pose.root_translation += Vec3::NEG_Y * self.drop - fwd * self.back + left * self.lateral;
+        pose.local_rotations[PELVIS] =
+            (Quat::from_axis_angle(left, self.pelvis_pitch) * pose.local_rotations[PELVIS]).normalize();
+        for (j, share) in [(SPINE1, 0.4), (SPINE2, 0.3), (SPINE3, 0.3)] {
+            let q = Quat::from_rotation_x(self.spine_pitch * share)
+                * Quat::from_rotation_y(self.spine_yaw * share)
+                * Quat::from_rotation_z(self.spine_roll * share);
+            pose.local_rotations[j] = (pose.local_rotations[j] * q).normalize();
+        }
+        pose.local_rotations[NECK] = (pose.local_rotations[NECK] * Quat::from_rotation_x(self.neck_pitch)).normalize();
+    }
+}
+
+// ---- objects and grasps ------------------------------------------------------------------------
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum GraspKind {
+    /// Palm on the side at this height above the base, fingers wrapping round (upright cylinders).
+    Side { height: f32 },
+    /// Palm on top, this far back from the top's centre towards the character.
+    Top { back: f32 },
+}
+
+fn grasp_kind(kind: &str, size: Vec3) -> GraspKind {
+    match kind {
+        "bottle" => GraspKind::Side { height: 0.10 },
+        "cup" => GraspKind::Side { height: 0.05 },
+        "can" => GraspKind::Side { height: 0.065 },
+        "bowl" => GraspKind::Top { back: size.x * 0.5 - 0.03 },
+        "book" => GraspKind::Top { back: 0.05 },
+        _ => GraspKind::Top { back: 0.0 },
+    }
+}
+
+/// A rigid pose (rotation, then translation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Rigid {
+    rotation: Quat,
+    translation: Vec3,
+}
+
+impl Rigid {
+    fn inverse(self) -> Self {
+        let r = self.rotation.inverse();
+        Self { rotation: r, translation: -(r * self.translation) }
+    }
+
+    fn then(self, child: Rigid) -> Self {
+        Self {
+            rotation: (self.rotation * child.rotation).normalize(),
+            translation: self.translation + self.rotation * child.translation,
+        }
+    }
+}
+
+fn wrist_of(w: &WorldPose, hand: Hand) -> Rigid {
+    Rigid { rotation: w.rotations[hand.wrist()], translation: w.positions[hand.wrist()] }
+}
+
+fn object_distance(kind: &str, size: Vec3, object: Rigid, p: Vec3) -> f32 {
+    object_surface_distance(kind, size, object.translation, object.rotation, p)
+}
+
+/// Closes each finger of `hand` (in `pose`, at the object) until it is [`FINGER_CONTACT_GAP`] from the
+/// object's surface or [`SURFACE_CLEARANCE`] above the supporting surface. Returns the 15 finger
+/// rotations of the grasp.
+fn close_fingers(
+    rig: &Rig,
+    pose: &Pose,
+    hand: Hand,
+    kind: &str,
+    size: Vec3,
+    object: Rigid,
+    support_y: f32,
+) -> [Quat; FINGER_JOINTS_PER_HAND] {
+    let first = hand.fingers().start;
+    let mut work = pose.clone();
+    let mut out = [Quat::IDENTITY; FINGER_JOINTS_PER_HAND];
+    // The finger's clearance (object gap and surface gap, the smaller) at curl `c`.
+    let clearance = |finger: usize, c: f32, work: &mut Pose| -> f32 {
+        let rots = finger_curl_rotations(&rig.sk, hand, c);
+        work.local_rotations[first + finger * 3..first + finger * 3 + 3]
+            .copy_from_slice(&rots[finger * 3..finger * 3 + 3]);
+        let w = rig.fk(work);
+        let pts = hand_contact_points(&rig.sk, &w.positions, &w.rotations, hand);
+        // Points per finger in `hand_contact_points`: 1 (wrist) + 4 per finger (3 joints and the tip);
+        // the knuckle does not move with its own curl.
+        let fp = &pts[1 + finger * 4 + 1..1 + finger * 4 + 4];
+        fp.iter()
+            .map(|p| {
+                (object_distance(kind, size, object, *p) - FINGER_CONTACT_GAP)
+                    .min(p.y - support_y - SURFACE_CLEARANCE)
+            })
+            .fold(f32::INFINITY, f32::min)
+    };
+    for finger in 0..5 {
+        const STEPS: usize = 40;
+        const MAX_CURL: f32 = 0.9;
+        let mut lo = 0.0f32;
+        let mut hi = None;
+        if clearance(finger, 0.0, &mut work) > 0.0 {
+            for step in 1..=STEPS {
+                let c = MAX_CURL * step as f32 / STEPS as f32;
+                if clearance(finger, c, &mut work) <= 0.0 {
+                    hi = Some(c);
+                    break;
+                }
+                lo = c;
+            }
+            if let Some(mut hi) = hi {
+                for _ in 0..10 {
+                    let mid = 0.5 * (lo + hi);
+                    if clearance(finger, mid, &mut work) > 0.0 {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+            }
+        }
+        let rots = finger_curl_rotations(&rig.sk, hand, lo);
+        out[finger * 3..finger * 3 + 3].copy_from_slice(&rots[finger * 3..finger * 3 + 3]);
+        work.local_rotations[first + finger * 3..first + finger * 3 + 3].copy_from_slice(&out[finger * 3..finger * 3 + 3]);
+    }
+    out
+}
+
+fn set_fingers(pose: &mut Pose, hand: Hand, rots: &[Quat; FINGER_JOINTS_PER_HAND]) {
+    pose.local_rotations[hand.fingers()].copy_from_slice(rots);
+}
+
+fn blend_fingers(a: &[Quat; FINGER_JOINTS_PER_HAND], b: &[Quat; FINGER_JOINTS_PER_HAND], t: f32) -> [Quat; 15] {
+    std::array::from_fn(|i| a[i].slerp(b[i], t).normalize())
+}
+
+// ---- episode assembly --------------------------------------------------------------------------
+
+/// Frames of an episode under construction; every pushed pose is clamped into the joint limits.
+struct Episode<'a> {
+    rig: &'a Rig,
+    poses: Vec<Pose>,
+    labels: Vec<ActionLabel>,
+}
+
+impl<'a> Episode<'a> {
+    fn new(rig: &'a Rig) -> Self {
+        Self { rig, poses: Vec::new(), labels: Vec::new() }
+    }
+
+    fn push(&mut self, mut pose: Pose, label: ActionLabel) {
+        self.rig.clamp(&mut pose);
+        self.poses.push(pose);
+        self.labels.push(label);
+    }
+
+    fn last(&self) -> &Pose {
+        self.poses.last().expect("episodes start with a pose")
+    }
+
+    fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    fn into_clip(self, name: String) -> MotionClip {
+        let mut clip = MotionClip::from_poses(name, &self.poses, ActionLabel::Idle);
+        clip.labels = self.labels;
+        clip
+    }
+}
+
+/// Idle with small weight shifts: the pelvis sways sideways (and a little down) over the planted feet,
+/// the trunk counter-rolls, the head drifts. `frames` poses, starting exactly at `start`.
+pub fn weight_shift_idle(start: &Pose, frames: usize, rng: &mut impl Rng) -> Vec<Pose> {
+    let rig = Rig::new();
+    let plants = rig.foot_plants(start);
+    let h = heading_of(start.local_rotations[PELVIS]);
+    let left = yaw(h) * Vec3::X;
+    let amplitude = rng.random_range(0.015..0.04);
+    let period = rng.random_range(2.5..5.0) * FPS;
+    let direction = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    let head_yaw = rng.random_range(-0.25..0.25f32);
+    let duration = frames.max(1) as f32;
+    (0..frames)
+        .map(|f| {
+            let t = f as f32;
+            // Zero at both ends (a full number of half-waves would be needed otherwise): the sway is
+            // windowed so the idle returns to the start pose.
+            let envelope = bump(t / duration, 0.5);
+            let sway = direction * amplitude * (std::f32::consts::TAU * t / period).sin() * envelope.sqrt();
+            let mut pose = start.clone();
+            pose.root_translation += left * sway - Vec3::Y * (sway.abs() * 0.15);
+            pose.local_rotations[SPINE1] =
+                (pose.local_rotations[SPINE1] * Quat::from_rotation_z(-sway * 1.5)).normalize();
+            pose.local_rotations[HEAD] =
+                (pose.local_rotations[HEAD] * Quat::from_rotation_y(head_yaw * envelope)).normalize();
+            rig.plant_legs(&mut pose, &plants);
+            rig.clamp(&mut pose);
+            pose
+        })
+        .collect()
+}
+
+fn random_point_around(rng: &mut ChaCha8Rng, centre: Vec2, min: f32, max: f32) -> Vec2 {
+    let a = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    centre + Vec2::new(a.sin(), a.cos()) * rng.random_range(min..max)
+}
+
+/// A slightly curved path from `from` to `to` (a bent middle point).
+fn curved_path(rng: &mut ChaCha8Rng, from: Vec2, to: Vec2) -> Vec<Vec2> {
+    let d = to - from;
+    let len = d.length();
+    if len < 0.8 {
+        return vec![from, to];
+    }
+    let side = d.perp().normalize_or_zero() * rng.random_range(-0.25..0.25) * len;
+    vec![from, from + d * rng.random_range(0.4..0.6) + side, to]
+}
+
+fn walk(
+    loco: &impl Locomotion,
+    rng: &mut ChaCha8Rng,
+    points: Vec<Vec2>,
+    start_heading: Option<f32>,
+    end_heading: Option<f32>,
+) -> Result<MotionClip, InteractionError> {
+    let req = WalkRequest {
+        points,
+        speed: rng.random_range(0.9..1.35),
+        start_heading,
+        end_heading,
+        start_idle_frames: rng.random_range(6..15),
+        end_idle_frames: rng.random_range(8..15),
+    };
+    let clip = loco.walk(&req, rng)?;
+    if clip.frame_count() == 0 {
+        return Err(InteractionError::EmptyWalk);
+    }
+    Ok(clip)
+}
+
+fn pose_heading(pose: &Pose) -> f32 {
+    heading_of(pose.local_rotations[PELVIS])
+}
+
+/// Smoothed body frames of a walk (pelvis position and heading averaged over about half a second), so
+/// that a carried object does not jitter with every step.
+fn smoothed_frames(clip: &MotionClip) -> Vec<(Vec3, f32)> {
+    const HALF: usize = 7;
+    let n = clip.frame_count();
+    let headings: Vec<f32> = (0..n).map(|f| heading_of(clip.rotations(f)[PELVIS])).collect();
+    (0..n)
+        .map(|f| {
+            let (a, b) = (f.saturating_sub(HALF), (f + HALF).min(n - 1));
+            let m = (b - a + 1) as f32;
+            let p = clip.root_translations[a..=b].iter().copied().sum::<Vec3>() / m;
+            let (s, c) = headings[a..=b].iter().fold((0.0, 0.0), |(s, c), h| (s + h.sin(), c + h.cos()));
+            (p, s.atan2(c))
+        })
+        .collect()
+}
+
+// ---- pick and place ----------------------------------------------------------------------------
+
+/// One reach (or put-down) target: where the wrist goes, the posture, and what is under the hand.
+struct ReachPlan {
+    wrist: Rigid,
+    bend: Bend,
+    /// Waypoint the wrist passes through on its way to (or from) the target.
+    via: Vec3,
+    /// Height of the surface under the target and the edge of its footprint (a half plane: points with
+    /// `(p - edge_point) . edge_normal > 0` are over the surface).
+    surface_y: f32,
+    edge_point: Vec3,
+    edge_normal: Vec3,
+}
+
+/// Chooses the smallest bend that brings the shoulder within comfortable reach of the wrist target.
+fn choose_bend(rig: &Rig, standing: &Pose, hand: Hand, wrist: Vec3, turn: f32) -> Bend {
+    let plants = rig.foot_plants(standing);
+    let arm = TwoBoneChain::arm(hand);
+    let reach = rig.sk.offsets[arm.mid].length() + rig.sk.offsets[arm.end].length();
+    // Low targets always bend a little, even when the arm alone could reach them.
+    let b_min = ((1.0 - wrist.y) / 0.55).clamp(0.0, 1.0) * 0.6;
+    let mut best = Bend::reach(1.0, turn);
+    for step in 0..=20 {
+        let b = b_min + (1.0 - b_min) * step as f32 / 20.0;
+        let bend = Bend::reach(b, turn);
+        let mut p = standing.clone();
+        bend.apply(&mut p);
+        rig.plant_legs(&mut p, &plants);
+        let w = rig.fk(&p);
+        if w.positions[arm.root].distance(wrist) < 0.9 * reach {
+            best = bend;
+            break;
+        }
+    }
+    best
+}
+
+/// The pose of a reach (or put-down) at progress `s` in 0..=1 from `start` (the standing pose) to the
+/// plan's target; the hand rotation reaches the target's a little before the position.
+#[allow(clippy::too_many_arguments)]
+fn reach_pose(
+    rig: &Rig,
+    start: &Pose,
+    plants: &[FootPlant; 2],
+    hand: Hand,
+    start_wrist: Rigid,
+    plan: &ReachPlan,
+    s: f32,
+    fingers: &[Quat; FINGER_JOINTS_PER_HAND],
+) -> Pose {
+    let e = ease(s);
+    let mut pose = start.clone();
+    plan.bend.scaled(window(s, 0.0, 0.85)).apply(&mut pose);
+    rig.plant_legs(&mut pose, plants);
+    set_fingers(&mut pose, hand, fingers);
+    let target = path3(start_wrist.translation, plan.via, plan.wrist.translation, 0.6, e);
+    let rotation = start_wrist.rotation.slerp(plan.wrist.rotation, window(s, 0.05, 0.85)).normalize();
+    keep_hand_above_surface(rig, &mut pose, hand, target, rotation, plan);
+    pose
+}
+
+/// Places the hand, raising the wrist when a hand point over the surface's footprint would be below it.
+fn keep_hand_above_surface(rig: &Rig, pose: &mut Pose, hand: Hand, target: Vec3, rotation: Quat, plan: &ReachPlan) {
+    let heading = pose_heading(pose);
+    let mut target = target;
+    for _ in 0..3 {
+        let w = rig.fk(pose);
+        let pole = rig.arm_pole(&w, hand, heading);
+        rig.place_hand(pose, hand, target, rotation, pole);
+        let w = rig.fk(pose);
+        let deficit = hand_contact_points(&rig.sk, &w.positions, &w.rotations, hand)
+            .iter()
+            .filter(|p| (**p - plan.edge_point).dot(plan.edge_normal) > -0.02)
+            .map(|p| plan.surface_y + SURFACE_CLEARANCE * 0.5 - p.y)
+            .fold(0.0f32, f32::max);
+        if deficit <= 1e-4 {
+            break;
+        }
+        target.y += deficit;
+    }
+}
+
+/// Parameters of one pick-and-place episode (all sampled by [`pick_place_episode`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PickPlaceParams {
+    pub hand: Hand,
+    pub kind: String,
+    pub from_height: f32,
+    pub to_height: f32,
+}
+
+/// One pick-and-place episode: idle, walk to a surface, reach, grasp, lift, carry to another surface,
+/// put down, release, retract, idle. Either hand; surfaces 0.4-1.3 m high; any approach direction.
+pub fn pick_place_episode(loco: &impl Locomotion, rng: &mut ChaCha8Rng) -> Result<CorpusClip, InteractionError> {
+    let params = PickPlaceParams {
+        hand: if rng.random_bool(0.5) { Hand::Left } else { Hand::Right },
+        kind: OBJECT_KINDS[rng.random_range(0..OBJECT_KINDS.len())].to_string(),
+        from_height: rng.random_range(SURFACE_HEIGHTS.0..SURFACE_HEIGHTS.1),
+        to_height: rng.random_range(SURFACE_HEIGHTS.0..SURFACE_HEIGHTS.1),
+    };
+    pick_place_episode_with(loco, &params, rng)
+}
+
+/// Samples where the object stands relative to the standing character: (lateral towards the hand,
+/// forward) in the heading frame, and the distance of the surface's edge in front of the pelvis.
+fn sample_placement(rng: &mut ChaCha8Rng, hand: Hand, height: f32) -> (Vec2, f32) {
+    let side = if hand == Hand::Left { 1.0 } else { -1.0 };
+    // Low surfaces are reached with a bent trunk, which carries the shoulder forward.
+    let low = ((1.0 - height) / 0.6).clamp(0.0, 1.0);
+    let forward = rng.random_range(0.40..0.52) + 0.08 * low;
+    let lateral = side * rng.random_range(0.05..0.22);
+    let edge = rng.random_range(0.22..0.28);
+    (Vec2::new(lateral, forward), edge)
+}
+
+/// [`pick_place_episode`] with chosen hand, object and surface heights.
+pub fn pick_place_episode_with(
+    loco: &impl Locomotion,
+    params: &PickPlaceParams,
+    rng: &mut ChaCha8Rng,
+) -> Result<CorpusClip, InteractionError> {
+    let rig = Rig::new();
+    let hand = params.hand;
+    let kind = params.kind.as_str();
+    let size = object_mesh(kind).ok_or_else(|| InteractionError::UnknownObject(kind.to_string()))?.1;
+    let grasp = grasp_kind(kind, size);
+    let side = if hand == Hand::Left { 1.0 } else { -1.0 };
+
+    // 1. Walk to the first surface, facing it.
+    let start = random_point_around(rng, Vec2::ZERO, 0.0, 2.0);
+    let stand_a = random_point_around(rng, start, 2.0, 4.5);
+    let face_a = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let start_heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let path = curved_path(rng, start, stand_a);
+    let walk1 = walk(loco, rng, path, Some(start_heading), Some(face_a))?;
+
+    let mut ep = Episode::new(&rig);
+    let idle_frames = rng.random_range(20..60);
+    for p in weight_shift_idle(&walk1.pose(0), idle_frames, rng) {
+        ep.push(p, ActionLabel::Idle);
+    }
+    for f in 0..walk1.frame_count() {
+        ep.push(walk1.pose(f), walk1.labels[f]);
+    }
+    let s0 = ep.last().clone();
+    let plants0 = rig.foot_plants(&s0);
+    let heading_a = pose_heading(&s0);
+    let w0 = rig.fk(&s0);
+
+    // 2. The object on the first surface, in front of the reaching shoulder.
+    let (rel_a, edge_a) = sample_placement(rng, hand, params.from_height);
+    let (fwd_a, left_a) = (yaw(heading_a) * Vec3::Z, yaw(heading_a) * Vec3::X);
+    let base_a = Vec3::new(s0.root_translation.x, params.from_height, s0.root_translation.z)
+        + left_a * rel_a.x
+        + fwd_a * rel_a.y;
+    let object_yaw_a = match grasp {
+        // Boxes lie square to the approach; cylinders at any turn.
+        GraspKind::Top { .. } => heading_a + rng.random_range(-0.3..0.3),
+        GraspKind::Side { .. } => rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+    };
+    let object_a = Rigid { rotation: yaw(object_yaw_a), translation: base_a };
+    let palm_turn = rng.random_range(0.6..1.1f32);
+    let contact_wrist = grasp_wrist(&rig, &w0, hand, kind, size, grasp, object_a, palm_turn);
+    let edge_point_a = Vec3::new(s0.root_translation.x, params.from_height, s0.root_translation.z) + fwd_a * edge_a;
+    let turn = side * 0.25 * rel_a.x.abs() / 0.22;
+    let plan_a = ReachPlan {
+        wrist: contact_wrist,
+        bend: choose_bend(&rig, &s0, hand, contact_wrist.translation, turn),
+        via: approach_via(grasp, contact_wrist.translation, object_a, params.from_height, size),
+        surface_y: params.from_height,
+        edge_point: edge_point_a,
+        edge_normal: fwd_a,
+    };
+
+    // 3. Reach: the fingers relaxed until the last frames, where they close to the grasp found at the
+    //    contact pose.
+    let relaxed = finger_curl_rotations(&rig.sk, hand, RELAXED_CURL);
+    let start_wrist = wrist_of(&w0, hand);
+    let reach_frames = frames_of(0.8 + 0.5 * start_wrist.translation.distance(contact_wrist.translation) / 0.6);
+    let mut contact = reach_pose(&rig, &s0, &plants0, hand, start_wrist, &plan_a, 1.0, &relaxed);
+    rig.clamp(&mut contact);
+    let grasp_fingers = close_fingers(&rig, &contact, hand, kind, size, object_a, params.from_height);
+    for i in 1..=reach_frames {
+        let s = i as f32 / reach_frames as f32;
+        let closing = (i + FINGER_CLOSE_FRAMES).saturating_sub(reach_frames) as f32 / FINGER_CLOSE_FRAMES as f32;
+        let fingers = blend_fingers(&relaxed, &grasp_fingers, ease(closing));
+        let pose = reach_pose(&rig, &s0, &plants0, hand, start_wrist, &plan_a, s, &fingers);
+        let label = if i + FINGER_CLOSE_FRAMES > reach_frames { ActionLabel::Grasp } else { ActionLabel::Reach };
+        ep.push(pose, label);
+    }
+    let grasp_frame = ep.len() - 1;
+    let held_pose = ep.last().clone();
+    let hand_at_grasp = wrist_of(&rig.fk(&held_pose), hand);
+    // The object in the hand's frame, from the pose actually pushed.
+    let object_in_hand = hand_at_grasp.inverse().then(object_a);
+    for _ in 0..rng.random_range(6..12) {
+        ep.push(held_pose.clone(), ActionLabel::Grasp);
+    }
+
+    // 4. The carry walk to the second surface; the object stays upright, turned with the body.
+    let stand_b = random_point_around(rng, Vec2::new(s0.root_translation.x, s0.root_translation.z), 2.0, 4.5);
+    let face_b = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let from = Vec2::new(s0.root_translation.x, s0.root_translation.z);
+    let path = curved_path(rng, from, stand_b);
+    let walk2 = walk(loco, rng, path, Some(heading_a), Some(face_b))?;
+    let body = smoothed_frames(&walk2);
+    let yaw_in_body = object_yaw_a - heading_a;
+    let carry_wrist_local = Vec3::new(side * rng.random_range(0.12..0.2), rng.random_range(0.0..0.12), 0.3);
+    let carry_target = |f: usize| -> Rigid {
+        let (p, h) = body[f];
+        let rotation = (yaw(h + yaw_in_body) * object_in_hand.rotation.inverse()).normalize();
+        Rigid { rotation, translation: p + yaw(h) * carry_wrist_local }
+    };
+    let carry_pose = |f: usize| -> Pose {
+        let mut pose = walk2.pose(f);
+        set_fingers(&mut pose, hand, &grasp_fingers);
+        let target = carry_target(f);
+        let w = rig.fk(&pose);
+        let pole = rig.arm_pole(&w, hand, body[f].1);
+        rig.place_hand(&mut pose, hand, target.translation, target.rotation, pole);
+        pose
+    };
+
+    // 5. Lift: up off the surface, then to the carry hold of the walk's first frame, unbending.
+    let carry0 = carry_pose(0);
+    let plants_carry0 = rig.foot_plants(&carry0);
+    let lift_frames = frames_of(rng.random_range(0.8..1.1));
+    let carry0_wrist = wrist_of(&rig.fk(&carry0), hand);
+    let lift_via = hand_at_grasp.translation + Vec3::Y * 0.12;
+    for i in 1..=lift_frames {
+        let s = i as f32 / lift_frames as f32;
+        let e = ease(s);
+        let mut pose = s0.interpolate(&carry0, e);
+        plan_a.bend.scaled(1.0 - window(s, 0.15, 1.0)).apply(&mut pose);
+        let plants = lerp_plants(&plants0, &plants_carry0, window(s, 0.3, 1.0));
+        rig.plant_legs(&mut pose, &plants);
+        set_fingers(&mut pose, hand, &grasp_fingers);
+        let target = path3(hand_at_grasp.translation, lift_via, carry0_wrist.translation, 0.35, e);
+        let rotation = hand_at_grasp.rotation.slerp(carry0_wrist.rotation, window(s, 0.2, 1.0)).normalize();
+        let w = rig.fk(&pose);
+        let pole = rig.arm_pole(&w, hand, pose_heading(&pose));
+        rig.place_hand(&mut pose, hand, target, rotation, pole);
+        ep.push(pose, ActionLabel::Carry);
+    }
+    for f in 1..walk2.frame_count() {
+        ep.push(carry_pose(f), ActionLabel::Carry);
+    }
+
+    // 6. Put down on the second surface.
+    let s2 = ep.last().clone();
+    let s2_free = walk2.pose(walk2.frame_count() - 1);
+    let plants2 = rig.foot_plants(&s2);
+    let heading_b = pose_heading(&s2);
+    let (rel_b, edge_b) = sample_placement(rng, hand, params.to_height);
+    let (fwd_b, left_b) = (yaw(heading_b) * Vec3::Z, yaw(heading_b) * Vec3::X);
+    let base_b = Vec3::new(s2.root_translation.x, params.to_height, s2.root_translation.z)
+        + left_b * rel_b.x
+        + fwd_b * rel_b.y;
+    let object_b = Rigid { rotation: yaw(heading_b + yaw_in_body), translation: base_b };
+    let place_wrist = object_b.then(object_in_hand.inverse());
+    let w2 = rig.fk(&s2);
+    let start_wrist_b = wrist_of(&w2, hand);
+    let plan_b = ReachPlan {
+        wrist: place_wrist,
+        bend: choose_bend(&rig, &s2, hand, place_wrist.translation, side * 0.25 * rel_b.x.abs() / 0.22),
+        // Come down onto the surface from above.
+        via: place_wrist.translation + Vec3::Y * 0.08 - fwd_b * 0.04,
+        surface_y: params.to_height,
+        edge_point: Vec3::new(s2.root_translation.x, params.to_height, s2.root_translation.z) + fwd_b * edge_b,
+        edge_normal: fwd_b,
+    };
+    let place_frames = frames_of(0.9 + 0.5 * start_wrist_b.translation.distance(place_wrist.translation) / 0.6);
+    for i in 1..=place_frames {
+        let s = i as f32 / place_frames as f32;
+        let pose = reach_pose(&rig, &s2, &plants2, hand, start_wrist_b, &plan_b, s, &grasp_fingers);
+        ep.push(pose, ActionLabel::Place);
+    }
+    let placed = ep.last().clone();
+
+    // 7. Release (the fingers open) and retract to the walk's own free arm, unbending.
+    let release_frame = ep.len();
+    for i in 1..=FINGER_CLOSE_FRAMES {
+        let mut pose = placed.clone();
+        set_fingers(&mut pose, hand, &blend_fingers(&grasp_fingers, &relaxed, ease(i as f32 / FINGER_CLOSE_FRAMES as f32)));
+        ep.push(pose, ActionLabel::Place);
+    }
+    let released = ep.last().clone();
+    let placed_wrist = wrist_of(&rig.fk(&released), hand);
+    let retract_frames = frames_of(rng.random_range(0.8..1.1));
+    let retract_via = placed_wrist.translation + Vec3::Y * 0.08 - fwd_b * 0.08;
+    let arm = TwoBoneChain::arm(hand);
+    for i in 1..=retract_frames {
+        let s = i as f32 / retract_frames as f32;
+        let mut pose = s2_free.clone();
+        plan_b.bend.scaled(1.0 - window(s, 0.1, 1.0)).apply(&mut pose);
+        rig.plant_legs(&mut pose, &plants2);
+        set_fingers(&mut pose, hand, &relaxed);
+        // First lift the hand off and back by IK, then hand the arm over to the walk's free arm.
+        let mut lifted = pose.clone();
+        let target = path3(placed_wrist.translation, retract_via, retract_via, 0.99, window(s, 0.0, 0.5));
+        let w = rig.fk(&lifted);
+        let pole = rig.arm_pole(&w, hand, heading_b);
+        lifted.local_rotations[arm.root] = released.local_rotations[arm.root];
+        lifted.local_rotations[arm.mid] = released.local_rotations[arm.mid];
+        rig.place_hand(&mut lifted, hand, target, placed_wrist.rotation, pole);
+        let k = window(s, 0.3, 1.0);
+        for j in [arm.root, arm.mid, arm.end] {
+            pose.local_rotations[j] = lifted.local_rotations[j].slerp(pose.local_rotations[j], k).normalize();
+        }
+        ep.push(pose, ActionLabel::Place);
+    }
+    let end = ep.last().clone();
+    for p in weight_shift_idle(&end, rng.random_range(20..60), rng).into_iter().skip(1) {
+        ep.push(p, ActionLabel::Idle);
+    }
+
+    // 8. The object track: resting, then rigidly in the hand, then resting on the second surface.
+    let frames = ep.len();
+    let mut positions = Vec::with_capacity(frames);
+    let mut rotations = Vec::with_capacity(frames);
+    for (f, pose) in ep.poses.iter().enumerate() {
+        let o = if f < grasp_frame {
+            object_a
+        } else if f < release_frame {
+            wrist_of(&rig.fk(pose), hand).then(object_in_hand)
+        } else {
+            object_b
+        };
+        positions.push(o.translation);
+        rotations.push(o.rotation);
+    }
+    let name = format!("synthetic pick-place {kind} {hand:?}");
+    let mut out = CorpusClip::synthetic(ep.into_clip(name));
+    out.object = Some(ObjectTrack { kind: kind.to_string(), size, positions, rotations });
+    out.grasps.push(GraspEvent { hand, grasp_frame, release_frame });
+    if !out.clip.validate().is_ok() {
+        return Err(InteractionError::NonFinite("pick-place"));
+    }
+    Ok(out)
+}
+
+fn lerp_plants(a: &[FootPlant; 2], b: &[FootPlant; 2], t: f32) -> [FootPlant; 2] {
+    std::array::from_fn(|i| FootPlant {
+        ankle: a[i].ankle.lerp(b[i].ankle, t),
+        rotation: a[i].rotation.slerp(b[i].rotation, t).normalize(),
+    })
+}
+
+/// Where the wrist must be for the grasp: the palm on the object (its side at the grasp height, palm
+/// towards the axis, turned `palm_turn` rad from the line of approach towards the body's middle; or on
+/// its top), fingers along the forearm as far as the palm allows.
+#[allow(clippy::too_many_arguments)]
+fn grasp_wrist(
+    rig: &Rig,
+    standing: &WorldPose,
+    hand: Hand,
+    _kind: &str,
+    size: Vec3,
+    grasp: GraspKind,
+    object: Rigid,
+    palm_turn: f32,
+) -> Rigid {
+    let shoulder = standing.positions[TwoBoneChain::arm(hand).root];
+    let heading = heading_of(standing.rotations[PELVIS]);
+    let medial = yaw(heading) * if hand == Hand::Left { Vec3::NEG_X } else { Vec3::X };
+    let mut approach = object.translation - shoulder;
+    approach.y = 0.0;
+    let approach = approach.normalize_or(yaw(heading) * Vec3::Z);
+    let radius = 0.5 * size.x.min(size.z);
+    let (contact, normal, fingers) = match grasp {
+        GraspKind::Side { height } => {
+            let n = (approach * palm_turn.cos() + medial * palm_turn.sin()).normalize();
+            let mut f = Vec3::Y.cross(n);
+            if f.dot(approach) < 0.0 {
+                f = -f;
+            }
+            // Fingers pitch down a little with the forearm when the object is below the shoulder.
+            let drop = (shoulder.y - object.translation.y - height).max(0.0);
+            let pitch = (drop / 0.8).clamp(0.0, 0.35);
+            let f = (f * pitch.cos() - Vec3::Y * pitch.sin()).normalize();
+            (object.translation + Vec3::Y * height - n * radius, n, f)
+        }
+        GraspKind::Top { back } => {
+            let top = object.translation + Vec3::Y * size.y - approach * back;
+            (top, Vec3::NEG_Y, approach)
+        }
+    };
+    let _ = rig;
+    let rotation = hand_rotation(hand, fingers, normal);
+    Rigid { rotation, translation: contact - rotation * palm_local(hand) }
+}
+
+/// The waypoint a reaching wrist passes on its way to the grasp: back along the palm normal and up for
+/// side grasps, straight above for top grasps; never below the surface plus some clearance.
+fn approach_via(grasp: GraspKind, wrist: Vec3, object: Rigid, surface_y: f32, size: Vec3) -> Vec3 {
+    let mut via = match grasp {
+        GraspKind::Side { .. } => {
+            let mut away = wrist - object.translation;
+            away.y = 0.0;
+            wrist + away.normalize_or(Vec3::Z) * 0.08 + Vec3::Y * 0.05
+        }
+        GraspKind::Top { .. } => wrist + Vec3::Y * 0.1,
+    };
+    via.y = via.y.max(surface_y + size.y + 0.06);
+    via
+}
+
+// ---- sitting -----------------------------------------------------------------------------------
+
+/// One sit episode: walk to a chair (or sofa), turn the back to it, sit down, sit a few seconds, stand
+/// up (leaning forward first) and walk away.
+pub fn sit_episode(loco: &impl Locomotion, rng: &mut ChaCha8Rng) -> Result<CorpusClip, InteractionError> {
+    let rig = Rig::new();
+    let sofa = rng.random_bool(0.3);
+    let seat_height = if sofa {
+        rng.random_range(SOFA_SEAT_HEIGHTS.0..SOFA_SEAT_HEIGHTS.1)
+    } else {
+        rng.random_range(CHAIR_SEAT_HEIGHTS.0..CHAIR_SEAT_HEIGHTS.1)
+    };
+    let start = random_point_around(rng, Vec2::ZERO, 0.0, 2.0);
+    let stand = random_point_around(rng, start, 2.0, 4.5);
+    // The seat faces `facing`; the character ends the walk facing the same way, its back to the seat.
+    let facing = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let start_heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let path = curved_path(rng, start, stand);
+    let walk1 = walk(loco, rng, path, Some(start_heading), Some(facing))?;
+
+    let mut ep = Episode::new(&rig);
+    for p in weight_shift_idle(&walk1.pose(0), rng.random_range(15..45), rng) {
+        ep.push(p, ActionLabel::Idle);
+    }
+    for f in 0..walk1.frame_count() {
+        ep.push(walk1.pose(f), walk1.labels[f]);
+    }
+    let s0 = ep.last().clone();
+    let plants0 = rig.foot_plants(&s0);
+    let heading = pose_heading(&s0);
+    let fwd = yaw(heading) * Vec3::Z;
+    let back = if sofa { rng.random_range(0.40..0.46) } else { rng.random_range(0.34..0.40) };
+    let seated_offset = -fwd * back + Vec3::Y * (seat_height + 0.145 - s0.root_translation.y);
+    let seated_pitch = if sofa { rng.random_range(-0.25..-0.12) } else { rng.random_range(-0.1..0.05) };
+    let seated_spine = if sofa { 0.12 } else { rng.random_range(0.0..0.12) };
+    let lean = Bend {
+        pelvis_pitch: rng.random_range(0.45..0.6),
+        spine_pitch: rng.random_range(0.3..0.45),
+        neck_pitch: -0.25,
+        ..Default::default()
+    };
+    let hands_on_thighs = rng.random_bool(0.75);
+
+    // The seated posture at progress `settle` (0 standing .. 1 seated) with lean `lean_k`.
+    let sit_pose = |base: &Pose, plants: &[FootPlant; 2], settle_h: f32, settle_v: f32, lean_k: f32, arms: f32| {
+        let mut pose = base.clone();
+        let off = Vec3::new(seated_offset.x, 0.0, seated_offset.z) * settle_h + Vec3::Y * seated_offset.y * settle_v;
+        let bend = Bend {
+            drop: -off.y,
+            back: -off.dot(fwd),
+            pelvis_pitch: seated_pitch * settle_v + lean.pelvis_pitch * lean_k,
+            spine_pitch: seated_spine * settle_v + lean.spine_pitch * lean_k,
+            neck_pitch: lean.neck_pitch * lean_k,
+            ..Default::default()
+        };
+        bend.apply(&mut pose);
+        rig.plant_legs(&mut pose, plants);
+        if hands_on_thighs && arms > 0.0 {
+            let w = rig.fk(&pose);
+            for hand in Hand::BOTH {
+                let (hip, knee) = match hand {
+                    Hand::Left => (LEFT_HIP, crate::skeleton::LEFT_KNEE),
+                    Hand::Right => (RIGHT_HIP, crate::skeleton::RIGHT_KNEE),
+                };
+                let on_thigh = w.positions[hip].lerp(w.positions[knee], 0.7) + Vec3::Y * 0.1;
+                let rot = yaw(heading)
+                    * Quat::from_rotation_y(if hand == Hand::Left { -std::f32::consts::FRAC_PI_2 } else { std::f32::consts::FRAC_PI_2 });
+                let target = on_thigh - rot * palm_local(hand) + Vec3::Y * 0.02;
+                let mut ik = pose.clone();
+                let pole = rig.arm_pole(&w, hand, heading);
+                rig.place_hand(&mut ik, hand, target, rot, pole);
+                let arm = TwoBoneChain::arm(hand);
+                for j in [arm.root, arm.mid, arm.end] {
+                    pose.local_rotations[j] = pose.local_rotations[j].slerp(ik.local_rotations[j], arms).normalize();
+                }
+            }
+        }
+        pose
+    };
+
+    // Sit down: back first, then down; the lean peaks midway.
+    let down_frames = frames_of(rng.random_range(1.4..2.0));
+    for i in 1..=down_frames {
+        let s = i as f32 / down_frames as f32;
+        let pose = sit_pose(&s0, &plants0, window(s, 0.0, 0.85), window(s, 0.15, 1.0), bump(s, 0.5), window(s, 0.3, 1.0));
+        ep.push(pose, ActionLabel::SitDown);
+    }
+    // Sit: breathing, a look around.
+    let seated = ep.last().clone();
+    let sit_frames = frames_of(rng.random_range(2.0..5.0));
+    let look = rng.random_range(-0.5..0.5f32);
+    let breath_period = rng.random_range(3.0..4.5) * FPS;
+    for i in 1..=sit_frames {
+        let s = i as f32 / sit_frames as f32;
+        let mut pose = seated.clone();
+        let breath = 0.02 * (std::f32::consts::TAU * i as f32 / breath_period).sin() * bump(s, 0.5);
+        pose.local_rotations[SPINE3] = (pose.local_rotations[SPINE3] * Quat::from_rotation_x(breath)).normalize();
+        pose.local_rotations[HEAD] =
+            (pose.local_rotations[HEAD] * Quat::from_rotation_y(look * bump(s, 0.4))).normalize();
+        ep.push(pose, ActionLabel::Sit);
+    }
+    // Stand up: lean forward first, then rise, ending in the next walk's first pose.
+    let away = random_point_around(rng, Vec2::new(s0.root_translation.x, s0.root_translation.z), 2.0, 4.5);
+    let from = Vec2::new(s0.root_translation.x, s0.root_translation.z);
+    let path = curved_path(rng, from, away);
+    let walk2 = walk(loco, rng, path, Some(heading), None)?;
+    let s1 = walk2.pose(0);
+    let plants1 = rig.foot_plants(&s1);
+    let up_frames = frames_of(rng.random_range(1.3..1.8));
+    for i in 1..=up_frames {
+        let s = i as f32 / up_frames as f32;
+        let base = s0.interpolate(&s1, window(s, 0.4, 1.0));
+        let plants = lerp_plants(&plants0, &plants1, window(s, 0.5, 1.0));
+        let pose = sit_pose(
+            &base,
+            &plants,
+            1.0 - window(s, 0.1, 0.85),
+            1.0 - window(s, 0.25, 1.0),
+            bump(s, 0.35),
+            1.0 - window(s, 0.2, 0.8),
+        );
+        ep.push(pose, ActionLabel::StandUp);
+    }
+    for f in 1..walk2.frame_count() {
+        ep.push(walk2.pose(f), walk2.labels[f]);
+    }
+    let end = ep.last().clone();
+    for p in weight_shift_idle(&end, rng.random_range(15..45), rng).into_iter().skip(1) {
+        ep.push(p, ActionLabel::Idle);
+    }
+    let name = format!("synthetic sit {}", if sofa { "sofa" } else { "chair" });
+    let mut out = CorpusClip::synthetic(ep.into_clip(name));
+    out.seat_height = Some(seat_height);
+    if !out.clip.validate().is_ok() {
+        return Err(InteractionError::NonFinite("sit"));
+    }
+    Ok(out)
+}
+
+/// A standing idle clip with weight shifts, from one of the library's idle poses.
+pub fn idle_episode(loco: &impl Locomotion, seconds: f32, rng: &mut ChaCha8Rng) -> CorpusClip {
+    let mut start = loco.idle_pose(rng);
+    finger_relax(&mut start);
+    let poses = weight_shift_idle(&start, frames_of(seconds), rng);
+    CorpusClip::synthetic(MotionClip::from_poses("synthetic idle", &poses, ActionLabel::Idle))
+}
+
+fn finger_relax(pose: &mut Pose) {
+    let sk = Skeleton::canonical();
+    for hand in Hand::BOTH {
+        set_fingers(pose, hand, &finger_curl_rotations(&sk, hand, RELAXED_CURL));
+    }
+}
+
+/// Episodes until the requested minutes of each kind are reached; deterministic for a seed (each
+/// episode draws from its own generator, seeded from the set's seed and the episode's number).
+pub fn synthesize_interactions_with(loco: &impl Locomotion, spec: &InteractionSetSpec) -> Vec<CorpusClip> {
+    let mut out = Vec::new();
+    let kinds: [(f32, u64); 2] = [(spec.pick_place_minutes, 1), (spec.sit_minutes, 2)];
+    for (minutes, stream) in kinds {
+        let want = (minutes.max(0.0) * 60.0 * FPS) as usize;
+        let mut have = 0usize;
+        let mut index = 0u64;
+        let mut failures = 0;
+        while have < want && failures < 100 {
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                spec.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (stream << 56) ^ index.wrapping_mul(0xD6E8_FEB8_6659_FD93),
+            );
+            index += 1;
+            let episode = if stream == 1 { pick_place_episode(loco, &mut rng) } else { sit_episode(loco, &mut rng) };
+            match episode {
+                Ok(clip) => {
+                    have += clip.clip.frame_count();
+                    out.push(clip);
+                }
+                Err(_) => failures += 1,
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::corpus::quality::{check_clip, hand_object_distance};
+    use crate::skeleton::limits::limit_violations;
+    use crate::skeleton::{LEFT_ELBOW, LEFT_KNEE, LEFT_SHOULDER, RIGHT_SHOULDER};
+
+    /// A procedural walker standing in for the locomotion library in tests: the body glides along the
+    /// path (turning in place at the ends), the feet step on a fixed cadence and stay planted between
+    /// steps, legs by hinge IK, arms swinging.
+    pub(crate) struct TestWalker;
+
+    const PELVIS_Y: f32 = 0.87;
+    const ANKLE_Y: f32 = 0.075;
+    const STEP_FRAMES: usize = 13;
+    const SWING_FRAMES: usize = 12;
+
+    fn ideal_feet(p: Vec2, h: f32) -> [FootPlant; 2] {
+        [0.1f32, -0.1].map(|x| FootPlant {
+            ankle: Vec3::new(p.x, ANKLE_Y, p.y) + yaw(h) * Vec3::new(x, 0.0, -0.02),
+            rotation: yaw(h),
+        })
+    }
+
+    fn body_pose(rig: &Rig, p: Vec2, h: f32, swing: f32, feet: &[FootPlant; 2]) -> Pose {
+        let mut pose = Pose::rest(&rig.sk);
+        pose.root_translation = Vec3::new(p.x, PELVIS_Y, p.y);
+        pose.local_rotations[PELVIS] = yaw(h);
+        pose.local_rotations[LEFT_SHOULDER] = Quat::from_rotation_z(-1.25) * Quat::from_rotation_y(-0.2 * swing);
+        pose.local_rotations[RIGHT_SHOULDER] = Quat::from_rotation_z(1.25) * Quat::from_rotation_y(-0.2 * swing);
+        for (hand, elbow) in [(Hand::Left, LEFT_ELBOW), (Hand::Right, crate::skeleton::RIGHT_ELBOW)] {
+            let axis = rig.limits.flex_axis(elbow).unwrap();
+            pose.local_rotations[elbow] = Quat::from_axis_angle(axis, -0.3);
+            set_fingers(&mut pose, hand, &finger_curl_rotations(&rig.sk, hand, RELAXED_CURL));
+        }
+        rig.plant_legs(&mut pose, feet);
+        pose
+    }
+
+    impl Locomotion for TestWalker {
+        fn idle_pose(&self, rng: &mut ChaCha8Rng) -> Pose {
+            let rig = Rig::new();
+            let h = rng.random_range(-3.0..3.0);
+            body_pose(&rig, Vec2::ZERO, h, 0.0, &ideal_feet(Vec2::ZERO, h))
+        }
+
+        fn walk(&self, req: &WalkRequest, _rng: &mut ChaCha8Rng) -> Result<MotionClip, InteractionError> {
+            let rig = Rig::new();
+            if req.points.len() < 2 {
+                return Err(InteractionError::Locomotion("fewer than two points".into()));
+            }
+            // Body frames.
+            let mut body: Vec<(Vec2, f32, ActionLabel)> = Vec::new();
+            let dir = |a: Vec2, b: Vec2| (b.x - a.x).atan2(b.y - a.y);
+            let first_dir = dir(req.points[0], req.points[1]);
+            let mut h = req.start_heading.unwrap_or(first_dir);
+            for _ in 0..req.start_idle_frames.max(1) {
+                body.push((req.points[0], h, ActionLabel::Idle));
+            }
+            let turn_to = |body: &mut Vec<(Vec2, f32, ActionLabel)>, h: &mut f32, to: f32, at: Vec2| {
+                let delta = wrap_angle(to - *h);
+                let n = ((delta.abs() / 2.5) * FPS).ceil() as usize;
+                for i in 1..=n {
+                    body.push((at, *h + delta * ease(i as f32 / n as f32), ActionLabel::Turn));
+                }
+                *h += delta;
+            };
+            turn_to(&mut body, &mut h, first_dir, req.points[0]);
+            let lengths: Vec<f32> = req.points.windows(2).map(|w| w[0].distance(w[1])).collect();
+            let total: f32 = lengths.iter().sum();
+            let at = |d: f32| -> Vec2 {
+                let mut d = d.clamp(0.0, total);
+                for (i, l) in lengths.iter().enumerate() {
+                    if d <= *l || i == lengths.len() - 1 {
+                        return req.points[i].lerp(req.points[i + 1], (d / l.max(1e-6)).min(1.0));
+                    }
+                    d -= l;
+                }
+                req.points[req.points.len() - 1]
+            };
+            let accel = 0.6 * FPS;
+            // Slower than asked: this walker's steps are short.
+            let speed = req.speed.min(0.7);
+            let cruise = ((total / speed * FPS) - accel).max(0.0);
+            let frames = (cruise + accel).ceil().max(2.0) as usize;
+            for i in 1..=frames {
+                // Trapezoid speed: accelerate over `accel` frames, cruise, decelerate.
+                let t = i as f32 / frames as f32;
+                let d = total * trapezoid(t, accel / frames as f32);
+                let p = at(d);
+                let a = at(d - 0.3);
+                let b = at(d + 0.3);
+                let hh = if a.distance(b) > 1e-3 { dir(a, b) } else { h };
+                h = h + wrap_angle(hh - h);
+                body.push((p, h, ActionLabel::Walk));
+            }
+            let end = req.points[req.points.len() - 1];
+            if let Some(e) = req.end_heading {
+                turn_to(&mut body, &mut h, e, end);
+            }
+            // Settle steps, then idle.
+            for _ in 0..req.end_idle_frames.max(1) + 2 * STEP_FRAMES {
+                body.push((end, h, ActionLabel::Idle));
+            }
+            // Feet.
+            let n = body.len();
+            let mut feet = ideal_feet(body[0].0, body[0].1);
+            let mut swing: [Option<(usize, FootPlant, FootPlant)>; 2] = [None, None];
+            let mut next_foot = 0usize;
+            let mut last_step = 0usize;
+            let mut poses = Vec::with_capacity(n);
+            for f in 0..n {
+                let lookahead = body[(f + 6).min(n - 1)];
+                let ideal = ideal_feet(lookahead.0, lookahead.1);
+                let off = [0, 1].map(|i| feet[i].ankle.distance(ideal[i].ankle));
+                let busy = swing.iter().any(|s| s.is_some());
+                if !busy && f >= last_step + STEP_FRAMES && (off[0] > 0.03 || off[1] > 0.03) {
+                    let i = if off[next_foot] > 0.03 { next_foot } else { 1 - next_foot };
+                    let land = body[(f + SWING_FRAMES + 6).min(n - 1)];
+                    swing[i] = Some((f, feet[i], ideal_feet(land.0, land.1)[i]));
+                    next_foot = 1 - i;
+                    last_step = f;
+                }
+                let mut now = feet;
+                let mut phase = 0.0;
+                for i in 0..2 {
+                    if let Some((t0, from, to)) = swing[i] {
+                        let u = (f - t0) as f32 / SWING_FRAMES as f32;
+                        let k = { let x = u.clamp(0.0, 1.0); x * x * (3.0 - 2.0 * x) };
+                        now[i].ankle = from.ankle.lerp(to.ankle, k) + Vec3::Y * 0.11 * (std::f32::consts::PI * u).sin().sqrt();
+                        now[i].rotation = from.rotation.slerp(to.rotation, k);
+                        phase = if i == 0 { (std::f32::consts::PI * u).sin() } else { -(std::f32::consts::PI * u).sin() };
+                        if f - t0 >= SWING_FRAMES {
+                            feet[i] = to;
+                            now[i] = to;
+                            swing[i] = None;
+                        }
+                    }
+                }
+                poses.push(body_pose(&rig, body[f].0, body[f].1, phase, &now));
+            }
+            let mut clip = MotionClip::from_poses("test walk", &poses, ActionLabel::Walk);
+            clip.labels = body.iter().map(|b| b.2).collect();
+            Ok(clip)
+        }
+    }
+
+    fn trapezoid(t: f32, ramp: f32) -> f32 {
+        // Distance share covered at time share t with a smooth ramp up and down of length `ramp`.
+        let ramp = ramp.clamp(1e-3, 0.5);
+        let v = 1.0 / (1.0 - ramp);
+        let up = |x: f32| v * ramp * (x - (std::f32::consts::PI * x).sin() / std::f32::consts::PI) / 2.0;
+        if t < ramp {
+            up(t / ramp) * 1.0
+        } else if t > 1.0 - ramp {
+            1.0 - up((1.0 - t) / ramp)
+        } else {
+            up(1.0) + v * (t - ramp)
+        }
+    }
+
+    fn positions(clip: &MotionClip) -> Vec<Vec3> {
+        let sk = Skeleton::canonical();
+        (0..clip.frame_count()).flat_map(|f| sk.forward_kinematics(&clip.pose(f)).positions).collect()
+    }
+
+    #[test]
+    fn the_test_walker_walks_without_skating() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let req = WalkRequest {
+            points: vec![Vec2::ZERO, Vec2::new(1.0, 2.0), Vec2::new(3.0, 3.0)],
+            speed: 1.3,
+            start_heading: Some(2.0),
+            end_heading: Some(-1.0),
+            start_idle_frames: 10,
+            end_idle_frames: 10,
+        };
+        let clip = TestWalker.walk(&req, &mut rng).unwrap();
+        let skating = crate::motion::metrics::foot_skating_ratio(&positions(&clip), FPS, 0.0);
+        assert!(skating < 0.05, "skating {skating}");
+        let last = clip.pose(clip.frame_count() - 1);
+        assert!(last.root_translation.distance(Vec3::new(3.0, PELVIS_Y, 3.0)) < 1e-3);
+        assert!(angle(pose_heading(&last), -1.0) < 1e-3);
+    }
+
+    fn angle(a: f32, b: f32) -> f32 {
+        wrap_angle(a - b).abs()
+    }
+
+    #[test]
+    fn hinge_ik_reaches_and_stays_inside_the_limits() {
+        let rig = Rig::new();
+        let w_rest = rig.sk.rest_positions();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..200 {
+            let mut pose = Pose::rest(&rig.sk);
+            let hand = if rng.random_bool(0.5) { Hand::Left } else { Hand::Right };
+            let shoulder = w_rest[TwoBoneChain::arm(hand).root];
+            let side = if hand == Hand::Left { 1.0 } else { -1.0 };
+            let offset =
+                Vec3::new(side * rng.random_range(-0.1..0.3), rng.random_range(-0.4..0.2), rng.random_range(0.15..0.4));
+            let target = shoulder + offset.clamp_length_max(0.47);
+            let w = rig.fk(&pose);
+            let pole = rig.arm_pole(&w, hand, 0.0);
+            let rot = hand_rotation(hand, Vec3::Z, -Vec3::X * side);
+            let residual = rig.place_hand(&mut pose, hand, target, rot, pole);
+            assert!(residual < 2e-3, "residual {residual} for {target}");
+            // The elbow points down and out, not up.
+            let w = rig.fk(&pose);
+            let elbow = w.positions[TwoBoneChain::arm(hand).mid];
+            assert!(elbow.y < (shoulder.y + target.y) * 0.5 + 0.05);
+        }
+        // A knee bent by the leg IK is a pure hinge: no side swing.
+        let mut pose = Pose::rest(&rig.sk);
+        pose.root_translation.y -= 0.2;
+        let target = w_rest[LEFT_ANKLE] + Vec3::new(0.0, 0.0, 0.1);
+        let r = rig.hinge_ik(&mut pose, TwoBoneChain::leg(Hand::Left), 1.0, target, target + Vec3::new(0.0, 0.5, 1.0));
+        assert!(r < 1e-4, "{r}");
+        let st = rig.limits.components(LEFT_KNEE, pose.local_rotations[LEFT_KNEE]).unwrap();
+        assert!(st.flex > 0.5 && st.side.abs() < 1e-4 && st.twist.abs() < 1e-4, "{st:?}");
+        assert!(limit_violations(&pose).is_empty(), "{:?}", limit_violations(&pose));
+        let w = rig.fk(&pose);
+        assert!(w.positions[LEFT_KNEE].z > w.positions[LEFT_HIP].z + 0.05, "the knee bends forward");
+    }
+
+    #[test]
+    fn fingers_close_onto_a_cylinder() {
+        let rig = Rig::new();
+        let mut pose = Pose::rest(&rig.sk);
+        let hand = Hand::Right;
+        set_fingers(&mut pose, hand, &finger_curl_rotations(&rig.sk, hand, RELAXED_CURL));
+        let w = rig.fk(&pose);
+        let size = object_mesh("can").unwrap().1;
+        let object = Rigid { rotation: Quat::IDENTITY, translation: Vec3::new(-0.25, 1.1, 0.35) };
+        let target = grasp_wrist(&rig, &w, hand, "can", size, grasp_kind("can", size), object, 0.9);
+        let pole = rig.arm_pole(&w, hand, 0.0);
+        rig.place_hand(&mut pose, hand, target.translation, target.rotation, pole);
+        let fingers = close_fingers(&rig, &pose, hand, "can", size, object, 1.1);
+        set_fingers(&mut pose, hand, &fingers);
+        let w = rig.fk(&pose);
+        let track = ObjectTrack { kind: "can".into(), size, positions: vec![object.translation], rotations: vec![Quat::IDENTITY] };
+        let d = hand_object_distance(&rig.sk, &w.positions, &w.rotations, hand, &track, 0);
+        assert!(d < 0.006, "{d}");
+        // The palm touches the side and no finger point is deep inside the can.
+        let palm = w.positions[hand.wrist()] + w.rotations[hand.wrist()] * palm_local(hand);
+        assert!(object_distance("can", size, object, palm).abs() < 2e-3);
+        for p in hand_contact_points(&rig.sk, &w.positions, &w.rotations, hand) {
+            assert!(object_distance("can", size, object, p) > -0.004, "{p}");
+        }
+        // More curl than relaxed on at least the index, middle and ring fingers.
+        let curled = |i: usize| fingers[i * 3].angle_between(Quat::IDENTITY);
+        let relaxed = finger_curl_rotations(&rig.sk, hand, RELAXED_CURL);
+        for i in 1..4 {
+            assert!(curled(i) > relaxed[i * 3].angle_between(Quat::IDENTITY), "finger {i}");
+        }
+    }
+
+    #[test]
+    fn weight_shifts_keep_the_feet_and_return_to_the_start() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let start = TestWalker.idle_pose(&mut rng);
+        let poses = weight_shift_idle(&start, 120, &mut rng);
+        assert_eq!(poses.len(), 120);
+        let rig = Rig::new();
+        let feet0 = rig.foot_plants(&start);
+        let moved = poses.iter().map(|p| p.root_translation.distance(start.root_translation)).fold(0.0, f32::max);
+        assert!(moved > 0.005, "the pelvis sways {moved}");
+        for p in &poses {
+            let feet = rig.foot_plants(p);
+            for i in 0..2 {
+                assert!(feet[i].ankle.distance(feet0[i].ankle) < 1e-3);
+            }
+            assert!(limit_violations(p).is_empty());
+        }
+        assert!(poses[0].root_translation.distance(start.root_translation) < 1e-3);
+        assert!(poses[119].root_translation.distance(start.root_translation) < 5e-3);
+    }
+
+    /// Every hand point over a surface's footprint in a frame is above it. The surfaces are recovered
+    /// from the object track: it rests on the first one before the grasp, on the second after release.
+    fn lowest_hand_point_over_objects(clip: &CorpusClip, rig: &Rig) -> f32 {
+        let object = clip.object.as_ref().unwrap();
+        let g = clip.grasps[0];
+        let n = clip.clip.frame_count();
+        let mut worst = f32::INFINITY;
+        for f in 0..n {
+            let surface = if f <= g.grasp_frame { object.positions[0] } else if f >= g.release_frame { object.positions[n - 1] } else { continue };
+            let w = rig.fk(&clip.clip.pose(f));
+            for p in hand_contact_points(&rig.sk, &w.positions, &w.rotations, g.hand) {
+                // Within 20 cm of the object horizontally: over the surface.
+                if Vec2::new(p.x - surface.x, p.z - surface.z).length() < 0.2 {
+                    worst = worst.min(p.y - surface.y);
+                }
+            }
+        }
+        worst
+    }
+
+    fn check_pick_place(clip: &CorpusClip) {
+        let rig = Rig::new();
+        let q = check_clip(clip, &rig.sk, Some(&|p: &Pose| limit_violations(p).iter().map(|v| v.1).fold(0.0, f32::max)));
+        assert!(q.finite);
+        assert_eq!(q.limit_violation_frames, 0);
+        for f in 0..clip.clip.frame_count() {
+            assert!(limit_violations(&clip.clip.pose(f)).is_empty(), "frame {f}: {:?}", limit_violations(&clip.clip.pose(f)));
+        }
+        assert!(q.max_grasp_distance < 0.01, "grasp distance {}", q.max_grasp_distance);
+        assert!(q.max_joint_step < 0.1, "joint step {}", q.max_joint_step);
+        assert!(q.foot_skating_ratio <= 0.08, "skating {}", q.foot_skating_ratio);
+        let low = lowest_hand_point_over_objects(clip, &rig);
+        assert!(low > 0.0, "a hand point {low} m below the surface");
+        // The object rests, then follows the hand rigidly, then rests on the second surface.
+        let object = clip.object.as_ref().unwrap();
+        let g = clip.grasps[0];
+        assert!(g.grasp_frame < g.release_frame);
+        let n = clip.clip.frame_count();
+        assert_eq!(object.positions.len(), n);
+        for f in 1..g.grasp_frame {
+            assert_eq!(object.positions[f], object.positions[0]);
+        }
+        let rel = |f: usize| {
+            let w = rig.fk(&clip.clip.pose(f));
+            wrist_of(&w, g.hand).inverse().then(Rigid { rotation: object.rotations[f], translation: object.positions[f] })
+        };
+        let r0 = rel(g.grasp_frame);
+        for f in g.grasp_frame..g.release_frame {
+            let r = rel(f);
+            assert!(r.translation.distance(r0.translation) < 1e-4 && r.rotation.angle_between(r0.rotation) < 1e-3);
+        }
+        // Placed: the base on the surface, upright, no jump at release.
+        let placed = object.positions[g.release_frame];
+        let before = rel(g.release_frame - 1);
+        let held = wrist_of(&rig.fk(&clip.clip.pose(g.release_frame - 1)), g.hand).then(before);
+        assert!(held.translation.distance(placed) < 0.01, "the object jumps {} at release", held.translation.distance(placed));
+        assert!((object.rotations[n - 1] * Vec3::Y).dot(Vec3::Y) > 0.9999);
+        // Labels in the order of the story.
+        let labels = &clip.clip.labels;
+        let first = |l: ActionLabel| labels.iter().position(|x| *x == l).unwrap();
+        assert!(first(ActionLabel::Walk) < first(ActionLabel::Reach));
+        assert!(first(ActionLabel::Reach) < first(ActionLabel::Grasp));
+        assert!(first(ActionLabel::Grasp) < first(ActionLabel::Carry));
+        assert!(first(ActionLabel::Carry) < first(ActionLabel::Place));
+        assert_eq!(labels[g.grasp_frame], ActionLabel::Grasp);
+        assert_eq!(*labels.last().unwrap(), ActionLabel::Idle);
+    }
+
+    #[test]
+    fn pick_and_place_episodes_pass_the_checks() {
+        for seed in 0..6u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let kind = OBJECT_KINDS[seed as usize % OBJECT_KINDS.len()];
+            let params = PickPlaceParams {
+                hand: if seed % 2 == 0 { Hand::Left } else { Hand::Right },
+                kind: kind.into(),
+                from_height: [0.4, 0.75, 1.3][seed as usize % 3],
+                to_height: [1.25, 0.45, 0.9][seed as usize % 3],
+            };
+            let clip = pick_place_episode_with(&TestWalker, &params, &mut rng).unwrap();
+            println!("{kind} {:?} {} frames", params.hand, clip.clip.frame_count());
+            check_pick_place(&clip);
+        }
+    }
+
+    #[test]
+    fn sit_episodes_sit_on_the_seat() {
+        let rig = Rig::new();
+        for seed in 0..4u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
+            let clip = sit_episode(&TestWalker, &mut rng).unwrap();
+            let seat = clip.seat_height.unwrap();
+            let q = check_clip(&clip, &rig.sk, None);
+            assert!(q.finite && q.max_joint_step < 0.1 && q.foot_skating_ratio <= 0.08, "{q:?}");
+            for f in 0..clip.clip.frame_count() {
+                assert!(limit_violations(&clip.clip.pose(f)).is_empty(), "frame {f}: {:?}", limit_violations(&clip.clip.pose(f)));
+            }
+            let labels = &clip.clip.labels;
+            let sit: Vec<usize> = (0..labels.len()).filter(|f| labels[*f] == ActionLabel::Sit).collect();
+            assert!(sit.len() >= 60);
+            for f in sit {
+                let y = clip.clip.root_translations[f].y;
+                assert!((y - (seat + 0.145)).abs() < 0.01, "pelvis at {y} on a seat of {seat}");
+            }
+            let first = |l: ActionLabel| labels.iter().position(|x| *x == l).unwrap();
+            assert!(first(ActionLabel::Walk) < first(ActionLabel::SitDown));
+            assert!(first(ActionLabel::SitDown) < first(ActionLabel::Sit));
+            assert!(first(ActionLabel::Sit) < first(ActionLabel::StandUp));
+        }
+    }
+
+    #[test]
+    fn sets_are_deterministic_and_sized() {
+        let spec = InteractionSetSpec { pick_place_minutes: 0.3, sit_minutes: 0.3, seed: 9 };
+        let a = synthesize_interactions_with(&TestWalker, &spec);
+        let b = synthesize_interactions_with(&TestWalker, &spec);
+        assert_eq!(a, b);
+        let frames = |pick: bool| -> usize {
+            a.iter().filter(|c| c.object.is_some() == pick).map(|c| c.clip.frame_count()).sum()
+        };
+        assert!(frames(true) >= (0.3 * 60.0 * FPS) as usize && frames(false) >= (0.3 * 60.0 * FPS) as usize);
+        let c = synthesize_interactions_with(&TestWalker, &InteractionSetSpec { seed: 10, ..spec });
+        assert_ne!(a, c);
+    }
+}
+#[cfg(test)]
+mod debug {
+    use super::*;
+    use crate::skeleton::JOINT_NAMES;
+    #[test]
+    #[ignore]
+    fn dbg_arm() {
+        let rig = Rig::new();
+        let w_rest = rig.sk.rest_positions();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..30 {
+            let mut pose = Pose::rest(&rig.sk);
+            let hand = if rng.random_bool(0.5) { Hand::Left } else { Hand::Right };
+            let shoulder = w_rest[TwoBoneChain::arm(hand).root];
+            let side = if hand == Hand::Left { 1.0 } else { -1.0 };
+            let offset =
+                Vec3::new(side * rng.random_range(-0.1..0.3), rng.random_range(-0.4..0.2), rng.random_range(0.15..0.4));
+            let target = shoulder + offset.clamp_length_max(0.47);
+            let w = rig.fk(&pose);
+            let pole = rig.arm_pole(&w, hand, 0.0);
+            let rot = hand_rotation(hand, Vec3::Z, -Vec3::X * side);
+            let chain = TwoBoneChain::arm(hand);
+            let r0 = rig.hinge_ik(&mut pose, chain, -1.0, target, pole);
+            let w = rig.fk(&pose);
+            set_world_rotation(&mut pose, &w.rotations, chain.end, rot);
+            print!("{hand:?} r0 {r0:.4} ");
+            for j in [chain.root, chain.mid, chain.end] {
+                let st = rig.limits.components(j, pose.local_rotations[j]).unwrap();
+                print!("{} {:.0} {:.0} {:.0} ex {:.2} | ", JOINT_NAMES[j], st.flex.to_degrees(), st.side.to_degrees(), st.twist.to_degrees(), rig.limits.excess(j, pose.local_rotations[j]).to_degrees());
+            }
+            println!();
+        }
+    }
+}
+#[cfg(test)]
+mod debug2 {
+    use super::*;
+    use crate::skeleton::JOINT_NAMES;
+    #[test]
+    #[ignore]
+    fn dbg_grasp() {
+        let rig = Rig::new();
+        for (hand, x) in [(Hand::Right, -0.2), (Hand::Left, 0.2)] {
+        for turn in [0.3, 0.6, 0.9, 1.2, 1.5] {
+        let mut pose = Pose::rest(&rig.sk);
+        set_fingers(&mut pose, hand, &finger_curl_rotations(&rig.sk, hand, RELAXED_CURL));
+        let w = rig.fk(&pose);
+        let size = object_mesh("can").unwrap().1;
+        let object = Rigid { rotation: Quat::IDENTITY, translation: Vec3::new(x, 0.75, 0.45) };
+        let target = grasp_wrist(&rig, &w, hand, "can", size, grasp_kind("can", size), object, turn);
+        let pole = rig.arm_pole(&w, hand, 0.0);
+        let chain = TwoBoneChain::arm(hand);
+        rig.hinge_ik(&mut pose, chain, -1.0, target.translation, pole);
+        let w = rig.fk(&pose);
+        set_world_rotation(&mut pose, &w.rotations, chain.end, target.rotation);
+        print!("{hand:?} turn {turn} ");
+        for j in [chain.root, chain.mid, chain.end] {
+            let st = rig.limits.components(j, pose.local_rotations[j]).unwrap();
+            print!("{} {:.0} {:.0} {:.0} ex {:.2} | ", JOINT_NAMES[j], st.flex.to_degrees(), st.side.to_degrees(), st.twist.to_degrees(), rig.limits.excess(j, pose.local_rotations[j]).to_degrees());
+        }
+        let w = rig.fk(&pose);
+        let palm = w.positions[hand.wrist()] + w.rotations[hand.wrist()] * palm_local(hand);
+        println!("palm d {:.4}", object_distance("can", size, object, palm));
+        }}
+    }
+}
+#[cfg(test)]
+mod debug3 {
+    use super::*;
+    use crate::skeleton::JOINT_NAMES;
+    #[test]
+    #[ignore]
+    fn dbg_steps() {
+        let rig = Rig::new();
+        for seed in 0..6u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let kind = OBJECT_KINDS[seed as usize % OBJECT_KINDS.len()];
+            let params = PickPlaceParams { hand: if seed % 2 == 0 { Hand::Left } else { Hand::Right }, kind: kind.into(), from_height: [0.4, 0.75, 1.3][seed as usize % 3], to_height: [1.25, 0.45, 0.9][seed as usize % 3] };
+            let clip = pick_place_episode_with(&tests::TestWalker, &params, &mut rng).unwrap();
+            let c = &clip.clip;
+            let g = clip.grasps[0];
+            println!("seed {seed} {kind} grasp {} release {} frames {}", g.grasp_frame, g.release_frame, c.frame_count());
+            let mut prev = rig.fk(&c.pose(0));
+            for f in 1..c.frame_count() {
+                let w = rig.fk(&c.pose(f));
+                let (j, d) = (0..52).map(|j| (j, w.positions[j].distance(prev.positions[j]))).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+                if d > 0.1 { println!("  frame {f} {:?} {} {:.3}", c.labels[f], JOINT_NAMES[j], d); }
+                prev = w;
+            }
+        }
+        for seed in 0..4u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
+            let clip = sit_episode(&tests::TestWalker, &mut rng).unwrap();
+            let c = &clip.clip;
+            println!("sit seed {seed}");
+            let mut prev = rig.fk(&c.pose(0));
+            for f in 1..c.frame_count() {
+                let w = rig.fk(&c.pose(f));
+                let (j, d) = (0..52).map(|j| (j, w.positions[j].distance(prev.positions[j]))).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+                if d > 0.1 { println!("  frame {f} {:?} {} {:.3}", c.labels[f], JOINT_NAMES[j], d); }
+                prev = w;
+            }
+        }
+    }
+}

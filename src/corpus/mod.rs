@@ -1,0 +1,78 @@
+//! The training corpus: real motion capture plus kinematically synthesized locomotion and
+//! interactions, labelled per frame, annotated with object tracks and grasp events, and cut into the
+//! fixed-length training windows (features + control hints) the diffusion model learns from.
+//!
+//! - [`real`]: every usable CMU clip, cleaned, mirrored, relabelled.
+//! - [`locomotion`]: real walking bent and re-timed along random curved paths, feet locked by IK.
+//! - [`interaction`]: reach, grasp, lift, carry, place, release, sit down, stand up, idle.
+//! - [`windows`]: training windows with hints and masks; normalization statistics; the on-disk format.
+//! - [`quality`]: the checks every clip must pass (skating, limits, grasp distance, finiteness).
+//! - [`preview`]: contact sheets for looking at clips.
+
+use bevy::math::{Quat, Vec3};
+use serde::{Deserialize, Serialize};
+
+use crate::motion::MotionClip;
+use crate::skeleton::Hand;
+
+/// Where a clip's motion came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClipSource {
+    /// Motion capture (possibly mirrored, relabelled).
+    Real,
+    /// Made by our kinematic synthesizer on top of real motion.
+    Synthetic,
+}
+
+/// The trajectory of a handled object, one entry per clip frame: the centre of its base (the point
+/// resting on a surface) and its rotation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectTrack {
+    /// bottle, cup, mouse, book, bowl, can (see `scene::procedural::OBJECT_KINDS`).
+    pub kind: String,
+    /// Bounding size in its own frame (x, y, z), metres.
+    pub size: Vec3,
+    pub positions: Vec<Vec3>,
+    pub rotations: Vec<Quat>,
+}
+
+/// One hand holding the object from `grasp_frame` (first frame of contact) to `release_frame` (first
+/// frame without contact).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GraspEvent {
+    pub hand: Hand,
+    pub grasp_frame: usize,
+    pub release_frame: usize,
+}
+
+/// A clip of the corpus with everything the windows and checks need.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CorpusClip {
+    pub clip: MotionClip,
+    pub source: ClipSource,
+    #[serde(default)]
+    pub object: Option<ObjectTrack>,
+    #[serde(default)]
+    pub grasps: Vec<GraspEvent>,
+    /// Sit target height when the clip sits (m), for reports.
+    #[serde(default)]
+    pub seat_height: Option<f32>,
+}
+
+impl CorpusClip {
+    pub fn real(clip: MotionClip) -> Self {
+        Self { clip, source: ClipSource::Real, object: None, grasps: Vec::new(), seat_height: None }
+    }
+
+    pub fn synthetic(clip: MotionClip) -> Self {
+        Self { clip, source: ClipSource::Synthetic, object: None, grasps: Vec::new(), seat_height: None }
+    }
+}
+
+pub mod interaction;
+pub mod locomotion;
+pub mod preview;
+pub mod quality;
+pub mod real;
+pub mod windows;

@@ -1,0 +1,117 @@
+//! The model's configuration, saved beside its weights as JSON.
+
+use serde::{Deserialize, Serialize};
+
+use crate::corpus::windows::CONTROL_DIM;
+use crate::motion::{ActionLabel, FEATURE_DIM};
+
+/// Hint groups with one mask bit each: pelvis, left hand, right hand.
+pub const HINT_GROUPS: usize = 3;
+
+/// Size and schedule of a SCoMoGen model. See docs/MODELS.md for the cost model behind the defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ScoMoGenConfig {
+    pub feature_dim: usize,
+    pub control_dim: usize,
+    /// Frames of the previous segment held fixed at the start of each window.
+    pub prefix: usize,
+    /// Frames generated per segment.
+    pub frames: usize,
+    /// Consecutive frames folded into one transformer token (cuts the token count, and so the cost, 5x).
+    pub frames_per_token: usize,
+    pub d_model: usize,
+    pub heads: usize,
+    pub ff: usize,
+    pub layers: usize,
+    pub labels: usize,
+    /// Diffusion steps of the training schedule (cosine).
+    pub diffusion_steps: usize,
+    /// Denoising steps the sampler takes (strided DDIM over the training schedule).
+    pub sample_steps: usize,
+    /// Scale of hint positions before the hint encoder (m).
+    pub hint_position_scale: f32,
+}
+
+impl Default for ScoMoGenConfig {
+    fn default() -> Self {
+        Self {
+            feature_dim: FEATURE_DIM,
+            control_dim: CONTROL_DIM,
+            prefix: 20,
+            frames: 160,
+            frames_per_token: 5,
+            d_model: 192,
+            heads: 4,
+            ff: 768,
+            layers: 4,
+            labels: ActionLabel::COUNT,
+            diffusion_steps: 100,
+            sample_steps: 10,
+            hint_position_scale: 2.0,
+        }
+    }
+}
+
+impl ScoMoGenConfig {
+    /// Frames per window (prefix + generated).
+    pub fn window(&self) -> usize {
+        self.prefix + self.frames
+    }
+
+    pub fn tokens(&self) -> usize {
+        self.window() / self.frames_per_token
+    }
+
+    /// Values per frame entering the main branch: features plus the "known frame" flag.
+    pub fn frame_input(&self) -> usize {
+        self.feature_dim + 1
+    }
+
+    /// Values per frame entering the hint encoder: controls plus one mask per group.
+    pub fn hint_input(&self) -> usize {
+        self.control_dim + HINT_GROUPS
+    }
+
+    /// Checks the invariants the model relies on.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.window() % self.frames_per_token != 0 || self.prefix % self.frames_per_token != 0 {
+            return Err(format!(
+                "prefix {} and window {} must be multiples of frames_per_token {}",
+                self.prefix,
+                self.window(),
+                self.frames_per_token
+            ));
+        }
+        if self.d_model % self.heads != 0 {
+            return Err(format!("d_model {} is not divisible by heads {}", self.d_model, self.heads));
+        }
+        if self.feature_dim != FEATURE_DIM || self.control_dim != CONTROL_DIM {
+            return Err(format!(
+                "feature/control sizes {}/{} differ from this build's {FEATURE_DIM}/{CONTROL_DIM}",
+                self.feature_dim, self.control_dim
+            ));
+        }
+        if self.sample_steps == 0 || self.sample_steps > self.diffusion_steps {
+            return Err(format!("sample_steps {} must be in 1..={}", self.sample_steps, self.diffusion_steps));
+        }
+        Ok(())
+    }
+
+    /// Multiply-adds x 2 of one denoiser call of one branch at batch 1 (the cost model in docs/MODELS.md).
+    pub fn flops_per_call(&self, with_control: bool) -> f64 {
+        let t = self.tokens() as f64;
+        let d = self.d_model as f64;
+        let k = self.frames_per_token as f64;
+        let layer = t * (4.0 * d * d + 2.0 * d * self.ff as f64) + 2.0 * t * t * d;
+        let main =
+            t * k * self.frame_input() as f64 * d + self.layers as f64 * layer + t * d * k * self.feature_dim as f64;
+        let control = if with_control {
+            t * k * (self.frame_input() + self.hint_input()) as f64 * d
+                + t * d * d
+                + self.layers as f64 * (layer + t * d * d)
+        } else {
+            0.0
+        };
+        2.0 * (main + control)
+    }
+}

@@ -1,0 +1,329 @@
+//! The SCoMoGen denoiser: a transformer over motion tokens (several frames each) predicting the clean
+//! motion from a noised one, conditioned on the diffusion step and per-token action labels, with the
+//! prefix frames given clean (in-painting). The control branch is ControlNet-style: a trainable copy of
+//! the main branch's embedding and blocks, fed the hints too, whose per-block outputs enter the frozen
+//! main branch through zero-initialised linear layers.
+//!
+//! Variables: `main.*` (stage 1) and `control.*` (stage 2), one safetensors file holds both.
+
+use candle_core::{D, DType, Device, Module, Result, Tensor};
+use candle_nn::{Embedding, Init, Linear, VarBuilder};
+
+use crate::diffusion::config::ScoMoGenConfig;
+
+/// Training builds graphs that can be differentiated; inference uses candle's fused kernels, which
+/// have no backward pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    Train,
+    Infer,
+}
+
+struct Norm {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl Norm {
+    fn new(d: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            weight: vb.get_with_hints(d, "weight", Init::Const(1.0))?,
+            bias: vb.get_with_hints(d, "bias", Init::Const(0.0))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
+        match mode {
+            Mode::Train => candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, 1e-5),
+            Mode::Infer => candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, 1e-5),
+        }
+    }
+}
+
+fn linear(i: usize, o: usize, vb: VarBuilder) -> Result<Linear> {
+    candle_nn::linear(i, o, vb)
+}
+
+fn zero_linear(i: usize, o: usize, vb: VarBuilder) -> Result<Linear> {
+    let w = vb.get_with_hints((o, i), "weight", Init::Const(0.0))?;
+    let b = vb.get_with_hints(o, "bias", Init::Const(0.0))?;
+    Ok(Linear::new(w, Some(b)))
+}
+
+struct Attention {
+    qkv: Linear,
+    out: Linear,
+    heads: usize,
+}
+
+impl Attention {
+    fn forward(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
+        let (b, t, d) = x.dims3()?;
+        let dh = d / self.heads;
+        let qkv = x.apply(&self.qkv)?.reshape((b, t, 3, self.heads, dh))?.permute((2, 0, 3, 1, 4))?;
+        let q = qkv.get(0)?.contiguous()?;
+        let k = qkv.get(1)?.contiguous()?;
+        let v = qkv.get(2)?.contiguous()?;
+        let scores = (q.matmul(&k.t()?)? * (1.0 / (dh as f64).sqrt()))?;
+        let weights = match mode {
+            Mode::Train => candle_nn::ops::softmax(&scores, D::Minus1)?,
+            Mode::Infer => candle_nn::ops::softmax_last_dim(&scores)?,
+        };
+        weights.matmul(&v)?.transpose(1, 2)?.reshape((b, t, d))?.apply(&self.out)
+    }
+}
+
+struct Block {
+    norm1: Norm,
+    attn: Attention,
+    norm2: Norm,
+    ff1: Linear,
+    ff2: Linear,
+}
+
+impl Block {
+    fn new(cfg: &ScoMoGenConfig, vb: VarBuilder) -> Result<Self> {
+        let d = cfg.d_model;
+        Ok(Self {
+            norm1: Norm::new(d, vb.pp("norm1"))?,
+            attn: Attention {
+                qkv: linear(d, 3 * d, vb.pp("qkv"))?,
+                out: linear(d, d, vb.pp("attn_out"))?,
+                heads: cfg.heads,
+            },
+            norm2: Norm::new(d, vb.pp("norm2"))?,
+            ff1: linear(d, cfg.ff, vb.pp("ff1"))?,
+            ff2: linear(cfg.ff, d, vb.pp("ff2"))?,
+        })
+    }
+
+    fn forward(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
+        let x = (x + self.attn.forward(&self.norm1.forward(x, mode)?, mode)?)?;
+        let h = self.norm2.forward(&x, mode)?.apply(&self.ff1)?.gelu()?.apply(&self.ff2)?;
+        x + h
+    }
+}
+
+/// Token embedding: frames -> tokens, plus position, diffusion step and label embeddings.
+struct Embedder {
+    input: Linear,
+    position: Tensor,
+    time1: Linear,
+    time2: Linear,
+    label: Embedding,
+}
+
+impl Embedder {
+    fn new(cfg: &ScoMoGenConfig, vb: VarBuilder) -> Result<Self> {
+        let d = cfg.d_model;
+        let position = vb.get_with_hints((cfg.tokens(), d), "position", Init::Randn { mean: 0.0, stdev: 0.02 })?;
+        Ok(Self {
+            input: linear(cfg.frames_per_token * cfg.frame_input(), d, vb.pp("input"))?,
+            position,
+            time1: linear(d, d, vb.pp("time1"))?,
+            time2: linear(d, d, vb.pp("time2"))?,
+            label: candle_nn::embedding(cfg.labels, d, vb.pp("label"))?,
+        })
+    }
+
+    fn forward(&self, tokens: &Tensor, time: &Tensor, labels: &Tensor) -> Result<Tensor> {
+        let t = time.apply(&self.time1)?.silu()?.apply(&self.time2)?.unsqueeze(1)?;
+        tokens.apply(&self.input)?.broadcast_add(&self.position)?.broadcast_add(&t)? + self.label.forward(labels)?
+    }
+}
+
+/// Sinusoidal embedding of the diffusion step, `[batch, d]`.
+pub fn timestep_embedding(steps: &[f32], d: usize, device: &Device) -> Result<Tensor> {
+    let half = d / 2;
+    let mut out = Vec::with_capacity(steps.len() * d);
+    for &s in steps {
+        for i in 0..half {
+            let f = (-(10000f32.ln()) * i as f32 / half as f32).exp();
+            out.push((s * f).sin());
+        }
+        for i in 0..half {
+            let f = (-(10000f32.ln()) * i as f32 / half as f32).exp();
+            out.push((s * f).cos());
+        }
+        out.extend(std::iter::repeat_n(0.0, d - 2 * half));
+    }
+    Tensor::from_vec(out, (steps.len(), d), device)
+}
+
+struct ControlBranch {
+    embed: Embedder,
+    hint1: Linear,
+    hint2: Linear,
+    blocks: Vec<Block>,
+    zero: Vec<Linear>,
+}
+
+/// One denoiser call's inputs.
+pub struct DenoiserInput<'a> {
+    /// `[batch, window, frame_input]`: normalized noisy features (clean in the prefix) + known flag.
+    pub frames: &'a Tensor,
+    /// `[batch, d_model]`, from [`timestep_embedding`].
+    pub time: &'a Tensor,
+    /// `[batch, tokens]` u32 action label per token.
+    pub labels: &'a Tensor,
+    /// `[batch, window, hint_input]`, when the control branch runs.
+    pub hints: Option<&'a Tensor>,
+}
+
+/// The denoiser (main branch, optional control branch).
+pub struct Denoiser {
+    pub config: ScoMoGenConfig,
+    embed: Embedder,
+    blocks: Vec<Block>,
+    final_norm: Norm,
+    output: Linear,
+    control: Option<ControlBranch>,
+}
+
+impl Denoiser {
+    /// Builds the main branch from `main` (variables under `main.`) and, when given, the control
+    /// branch from `control` (variables under `control.`). The two builders may differ: stage 2 trains
+    /// the control variables while the main ones are frozen constants.
+    pub fn new(config: &ScoMoGenConfig, main: VarBuilder, control: Option<VarBuilder>) -> Result<Self> {
+        config.validate().map_err(candle_core::Error::msg)?;
+        let main = main.pp("main");
+        let blocks =
+            (0..config.layers).map(|i| Block::new(config, main.pp(format!("blocks.{i}")))).collect::<Result<_>>()?;
+        let control = match control {
+            None => None,
+            Some(vb) => {
+                let vb = vb.pp("control");
+                let d = config.d_model;
+                Some(ControlBranch {
+                    embed: Embedder::new(config, vb.pp("embed"))?,
+                    hint1: linear(config.frames_per_token * config.hint_input(), d, vb.pp("hint1"))?,
+                    hint2: linear(d, d, vb.pp("hint2"))?,
+                    blocks: (0..config.layers)
+                        .map(|i| Block::new(config, vb.pp(format!("blocks.{i}"))))
+                        .collect::<Result<_>>()?,
+                    zero: (0..config.layers)
+                        .map(|i| zero_linear(d, d, vb.pp(format!("zero.{i}"))))
+                        .collect::<Result<_>>()?,
+                })
+            }
+        };
+        Ok(Self {
+            config: config.clone(),
+            embed: Embedder::new(config, main.pp("embed"))?,
+            blocks,
+            final_norm: Norm::new(config.d_model, main.pp("final_norm"))?,
+            output: linear(config.d_model, config.frames_per_token * config.feature_dim, main.pp("output"))?,
+            control,
+        })
+    }
+
+    pub fn has_control(&self) -> bool {
+        self.control.is_some()
+    }
+
+    /// Predicts the clean normalized features `[batch, window, feature_dim]`.
+    pub fn forward(&self, input: &DenoiserInput, mode: Mode) -> Result<Tensor> {
+        let cfg = &self.config;
+        let (b, l, _) = input.frames.dims3()?;
+        let tokens = input.frames.reshape((b, cfg.tokens(), cfg.frames_per_token * cfg.frame_input()))?;
+        let mut h = self.embed.forward(&tokens, input.time, input.labels)?;
+        let mut c = match (&self.control, input.hints) {
+            (Some(ctrl), Some(hints)) => {
+                let hint_tokens = hints.reshape((b, cfg.tokens(), cfg.frames_per_token * cfg.hint_input()))?;
+                let hint = hint_tokens.apply(&ctrl.hint1)?.silu()?.apply(&ctrl.hint2)?;
+                Some((ctrl, (ctrl.embed.forward(&tokens, input.time, input.labels)? + hint)?))
+            }
+            _ => None,
+        };
+        for (i, block) in self.blocks.iter().enumerate() {
+            h = block.forward(&h, mode)?;
+            if let Some((ctrl, x)) = c.as_mut() {
+                *x = ctrl.blocks[i].forward(x, mode)?;
+                h = (h + x.apply(&ctrl.zero[i])?)?;
+            }
+        }
+        self.final_norm.forward(&h, mode)?.apply(&self.output)?.reshape((b, l, cfg.feature_dim))
+    }
+}
+
+/// Names of the main-branch variables the control branch copies at initialisation, mapped to their
+/// control-branch names.
+pub fn control_copy_name(main_name: &str) -> Option<String> {
+    let rest = main_name.strip_prefix("main.")?;
+    (rest.starts_with("embed.") || rest.starts_with("blocks.")).then(|| format!("control.{rest}"))
+}
+
+/// Parameter count of a set of tensors.
+pub fn parameter_count<'a>(tensors: impl IntoIterator<Item = &'a Tensor>) -> usize {
+    tensors.into_iter().map(|t| t.elem_count()).sum()
+}
+
+/// The dtype every model uses.
+pub const DTYPE: DType = DType::F32;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_nn::VarMap;
+
+    fn tiny() -> ScoMoGenConfig {
+        ScoMoGenConfig { prefix: 5, frames: 15, d_model: 32, heads: 2, ff: 64, layers: 2, ..Default::default() }
+    }
+
+    fn inputs(cfg: &ScoMoGenConfig, dev: &Device) -> (Tensor, Tensor, Tensor, Tensor) {
+        let frames = Tensor::randn(0f32, 1.0, (2, cfg.window(), cfg.frame_input()), dev).unwrap();
+        let time = timestep_embedding(&[3.0, 40.0], cfg.d_model, dev).unwrap();
+        let labels = Tensor::zeros((2, cfg.tokens()), DType::U32, dev).unwrap();
+        let hints = Tensor::randn(0f32, 1.0, (2, cfg.window(), cfg.hint_input()), dev).unwrap();
+        (frames, time, labels, hints)
+    }
+
+    #[test]
+    fn zero_initialised_control_leaves_the_main_branch_unchanged_and_modes_agree() {
+        let dev = Device::Cpu;
+        let cfg = tiny();
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DTYPE, &dev);
+        let with = Denoiser::new(&cfg, vb.clone(), Some(vb.clone())).unwrap();
+        let without = Denoiser::new(&cfg, vb, None).unwrap();
+        let (frames, time, labels, hints) = inputs(&cfg, &dev);
+        let a = with
+            .forward(&DenoiserInput { frames: &frames, time: &time, labels: &labels, hints: Some(&hints) }, Mode::Infer)
+            .unwrap();
+        let b = without
+            .forward(&DenoiserInput { frames: &frames, time: &time, labels: &labels, hints: None }, Mode::Train)
+            .unwrap();
+        assert_eq!(a.dims(), &[2, cfg.window(), cfg.feature_dim]);
+        let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(diff < 1e-4, "{diff}");
+    }
+
+    #[test]
+    fn training_mode_is_differentiable_end_to_end() {
+        let dev = Device::Cpu;
+        let cfg = tiny();
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DTYPE, &dev);
+        let model = Denoiser::new(&cfg, vb, None).unwrap();
+        let (frames, time, labels, _) = inputs(&cfg, &dev);
+        let y = model
+            .forward(&DenoiserInput { frames: &frames, time: &time, labels: &labels, hints: None }, Mode::Train)
+            .unwrap();
+        let loss = y.sqr().unwrap().mean_all().unwrap();
+        let grads = loss.backward().unwrap();
+        // Every variable, the layer norms and the first block included, gets a gradient.
+        for (name, var) in vm.data().lock().unwrap().iter() {
+            let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("no gradient for {name}"));
+            let n = g.abs().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(n > 0.0 || name.contains("label"), "zero gradient for {name}");
+        }
+    }
+
+    #[test]
+    fn cost_model_counts_the_control_branch() {
+        let cfg = ScoMoGenConfig::default();
+        let main = cfg.flops_per_call(false);
+        let both = cfg.flops_per_call(true);
+        assert!(main > 1e8 && both > 1.5 * main && both < 2.5 * main, "{main} {both}");
+    }
+}

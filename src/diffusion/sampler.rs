@@ -1,0 +1,532 @@
+//! The sampler: a steppable state machine (the plugin advances it within a frame budget, on a task
+//! pool), strided DDIM over the training schedule with the prefix in-painted, and gradient guidance on
+//! each step's clean-motion prediction:
+//! `x0 -= tau * grad(l_root * L_root + l_hand * L_hand + l_scene * L_scene)`, the gradient taken
+//! through the feature-to-joint decoding ([`decode_window`]), not through the network.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use bevy::math::Vec3;
+use candle_core::{Device, Tensor, Var};
+use serde::{Deserialize, Serialize};
+
+use crate::corpus::windows::{CONTROL_DIM, MASK_LEFT, MASK_PELVIS, MASK_RIGHT};
+use crate::diffusion::config::ScoMoGenConfig;
+use crate::diffusion::decode::decode_window;
+use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, timestep_embedding};
+use crate::diffusion::schedule::NoiseSchedule;
+use crate::diffusion::train::{MODEL_NAME, StatTensors, control_error_sum, hint_input, token_labels};
+use crate::learn::{ModelFile, ModelFileError, NoiseRng};
+use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats};
+use crate::skeleton::BODY_JOINTS;
+
+/// Errors of loading or sampling the model.
+#[derive(Debug, thiserror::Error)]
+pub enum SampleError {
+    #[error(transparent)]
+    ModelFile(#[from] ModelFileError),
+    #[error("model error: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("invalid segment request: {0}")]
+    InvalidRequest(String),
+    #[error("the model produced non-finite values at denoising step {step}")]
+    NonFinite { step: usize },
+    #[error("the sampler was cancelled")]
+    Cancelled,
+    #[error("the sampler has already finished")]
+    Finished,
+}
+
+/// A loaded SCoMoGen model, shareable between samplers.
+pub struct ScoMoGen {
+    pub config: ScoMoGenConfig,
+    pub stats: FeatureStats,
+    denoiser: Denoiser,
+    stat_tensors: StatTensors,
+    schedule: NoiseSchedule,
+    device: Device,
+}
+
+impl ScoMoGen {
+    /// Loads `weights` (+ its `.json` config and `.stats.json` normalization). The file must hold
+    /// both branches: a missing, extra or misshapen tensor is an error naming the file.
+    pub fn load(weights: &Path) -> Result<Self, SampleError> {
+        let device = Device::Cpu;
+        let file = ModelFile::<ScoMoGenConfig>::load(weights, MODEL_NAME, &device)?;
+        file.config.validate().map_err(|e| file.config_mismatch(e))?;
+        let stats: FeatureStats = file
+            .extra_as()?
+            .ok_or_else(|| ModelFileError::Missing { path: crate::learn::model_file::extra_path_for(weights) })?;
+        if stats.mean.len() != FEATURE_DIM || stats.std.len() != FEATURE_DIM {
+            return Err(file.config_mismatch(format!("statistics have {} values", stats.mean.len())).into());
+        }
+        // Build through a VarMap so every expected tensor is checked by name and shape.
+        let varmap = candle_nn::VarMap::new();
+        let vb = candle_nn::VarBuilder::from_varmap(&varmap, DTYPE, &device);
+        let denoiser = Denoiser::new(&file.config, vb.clone(), Some(vb))?;
+        file.load_into(&varmap)?;
+        Self::from_parts(file.config, stats, denoiser)
+    }
+
+    /// A model from an already built denoiser (tests, training).
+    pub fn from_parts(config: ScoMoGenConfig, stats: FeatureStats, denoiser: Denoiser) -> Result<Self, SampleError> {
+        let device = Device::Cpu;
+        Ok(Self {
+            stat_tensors: StatTensors::new(&stats, &device)?,
+            schedule: NoiseSchedule::cosine(config.diffusion_steps),
+            config,
+            stats,
+            denoiser,
+            device,
+        })
+    }
+
+    pub fn has_control(&self) -> bool {
+        self.denoiser.has_control()
+    }
+}
+
+/// Guidance weights. Each term can be switched off for ablations.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GuidanceConfig {
+    pub root_weight: f32,
+    pub hand_weight: f32,
+    pub scene_weight: f32,
+    /// Step size on the denormalized prediction (see `Sampler::guide`).
+    pub tau: f32,
+    /// Gradient iterations per denoising step, and on the last step.
+    pub iterations: usize,
+    pub final_iterations: usize,
+    /// Joints closer than this to a scene point are pushed away (m).
+    pub scene_radius: f32,
+}
+
+impl Default for GuidanceConfig {
+    fn default() -> Self {
+        Self {
+            root_weight: 1.0,
+            hand_weight: 1.0,
+            scene_weight: 1.0,
+            tau: 0.002,
+            iterations: 3,
+            final_iterations: 30,
+            scene_radius: 0.3,
+        }
+    }
+}
+
+impl GuidanceConfig {
+    /// No guidance at all.
+    pub fn off() -> Self {
+        Self {
+            root_weight: 0.0,
+            hand_weight: 0.0,
+            scene_weight: 0.0,
+            iterations: 0,
+            final_iterations: 0,
+            ..Self::default()
+        }
+    }
+}
+
+/// What to generate: one window in its own frame (see `corpus::windows`).
+#[derive(Clone, Debug)]
+pub struct SegmentRequest {
+    /// `prefix x FEATURE_DIM` raw features of the frames held fixed (the end of the previous segment).
+    pub prefix: Vec<f32>,
+    /// Action label per window frame.
+    pub labels: Vec<ActionLabel>,
+    /// `window x CONTROL_DIM` hints in the window frame and their per-frame masks.
+    pub controls: Vec<f32>,
+    pub mask: Vec<u8>,
+    /// Scene points in the window frame (already cropped to the corridor and 0.2-1.8 m height).
+    pub scene_points: Vec<Vec3>,
+    pub seed: u64,
+    pub guidance: GuidanceConfig,
+}
+
+/// A finished segment: `window x FEATURE_DIM` raw features, the prefix included.
+#[derive(Clone, Debug)]
+pub struct Segment {
+    pub features: Vec<f32>,
+    pub frames: usize,
+}
+
+/// Where a sampler is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SamplerState {
+    Running { step: usize, of: usize },
+    Done,
+    Cancelled,
+    Failed,
+}
+
+/// Points hashed into cells of the repulsion radius, for the scene term.
+pub struct SceneRepulsion {
+    cell: f32,
+    cells: std::collections::HashMap<(i32, i32, i32), Vec<Vec3>>,
+}
+
+impl SceneRepulsion {
+    pub fn new(points: &[Vec3], radius: f32) -> Self {
+        let cell = radius.max(1e-3);
+        let mut cells: std::collections::HashMap<(i32, i32, i32), Vec<Vec3>> = Default::default();
+        for p in points {
+            cells.entry(Self::key(cell, *p)).or_default().push(*p);
+        }
+        Self { cell, cells }
+    }
+
+    fn key(cell: f32, p: Vec3) -> (i32, i32, i32) {
+        ((p.x / cell).floor() as i32, (p.y / cell).floor() as i32, (p.z / cell).floor() as i32)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// Repulsion energy `sum (r - d)^2` over points within `r` of `p`, and its gradient.
+    pub fn energy(&self, p: Vec3) -> (f32, Vec3) {
+        let r = self.cell;
+        let (cx, cy, cz) = Self::key(r, p);
+        let mut e = 0.0;
+        let mut g = Vec3::ZERO;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(points) = self.cells.get(&(cx + dx, cy + dy, cz + dz)) else { continue };
+                    for q in points {
+                        let d = p.distance(*q);
+                        if d < r && d > 1e-6 {
+                            e += (r - d) * (r - d);
+                            g += -2.0 * (r - d) * (p - *q) / d;
+                        }
+                    }
+                }
+            }
+        }
+        (e, g)
+    }
+}
+
+/// One segment being sampled.
+pub struct Sampler {
+    model: Arc<ScoMoGen>,
+    x_t: Tensor,
+    prefix: Tensor,
+    known: Tensor,
+    labels: Tensor,
+    hints: Tensor,
+    targets: Tensor,
+    target_mask: Tensor,
+    scene: SceneRepulsion,
+    guidance: GuidanceConfig,
+    steps: Vec<usize>,
+    next: usize,
+    state: SamplerState,
+    output: Option<Segment>,
+}
+
+impl Sampler {
+    pub fn new(model: Arc<ScoMoGen>, req: SegmentRequest) -> Result<Self, SampleError> {
+        let cfg = &model.config;
+        let (l, p) = (cfg.window(), cfg.prefix);
+        let bad = |m: String| Err(SampleError::InvalidRequest(m));
+        if req.prefix.len() != p * FEATURE_DIM {
+            return bad(format!("prefix has {} values, expected {p} frames x {FEATURE_DIM}", req.prefix.len()));
+        }
+        if req.labels.len() != l || req.mask.len() != l || req.controls.len() != l * CONTROL_DIM {
+            return bad(format!("labels, mask and controls must cover the {l}-frame window"));
+        }
+        if req.prefix.iter().chain(&req.controls).any(|v| !v.is_finite())
+            || req.scene_points.iter().any(|q| !q.is_finite())
+        {
+            return bad("non-finite values in the request".into());
+        }
+        if req.mask.iter().any(|m| *m != 0) && !model.has_control() {
+            return bad("hints given but the model has no control branch".into());
+        }
+        let dev = &model.device;
+        let mut prefix = req.prefix.clone();
+        for frame in prefix.chunks_exact_mut(FEATURE_DIM) {
+            model.stats.normalize(frame);
+        }
+        let prefix = Tensor::from_vec(prefix, (1, p, FEATURE_DIM), dev)?;
+        let known: Vec<f32> = (0..l).map(|f| if f < p { 1.0 } else { 0.0 }).collect();
+        let known = Tensor::from_vec(known, (1, l, 1), dev)?;
+        let frame_labels: Vec<u8> = req.labels.iter().map(|x| x.index() as u8).collect();
+        let labels = Tensor::from_vec(token_labels(cfg, &frame_labels), (1, cfg.tokens()), dev)?;
+        let hints = Tensor::from_vec(hint_input(cfg, &req.controls, &req.mask), (1, l, cfg.hint_input()), dev)?;
+        let targets = Tensor::from_vec(req.controls.clone(), (1, l, CONTROL_DIM), dev)?;
+        let mask: Vec<f32> = req
+            .mask
+            .iter()
+            .flat_map(|m| [MASK_PELVIS, MASK_LEFT, MASK_RIGHT].map(|bit| (m & bit != 0) as u8 as f32))
+            .collect();
+        let target_mask = Tensor::from_vec(mask, (1, l, 3), dev)?;
+        let mut rng = NoiseRng::new(req.seed);
+        let x_t = rng.normal((1, l, FEATURE_DIM), dev)?;
+        let steps = model.schedule.sampling_steps(cfg.sample_steps);
+        let scene = SceneRepulsion::new(&req.scene_points, req.guidance.scene_radius);
+        Ok(Self {
+            state: SamplerState::Running { step: 0, of: steps.len() },
+            model,
+            x_t,
+            prefix,
+            known,
+            labels,
+            hints,
+            targets,
+            target_mask,
+            scene,
+            guidance: req.guidance,
+            steps,
+            next: 0,
+            output: None,
+        })
+    }
+
+    pub fn state(&self) -> SamplerState {
+        self.state
+    }
+
+    pub fn is_finished(&self) -> bool {
+        !matches!(self.state, SamplerState::Running { .. })
+    }
+
+    /// Stops the sampler; later steps return [`SampleError::Cancelled`].
+    pub fn cancel(&mut self) {
+        if !self.is_finished() {
+            self.state = SamplerState::Cancelled;
+        }
+    }
+
+    /// The finished segment, once (after the last step).
+    pub fn take_segment(&mut self) -> Option<Segment> {
+        self.output.take()
+    }
+
+    fn with_prefix(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let cfg = &self.model.config;
+        Tensor::cat(&[&self.prefix, &x.narrow(1, cfg.prefix, cfg.frames)?], 1)
+    }
+
+    /// Advances one denoising step (with its guidance). Returns the new state.
+    pub fn step(&mut self) -> Result<SamplerState, SampleError> {
+        match self.state {
+            SamplerState::Running { .. } => {}
+            SamplerState::Cancelled => return Err(SampleError::Cancelled),
+            _ => return Err(SampleError::Finished),
+        }
+        let result = self.step_inner();
+        if result.is_err() {
+            self.state = SamplerState::Failed;
+        }
+        result
+    }
+
+    fn step_inner(&mut self) -> Result<SamplerState, SampleError> {
+        let model = Arc::clone(&self.model);
+        let cfg = &model.config;
+        let t = self.steps[self.next];
+        let frames = Tensor::cat(&[&self.with_prefix(&self.x_t)?, &self.known], 2)?;
+        let time = timestep_embedding(&[t as f32], cfg.d_model, &model.device)?;
+        let mut x0 = model.denoiser.forward(
+            &DenoiserInput {
+                frames: &frames,
+                time: &time,
+                labels: &self.labels,
+                hints: model.has_control().then_some(&self.hints),
+            },
+            Mode::Infer,
+        )?;
+        x0 = self.with_prefix(&x0)?;
+        let last = self.next + 1 == self.steps.len();
+        let iterations = if last { self.guidance.final_iterations } else { self.guidance.iterations };
+        for _ in 0..iterations {
+            x0 = self.guide(&x0)?;
+        }
+        if x0.abs()?.max_all()?.to_scalar::<f32>()?.is_nan() || !x0.sum_all()?.to_scalar::<f32>()?.is_finite() {
+            return Err(SampleError::NonFinite { step: self.next });
+        }
+        self.next += 1;
+        if last {
+            let mut features = x0.flatten_all()?.to_vec1::<f32>()?;
+            for frame in features.chunks_exact_mut(FEATURE_DIM) {
+                model.stats.denormalize(frame);
+            }
+            // The prefix comes back exactly as given.
+            self.output = Some(Segment { features, frames: cfg.window() });
+            self.state = SamplerState::Done;
+        } else {
+            let ab = model.schedule.alpha_bar[t] as f64;
+            let ab_next = model.schedule.alpha_bar[self.steps[self.next]] as f64;
+            let eps = ((&self.x_t - (&x0 * ab.sqrt())?)? / (1.0 - ab).sqrt())?;
+            self.x_t = ((&x0 * ab_next.sqrt())? + (eps * (1.0 - ab_next).sqrt())?)?;
+            self.state = SamplerState::Running { step: self.next, of: self.steps.len() };
+        }
+        Ok(self.state)
+    }
+
+    /// One guidance iteration on a normalized clean prediction. The step is taken on the denormalized
+    /// features (metres, radians), where one `tau` suits every term: a pelvis anchor `n` frames into the
+    /// window moves by about `2 n tau` of its error per iteration, so `tau` below `1 / (2 window)` never
+    /// overshoots.
+    fn guide(&self, x0: &Tensor) -> Result<Tensor, SampleError> {
+        let g = &self.guidance;
+        let cfg = &self.model.config;
+        let stats = &self.model.stat_tensors;
+        let var = Var::from_tensor(&stats.denormalize(x0)?)?;
+        let decoded = decode_window(var.as_tensor())?;
+        let mut terms: Vec<Tensor> = Vec::new();
+        let has_hints = self.target_mask.sum_all()?.to_scalar::<f32>()? > 0.0;
+        if has_hints && (g.root_weight > 0.0 || g.hand_weight > 0.0) {
+            // Pelvis and hand terms share `control_error_sum`; the mask carries the group weights.
+            let w = Tensor::from_vec(vec![g.root_weight, g.hand_weight, g.hand_weight], (1, 1, 3), x0.device())?;
+            let mask = self.target_mask.broadcast_mul(&w)?;
+            terms.push(control_error_sum(&decoded, &self.targets, &mask)?);
+        }
+        if g.scene_weight > 0.0 && !self.scene.is_empty() {
+            let joints = decoded.joints.flatten_all()?.to_vec1::<f32>()?;
+            let mut grad = vec![0.0f32; joints.len()];
+            for f in cfg.prefix..cfg.window() {
+                for j in 0..BODY_JOINTS {
+                    let i = (f * BODY_JOINTS + j) * 3;
+                    let (_, gr) = self.scene.energy(Vec3::from_slice(&joints[i..i + 3]));
+                    grad[i..i + 3].copy_from_slice(&(gr * g.scene_weight).to_array());
+                }
+            }
+            // A linear surrogate whose gradient is the repulsion's.
+            let gt = Tensor::from_vec(grad, decoded.joints.shape(), x0.device())?;
+            terms.push((&decoded.joints * gt)?.sum_all()?);
+        }
+        if terms.is_empty() {
+            return Ok(x0.clone());
+        }
+        let mut loss = terms[0].clone();
+        for t in &terms[1..] {
+            loss = (loss + t)?;
+        }
+        let grads = loss.backward()?;
+        let Some(grad) = grads.get(var.as_tensor()) else { return Ok(x0.clone()) };
+        let stepped = (var.as_tensor() - (grad * g.tau as f64)?)?;
+        let normalized = stepped.broadcast_sub(&stats.mean)?.broadcast_div(&stats.std)?;
+        Ok(self.with_prefix(&normalized)?)
+    }
+
+    /// Runs every remaining step.
+    pub fn run_to_end(&mut self) -> Result<Segment, SampleError> {
+        while !self.is_finished() {
+            self.step()?;
+        }
+        self.take_segment().ok_or(SampleError::Finished)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::corpus::windows::CONTROL_DIM;
+    use candle_nn::{VarBuilder, VarMap};
+
+    fn tiny_model(control: bool) -> Arc<ScoMoGen> {
+        let cfg = ScoMoGenConfig {
+            prefix: 5,
+            frames: 15,
+            d_model: 32,
+            heads: 2,
+            ff: 64,
+            layers: 2,
+            sample_steps: 4,
+            diffusion_steps: 20,
+            ..Default::default()
+        };
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DTYPE, &Device::Cpu);
+        let d = Denoiser::new(&cfg, vb.clone(), control.then_some(vb)).unwrap();
+        let stats = FeatureStats { mean: vec![0.0; FEATURE_DIM], std: vec![0.1; FEATURE_DIM], frames: 1 };
+        Arc::new(ScoMoGen::from_parts(cfg, stats, d).unwrap())
+    }
+
+    fn request(model: &ScoMoGen, seed: u64) -> SegmentRequest {
+        let l = model.config.window();
+        let mut mask = vec![0u8; l];
+        mask[l - 1] = MASK_PELVIS;
+        let mut controls = vec![0.0; l * CONTROL_DIM];
+        controls[(l - 1) * CONTROL_DIM..(l - 1) * CONTROL_DIM + 3].copy_from_slice(&[0.3, 0.9, 1.0]);
+        SegmentRequest {
+            prefix: vec![0.01; model.config.prefix * FEATURE_DIM],
+            labels: vec![ActionLabel::Walk; l],
+            controls,
+            mask,
+            scene_points: vec![Vec3::new(0.0, 1.0, 0.5)],
+            seed,
+            guidance: GuidanceConfig::default(),
+        }
+    }
+
+    #[test]
+    fn sampling_is_deterministic_keeps_the_prefix_and_can_be_cancelled() {
+        let model = tiny_model(true);
+        let run = |seed| Sampler::new(model.clone(), request(&model, seed)).unwrap().run_to_end().unwrap();
+        let (a, b, c) = (run(3), run(3), run(4));
+        assert_eq!(a.features, b.features);
+        assert_ne!(a.features, c.features);
+        assert!(a.features.iter().all(|v| v.is_finite()));
+        for v in &a.features[..model.config.prefix * FEATURE_DIM] {
+            assert!((v - 0.01).abs() < 1e-5);
+        }
+        let mut s = Sampler::new(model.clone(), request(&model, 3)).unwrap();
+        assert_eq!(s.step().unwrap(), SamplerState::Running { step: 1, of: 4 });
+        s.cancel();
+        assert!(matches!(s.step(), Err(SampleError::Cancelled)));
+        assert!(s.take_segment().is_none());
+    }
+
+    #[test]
+    fn guidance_pulls_the_pelvis_towards_its_anchor() {
+        let model = tiny_model(true);
+        let mut req = request(&model, 9);
+        req.scene_points.clear();
+        let err = |g: GuidanceConfig| {
+            let mut r = req.clone();
+            r.guidance = g;
+            let seg = Sampler::new(model.clone(), r).unwrap().run_to_end().unwrap();
+            let x = Tensor::from_vec(seg.features, (1, seg.frames, FEATURE_DIM), &Device::Cpu).unwrap();
+            let j = decode_window(&x).unwrap().joints.squeeze(0).unwrap().to_vec3::<f32>().unwrap();
+            Vec3::from_slice(&j[seg.frames - 1][0]).distance(Vec3::new(0.3, 0.9, 1.0))
+        };
+        let off = err(GuidanceConfig::off());
+        let on = err(GuidanceConfig { final_iterations: 200, ..GuidanceConfig::default() });
+        assert!(on < 0.5 * off, "guided {on} vs unguided {off}");
+    }
+
+    #[test]
+    fn bad_requests_are_typed_errors() {
+        let model = tiny_model(false);
+        let mut r = request(&model, 1);
+        assert!(
+            matches!(Sampler::new(model.clone(), r.clone()), Err(SampleError::InvalidRequest(_))),
+            "hints without control"
+        );
+        r.mask.iter_mut().for_each(|m| *m = 0);
+        r.prefix[3] = f32::NAN;
+        assert!(matches!(Sampler::new(model.clone(), r.clone()), Err(SampleError::InvalidRequest(_))));
+        r.prefix[3] = 0.0;
+        r.labels.pop();
+        assert!(matches!(Sampler::new(model, r), Err(SampleError::InvalidRequest(_))));
+        assert!(matches!(
+            ScoMoGen::load(Path::new("/nonexistent/scomogen.safetensors")),
+            Err(SampleError::ModelFile(_))
+        ));
+    }
+
+    #[test]
+    fn repulsion_pushes_away_from_near_points_only() {
+        let s = SceneRepulsion::new(&[Vec3::ZERO], 0.3);
+        let (e, g) = s.energy(Vec3::new(0.1, 0.0, 0.0));
+        assert!(e > 0.0 && g.x < 0.0, "descending the gradient moves +x, away");
+        assert_eq!(s.energy(Vec3::new(0.5, 0.0, 0.0)).0, 0.0);
+    }
+}

@@ -1,0 +1,568 @@
+//! Training of SCoMoGen in two stages, as in the paper: `main` trains the denoiser (diffusion loss on
+//! the clean-motion prediction, plus velocity and foot-contact losses); `control` freezes it and trains
+//! the control branch (diffusion loss plus the control loss: decoded pelvis and wrists against the
+//! hints at the hinted frames). Checkpoints, a loss CSV and its plot go to the run directory.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use candle_core::{D, Device, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+
+use crate::corpus::windows::{
+    CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
+    CorpusData, CorpusError, MASK_LEFT, MASK_PELVIS, MASK_RIGHT, Window,
+};
+use crate::diffusion::config::{HINT_GROUPS, ScoMoGenConfig};
+use crate::diffusion::decode::decode_window;
+use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, control_copy_name, timestep_embedding};
+use crate::diffusion::schedule::NoiseSchedule;
+use crate::learn::{
+    AdamW, AdamWParams, CheckpointMeta, LearnError, LossLog, ModelFile, ModelFileError, NoiseRng, Progress,
+    resume_or_start, save_checkpoint, save_model_file,
+};
+use crate::motion::{FEATURE_DIM, FOOT_CONTACT, FeatureStats};
+use crate::skeleton::{LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT};
+
+/// The model name recorded in the shipped file.
+pub const MODEL_NAME: &str = "scomogen";
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    Main,
+    Control,
+}
+
+/// Training settings (saved in the checkpoint; `steps`, `minutes` and the paths may change on resume).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub stage: Stage,
+    pub steps: u64,
+    /// Wall-clock budget; training stops at whichever of `steps` and this comes first.
+    pub minutes: Option<f64>,
+    pub batch: usize,
+    pub lr: f64,
+    pub warmup: u64,
+    pub seed: u64,
+    pub checkpoint_every: u64,
+    pub log_every: u64,
+    pub velocity_weight: f32,
+    pub foot_weight: f32,
+    pub control_weight: f32,
+    /// Every `holdout_every`-th clip is held out for validation (and the quality report).
+    pub holdout_every: usize,
+}
+
+impl TrainConfig {
+    pub fn new(stage: Stage) -> Self {
+        Self {
+            stage,
+            steps: 3000,
+            minutes: None,
+            batch: 32,
+            lr: match stage {
+                Stage::Main => 4e-4,
+                Stage::Control => 2e-4,
+            },
+            warmup: 100,
+            seed: 1,
+            checkpoint_every: 200,
+            log_every: 20,
+            velocity_weight: 1.0,
+            foot_weight: 2.0,
+            control_weight: 1.0,
+            holdout_every: 20,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Corpus(#[from] CorpusError),
+    #[error(transparent)]
+    Learn(#[from] LearnError),
+    #[error(transparent)]
+    ModelFile(#[from] ModelFileError),
+    #[error("model error: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("{0}")]
+    Invalid(String),
+    #[error("training diverged at step {step}: loss {loss}")]
+    Diverged { step: u64, loss: f64 },
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainReport {
+    pub stage: Stage,
+    pub first_step: u64,
+    pub last_step: u64,
+    pub seconds: f64,
+    pub steps_per_second: f64,
+    pub final_loss: f64,
+    pub final_validation: f64,
+    pub parameters: usize,
+    pub weights: PathBuf,
+}
+
+/// Windows split into training and held-out sets by clip.
+pub fn split_windows(data: &CorpusData, holdout_every: usize) -> (Vec<Window>, Vec<Window>) {
+    data.manifest
+        .windows
+        .iter()
+        .partition(|w| holdout_every == 0 || (w.clip as usize) % holdout_every != holdout_every - 1)
+}
+
+/// A batch in tensors.
+pub struct Batch {
+    /// `[b, window, feature_dim]` clean normalized features.
+    pub clean: Tensor,
+    /// `[b, window, frame_input]` noised, with the prefix clean and flagged.
+    pub noisy: Tensor,
+    pub time: Tensor,
+    pub labels: Tensor,
+    /// `[b, window, hint_input]`.
+    pub hints: Tensor,
+    /// `[b, window, CONTROL_DIM]` targets and `[b, window, 3]` masks (pelvis, left, right), window frame.
+    pub targets: Tensor,
+    pub target_mask: Tensor,
+    /// `[b, window, 4]` ground-truth foot contacts (left ankle, left foot, right ankle, right foot).
+    pub contacts: Tensor,
+}
+
+/// Turns window controls and masks into the hint encoder's input: masked groups only, positions scaled.
+pub fn hint_input(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(mask.len() * cfg.hint_input());
+    for (f, m) in mask.iter().enumerate() {
+        let c = &controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
+        let mut row = [0.0f32; CONTROL_DIM + HINT_GROUPS];
+        let groups = [
+            (MASK_PELVIS, CONTROL_PELVIS, None),
+            (MASK_LEFT, CONTROL_LEFT_WRIST, Some(CONTROL_LEFT_ROT)),
+            (MASK_RIGHT, CONTROL_RIGHT_WRIST, Some(CONTROL_RIGHT_ROT)),
+        ];
+        for (g, (bit, pos, rot)) in groups.into_iter().enumerate() {
+            if m & bit != 0 {
+                for i in pos {
+                    row[i] = c[i] / cfg.hint_position_scale;
+                }
+                if let Some(rot) = rot {
+                    row[rot.clone()].copy_from_slice(&c[rot]);
+                }
+                row[CONTROL_DIM + g] = 1.0;
+            }
+        }
+        out.extend_from_slice(&row);
+    }
+    out
+}
+
+/// Per-token labels: the label of each token's middle frame.
+pub fn token_labels(cfg: &ScoMoGenConfig, frame_labels: &[u8]) -> Vec<u32> {
+    (0..cfg.tokens()).map(|t| frame_labels[t * cfg.frames_per_token + cfg.frames_per_token / 2] as u32).collect()
+}
+
+struct BatchMaker<'a> {
+    cfg: &'a ScoMoGenConfig,
+    data: &'a CorpusData,
+    normalized: Vec<f32>,
+    schedule: NoiseSchedule,
+    device: Device,
+}
+
+impl<'a> BatchMaker<'a> {
+    fn new(cfg: &'a ScoMoGenConfig, data: &'a CorpusData) -> Self {
+        let mut normalized = data.features.clone();
+        for frame in normalized.chunks_exact_mut(FEATURE_DIM) {
+            data.stats.normalize(frame);
+        }
+        Self { cfg, data, normalized, schedule: NoiseSchedule::cosine(cfg.diffusion_steps), device: Device::Cpu }
+    }
+
+    /// A batch of `windows` with noise levels and noise from `rng`. `augment` drops hint groups at
+    /// random so the control branch learns every combination (including none).
+    fn make(&self, windows: &[Window], rng: &mut NoiseRng, augment: bool) -> candle_core::Result<Batch> {
+        let cfg = self.cfg;
+        let (l, fdim) = (cfg.window(), FEATURE_DIM);
+        let b = windows.len();
+        let mut clean = Vec::with_capacity(b * l * fdim);
+        let mut noisy = Vec::with_capacity(b * l * cfg.frame_input());
+        let mut steps = Vec::with_capacity(b);
+        let mut labels = Vec::with_capacity(b * cfg.tokens());
+        let mut hints = Vec::with_capacity(b * l * cfg.hint_input());
+        let mut targets = Vec::with_capacity(b * l * CONTROL_DIM);
+        let mut target_mask = Vec::with_capacity(b * l * 3);
+        let mut contacts = Vec::with_capacity(b * l * 4);
+        for w in windows {
+            let first = self.data.manifest.clips[w.clip as usize].frame_offset + w.start as usize;
+            let x0 = &self.normalized[first * fdim..(first + l) * fdim];
+            let raw = self.data.window_features(w);
+            let t = rng.below(self.schedule.steps());
+            let ab = self.schedule.alpha_bar[t];
+            let (sa, sn) = (ab.sqrt(), (1.0 - ab).sqrt());
+            for f in 0..l {
+                let row = &x0[f * fdim..(f + 1) * fdim];
+                clean.extend_from_slice(row);
+                if f < cfg.prefix {
+                    noisy.extend_from_slice(row);
+                    noisy.push(1.0);
+                } else {
+                    noisy.extend(row.iter().map(|v| sa * v + sn * rng.standard_normal()));
+                    noisy.push(0.0);
+                }
+                contacts.extend_from_slice(&raw[f * fdim + FOOT_CONTACT.start..f * fdim + FOOT_CONTACT.end]);
+            }
+            steps.push(t as f32);
+            labels.extend(token_labels(cfg, self.data.window_labels(w)));
+            let (controls, mut mask) = self.data.window_controls(w);
+            if augment {
+                let r = rng.uniform01();
+                let drop = if r < 0.1 {
+                    MASK_PELVIS | MASK_LEFT | MASK_RIGHT
+                } else if r < 0.25 {
+                    MASK_PELVIS
+                } else {
+                    0
+                };
+                for m in &mut mask {
+                    *m &= !drop;
+                    // Thin the waypoints now and then, so sparse hints are followed too.
+                    if *m & MASK_PELVIS != 0 && rng.uniform01() < 0.15 {
+                        *m &= !MASK_PELVIS;
+                    }
+                }
+            }
+            hints.extend(hint_input(cfg, &controls, &mask));
+            targets.extend_from_slice(&controls);
+            for m in &mask {
+                target_mask.extend([MASK_PELVIS, MASK_LEFT, MASK_RIGHT].map(|bit| (m & bit != 0) as u8 as f32));
+            }
+        }
+        let dev = &self.device;
+        Ok(Batch {
+            clean: Tensor::from_vec(clean, (b, l, fdim), dev)?,
+            noisy: Tensor::from_vec(noisy, (b, l, cfg.frame_input()), dev)?,
+            time: timestep_embedding(&steps, cfg.d_model, dev)?,
+            labels: Tensor::from_vec(labels, (b, cfg.tokens()), dev)?,
+            hints: Tensor::from_vec(hints, (b, l, cfg.hint_input()), dev)?,
+            targets: Tensor::from_vec(targets, (b, l, CONTROL_DIM), dev)?,
+            target_mask: Tensor::from_vec(target_mask, (b, l, 3), dev)?,
+            contacts: Tensor::from_vec(contacts, (b, l, 4), dev)?,
+        })
+    }
+}
+
+/// Feature statistics as tensors `[1, 1, F]` for denormalizing inside the graph.
+pub struct StatTensors {
+    pub mean: Tensor,
+    pub std: Tensor,
+}
+
+impl StatTensors {
+    pub fn new(stats: &FeatureStats, device: &Device) -> candle_core::Result<Self> {
+        Ok(Self {
+            mean: Tensor::from_vec(stats.mean.clone(), (1, 1, FEATURE_DIM), device)?,
+            std: Tensor::from_vec(stats.std.clone(), (1, 1, FEATURE_DIM), device)?,
+        })
+    }
+
+    pub fn denormalize(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        x.broadcast_mul(&self.std)?.broadcast_add(&self.mean)
+    }
+}
+
+/// The losses of one batch.
+pub struct Losses {
+    pub total: Tensor,
+    pub diffusion: f64,
+    pub velocity: f64,
+    pub foot: f64,
+    pub control: f64,
+}
+
+/// Mean over the generated frames (the prefix is given, not predicted).
+fn generated(cfg: &ScoMoGenConfig, x: &Tensor) -> candle_core::Result<Tensor> {
+    x.narrow(1, cfg.prefix, cfg.frames)
+}
+
+/// Control error: mean masked squared distance of pelvis, wrists (m) and wrist rotations (6D) at hinted frames.
+pub fn control_error(
+    decoded: &crate::diffusion::decode::DecodedWindow,
+    targets: &Tensor,
+    mask: &Tensor,
+) -> candle_core::Result<Tensor> {
+    let count = (mask.sum_all()? + 1.0)?;
+    control_error_sum(decoded, targets, mask)?.broadcast_div(&count)
+}
+
+/// The sum behind [`control_error`]; `mask` may weight the groups (pelvis, left, right).
+pub fn control_error_sum(
+    decoded: &crate::diffusion::decode::DecodedWindow,
+    targets: &Tensor,
+    mask: &Tensor,
+) -> candle_core::Result<Tensor> {
+    use crate::skeleton::{LEFT_WRIST, PELVIS, RIGHT_WRIST};
+    let j = &decoded.joints;
+    let sq = |a: &Tensor, b: &Tensor| -> candle_core::Result<Tensor> { (a - b)?.sqr()?.sum_keepdim(D::Minus1) };
+    let pelvis = sq(&j.narrow(2, PELVIS, 1)?.squeeze(2)?, &targets.narrow(2, CONTROL_PELVIS.start, 3)?)?;
+    let lw = sq(&j.narrow(2, LEFT_WRIST, 1)?.squeeze(2)?, &targets.narrow(2, CONTROL_LEFT_WRIST.start, 3)?)?;
+    let rw = sq(&j.narrow(2, RIGHT_WRIST, 1)?.squeeze(2)?, &targets.narrow(2, CONTROL_RIGHT_WRIST.start, 3)?)?;
+    let rot = &decoded.wrist_rotations;
+    let lr = sq(&rot.narrow(2, 0, 1)?.squeeze(2)?, &targets.narrow(2, CONTROL_LEFT_ROT.start, 6)?)?;
+    let rr = sq(&rot.narrow(2, 1, 1)?.squeeze(2)?, &targets.narrow(2, CONTROL_RIGHT_ROT.start, 6)?)?;
+    // Rotations weigh less: a 6D error of 0.1 is about 6 degrees, a position error of 0.1 is 10 cm.
+    let per_group = Tensor::cat(&[pelvis, (lw + (lr * 0.1)?)?, (rw + (rr * 0.1)?)?], 2)?;
+    (per_group * mask)?.sum_all()
+}
+
+fn batch_losses(
+    model: &Denoiser,
+    cfg: &ScoMoGenConfig,
+    tc: &TrainConfig,
+    stats: &StatTensors,
+    batch: &Batch,
+    mode: Mode,
+) -> candle_core::Result<Losses> {
+    let with_control = model.has_control();
+    let pred = model.forward(
+        &DenoiserInput {
+            frames: &batch.noisy,
+            time: &batch.time,
+            labels: &batch.labels,
+            hints: with_control.then_some(&batch.hints),
+        },
+        mode,
+    )?;
+    let diff = generated(cfg, &(&pred - &batch.clean)?)?.sqr()?.mean_all()?;
+    let vel = |x: &Tensor| -> candle_core::Result<Tensor> {
+        let l = x.dim(1)?;
+        x.narrow(1, 1, l - 1)? - x.narrow(1, 0, l - 1)?
+    };
+    let velocity = generated(cfg, &(vel(&pred)? - vel(&batch.clean)?)?.pad_with_zeros(1, 1, 0)?)?.sqr()?.mean_all()?;
+    // Feet that the ground truth has in contact must not move (decoded positions, m/frame).
+    let decoded = decode_window(&stats.denormalize(&pred)?)?;
+    let feet: Vec<Tensor> = [LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT]
+        .iter()
+        .map(|&j| decoded.joints.narrow(2, j, 1))
+        .collect::<candle_core::Result<_>>()?;
+    let feet = Tensor::cat(&feet, 2)?; // [b, l, 4, 3]
+    let foot_vel = vel(&feet)?.sqr()?.sum(D::Minus1)?; // [b, l-1, 4]
+    let l = cfg.window();
+    let contact = batch.contacts.narrow(1, 1, l - 1)?;
+    let foot = ((foot_vel * &contact)?.sum_all()? / (contact.sum_all()?.to_scalar::<f32>()? as f64 + 1.0))?;
+    let foot = (foot * 100.0)?; // (cm/frame)^2 scale, comparable to the feature losses
+    let mut total = ((&diff + (&velocity * tc.velocity_weight as f64)?)? + (&foot * tc.foot_weight as f64)?)?;
+    let mut control_value = 0.0;
+    if with_control {
+        let control = control_error(&decoded, &batch.targets, &batch.target_mask)?;
+        control_value = control.to_scalar::<f32>()? as f64;
+        total = (total + (control * tc.control_weight as f64)?)?;
+    }
+    Ok(Losses {
+        diffusion: diff.to_scalar::<f32>()? as f64,
+        velocity: velocity.to_scalar::<f32>()? as f64,
+        foot: foot.to_scalar::<f32>()? as f64,
+        control: control_value,
+        total,
+    })
+}
+
+/// Paths of a training run.
+pub struct RunPaths {
+    pub dir: PathBuf,
+}
+
+impl RunPaths {
+    pub fn stage_dir(&self, stage: Stage) -> PathBuf {
+        self.dir.join(match stage {
+            Stage::Main => "main",
+            Stage::Control => "control",
+        })
+    }
+
+    /// The main branch's weights after stage 1 (the input of stage 2).
+    pub fn main_weights(&self) -> PathBuf {
+        self.dir.join("scomogen_main.safetensors")
+    }
+}
+
+/// Trains one stage. Stage `main` writes `run/scomogen_main.safetensors`; stage `control` reads it
+/// and writes the complete model to `model_out` (with its config and normalization statistics).
+pub fn train(
+    corpus: &Path,
+    run: &RunPaths,
+    model_out: &Path,
+    cfg: &ScoMoGenConfig,
+    tc: &TrainConfig,
+    resume: bool,
+) -> Result<TrainReport, TrainError> {
+    cfg.validate().map_err(TrainError::Invalid)?;
+    let data = CorpusData::load(corpus)?;
+    if data.manifest.spec.len() != cfg.window() || data.manifest.spec.prefix != cfg.prefix {
+        return Err(TrainError::Invalid(format!(
+            "corpus windows are {}+{} frames, the model wants {}+{}",
+            data.manifest.spec.prefix, data.manifest.spec.frames, cfg.prefix, cfg.frames
+        )));
+    }
+    let (train_windows, val_windows) = split_windows(&data, tc.holdout_every);
+    if train_windows.is_empty() {
+        return Err(TrainError::Invalid("the corpus has no training windows".into()));
+    }
+    let device = Device::Cpu;
+    let maker = BatchMaker::new(cfg, &data);
+    let stats = StatTensors::new(&data.stats, &device)?;
+
+    // Variables: stage 1 trains `main.*`; stage 2 holds the stage-1 weights as constants and trains `control.*`.
+    let mut varmap = VarMap::new();
+    let trained_vb = VarBuilder::from_varmap(&varmap, DTYPE, &device);
+    let (model, frozen) = match tc.stage {
+        Stage::Main => (Denoiser::new(cfg, trained_vb, None)?, None),
+        Stage::Control => {
+            let main_file = ModelFile::<ScoMoGenConfig>::load(&run.main_weights(), MODEL_NAME, &device)?;
+            if main_file.config != *cfg {
+                return Err(main_file.config_mismatch("the stage-1 model was trained with another config").into());
+            }
+            let frozen_vb = main_file.var_builder(DTYPE, &device);
+            let model = Denoiser::new(cfg, frozen_vb, Some(trained_vb))?;
+            if !resume {
+                // ControlNet: the trainable copy starts as the main branch.
+                let vars = varmap.data().lock().expect("varmap lock").clone();
+                for name in main_file.tensor_names() {
+                    if let Some(copy) = control_copy_name(name) {
+                        let var = vars.get(&copy).ok_or_else(|| TrainError::Invalid(format!("no variable {copy}")))?;
+                        var.set(main_file.tensor(name, var.dims())?)?;
+                    }
+                }
+            }
+            (model, Some(main_file))
+        }
+    };
+    let parameters = varmap.all_vars().iter().map(|v| v.elem_count()).sum::<usize>()
+        + frozen.as_ref().map_or(0, |f| f.tensor_map().values().map(|t| t.elem_count()).sum());
+    let mut optimizer = AdamW::new(
+        &varmap,
+        AdamWParams { lr: tc.lr, weight_decay: 0.0, max_grad_norm: Some(1.0), ..Default::default() },
+    )?;
+    let stage_dir = run.stage_dir(tc.stage);
+    let config_json = serde_json::json!({ "model": cfg, "train": tc });
+    let meta = resume_or_start(&stage_dir, resume, &config_json, &["train"], &mut varmap, Some(&mut optimizer))?;
+    let first_step = match meta {
+        Some(m) => m.step,
+        None => 0,
+    };
+    let columns = ["loss", "diffusion", "velocity", "foot", "control", "validation"];
+    let log_path = stage_dir.join("loss.csv");
+    std::fs::create_dir_all(&stage_dir).map_err(|source| LearnError::Io { path: stage_dir.clone(), source })?;
+    let mut log =
+        if resume { LossLog::resume(&log_path, &columns, first_step)? } else { LossLog::create(&log_path, &columns)? };
+    let mut rng = NoiseRng::with_stream(tc.seed, first_step);
+    // A fixed validation batch: same windows, noise levels and noise at every evaluation.
+    let val_batch = if val_windows.is_empty() {
+        None
+    } else {
+        let mut vr = NoiseRng::new(tc.seed ^ 0x5eed);
+        let pick: Vec<Window> =
+            (0..tc.batch.min(val_windows.len())).map(|_| val_windows[vr.below(val_windows.len())]).collect();
+        Some(maker.make(&pick, &mut vr, false)?)
+    };
+    let started = Instant::now();
+    let mut progress = Progress::new(
+        match tc.stage {
+            Stage::Main => "scomogen main",
+            Stage::Control => "scomogen control",
+        },
+        first_step,
+        tc.steps,
+    );
+    let mut step = first_step;
+    let mut last_loss = f64::NAN;
+    let mut last_val = f64::NAN;
+    let save = |step: u64, optimizer: &AdamW| -> Result<(), TrainError> {
+        save_checkpoint(
+            &stage_dir,
+            &varmap,
+            &CheckpointMeta { step, config: config_json.clone(), extra: serde_json::Value::Null },
+            Some(optimizer),
+        )?;
+        Ok(())
+    };
+    while step < tc.steps {
+        if tc.minutes.is_some_and(|m| started.elapsed().as_secs_f64() > m * 60.0) {
+            break;
+        }
+        // Warm-up, then cosine decay to a tenth.
+        let progress_frac = step as f64 / tc.steps.max(1) as f64;
+        let lr = if step < tc.warmup {
+            tc.lr * (step + 1) as f64 / tc.warmup as f64
+        } else {
+            tc.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * progress_frac).cos()))
+        };
+        optimizer.set_learning_rate(lr);
+        let picks: Vec<Window> = (0..tc.batch).map(|_| train_windows[rng.below(train_windows.len())]).collect();
+        let batch = maker.make(&picks, &mut rng, tc.stage == Stage::Control)?;
+        let losses = batch_losses(&model, cfg, tc, &stats, &batch, Mode::Train)?;
+        let loss = losses.total.to_scalar::<f32>()? as f64;
+        if !loss.is_finite() {
+            return Err(TrainError::Diverged { step, loss });
+        }
+        optimizer.backward_step(&losses.total)?;
+        step += 1;
+        last_loss = loss;
+        if step % tc.log_every == 0 || step == tc.steps {
+            if let Some(vb) = &val_batch {
+                last_val = batch_losses(&model, cfg, tc, &stats, vb, Mode::Infer)?.total.to_scalar::<f32>()? as f64;
+            }
+            log.append(step, &[loss, losses.diffusion, losses.velocity, losses.foot, losses.control, last_val])?;
+        }
+        progress.tick(step, &[("loss", loss), ("val", last_val)]);
+        if step % tc.checkpoint_every == 0 {
+            save(step, &optimizer)?;
+        }
+    }
+    save(step, &optimizer)?;
+    progress.finish();
+    log.plot_png(&stage_dir.join("loss.png"))?;
+    let seconds = started.elapsed().as_secs_f64();
+    // The stage's product.
+    let weights = match tc.stage {
+        Stage::Main => {
+            save_model_file(
+                &run.main_weights(),
+                MODEL_NAME,
+                &varmap,
+                cfg,
+                Some(&serde_json::to_value(&data.stats).unwrap()),
+            )?;
+            run.main_weights()
+        }
+        Stage::Control => {
+            let frozen = frozen.expect("stage 2 has the frozen main branch");
+            let all = VarMap::new();
+            {
+                let mut out = all.data().lock().expect("varmap lock");
+                for (name, t) in frozen.tensor_map() {
+                    out.insert(name.clone(), Var::from_tensor(t)?);
+                }
+                for (name, var) in varmap.data().lock().expect("varmap lock").iter() {
+                    out.insert(name.clone(), var.clone());
+                }
+            }
+            save_model_file(model_out, MODEL_NAME, &all, cfg, Some(&serde_json::to_value(&data.stats).unwrap()))?;
+            model_out.to_path_buf()
+        }
+    };
+    Ok(TrainReport {
+        stage: tc.stage,
+        first_step,
+        last_step: step,
+        seconds,
+        steps_per_second: (step - first_step) as f64 / seconds.max(1e-9),
+        final_loss: last_loss,
+        final_validation: last_val,
+        parameters,
+        weights,
+    })
+}

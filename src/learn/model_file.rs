@@ -1,0 +1,309 @@
+//! A shipped model: weights, config and optional extra data, loaded with errors that name the file.
+//!
+//! For weights `NAME.safetensors` the config is `NAME.json`:
+//! `{"model": "sgap", "format_version": 1, "config": {...}}` and the optional extra JSON
+//! (normalization statistics and the like) is `NAME.stats.json`.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+/// The config layout version this code writes and reads.
+pub const MODEL_FORMAT_VERSION: u32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ModelFileError {
+    #[error("{path}: model file not found")]
+    Missing { path: PathBuf },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not readable safetensors: {reason}")]
+    Safetensors { path: PathBuf, reason: String },
+    #[error("{path}: invalid JSON: {source}")]
+    Json { path: PathBuf, source: serde_json::Error },
+    #[error("{path}: this is a `{found}` model, expected `{expected}`")]
+    WrongModel { path: PathBuf, expected: String, found: String },
+    #[error("{path}: format version {found}, this build reads {supported}")]
+    UnsupportedVersion { path: PathBuf, found: u32, supported: u32 },
+    #[error("{path}: tensor `{name}` is missing")]
+    MissingTensor { path: PathBuf, name: String },
+    #[error("{path}: tensor `{name}` has shape {found:?}, the model expects {expected:?}")]
+    WrongShape { path: PathBuf, name: String, expected: Vec<usize>, found: Vec<usize> },
+    #[error("{path}: tensor `{name}` is not part of this model")]
+    UnexpectedTensor { path: PathBuf, name: String },
+    #[error("{path}: config does not fit this model: {reason}")]
+    ConfigMismatch { path: PathBuf, reason: String },
+    #[error("{path}: cannot write: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+#[derive(serde::Deserialize)]
+struct Envelope {
+    model: String,
+    format_version: u32,
+    config: serde_json::Value,
+}
+
+/// A loaded model file. `C` is the model's config type.
+#[derive(Debug)]
+pub struct ModelFile<C> {
+    pub weights_path: PathBuf,
+    pub config_path: PathBuf,
+    pub config: C,
+    /// The `NAME.stats.json` contents, when that file exists.
+    pub extra: Option<serde_json::Value>,
+    tensors: HashMap<String, Tensor>,
+}
+
+/// `NAME.safetensors` -> `NAME.json`.
+pub fn config_path_for(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+/// `NAME.safetensors` -> `NAME.stats.json`.
+pub fn extra_path_for(weights: &Path) -> PathBuf {
+    weights.with_extension("stats.json")
+}
+
+fn read_json(path: &Path) -> Result<serde_json::Value, ModelFileError> {
+    let text = std::fs::read_to_string(path).map_err(|source| match source.kind() {
+        std::io::ErrorKind::NotFound => ModelFileError::Missing { path: path.to_path_buf() },
+        _ => ModelFileError::Io { path: path.to_path_buf(), source },
+    })?;
+    serde_json::from_str(&text).map_err(|source| ModelFileError::Json { path: path.to_path_buf(), source })
+}
+
+impl<C: DeserializeOwned> ModelFile<C> {
+    /// Loads `weights` and its config (which must say `model`), and the extra JSON if present.
+    pub fn load(weights: &Path, model: &str, device: &Device) -> Result<Self, ModelFileError> {
+        let config_path = config_path_for(weights);
+        let envelope: Envelope = serde_json::from_value(read_json(&config_path)?)
+            .map_err(|source| ModelFileError::Json { path: config_path.clone(), source })?;
+        if envelope.model != model {
+            return Err(ModelFileError::WrongModel {
+                path: config_path,
+                expected: model.into(),
+                found: envelope.model,
+            });
+        }
+        if envelope.format_version != MODEL_FORMAT_VERSION {
+            return Err(ModelFileError::UnsupportedVersion {
+                path: config_path,
+                found: envelope.format_version,
+                supported: MODEL_FORMAT_VERSION,
+            });
+        }
+        let config: C = serde_json::from_value(envelope.config)
+            .map_err(|e| ModelFileError::ConfigMismatch { path: config_path.clone(), reason: e.to_string() })?;
+        if !weights.is_file() {
+            return Err(ModelFileError::Missing { path: weights.to_path_buf() });
+        }
+        let bytes =
+            std::fs::read(weights).map_err(|source| ModelFileError::Io { path: weights.to_path_buf(), source })?;
+        let tensors = candle_core::safetensors::load_buffer(&bytes, device)
+            .map_err(|e| ModelFileError::Safetensors { path: weights.to_path_buf(), reason: e.to_string() })?;
+        let extra_path = extra_path_for(weights);
+        let extra = if extra_path.is_file() { Some(read_json(&extra_path)?) } else { None };
+        Ok(Self { weights_path: weights.to_path_buf(), config_path, config, extra, tensors })
+    }
+}
+
+impl<C> ModelFile<C> {
+    /// Tensor names in the file, sorted.
+    pub fn tensor_names(&self) -> Vec<&str> {
+        let mut names: Vec<&str> = self.tensors.keys().map(String::as_str).collect();
+        names.sort();
+        names
+    }
+
+    /// Every tensor in the file by name.
+    pub fn tensor_map(&self) -> &HashMap<String, Tensor> {
+        &self.tensors
+    }
+
+    /// One tensor, which must have `shape`.
+    pub fn tensor(&self, name: &str, shape: &[usize]) -> Result<&Tensor, ModelFileError> {
+        let t = self
+            .tensors
+            .get(name)
+            .ok_or_else(|| ModelFileError::MissingTensor { path: self.weights_path.clone(), name: name.into() })?;
+        if t.dims() != shape {
+            return Err(ModelFileError::WrongShape {
+                path: self.weights_path.clone(),
+                name: name.into(),
+                expected: shape.to_vec(),
+                found: t.dims().to_vec(),
+            });
+        }
+        Ok(t)
+    }
+
+    /// Copies the file's tensors into the variables the model created in `varmap`. Every variable
+    /// must be in the file with its shape, and the file may hold nothing else.
+    pub fn load_into(&self, varmap: &VarMap) -> Result<(), ModelFileError> {
+        let data = varmap.data().lock().map_err(|_| ModelFileError::ConfigMismatch {
+            path: self.weights_path.clone(),
+            reason: "variable store lock poisoned".into(),
+        })?;
+        let mut names: Vec<&String> = data.keys().collect();
+        names.sort();
+        for name in &names {
+            let var = &data[*name];
+            let t = self.tensor(name, var.dims())?;
+            let t = t.to_dtype(var.dtype()).and_then(|t| t.to_device(var.device())).and_then(|t| var.set(&t));
+            t.map_err(|e| ModelFileError::Safetensors { path: self.weights_path.clone(), reason: e.to_string() })?;
+        }
+        if let Some(extra) = self.tensor_names().into_iter().find(|n| !data.contains_key(*n)) {
+            return Err(ModelFileError::UnexpectedTensor { path: self.weights_path.clone(), name: extra.into() });
+        }
+        Ok(())
+    }
+
+    /// A [`VarBuilder`] over the file's tensors (for models built straight from it; shape errors
+    /// then come from candle, so prefer [`load_into`](Self::load_into) for friendlier errors).
+    pub fn var_builder(&self, dtype: DType, device: &Device) -> VarBuilder<'static> {
+        VarBuilder::from_tensors(self.tensors.clone(), dtype, device)
+    }
+
+    /// The extra JSON as a typed value; `Ok(None)` when there was no extra file.
+    pub fn extra_as<E: DeserializeOwned>(&self) -> Result<Option<E>, ModelFileError> {
+        let path = extra_path_for(&self.weights_path);
+        self.extra
+            .clone()
+            .map(|v| serde_json::from_value(v).map_err(|source| ModelFileError::Json { path, source }))
+            .transpose()
+    }
+
+    /// A [`ModelFileError::ConfigMismatch`] naming this file's config, for checks the model makes.
+    pub fn config_mismatch(&self, reason: impl Into<String>) -> ModelFileError {
+        ModelFileError::ConfigMismatch { path: self.config_path.clone(), reason: reason.into() }
+    }
+}
+
+/// Writes `varmap` to `weights`, the config beside it and, when given, the extra JSON.
+pub fn save_model_file<C: Serialize>(
+    weights: &Path,
+    model: &str,
+    varmap: &VarMap,
+    config: &C,
+    extra: Option<&serde_json::Value>,
+) -> Result<(), ModelFileError> {
+    let write_err = |path: &Path| {
+        let path = path.to_path_buf();
+        move |e: String| ModelFileError::Write { path, reason: e }
+    };
+    if let Some(dir) = weights.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| ModelFileError::Io { path: dir.to_path_buf(), source })?;
+    }
+    varmap.save(weights).map_err(|e| write_err(weights)(e.to_string()))?;
+    let config_path = config_path_for(weights);
+    let envelope = serde_json::json!({
+        "model": model,
+        "format_version": MODEL_FORMAT_VERSION,
+        "config": serde_json::to_value(config).map_err(|e| write_err(&config_path)(e.to_string()))?,
+    });
+    let text = serde_json::to_string_pretty(&envelope).map_err(|e| write_err(&config_path)(e.to_string()))?;
+    std::fs::write(&config_path, text).map_err(|source| ModelFileError::Io { path: config_path.clone(), source })?;
+    if let Some(extra) = extra {
+        let path = extra_path_for(weights);
+        let text = serde_json::to_string(extra).map_err(|e| write_err(&path)(e.to_string()))?;
+        std::fs::write(&path, text).map_err(|source| ModelFileError::Io { path: path.clone(), source })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_nn::Init;
+    use serde::Deserialize;
+
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    struct TinyConfig {
+        width: usize,
+    }
+
+    fn build(vm: &VarMap, width: usize) {
+        let vb = VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu);
+        vb.get_with_hints((width, 2), "fc.weight", Init::Randn { mean: 0.0, stdev: 1.0 }).unwrap();
+        vb.get_with_hints(width, "fc.bias", Init::Const(0.5)).unwrap();
+    }
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("hosig_model_{name}_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn round_trip_and_typed_errors() {
+        let dir = temp_dir("round_trip");
+        let weights = dir.join("tiny.safetensors");
+        let vm = VarMap::new();
+        build(&vm, 4);
+        let stats = serde_json::json!({"mean": [1.0, 2.0]});
+        save_model_file(&weights, "tiny", &vm, &TinyConfig { width: 4 }, Some(&stats)).unwrap();
+        assert!(dir.join("tiny.json").is_file() && dir.join("tiny.stats.json").is_file());
+
+        let file = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap();
+        assert_eq!(file.config, TinyConfig { width: 4 });
+        assert_eq!(file.tensor_names(), vec!["fc.bias", "fc.weight"]);
+        let loaded = VarMap::new();
+        build(&loaded, 4);
+        file.load_into(&loaded).unwrap();
+        let a = vm.data().lock().unwrap()["fc.weight"].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let b = loaded.data().lock().unwrap()["fc.weight"].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(a, b);
+        #[derive(Deserialize)]
+        struct Stats {
+            mean: Vec<f32>,
+        }
+        assert_eq!(file.extra_as::<Stats>().unwrap().unwrap().mean, vec![1.0, 2.0]);
+
+        // A model of another width: the shape error names the tensor and the file.
+        let wider = VarMap::new();
+        build(&wider, 8);
+        let err = file.load_into(&wider).unwrap_err();
+        assert!(matches!(&err, ModelFileError::WrongShape { name, .. } if name == "fc.bias"), "{err}");
+        assert!(err.to_string().contains("tiny.safetensors"), "{err}");
+
+        // A model with fewer tensors than the file.
+        let smaller = VarMap::new();
+        VarBuilder::from_varmap(&smaller, DType::F32, &Device::Cpu)
+            .get_with_hints(4, "fc.bias", Init::Const(0.0))
+            .unwrap();
+        assert!(matches!(file.load_into(&smaller).unwrap_err(), ModelFileError::UnexpectedTensor { .. }));
+        assert!(matches!(file.tensor("nope", &[1]).unwrap_err(), ModelFileError::MissingTensor { .. }));
+
+        let err = ModelFile::<TinyConfig>::load(&weights, "sgap", &Device::Cpu).unwrap_err();
+        assert!(matches!(err, ModelFileError::WrongModel { .. }), "{err}");
+        std::fs::write(dir.join("tiny.json"), r#"{"model":"tiny","format_version":1,"config":{"depth":3}}"#).unwrap();
+        let err = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap_err();
+        assert!(matches!(err, ModelFileError::ConfigMismatch { .. }), "{err}");
+        std::fs::write(dir.join("tiny.json"), r#"{"model":"tiny","format_version":9,"config":{"width":4}}"#).unwrap();
+        let err = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap_err();
+        assert!(matches!(err, ModelFileError::UnsupportedVersion { found: 9, .. }), "{err}");
+        std::fs::write(dir.join("tiny.json"), r#"{"model":"tiny","format_version":1,"config":{"width":4}}"#).unwrap();
+        std::fs::write(&weights, b"not safetensors").unwrap();
+        let err = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap_err();
+        assert!(matches!(err, ModelFileError::Safetensors { .. }), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn missing_files_are_named() {
+        let dir = temp_dir("missing");
+        let weights = dir.join("absent.safetensors");
+        let err = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap_err();
+        assert!(matches!(&err, ModelFileError::Missing { path } if path.ends_with("absent.json")), "{err}");
+        std::fs::write(dir.join("absent.json"), r#"{"model":"tiny","format_version":1,"config":{"width":4}}"#).unwrap();
+        let err = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap_err();
+        assert!(matches!(&err, ModelFileError::Missing { path } if path.ends_with("absent.safetensors")), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,126 @@
+//! Seeded, deterministic noise as candle tensors.
+
+use candle_core::{Device, Result, Shape, Tensor};
+use rand::{Rng, RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A ChaCha8 stream: the same seed gives the same tensors on every run and every machine of the
+/// same float behaviour (samples are made on the CPU in a fixed order, then moved to the device).
+#[derive(Debug, Clone)]
+pub struct NoiseRng {
+    rng: ChaCha8Rng,
+    /// The second value of the last Box-Muller pair, not yet handed out.
+    spare: Option<f32>,
+}
+
+impl NoiseRng {
+    pub fn new(seed: u64) -> Self {
+        Self { rng: ChaCha8Rng::seed_from_u64(seed), spare: None }
+    }
+
+    /// An independent stream of the same seed (for example one per data-loader worker).
+    pub fn with_stream(seed: u64, stream: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        Self { rng, spare: None }
+    }
+
+    /// The underlying generator, for anything else that needs seeded randomness.
+    pub fn rng_mut(&mut self) -> &mut ChaCha8Rng {
+        &mut self.rng
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.rng.next_u64()
+    }
+
+    /// A uniform sample in `[0, 1)`.
+    pub fn uniform01(&mut self) -> f32 {
+        self.rng.random::<f32>()
+    }
+
+    /// One standard normal sample (Box-Muller; both values of each pair are used).
+    pub fn standard_normal(&mut self) -> f32 {
+        if let Some(v) = self.spare.take() {
+            return v;
+        }
+        // 1 - u lies in (0, 1], so the logarithm is finite.
+        let u1 = 1.0 - self.rng.random::<f64>();
+        let u2 = self.rng.random::<f64>();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some((r * s) as f32);
+        (r * c) as f32
+    }
+
+    pub fn normal_vec(&mut self, n: usize) -> Vec<f32> {
+        (0..n).map(|_| self.standard_normal()).collect()
+    }
+
+    /// A tensor of standard normal samples (f32).
+    pub fn normal<S: Into<Shape>>(&mut self, shape: S, device: &Device) -> Result<Tensor> {
+        let shape = shape.into();
+        let data = self.normal_vec(shape.elem_count());
+        Tensor::from_vec(data, shape, device)
+    }
+
+    /// A tensor of uniform samples in `[lo, hi)` (f32).
+    pub fn uniform<S: Into<Shape>>(&mut self, shape: S, lo: f32, hi: f32, device: &Device) -> Result<Tensor> {
+        let shape = shape.into();
+        let data: Vec<f32> = (0..shape.elem_count()).map(|_| lo + (hi - lo) * self.uniform01()).collect();
+        Tensor::from_vec(data, shape, device)
+    }
+
+    /// A uniform integer in `0..n` (`n > 0`; 0 for `n == 0`).
+    pub fn below(&mut self, n: usize) -> usize {
+        if n == 0 { 0 } else { self.rng.random_range(0..n) }
+    }
+
+    /// A random permutation of `0..n` (Fisher-Yates), for shuffling a data set each epoch.
+    pub fn permutation(&mut self, n: usize) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..n).collect();
+        for i in (1..n).rev() {
+            let j = self.rng.random_range(0..=i);
+            order.swap(i, j);
+        }
+        order
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_tensors_other_seed_other_tensors() {
+        let device = Device::Cpu;
+        let a = NoiseRng::new(7).normal((4, 8), &device).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let b = NoiseRng::new(7).normal((4, 8), &device).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let c = NoiseRng::new(8).normal((4, 8), &device).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        let s1 = NoiseRng::with_stream(7, 1).normal_vec(8);
+        let s2 = NoiseRng::with_stream(7, 2).normal_vec(8);
+        assert_ne!(s1, s2);
+    }
+
+    #[test]
+    fn normal_samples_have_unit_moments() {
+        let v = NoiseRng::new(1).normal_vec(200_000);
+        let mean = v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / v.len() as f64;
+        assert!(mean.abs() < 0.01, "{mean}");
+        assert!((var - 1.0).abs() < 0.02, "{var}");
+        assert!(v.iter().all(|x| x.is_finite()));
+    }
+
+    #[test]
+    fn permutation_holds_every_index_once() {
+        let mut p = NoiseRng::new(3).permutation(1000);
+        assert_ne!(p, (0..1000).collect::<Vec<_>>());
+        p.sort();
+        assert_eq!(p, (0..1000).collect::<Vec<_>>());
+        let u = NoiseRng::new(3).uniform(100, -2.0, 3.0, &Device::Cpu).unwrap().to_vec1::<f32>().unwrap();
+        assert!(u.iter().all(|&x| (-2.0..3.0).contains(&x)));
+    }
+}

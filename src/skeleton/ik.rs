@@ -1,0 +1,154 @@
+//! Inverse kinematics on the canonical skeleton: analytic two-bone chains (legs, arms) and helpers to
+//! set a joint's world rotation. Used by the corpus synthesizer (foot locks, reaching, sitting) and the
+//! grasp optimizer; engine-free.
+
+use bevy::math::{Quat, Vec3};
+
+use crate::skeleton::rotation::rotation_between;
+use crate::skeleton::{
+    Hand, JointId, LEFT_ANKLE, LEFT_ELBOW, LEFT_HIP, LEFT_KNEE, LEFT_SHOULDER, LEFT_WRIST, PARENTS, Pose, RIGHT_ANKLE,
+    RIGHT_ELBOW, RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_WRIST, Skeleton,
+};
+
+/// A chain of three joints, each the parent of the next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TwoBoneChain {
+    pub root: JointId,
+    pub mid: JointId,
+    pub end: JointId,
+}
+
+impl TwoBoneChain {
+    pub fn leg(side: Hand) -> Self {
+        match side {
+            Hand::Left => Self { root: LEFT_HIP, mid: LEFT_KNEE, end: LEFT_ANKLE },
+            Hand::Right => Self { root: RIGHT_HIP, mid: RIGHT_KNEE, end: RIGHT_ANKLE },
+        }
+    }
+
+    pub fn arm(side: Hand) -> Self {
+        match side {
+            Hand::Left => Self { root: LEFT_SHOULDER, mid: LEFT_ELBOW, end: LEFT_WRIST },
+            Hand::Right => Self { root: RIGHT_SHOULDER, mid: RIGHT_ELBOW, end: RIGHT_WRIST },
+        }
+    }
+}
+
+/// World rotation of every joint's parent frame, i.e. the frame its local rotation is expressed in.
+fn parent_world_rotation(rotations: &[Quat], j: JointId) -> Quat {
+    PARENTS[j].map_or(Quat::IDENTITY, |p| rotations[p])
+}
+
+/// Sets joint `j`'s local rotation so that its world rotation becomes `world`, given the current world
+/// rotations (from forward kinematics of `pose`). Descendants' world rotations change accordingly; run
+/// forward kinematics again before using them.
+pub fn set_world_rotation(pose: &mut Pose, world_rotations: &[Quat], j: JointId, world: Quat) {
+    let parent = parent_world_rotation(world_rotations, j);
+    pose.local_rotations[j] = (parent.inverse() * world).normalize();
+}
+
+/// Rotates joint `j` in the world by `delta` (pre-multiplied), keeping its parent fixed.
+fn rotate_world(pose: &mut Pose, world_rotations: &[Quat], j: JointId, delta: Quat) {
+    set_world_rotation(pose, world_rotations, j, delta * world_rotations[j]);
+}
+
+/// Result of a two-bone solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IkReport {
+    /// Distance from the end joint to the target after the solve (non-zero when out of reach).
+    pub residual: f32,
+    /// True when the target was farther than the chain can reach (the chain is then nearly straight).
+    pub clamped: bool,
+}
+
+/// Analytic two-bone IK: moves `chain.end` to `target`, bending the middle joint towards `pole` (a
+/// world point the knee or elbow should point at; for a knee, in front of the character). Only the
+/// root and middle joints' rotations change; the end joint keeps its local rotation (so its world
+/// rotation follows the chain; call [`set_world_rotation`] afterwards to pin it).
+pub fn solve_two_bone(skeleton: &Skeleton, pose: &mut Pose, chain: TwoBoneChain, target: Vec3, pole: Vec3) -> IkReport {
+    let mut pos = vec![Vec3::ZERO; skeleton.joint_count()];
+    let mut rot = vec![Quat::IDENTITY; skeleton.joint_count()];
+    skeleton.forward_kinematics_into(pose, &mut pos, &mut rot);
+    let (a, b, c) = (pos[chain.root], pos[chain.mid], pos[chain.end]);
+    let l1 = skeleton.offsets[chain.mid].length();
+    let l2 = skeleton.offsets[chain.end].length();
+    let to_target = target - a;
+    let reach = l1 + l2;
+    let min_reach = (l1 - l2).abs() + 1e-4;
+    let raw_d = to_target.length();
+    // Keep a sliver of bend so the solve stays well conditioned and the pole decides the bend side.
+    let d = raw_d.clamp(min_reach, reach * 0.9995);
+    let clamped = raw_d > reach * 0.9995;
+    let u = if raw_d > 1e-6 { to_target / raw_d } else { (c - a).normalize_or(Vec3::NEG_Y) };
+    // Bend direction: the pole, else the current bend, projected perpendicular to the chain axis.
+    let perp = |v: Vec3| v - u * v.dot(u);
+    let mut v = perp(pole - a);
+    if v.length_squared() < 1e-8 {
+        v = perp(b - a);
+    }
+    if v.length_squared() < 1e-8 {
+        v = u.any_orthonormal_vector();
+    }
+    let v = v.normalize();
+    let cos_a = ((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d)).clamp(-1.0, 1.0);
+    let sin_a = (1.0 - cos_a * cos_a).max(0.0).sqrt();
+    let new_b = a + l1 * (u * cos_a + v * sin_a);
+    let new_c = a + u * d;
+
+    rotate_world(pose, &rot, chain.root, rotation_between(b - a, new_b - a));
+    skeleton.forward_kinematics_into(pose, &mut pos, &mut rot);
+    rotate_world(pose, &rot, chain.mid, rotation_between(pos[chain.end] - pos[chain.mid], new_c - pos[chain.mid]));
+    skeleton.forward_kinematics_into(pose, &mut pos, &mut rot);
+    IkReport { residual: pos[chain.end].distance(target), clamped }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::{LEFT_FOOT, PELVIS};
+
+    #[test]
+    fn leg_reaches_reachable_targets_and_bends_forward() {
+        let sk = Skeleton::canonical();
+        let mut pose = Pose::rest(&sk);
+        pose.root_translation.y -= 0.15; // crouch: the ankles must move up relative to the hips
+        let rest = sk.rest_positions();
+        let target = rest[LEFT_ANKLE] + Vec3::new(0.02, 0.0, 0.1);
+        let pole = rest[LEFT_KNEE] + Vec3::Z;
+        let r = solve_two_bone(&sk, &mut pose, TwoBoneChain::leg(Hand::Left), target, pole);
+        assert!(!r.clamped);
+        assert!(r.residual < 1e-4, "residual {}", r.residual);
+        let w = sk.forward_kinematics(&pose);
+        // The knee points forward (+Z), in front of the hip-ankle line.
+        let mid = (w.positions[LEFT_HIP] + w.positions[LEFT_ANKLE]) * 0.5;
+        assert!(w.positions[LEFT_KNEE].z > mid.z + 0.05);
+        // Bone lengths are unchanged by construction; the foot follows the ankle.
+        assert!((w.positions[LEFT_FOOT] - w.positions[LEFT_ANKLE]).length() > 0.05);
+        assert_eq!(w.positions[PELVIS], pose.root_translation);
+    }
+
+    #[test]
+    fn out_of_reach_targets_are_clamped_not_nan() {
+        let sk = Skeleton::canonical();
+        let mut pose = Pose::rest(&sk);
+        let r = solve_two_bone(&sk, &mut pose, TwoBoneChain::arm(Hand::Right), Vec3::new(-3.0, 1.4, 0.5), Vec3::ZERO);
+        assert!(r.clamped && r.residual > 1.0);
+        assert!(pose.is_finite());
+        // Degenerate: target at the shoulder itself.
+        let w = sk.forward_kinematics(&pose);
+        let r = solve_two_bone(&sk, &mut pose, TwoBoneChain::arm(Hand::Right), w.positions[RIGHT_SHOULDER], Vec3::ZERO);
+        assert!(pose.is_finite() && r.residual.is_finite());
+    }
+
+    #[test]
+    fn set_world_rotation_pins_a_joint() {
+        let sk = Skeleton::canonical();
+        let mut pose = Pose::rest(&sk);
+        pose.local_rotations[LEFT_SHOULDER] = Quat::from_rotation_z(-1.0);
+        let w = sk.forward_kinematics(&pose);
+        let want = Quat::from_rotation_y(0.7);
+        set_world_rotation(&mut pose, &w.rotations, LEFT_WRIST, want);
+        let w = sk.forward_kinematics(&pose);
+        assert!(w.rotations[LEFT_WRIST].angle_between(want) < 1e-4);
+    }
+}

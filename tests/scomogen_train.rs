@@ -1,0 +1,95 @@
+//! SCoMoGen end to end on real capture: corpus -> stage 1 (with resume) -> stage 2 -> load the shipped
+//! file format -> sample a guided segment. A small model keeps it fast; skips without the CMU data.
+
+use std::sync::Arc;
+
+use bevy_hosig::corpus::real::{default_cmu_root, load_real_clips};
+use bevy_hosig::corpus::windows::{CONTROL_DIM, CorpusData, MASK_PELVIS, WindowSpec, save_corpus};
+use bevy_hosig::diffusion::ScoMoGenConfig;
+use bevy_hosig::diffusion::sampler::{GuidanceConfig, Sampler, ScoMoGen, SegmentRequest};
+use bevy_hosig::diffusion::train::{RunPaths, Stage, TrainConfig, TrainError, train};
+use bevy_hosig::motion::{ActionLabel, FEATURE_DIM};
+use bevy_hosig::skeleton::Skeleton;
+
+#[test]
+fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
+    let root = default_cmu_root();
+    if !root.is_dir() {
+        eprintln!("skipping: CMU mocap not found at {}", root.display());
+        return;
+    }
+    let tmp = std::env::temp_dir().join(format!("hosig_scomogen_train_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let corpus = tmp.join("corpus");
+    // Ten real clips are plenty to exercise the pipeline.
+    let clips: Vec<_> = load_real_clips(&root).unwrap().into_iter().take(10).collect();
+    let spec = WindowSpec { prefix: 10, frames: 40, stride: 25, min_interval: 10, max_interval: 20 };
+    save_corpus(&corpus, &clips, &spec, 3, &Skeleton::canonical()).unwrap();
+    let cfg = ScoMoGenConfig {
+        prefix: 10,
+        frames: 40,
+        d_model: 32,
+        heads: 2,
+        ff: 64,
+        layers: 2,
+        diffusion_steps: 20,
+        sample_steps: 4,
+        ..Default::default()
+    };
+    let run = RunPaths { dir: tmp.join("run") };
+    let model_out = tmp.join("model/scomogen.safetensors");
+    let mut tc = TrainConfig::new(Stage::Main);
+    tc.steps = 3;
+    tc.batch = 4;
+    tc.log_every = 1;
+    tc.checkpoint_every = 2;
+    tc.holdout_every = 5;
+    let r = train(&corpus, &run, &model_out, &cfg, &tc, false).unwrap();
+    assert_eq!((r.first_step, r.last_step), (0, 3));
+    assert!(r.final_loss.is_finite() && r.final_validation.is_finite());
+    // Resume with more steps: continues from the checkpoint, appends to the same loss log.
+    tc.steps = 5;
+    let r = train(&corpus, &run, &model_out, &cfg, &tc, true).unwrap();
+    assert_eq!((r.first_step, r.last_step), (3, 5));
+    let log = std::fs::read_to_string(run.stage_dir(Stage::Main).join("loss.csv")).unwrap();
+    assert_eq!(log.lines().count(), 1 + 5, "{log}");
+    assert!(run.stage_dir(Stage::Main).join("loss.png").is_file());
+    // A different model config cannot resume.
+    let other = ScoMoGenConfig { d_model: 64, ..cfg.clone() };
+    assert!(matches!(train(&corpus, &run, &model_out, &other, &tc, true), Err(TrainError::Learn(_))));
+
+    let mut tc2 = TrainConfig::new(Stage::Control);
+    tc2.steps = 2;
+    tc2.batch = 4;
+    tc2.holdout_every = 5;
+    let r = train(&corpus, &run, &model_out, &cfg, &tc2, false).unwrap();
+    assert!(r.final_loss.is_finite());
+    assert!(model_out.is_file());
+
+    let model = Arc::new(ScoMoGen::load(&model_out).unwrap());
+    assert!(model.has_control());
+    let data = CorpusData::load(&corpus).unwrap();
+    let w = data.manifest.windows[0];
+    let raw = data.window_features(&w);
+    let (controls, mut mask) = data.window_controls(&w);
+    mask.iter_mut().for_each(|m| *m &= MASK_PELVIS);
+    let req = SegmentRequest {
+        prefix: raw[..cfg.prefix * FEATURE_DIM].to_vec(),
+        labels: vec![ActionLabel::Walk; cfg.window()],
+        controls,
+        mask,
+        scene_points: Vec::new(),
+        seed: 5,
+        guidance: GuidanceConfig::default(),
+    };
+    let seg = Sampler::new(model.clone(), req.clone()).unwrap().run_to_end().unwrap();
+    assert_eq!(seg.features.len(), cfg.window() * FEATURE_DIM);
+    assert!(seg.features.iter().all(|v| v.is_finite()));
+    assert_eq!(req.controls.len(), cfg.window() * CONTROL_DIM);
+
+    // A truncated weights file is an error naming it, not a panic.
+    std::fs::write(&model_out, b"not safetensors").unwrap();
+    let err = ScoMoGen::load(&model_out).err().expect("corrupt weights must fail").to_string();
+    assert!(err.contains("scomogen.safetensors"), "{err}");
+    std::fs::remove_dir_all(&tmp).ok();
+}
