@@ -9,6 +9,7 @@
 pub mod bvh;
 pub mod corpus;
 pub mod diffusion;
+pub mod export;
 pub mod gltf_write;
 pub mod grasp;
 pub mod humanoid;

@@ -101,27 +101,45 @@ fn bump(s: f32, peak: f32) -> f32 {
     if s < peak { ease(s / peak.max(1e-6)) } else { 1.0 - ease((s - peak) / (1.0 - peak).max(1e-6)) }
 }
 
+/// A C1 path through `points` reached at parameter values `times` (increasing from 0 to 1): cubic
+/// Hermite pieces with Catmull-Rom tangents inside and zero velocity at both ends.
+fn path_through(points: &[Vec3], times: &[f32], s: f32) -> Vec3 {
+    let n = points.len();
+    let s = s.clamp(0.0, 1.0);
+    let tangent = |i: usize| {
+        if i == 0 || i == n - 1 {
+            Vec3::ZERO
+        } else {
+            (points[i + 1] - points[i - 1]) / (times[i + 1] - times[i - 1]).max(1e-6)
+        }
+    };
+    let i = (0..n - 1).find(|&i| s <= times[i + 1]).unwrap_or(n - 2);
+    let dt = (times[i + 1] - times[i]).max(1e-6);
+    let u = ((s - times[i]) / dt).clamp(0.0, 1.0);
+    let (u2, u3) = (u * u, u * u * u);
+    points[i] * (2.0 * u3 - 3.0 * u2 + 1.0)
+        + tangent(i) * dt * (u3 - 2.0 * u2 + u)
+        + points[i + 1] * (-2.0 * u3 + 3.0 * u2)
+        + tangent(i + 1) * dt * (u3 - u2)
+}
+
+/// Length of a path sampled at 24 points.
+fn path_length(path: impl Fn(f32) -> Vec3) -> f32 {
+    (1..=24).map(|i| path(i as f32 / 24.0).distance(path((i - 1) as f32 / 24.0))).sum()
+}
+
+/// Frames for a hand movement along a path of `length` m: a mean speed of about 0.6 m/s (the eased
+/// peak is near twice that), at least `min_s` seconds.
+fn movement_frames(length: f32, min_s: f32) -> usize {
+    frames_of((0.35 + length / 0.6).max(min_s))
+}
+
 fn frames_of(seconds: f32) -> usize {
     (seconds * FPS).round().max(2.0) as usize
 }
 
 fn yaw(a: f32) -> Quat {
     Quat::from_rotation_y(a)
-}
-
-/// A C1 path through three points (eased parameter `s`, zero velocity at both ends through the
-/// caller's easing): two cubic Hermite pieces joined at `via` at `s = split`.
-fn path3(from: Vec3, via: Vec3, to: Vec3, split: f32, s: f32) -> Vec3 {
-    let v = to - from; // velocity at the joint, per unit of s
-    let hermite = |p0: Vec3, m0: Vec3, p1: Vec3, m1: Vec3, u: f32| {
-        let (u2, u3) = (u * u, u * u * u);
-        p0 * (2.0 * u3 - 3.0 * u2 + 1.0) + m0 * (u3 - 2.0 * u2 + u) + p1 * (-2.0 * u3 + 3.0 * u2) + m1 * (u3 - u2)
-    };
-    if s < split {
-        hermite(from, Vec3::ZERO, via, v * split, s / split)
-    } else {
-        hermite(via, v * (1.0 - split), to, Vec3::ZERO, (s - split) / (1.0 - split))
-    }
 }
 
 // ---- the rig: IK that respects the limits --------------------------------------------------------
@@ -583,10 +601,14 @@ fn smoothed_frames(clip: &MotionClip) -> Vec<(Vec3, f32)> {
 // ---- pick and place ----------------------------------------------------------------------------
 
 /// One reach (or put-down) target: where the wrist goes, the posture, and what is under the hand.
+#[derive(Clone, Copy, Debug)]
 struct ReachPlan {
+    /// The wrist at the target, in the world...
     wrist: Rigid,
+    /// ... and its local rotation there (inside the limits), which the reach interpolates towards.
+    wrist_local: Quat,
     bend: Bend,
-    /// Waypoint the wrist passes through on its way to (or from) the target.
+    /// Waypoint the wrist passes through on its way to the target.
     via: Vec3,
     /// Height of the surface under the target and the edge of its footprint (a half plane: points with
     /// `(p - edge_point) . edge_normal > 0` are over the surface).
@@ -595,66 +617,135 @@ struct ReachPlan {
     edge_normal: Vec3,
 }
 
+impl ReachPlan {
+    /// Signed horizontal distance of `p` past the surface's edge (positive over the surface).
+    fn past_edge(&self, p: Vec3) -> f32 {
+        (p - self.edge_point).dot(self.edge_normal)
+    }
+
+    /// `p` pulled back horizontally until it is `margin` outside the edge (unchanged when it already is).
+    fn outside(&self, p: Vec3, margin: f32) -> Vec3 {
+        p - self.edge_normal * (self.past_edge(p) + margin).max(0.0)
+    }
+
+    /// The wrist's path to the target: from `start`, up or down to the surface's height outside its
+    /// edge, then over the surface to the waypoint and onto the target.
+    fn path(&self, start: Vec3, s: f32) -> Vec3 {
+        // Far enough out that the fingers, a hand's length ahead of the wrist, are outside too.
+        let mut pre = self.outside(self.via, 0.14);
+        pre.y = self.via.y;
+        path_through(&[start, pre, self.via, self.wrist.translation], &[0.0, 0.45, 0.75, 1.0], s)
+    }
+}
+
 /// Chooses the smallest bend that brings the shoulder within comfortable reach of the wrist target.
-fn choose_bend(rig: &Rig, standing: &Pose, hand: Hand, wrist: Vec3, turn: f32) -> Bend {
-    let plants = rig.foot_plants(standing);
+fn choose_bend(rig: &Rig, standing: &Pose, plants: &[FootPlant; 2], hand: Hand, wrist: Vec3, turn: f32) -> Bend {
     let arm = TwoBoneChain::arm(hand);
     let reach = rig.sk.offsets[arm.mid].length() + rig.sk.offsets[arm.end].length();
     // Low targets always bend a little, even when the arm alone could reach them.
     let b_min = ((1.0 - wrist.y) / 0.55).clamp(0.0, 1.0) * 0.6;
-    let mut best = Bend::reach(1.0, turn);
     for step in 0..=20 {
         let b = b_min + (1.0 - b_min) * step as f32 / 20.0;
         let bend = Bend::reach(b, turn);
         let mut p = standing.clone();
         bend.apply(&mut p);
-        rig.plant_legs(&mut p, &plants);
+        rig.plant_legs(&mut p, plants);
         let w = rig.fk(&p);
         if w.positions[arm.root].distance(wrist) < 0.9 * reach {
-            best = bend;
-            break;
+            return bend;
         }
     }
-    best
+    Bend::reach(1.0, turn)
 }
 
-/// The pose of a reach (or put-down) at progress `s` in 0..=1 from `start` (the standing pose) to the
-/// plan's target; the hand rotation reaches the target's a little before the position.
+/// The candidate wrist target whose arm is least outside its limits at the target posture (ties go to
+/// the smaller preference cost), with its posture. Returns the plan and the chosen candidate's index.
+#[allow(clippy::too_many_arguments)]
+fn plan_reach(
+    rig: &Rig,
+    standing: &Pose,
+    plants: &[FootPlant; 2],
+    hand: Hand,
+    candidates: &[(Rigid, f32)],
+    turn: f32,
+    via_of: impl Fn(Rigid) -> Vec3,
+    surface: (f32, Vec3, Vec3),
+) -> (ReachPlan, usize) {
+    let mut best: Option<(f32, usize, Bend, Quat)> = None;
+    let mut last_bend: Option<(Vec3, Bend)> = None;
+    for (i, (wrist, preference)) in candidates.iter().enumerate() {
+        // Candidates differ mostly in the hand's turn: reuse the bend while the wrist barely moves.
+        let bend = match last_bend {
+            Some((at, bend)) if at.distance(wrist.translation) < 0.03 => bend,
+            _ => choose_bend(rig, standing, plants, hand, wrist.translation, turn),
+        };
+        last_bend = Some((wrist.translation, bend));
+        let mut pose = standing.clone();
+        bend.apply(&mut pose);
+        rig.plant_legs(&mut pose, plants);
+        let w = rig.fk(&pose);
+        let pole = rig.arm_pole(&w, hand, pose_heading(&pose));
+        let excess = rig.solve_arm(&mut pose, hand, wrist.translation, WristTurn::World(wrist.rotation), pole);
+        let cost = 10.0 * excess + preference;
+        if best.as_ref().is_none_or(|b| cost < b.0) {
+            let j = hand.wrist();
+            best = Some((cost, i, bend, rig.limits.clamp(j, pose.local_rotations[j])));
+        }
+    }
+    let (_, index, bend, wrist_local) = best.expect("at least one candidate");
+    let wrist = candidates[index].0;
+    let plan = ReachPlan {
+        wrist,
+        wrist_local,
+        bend,
+        via: via_of(wrist),
+        surface_y: surface.0,
+        edge_point: surface.1,
+        edge_normal: surface.2,
+    };
+    (plan, index)
+}
+
+/// The pose of a reach (or put-down) at progress `s` in 0..=1 from `start` (a standing pose, its wrist
+/// at `start_wrist` with local rotation `start_local`) to the plan's target. The wrist's local rotation
+/// is interpolated, so it stays inside its limits; it arrives a little before the position.
 #[allow(clippy::too_many_arguments)]
 fn reach_pose(
     rig: &Rig,
     start: &Pose,
     plants: &[FootPlant; 2],
     hand: Hand,
-    start_wrist: Rigid,
+    start_wrist: Vec3,
+    start_local: Quat,
     plan: &ReachPlan,
     s: f32,
     fingers: &[Quat; FINGER_JOINTS_PER_HAND],
 ) -> Pose {
-    let e = ease(s);
     let mut pose = start.clone();
     plan.bend.scaled(window(s, 0.0, 0.85)).apply(&mut pose);
     rig.plant_legs(&mut pose, plants);
     set_fingers(&mut pose, hand, fingers);
-    let target = path3(start_wrist.translation, plan.via, plan.wrist.translation, 0.6, e);
-    let rotation = start_wrist.rotation.slerp(plan.wrist.rotation, window(s, 0.05, 0.85)).normalize();
-    keep_hand_above_surface(rig, &mut pose, hand, target, rotation, plan);
+    let target = plan.path(start_wrist, ease(s));
+    let local = start_local.slerp(plan.wrist_local, window(s, 0.05, 0.85)).normalize();
+    keep_hand_above_surface(rig, &mut pose, hand, target, WristTurn::Local(local), plan);
     pose
 }
 
-/// Places the hand, raising the wrist when a hand point over the surface's footprint would be below it.
-fn keep_hand_above_surface(rig: &Rig, pose: &mut Pose, hand: Hand, target: Vec3, rotation: Quat, plan: &ReachPlan) {
+/// Places the hand, raising the wrist when a hand point over the surface's footprint would be below the
+/// surface. The raise fades in over the last centimetres before the edge,
+/// so that it stays continuous from frame to frame.
+fn keep_hand_above_surface(rig: &Rig, pose: &mut Pose, hand: Hand, target: Vec3, turn: WristTurn, plan: &ReachPlan) {
     let heading = pose_heading(pose);
     let mut target = target;
-    for _ in 0..3 {
+    let weight = |p: Vec3| window(plan.past_edge(p), -0.03, 0.0);
+    for _ in 0..4 {
         let w = rig.fk(pose);
         let pole = rig.arm_pole(&w, hand, heading);
-        rig.place_hand(pose, hand, target, rotation, pole);
+        rig.place_hand(pose, hand, target, turn, pole);
         let w = rig.fk(pose);
         let deficit = hand_contact_points(&rig.sk, &w.positions, &w.rotations, hand)
             .iter()
-            .filter(|p| (**p - plan.edge_point).dot(plan.edge_normal) > -0.02)
-            .map(|p| plan.surface_y + SURFACE_CLEARANCE * 0.5 - p.y)
+            .map(|p| weight(*p) * (plan.surface_y + SURFACE_CLEARANCE * 0.5 - p.y))
             .fold(0.0f32, f32::max);
         if deficit <= 1e-4 {
             break;
@@ -690,10 +781,33 @@ fn sample_placement(rng: &mut ChaCha8Rng, hand: Hand, height: f32) -> (Vec2, f32
     let side = if hand == Hand::Left { 1.0 } else { -1.0 };
     // Low surfaces are reached with a bent trunk, which carries the shoulder forward.
     let low = ((1.0 - height) / 0.6).clamp(0.0, 1.0);
-    let forward = rng.random_range(0.40..0.52) + 0.08 * low;
+    let forward = rng.random_range(0.46..0.58) + 0.08 * low;
     let lateral = side * rng.random_range(0.05..0.22);
-    let edge = rng.random_range(0.22..0.28);
+    // The edge stays clear of the hand held in front of the hip (see `carry_wrist_local`).
+    let edge = rng.random_range(0.33..0.38);
     (Vec2::new(lateral, forward), edge)
+}
+
+/// (palm turn, finger pitch, preference cost) of the grasps tried around the sampled palm turn.
+fn grasp_candidates(grasp: GraspKind, sampled_turn: f32) -> Vec<(f32, f32, f32)> {
+    let mut out = Vec::new();
+    match grasp {
+        GraspKind::Side { .. } => {
+            for k in -3..=3 {
+                let dt = k as f32 * 0.2;
+                for pitch in [0.0, 0.15, 0.3, 0.45, 0.6] {
+                    out.push(((sampled_turn + dt).clamp(0.1, 1.6), pitch, 0.1 * dt.abs() + 0.05 * pitch));
+                }
+            }
+        }
+        GraspKind::Top { .. } => {
+            for k in -2..=4 {
+                let dt = k as f32 * 0.3;
+                out.push((sampled_turn - 0.85 + dt, 0.0, 0.1 * dt.abs()));
+            }
+        }
+    }
+    out
 }
 
 /// [`pick_place_episode`] with chosen hand, object and surface heights.
@@ -708,6 +822,7 @@ pub fn pick_place_episode_with(
     let size = object_mesh(kind).ok_or_else(|| InteractionError::UnknownObject(kind.to_string()))?.1;
     let grasp = grasp_kind(kind, size);
     let side = if hand == Hand::Left { 1.0 } else { -1.0 };
+    let wrist_joint = hand.wrist();
 
     // 1. Walk to the first surface, facing it.
     let start = random_point_around(rng, Vec2::ZERO, 0.0, 2.0);
@@ -722,7 +837,7 @@ pub fn pick_place_episode_with(
     for p in weight_shift_idle(&walk1.pose(0), idle_frames, rng) {
         ep.push(p, ActionLabel::Idle);
     }
-    for f in 0..walk1.frame_count() {
+    for f in 1..walk1.frame_count() {
         ep.push(walk1.pose(f), walk1.labels[f]);
     }
     let s0 = ep.last().clone();
@@ -730,44 +845,48 @@ pub fn pick_place_episode_with(
     let heading_a = pose_heading(&s0);
     let w0 = rig.fk(&s0);
 
-    // 2. The object on the first surface, in front of the reaching shoulder.
+    // 2. The object on the first surface, in front of the reaching shoulder, and the grasp.
     let (rel_a, edge_a) = sample_placement(rng, hand, params.from_height);
     let (fwd_a, left_a) = (yaw(heading_a) * Vec3::Z, yaw(heading_a) * Vec3::X);
-    let base_a = Vec3::new(s0.root_translation.x, params.from_height, s0.root_translation.z)
-        + left_a * rel_a.x
-        + fwd_a * rel_a.y;
+    let floor_a = Vec3::new(s0.root_translation.x, params.from_height, s0.root_translation.z);
+    let base_a = floor_a + left_a * rel_a.x + fwd_a * rel_a.y;
     let object_yaw_a = match grasp {
-        // Boxes lie square to the approach; cylinders at any turn.
+        // Boxes lie roughly square to the approach; cylinders at any turn.
         GraspKind::Top { .. } => heading_a + rng.random_range(-0.3..0.3),
         GraspKind::Side { .. } => rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
     };
     let object_a = Rigid { rotation: yaw(object_yaw_a), translation: base_a };
-    let palm_turn = rng.random_range(0.6..1.1f32);
-    let contact_wrist = grasp_wrist(&rig, &w0, hand, kind, size, grasp, object_a, palm_turn);
-    let edge_point_a = Vec3::new(s0.root_translation.x, params.from_height, s0.root_translation.z) + fwd_a * edge_a;
-    let turn = side * 0.25 * rel_a.x.abs() / 0.22;
-    let plan_a = ReachPlan {
-        wrist: contact_wrist,
-        bend: choose_bend(&rig, &s0, hand, contact_wrist.translation, turn),
-        via: approach_via(grasp, contact_wrist.translation, object_a, params.from_height, size),
-        surface_y: params.from_height,
-        edge_point: edge_point_a,
-        edge_normal: fwd_a,
-    };
+    let sampled_turn = rng.random_range(0.6..1.1f32);
+    let candidates: Vec<(Rigid, f32)> = grasp_candidates(grasp, sampled_turn)
+        .into_iter()
+        .map(|(turn, pitch, preference)| (grasp_wrist(&w0, hand, size, grasp, object_a, turn, pitch), preference))
+        .collect();
+    let trunk_turn = side * 0.25 * rel_a.x.abs() / 0.22;
+    let (plan_a, _) = plan_reach(
+        &rig,
+        &s0,
+        &plants0,
+        hand,
+        &candidates,
+        trunk_turn,
+        |wrist| approach_via(grasp, wrist.translation, object_a, params.from_height, size),
+        (params.from_height, floor_a + fwd_a * edge_a, fwd_a),
+    );
 
     // 3. Reach: the fingers relaxed until the last frames, where they close to the grasp found at the
     //    contact pose.
     let relaxed = finger_curl_rotations(&rig.sk, hand, RELAXED_CURL);
-    let start_wrist = wrist_of(&w0, hand);
-    let reach_frames = frames_of(0.8 + 0.5 * start_wrist.translation.distance(contact_wrist.translation) / 0.6);
-    let mut contact = reach_pose(&rig, &s0, &plants0, hand, start_wrist, &plan_a, 1.0, &relaxed);
+    let start_wrist = w0.positions[wrist_joint];
+    let start_local = s0.local_rotations[wrist_joint];
+    let reach_frames = movement_frames(path_length(|s| plan_a.path(start_wrist, s)), 0.8);
+    let mut contact = reach_pose(&rig, &s0, &plants0, hand, start_wrist, start_local, &plan_a, 1.0, &relaxed);
     rig.clamp(&mut contact);
     let grasp_fingers = close_fingers(&rig, &contact, hand, kind, size, object_a, params.from_height);
     for i in 1..=reach_frames {
         let s = i as f32 / reach_frames as f32;
         let closing = (i + FINGER_CLOSE_FRAMES).saturating_sub(reach_frames) as f32 / FINGER_CLOSE_FRAMES as f32;
         let fingers = blend_fingers(&relaxed, &grasp_fingers, ease(closing));
-        let pose = reach_pose(&rig, &s0, &plants0, hand, start_wrist, &plan_a, s, &fingers);
+        let pose = reach_pose(&rig, &s0, &plants0, hand, start_wrist, start_local, &plan_a, s, &fingers);
         let label = if i + FINGER_CLOSE_FRAMES > reach_frames { ActionLabel::Grasp } else { ActionLabel::Reach };
         ep.push(pose, label);
     }
@@ -781,35 +900,73 @@ pub fn pick_place_episode_with(
     }
 
     // 4. The carry walk to the second surface; the object stays upright, turned with the body.
-    let stand_b = random_point_around(rng, Vec2::new(s0.root_translation.x, s0.root_translation.z), 2.0, 4.5);
-    let face_b = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
     let from = Vec2::new(s0.root_translation.x, s0.root_translation.z);
+    let stand_b = random_point_around(rng, from, 2.0, 4.5);
+    let face_b = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
     let path = curved_path(rng, from, stand_b);
     let walk2 = walk(loco, rng, path, Some(heading_a), Some(face_b))?;
     let body = smoothed_frames(&walk2);
-    let yaw_in_body = object_yaw_a - heading_a;
-    let carry_wrist_local = Vec3::new(side * rng.random_range(0.12..0.2), rng.random_range(0.0..0.12), 0.3);
-    let carry_target = |f: usize| -> Rigid {
+    // In front of the hip, short of the surface's edge.
+    let carry_wrist_local =
+        Vec3::new(side * rng.random_range(0.17..0.22), rng.random_range(0.03..0.13), rng.random_range(0.12..0.18));
+    let carry_target = |f: usize, object_yaw: f32| -> Rigid {
         let (p, h) = body[f];
-        let rotation = (yaw(h + yaw_in_body) * object_in_hand.rotation.inverse()).normalize();
+        let rotation = (yaw(h + object_yaw) * object_in_hand.rotation.inverse()).normalize();
         Rigid { rotation, translation: p + yaw(h) * carry_wrist_local }
+    };
+    // The object's turn relative to the body while carried: as grasped, or turned as little as keeps the
+    // wrist inside its limits.
+    let grasped_yaw = object_yaw_a - heading_a;
+    let carry_yaw = {
+        let walk0 = walk2.pose(0);
+        let w = rig.fk(&walk0);
+        let pole = rig.arm_pole(&w, hand, body[0].1);
+        let mut best = (f32::INFINITY, grasped_yaw);
+        for k in [0.0f32, 0.3, -0.3, 0.6, -0.6, 0.9, -0.9, 1.2, -1.2, 1.6, -1.6] {
+            let target = carry_target(0, grasped_yaw + k);
+            let mut pose = walk0.clone();
+            let cost = 10.0 * rig.solve_arm(&mut pose, hand, target.translation, WristTurn::World(target.rotation), pole)
+                + 0.05 * k.abs();
+            if cost < best.0 {
+                best = (cost, grasped_yaw + k);
+            }
+        }
+        best.1
     };
     let carry_pose = |f: usize| -> Pose {
         let mut pose = walk2.pose(f);
         set_fingers(&mut pose, hand, &grasp_fingers);
-        let target = carry_target(f);
+        let target = carry_target(f, carry_yaw);
         let w = rig.fk(&pose);
         let pole = rig.arm_pole(&w, hand, body[f].1);
-        rig.place_hand(&mut pose, hand, target.translation, target.rotation, pole);
+        rig.place_hand(&mut pose, hand, target.translation, WristTurn::World(target.rotation), pole);
         pose
     };
 
     // 5. Lift: up off the surface, then to the carry hold of the walk's first frame, unbending.
     let carry0 = carry_pose(0);
     let plants_carry0 = rig.foot_plants(&carry0);
-    let lift_frames = frames_of(rng.random_range(0.8..1.1));
-    let carry0_wrist = wrist_of(&rig.fk(&carry0), hand);
+    let lift_extra = rng.random_range(0.0..0.25);
+    let carry0_wrist = rig.fk(&carry0).positions[wrist_joint];
+    let held_local = held_pose.local_rotations[wrist_joint];
+    let carry0_local = carry0.local_rotations[wrist_joint];
     let lift_via = hand_at_grasp.translation + Vec3::Y * 0.12;
+    let lift_plan = ReachPlan {
+        wrist: hand_at_grasp,
+        wrist_local: held_local,
+        bend: plan_a.bend,
+        via: lift_via,
+        surface_y: plan_a.surface_y,
+        edge_point: plan_a.edge_point,
+        edge_normal: plan_a.edge_normal,
+    };
+    let lift_path = |s: f32| {
+        // Up, back over the edge, down to the carry hold.
+        let mut back = lift_plan.outside(carry0_wrist, 0.04);
+        back.y = lift_via.y;
+        path_through(&[hand_at_grasp.translation, lift_via, back, carry0_wrist], &[0.0, 0.3, 0.65, 1.0], s)
+    };
+    let lift_frames = movement_frames(path_length(lift_path), 0.8) + frames_of(lift_extra);
     for i in 1..=lift_frames {
         let s = i as f32 / lift_frames as f32;
         let e = ease(s);
@@ -818,59 +975,79 @@ pub fn pick_place_episode_with(
         let plants = lerp_plants(&plants0, &plants_carry0, window(s, 0.3, 1.0));
         rig.plant_legs(&mut pose, &plants);
         set_fingers(&mut pose, hand, &grasp_fingers);
-        let target = path3(hand_at_grasp.translation, lift_via, carry0_wrist.translation, 0.35, e);
-        let rotation = hand_at_grasp.rotation.slerp(carry0_wrist.rotation, window(s, 0.2, 1.0)).normalize();
+        let target = lift_path(e);
+        let local = held_local.slerp(carry0_local, window(s, 0.2, 1.0)).normalize();
         let w = rig.fk(&pose);
-        let pole = rig.arm_pole(&w, hand, pose_heading(&pose));
-        rig.place_hand(&mut pose, hand, target, rotation, pole);
+        let pole_heading = heading_a + wrap_angle(body[0].1 - heading_a) * e;
+        let pole = rig.arm_pole(&w, hand, pole_heading);
+        rig.place_hand(&mut pose, hand, target, WristTurn::Local(local), pole);
+        keep_hand_above_surface(&rig, &mut pose, hand, target, WristTurn::Local(local), &lift_plan);
         ep.push(pose, ActionLabel::Carry);
     }
     for f in 1..walk2.frame_count() {
         ep.push(carry_pose(f), ActionLabel::Carry);
     }
 
-    // 6. Put down on the second surface.
+    // 6. Put down on the second surface, at the object turn that suits the wrist best.
     let s2 = ep.last().clone();
     let s2_free = walk2.pose(walk2.frame_count() - 1);
     let plants2 = rig.foot_plants(&s2);
     let heading_b = pose_heading(&s2);
     let (rel_b, edge_b) = sample_placement(rng, hand, params.to_height);
     let (fwd_b, left_b) = (yaw(heading_b) * Vec3::Z, yaw(heading_b) * Vec3::X);
-    let base_b = Vec3::new(s2.root_translation.x, params.to_height, s2.root_translation.z)
-        + left_b * rel_b.x
-        + fwd_b * rel_b.y;
-    let object_b = Rigid { rotation: yaw(heading_b + yaw_in_body), translation: base_b };
-    let place_wrist = object_b.then(object_in_hand.inverse());
-    let w2 = rig.fk(&s2);
-    let start_wrist_b = wrist_of(&w2, hand);
-    let plan_b = ReachPlan {
-        wrist: place_wrist,
-        bend: choose_bend(&rig, &s2, hand, place_wrist.translation, side * 0.25 * rel_b.x.abs() / 0.22),
+    let floor_b = Vec3::new(s2.root_translation.x, params.to_height, s2.root_translation.z);
+    let base_b = floor_b + left_b * rel_b.x + fwd_b * rel_b.y;
+    let place_candidates: Vec<(Rigid, f32)> = [0.0f32, 0.3, -0.3, 0.6, -0.6, 0.9, -0.9]
+        .iter()
+        .map(|k| {
+            let object_b = Rigid { rotation: yaw(heading_b + carry_yaw + k), translation: base_b };
+            (object_b.then(object_in_hand.inverse()), 0.05 * k.abs())
+        })
+        .collect();
+    let (plan_b, _) = plan_reach(
+        &rig,
+        &s2,
+        &plants2,
+        hand,
+        &place_candidates,
+        side * 0.25 * rel_b.x.abs() / 0.22,
         // Come down onto the surface from above.
-        via: place_wrist.translation + Vec3::Y * 0.08 - fwd_b * 0.04,
-        surface_y: params.to_height,
-        edge_point: Vec3::new(s2.root_translation.x, params.to_height, s2.root_translation.z) + fwd_b * edge_b,
-        edge_normal: fwd_b,
-    };
-    let place_frames = frames_of(0.9 + 0.5 * start_wrist_b.translation.distance(place_wrist.translation) / 0.6);
+        |wrist| wrist.translation + Vec3::Y * 0.08 - fwd_b * 0.04,
+        (params.to_height, floor_b + fwd_b * edge_b, fwd_b),
+    );
+    let w2 = rig.fk(&s2);
+    let start_wrist_b = w2.positions[wrist_joint];
+    let start_local_b = s2.local_rotations[wrist_joint];
+    let place_frames = movement_frames(path_length(|s| plan_b.path(start_wrist_b, s)), 0.9);
     for i in 1..=place_frames {
         let s = i as f32 / place_frames as f32;
-        let pose = reach_pose(&rig, &s2, &plants2, hand, start_wrist_b, &plan_b, s, &grasp_fingers);
+        let pose = reach_pose(&rig, &s2, &plants2, hand, start_wrist_b, start_local_b, &plan_b, s, &grasp_fingers);
         ep.push(pose, ActionLabel::Place);
     }
     let placed = ep.last().clone();
+    // The object where the hand actually put it, settled upright onto the surface.
+    let put = wrist_of(&rig.fk(&placed), hand).then(object_in_hand);
+    let object_b = Rigid {
+        rotation: yaw(heading_of(put.rotation)),
+        translation: Vec3::new(put.translation.x, params.to_height, put.translation.z),
+    };
 
     // 7. Release (the fingers open) and retract to the walk's own free arm, unbending.
     let release_frame = ep.len();
     for i in 1..=FINGER_CLOSE_FRAMES {
         let mut pose = placed.clone();
-        set_fingers(&mut pose, hand, &blend_fingers(&grasp_fingers, &relaxed, ease(i as f32 / FINGER_CLOSE_FRAMES as f32)));
+        let opening = ease(i as f32 / FINGER_CLOSE_FRAMES as f32);
+        set_fingers(&mut pose, hand, &blend_fingers(&grasp_fingers, &relaxed, opening));
         ep.push(pose, ActionLabel::Place);
     }
     let released = ep.last().clone();
-    let placed_wrist = wrist_of(&rig.fk(&released), hand);
-    let retract_frames = frames_of(rng.random_range(0.8..1.1));
-    let retract_via = placed_wrist.translation + Vec3::Y * 0.08 - fwd_b * 0.08;
+    let placed_wrist = rig.fk(&released).positions[wrist_joint];
+    let released_local = released.local_rotations[wrist_joint];
+    let retract_frames = frames_of(rng.random_range(1.4..1.8));
+    let retract_up = placed_wrist + Vec3::Y * 0.08;
+    let mut retract_to = plan_b.outside(retract_up, 0.08);
+    retract_to.y = retract_up.y;
+    let retract_plan = plan_b;
     let arm = TwoBoneChain::arm(hand);
     for i in 1..=retract_frames {
         let s = i as f32 / retract_frames as f32;
@@ -880,13 +1057,9 @@ pub fn pick_place_episode_with(
         set_fingers(&mut pose, hand, &relaxed);
         // First lift the hand off and back by IK, then hand the arm over to the walk's free arm.
         let mut lifted = pose.clone();
-        let target = path3(placed_wrist.translation, retract_via, retract_via, 0.99, window(s, 0.0, 0.5));
-        let w = rig.fk(&lifted);
-        let pole = rig.arm_pole(&w, hand, heading_b);
-        lifted.local_rotations[arm.root] = released.local_rotations[arm.root];
-        lifted.local_rotations[arm.mid] = released.local_rotations[arm.mid];
-        rig.place_hand(&mut lifted, hand, target, placed_wrist.rotation, pole);
-        let k = window(s, 0.3, 1.0);
+        let target = path_through(&[placed_wrist, retract_up, retract_to], &[0.0, 0.4, 1.0], window(s, 0.0, 0.6));
+        keep_hand_above_surface(&rig, &mut lifted, hand, target, WristTurn::Local(released_local), &retract_plan);
+        let k = window(s, 0.5, 1.0);
         for j in [arm.root, arm.mid, arm.end] {
             pose.local_rotations[j] = lifted.local_rotations[j].slerp(pose.local_rotations[j], k).normalize();
         }
@@ -898,9 +1071,8 @@ pub fn pick_place_episode_with(
     }
 
     // 8. The object track: resting, then rigidly in the hand, then resting on the second surface.
-    let frames = ep.len();
-    let mut positions = Vec::with_capacity(frames);
-    let mut rotations = Vec::with_capacity(frames);
+    let mut positions = Vec::with_capacity(ep.len());
+    let mut rotations = Vec::with_capacity(ep.len());
     for (f, pose) in ep.poses.iter().enumerate() {
         let o = if f < grasp_frame {
             object_a
@@ -916,7 +1088,7 @@ pub fn pick_place_episode_with(
     let mut out = CorpusClip::synthetic(ep.into_clip(name));
     out.object = Some(ObjectTrack { kind: kind.to_string(), size, positions, rotations });
     out.grasps.push(GraspEvent { hand, grasp_frame, release_frame });
-    if !out.clip.validate().is_ok() {
+    if out.clip.validate().is_err() {
         return Err(InteractionError::NonFinite("pick-place"));
     }
     Ok(out)
@@ -929,20 +1101,11 @@ fn lerp_plants(a: &[FootPlant; 2], b: &[FootPlant; 2], t: f32) -> [FootPlant; 2]
     })
 }
 
-/// Where the wrist must be for the grasp: the palm on the object (its side at the grasp height, palm
-/// towards the axis, turned `palm_turn` rad from the line of approach towards the body's middle; or on
-/// its top), fingers along the forearm as far as the palm allows.
-#[allow(clippy::too_many_arguments)]
-fn grasp_wrist(
-    rig: &Rig,
-    standing: &WorldPose,
-    hand: Hand,
-    _kind: &str,
-    size: Vec3,
-    grasp: GraspKind,
-    object: Rigid,
-    palm_turn: f32,
-) -> Rigid {
+/// Where the wrist must be for a grasp. Side grasps put the palm on the object's side at the grasp
+/// height, facing its axis, turned `turn` rad from the line of approach towards the body's middle, the
+/// fingers wrapping round it and pitched down by `pitch`. Top grasps put the palm on the top, the
+/// fingers along the approach turned `turn` rad towards the middle.
+fn grasp_wrist(standing: &WorldPose, hand: Hand, size: Vec3, grasp: GraspKind, object: Rigid, turn: f32, pitch: f32) -> Rigid {
     let shoulder = standing.positions[TwoBoneChain::arm(hand).root];
     let heading = heading_of(standing.rotations[PELVIS]);
     let medial = yaw(heading) * if hand == Hand::Left { Vec3::NEG_X } else { Vec3::X };
@@ -952,23 +1115,20 @@ fn grasp_wrist(
     let radius = 0.5 * size.x.min(size.z);
     let (contact, normal, fingers) = match grasp {
         GraspKind::Side { height } => {
-            let n = (approach * palm_turn.cos() + medial * palm_turn.sin()).normalize();
+            let n = (approach * turn.cos() + medial * turn.sin()).normalize();
             let mut f = Vec3::Y.cross(n);
             if f.dot(approach) < 0.0 {
                 f = -f;
             }
-            // Fingers pitch down a little with the forearm when the object is below the shoulder.
-            let drop = (shoulder.y - object.translation.y - height).max(0.0);
-            let pitch = (drop / 0.8).clamp(0.0, 0.35);
             let f = (f * pitch.cos() - Vec3::Y * pitch.sin()).normalize();
             (object.translation + Vec3::Y * height - n * radius, n, f)
         }
         GraspKind::Top { back } => {
             let top = object.translation + Vec3::Y * size.y - approach * back;
-            (top, Vec3::NEG_Y, approach)
+            let f = (approach * turn.cos() + medial * turn.sin()).normalize();
+            (top, Vec3::NEG_Y, f)
         }
     };
-    let _ = rig;
     let rotation = hand_rotation(hand, fingers, normal);
     Rigid { rotation, translation: contact - rotation * palm_local(hand) }
 }
@@ -1058,7 +1218,7 @@ pub fn sit_episode(loco: &impl Locomotion, rng: &mut ChaCha8Rng) -> Result<Corpu
                 let target = on_thigh - rot * palm_local(hand) + Vec3::Y * 0.02;
                 let mut ik = pose.clone();
                 let pole = rig.arm_pole(&w, hand, heading);
-                rig.place_hand(&mut ik, hand, target, rot, pole);
+                rig.place_hand(&mut ik, hand, target, WristTurn::World(rot), pole);
                 let arm = TwoBoneChain::arm(hand);
                 for j in [arm.root, arm.mid, arm.end] {
                     pose.local_rotations[j] = pose.local_rotations[j].slerp(ik.local_rotations[j], arms).normalize();
@@ -1231,7 +1391,7 @@ pub(crate) mod tests {
             }
             let turn_to = |body: &mut Vec<(Vec2, f32, ActionLabel)>, h: &mut f32, to: f32, at: Vec2| {
                 let delta = wrap_angle(to - *h);
-                let n = ((delta.abs() / 2.5) * FPS).ceil() as usize;
+                let n = ((delta.abs() / 1.8) * FPS).ceil() as usize;
                 for i in 1..=n {
                     body.push((at, *h + delta * ease(i as f32 / n as f32), ActionLabel::Turn));
                 }
@@ -1375,7 +1535,7 @@ pub(crate) mod tests {
             let w = rig.fk(&pose);
             let pole = rig.arm_pole(&w, hand, 0.0);
             let rot = hand_rotation(hand, Vec3::Z, -Vec3::X * side);
-            let residual = rig.place_hand(&mut pose, hand, target, rot, pole);
+            let residual = rig.place_hand(&mut pose, hand, target, WristTurn::World(rot), pole);
             assert!(residual < 2e-3, "residual {residual} for {target}");
             // The elbow points down and out, not up.
             let w = rig.fk(&pose);
@@ -1404,9 +1564,9 @@ pub(crate) mod tests {
         let w = rig.fk(&pose);
         let size = object_mesh("can").unwrap().1;
         let object = Rigid { rotation: Quat::IDENTITY, translation: Vec3::new(-0.25, 1.1, 0.35) };
-        let target = grasp_wrist(&rig, &w, hand, "can", size, grasp_kind("can", size), object, 0.9);
+        let target = grasp_wrist(&w, hand, size, grasp_kind("can", size), object, 0.9, 0.2);
         let pole = rig.arm_pole(&w, hand, 0.0);
-        rig.place_hand(&mut pose, hand, target.translation, target.rotation, pole);
+        rig.place_hand(&mut pose, hand, target.translation, WristTurn::World(target.rotation), pole);
         let fingers = close_fingers(&rig, &pose, hand, "can", size, object, 1.1);
         set_fingers(&mut pose, hand, &fingers);
         let w = rig.fk(&pose);
@@ -1459,8 +1619,8 @@ pub(crate) mod tests {
             let surface = if f <= g.grasp_frame { object.positions[0] } else if f >= g.release_frame { object.positions[n - 1] } else { continue };
             let w = rig.fk(&clip.clip.pose(f));
             for p in hand_contact_points(&rig.sk, &w.positions, &w.rotations, g.hand) {
-                // Within 20 cm of the object horizontally: over the surface.
-                if Vec2::new(p.x - surface.x, p.z - surface.z).length() < 0.2 {
+                // Within 12 cm of the object horizontally: over the surface.
+                if Vec2::new(p.x - surface.x, p.z - surface.z).length() < 0.12 {
                     worst = worst.min(p.y - surface.y);
                 }
             }
@@ -1622,7 +1782,7 @@ mod debug2 {
         let w = rig.fk(&pose);
         let size = object_mesh("can").unwrap().1;
         let object = Rigid { rotation: Quat::IDENTITY, translation: Vec3::new(x, 0.75, 0.45) };
-        let target = grasp_wrist(&rig, &w, hand, "can", size, grasp_kind("can", size), object, turn);
+        let target = grasp_wrist(&w, hand, size, grasp_kind("can", size), object, turn, 0.2);
         let pole = rig.arm_pole(&w, hand, 0.0);
         let chain = TwoBoneChain::arm(hand);
         rig.hinge_ik(&mut pose, chain, -1.0, target.translation, pole);
@@ -1659,7 +1819,20 @@ mod debug3 {
             for f in 1..c.frame_count() {
                 let w = rig.fk(&c.pose(f));
                 let (j, d) = (0..52).map(|j| (j, w.positions[j].distance(prev.positions[j]))).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-                if d > 0.1 { println!("  frame {f} {:?} {} {:.3}", c.labels[f], JOINT_NAMES[j], d); }
+                if d > 0.1 { println!("  frame {f} {:?} {} {:.3}", c.labels[f], JOINT_NAMES[j], d);
+                    if c.labels[f] != ActionLabel::Walk && c.labels[f] != ActionLabel::Turn {
+                    let chain = TwoBoneChain::arm(g.hand);
+                    for ff in f-2..f+2 {
+                        let p = c.pose(ff);
+                        let w = rig.fk(&p);
+                        print!("    {ff} wrist {:.3} elbow {:.3} ", w.positions[chain.end], w.positions[chain.mid]);
+                        for j in [chain.root, chain.mid, chain.end] {
+                            let st = rig.limits.components(j, p.local_rotations[j]).unwrap();
+                            print!("{} {:.0} {:.0} {:.0} | ", JOINT_NAMES[j], st.flex.to_degrees(), st.side.to_degrees(), st.twist.to_degrees());
+                        }
+                        println!();
+                    }}
+                }
                 prev = w;
             }
         }

@@ -379,6 +379,99 @@ pub fn generate(model: Arc<ScoMoGen>, plan: MotionPlan) -> Result<(MotionClip, V
     Ok((g.clip(), g.timings().to_vec()))
 }
 
+/// Settings of [`walk_along`].
+#[derive(Clone, Debug)]
+pub struct WalkOptions {
+    pub speed: f32,
+    pub label: ActionLabel,
+    pub seed: u64,
+    pub scene_points: Vec<Vec3>,
+    pub guidance: GuidanceConfig,
+}
+
+/// A generated walk and its measurements.
+#[derive(Clone, Debug)]
+pub struct WalkResult {
+    pub clip: MotionClip,
+    pub anchors: Vec<PelvisAnchor>,
+    pub segments: usize,
+    /// Median wall time of one segment (all denoising steps, both branches, guidance).
+    pub sample_ms_per_segment: f64,
+    /// Seconds of motion per second of sampling.
+    pub realtime_factor: f64,
+    /// Mean horizontal pelvis distance to its anchors at their frames (m).
+    pub waypoint_error_m: f32,
+    pub foot_skating_ratio: f32,
+}
+
+/// Pelvis height of the waypoints of a walk (the corpus' walking pelvis sits a little below rest).
+pub const WALK_PELVIS_HEIGHT: f32 = 0.92;
+/// Spacing of pelvis waypoints along a route (m), as in the paper.
+pub const WAYPOINT_SPACING: f32 = 0.5;
+/// Frames of standing still after arriving.
+pub const ARRIVAL_IDLE_FRAMES: usize = 20;
+
+/// Mean horizontal distance from the clip's pelvis to each anchor at its frame (anchors past the clip
+/// are skipped).
+pub fn pelvis_anchor_error(clip: &MotionClip, anchors: &[PelvisAnchor]) -> f32 {
+    let errs: Vec<f32> = anchors
+        .iter()
+        .filter(|a| a.frame < clip.frame_count())
+        .map(|a| {
+            let p = clip.root_translations[a.frame];
+            Vec2::new(p.x - a.position.x, p.z - a.position.z).length()
+        })
+        .collect();
+    if errs.is_empty() { 0.0 } else { errs.iter().sum::<f32>() / errs.len() as f32 }
+}
+
+/// A standing start at `points[0]` facing `points[1]`.
+pub fn start_pose_facing(points: &[Vec2], skeleton: &Skeleton) -> Pose {
+    let mut pose = crate::skeleton::standing_pose(skeleton);
+    let (a, b) = (points[0], points.get(1).copied().unwrap_or(points[0] + Vec2::Y));
+    let d = b - a;
+    pose.local_rotations[PELVIS] = Quat::from_rotation_y(d.x.atan2(d.y)) * pose.local_rotations[PELVIS];
+    pose.root_translation = Vec3::new(a.x, pose.root_translation.y, a.y);
+    pose
+}
+
+/// Walks a floor polyline: waypoints every [`WAYPOINT_SPACING`] at `speed`, then a short stand.
+pub fn walk_along(model: Arc<ScoMoGen>, points: &[Vec2], opts: &WalkOptions) -> Result<WalkResult, SampleError> {
+    if points.len() < 2 || points.iter().any(|p| !p.is_finite()) {
+        return Err(SampleError::InvalidRequest("a walk needs at least two finite points".into()));
+    }
+    let skeleton = Skeleton::canonical();
+    let (anchors, frames) = walk_anchors(points, opts.speed, WAYPOINT_SPACING, WALK_PELVIS_HEIGHT, ARRIVAL_IDLE_FRAMES);
+    let arrive = frames - ARRIVAL_IDLE_FRAMES - 1;
+    let labels = (0..frames).map(|f| if f < arrive { opts.label } else { ActionLabel::Idle }).collect();
+    let plan = MotionPlan {
+        start: start_pose_facing(points, &skeleton),
+        labels,
+        pelvis: anchors.clone(),
+        hands: Vec::new(),
+        finger_holds: Vec::new(),
+        scene_points: opts.scene_points.clone(),
+        seed: opts.seed,
+        guidance: opts.guidance.clone(),
+    };
+    let started = std::time::Instant::now();
+    let (clip, timings) = generate(model, plan)?;
+    let wall = started.elapsed().as_secs_f64();
+    let mut ms: Vec<f64> = timings.iter().map(|t| t.sample_ms).collect();
+    ms.sort_by(f64::total_cmp);
+    let positions: Vec<Vec3> =
+        (0..clip.frame_count()).flat_map(|f| skeleton.forward_kinematics(&clip.pose(f)).positions).collect();
+    Ok(WalkResult {
+        waypoint_error_m: pelvis_anchor_error(&clip, &anchors),
+        foot_skating_ratio: crate::motion::metrics::foot_skating_ratio(&positions, clip.fps, 0.0),
+        realtime_factor: clip.duration_s() as f64 / wall.max(1e-9),
+        sample_ms_per_segment: ms.get(ms.len() / 2).copied().unwrap_or(0.0),
+        segments: timings.len(),
+        anchors,
+        clip,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -40,13 +40,13 @@ impl Default for ScoMoGenConfig {
             prefix: 20,
             frames: 160,
             frames_per_token: 5,
-            d_model: 192,
+            d_model: 160,
             heads: 4,
-            ff: 768,
+            ff: 640,
             layers: 4,
             labels: ActionLabel::COUNT,
             diffusion_steps: 100,
-            sample_steps: 10,
+            sample_steps: 8,
             hint_position_scale: 2.0,
         }
     }

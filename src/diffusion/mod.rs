@@ -5,6 +5,7 @@
 pub mod autoregress;
 pub mod config;
 pub mod decode;
+pub mod guidance;
 pub mod model;
 pub mod sampler;
 pub mod schedule;

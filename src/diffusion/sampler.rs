@@ -2,21 +2,21 @@
 //! pool), strided DDIM over the training schedule with the prefix in-painted, and gradient guidance on
 //! each step's clean-motion prediction:
 //! `x0 -= tau * grad(l_root * L_root + l_hand * L_hand + l_scene * L_scene)`, the gradient taken
-//! through the feature-to-joint decoding ([`decode_window`]), not through the network.
+//! through the feature-to-joint decoding ([`guidance`], analytic), not through the network.
 
 use std::path::Path;
 use std::sync::Arc;
 
 use bevy::math::Vec3;
-use candle_core::{Device, Tensor, Var};
+use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::corpus::windows::{CONTROL_DIM, MASK_LEFT, MASK_PELVIS, MASK_RIGHT};
+use crate::corpus::windows::CONTROL_DIM;
 use crate::diffusion::config::ScoMoGenConfig;
-use crate::diffusion::decode::decode_window;
+use crate::diffusion::guidance;
 use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, timestep_embedding};
 use crate::diffusion::schedule::NoiseSchedule;
-use crate::diffusion::train::{MODEL_NAME, StatTensors, control_error_sum, hint_input, token_labels};
+use crate::diffusion::train::{MODEL_NAME, hint_input, token_labels};
 use crate::learn::{ModelFile, ModelFileError, NoiseRng};
 use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats};
 use crate::skeleton::BODY_JOINTS;
@@ -43,7 +43,6 @@ pub struct ScoMoGen {
     pub config: ScoMoGenConfig,
     pub stats: FeatureStats,
     denoiser: Denoiser,
-    stat_tensors: StatTensors,
     schedule: NoiseSchedule,
     device: Device,
 }
@@ -72,14 +71,7 @@ impl ScoMoGen {
     /// A model from an already built denoiser (tests, training).
     pub fn from_parts(config: ScoMoGenConfig, stats: FeatureStats, denoiser: Denoiser) -> Result<Self, SampleError> {
         let device = Device::Cpu;
-        Ok(Self {
-            stat_tensors: StatTensors::new(&stats, &device)?,
-            schedule: NoiseSchedule::cosine(config.diffusion_steps),
-            config,
-            stats,
-            denoiser,
-            device,
-        })
+        Ok(Self { schedule: NoiseSchedule::cosine(config.diffusion_steps), config, stats, denoiser, device })
     }
 
     pub fn has_control(&self) -> bool {
@@ -109,8 +101,8 @@ impl Default for GuidanceConfig {
             hand_weight: 1.0,
             scene_weight: 1.0,
             tau: 0.002,
-            iterations: 3,
-            final_iterations: 30,
+            iterations: 1,
+            final_iterations: 12,
             scene_radius: 0.3,
         }
     }
@@ -162,46 +154,81 @@ pub enum SamplerState {
     Failed,
 }
 
-/// Points hashed into cells of the repulsion radius, for the scene term.
+/// Points bucketed into a dense grid of cells the size of the repulsion radius (compressed rows:
+/// every cell's points are contiguous), for the scene term: a lookup is a few array reads.
 pub struct SceneRepulsion {
-    cell: f32,
-    cells: std::collections::HashMap<(i32, i32, i32), Vec<Vec3>>,
+    radius: f32,
+    origin: Vec3,
+    dims: [usize; 3],
+    /// Start of each cell's points in `points`; `dims` product + 1 entries.
+    starts: Vec<u32>,
+    points: Vec<Vec3>,
 }
 
 impl SceneRepulsion {
     pub fn new(points: &[Vec3], radius: f32) -> Self {
-        let cell = radius.max(1e-3);
-        let mut cells: std::collections::HashMap<(i32, i32, i32), Vec<Vec3>> = Default::default();
-        for p in points {
-            cells.entry(Self::key(cell, *p)).or_default().push(*p);
+        let radius = radius.max(1e-3);
+        let finite: Vec<Vec3> = points.iter().copied().filter(|p| p.is_finite()).collect();
+        if finite.is_empty() {
+            return Self { radius, origin: Vec3::ZERO, dims: [0; 3], starts: vec![0], points: Vec::new() };
         }
-        Self { cell, cells }
-    }
-
-    fn key(cell: f32, p: Vec3) -> (i32, i32, i32) {
-        ((p.x / cell).floor() as i32, (p.y / cell).floor() as i32, (p.z / cell).floor() as i32)
+        let min = finite.iter().fold(Vec3::splat(f32::INFINITY), |a, p| a.min(*p));
+        let max = finite.iter().fold(Vec3::splat(f32::NEG_INFINITY), |a, p| a.max(*p));
+        let dims = ((max - min) / radius).floor().as_uvec3() + 1;
+        let dims = [dims.x as usize, dims.y as usize, dims.z as usize];
+        let cell_of = |p: Vec3| {
+            let c = ((p - min) / radius).floor().as_uvec3();
+            (c.x as usize * dims[1] + c.y as usize) * dims[2] + c.z as usize
+        };
+        let cells = dims[0] * dims[1] * dims[2];
+        let mut counts = vec![0u32; cells + 1];
+        for p in &finite {
+            counts[cell_of(*p) + 1] += 1;
+        }
+        for i in 0..cells {
+            counts[i + 1] += counts[i];
+        }
+        let mut fill = counts.clone();
+        let mut sorted = vec![Vec3::ZERO; finite.len()];
+        for p in &finite {
+            let c = cell_of(*p);
+            sorted[fill[c] as usize] = *p;
+            fill[c] += 1;
+        }
+        Self { radius, origin: min, dims, starts: counts, points: sorted }
     }
 
     pub fn is_empty(&self) -> bool {
-        self.cells.is_empty()
+        self.points.is_empty()
     }
 
     /// Repulsion energy `sum (r - d)^2` over points within `r` of `p`, and its gradient.
     pub fn energy(&self, p: Vec3) -> (f32, Vec3) {
-        let r = self.cell;
-        let (cx, cy, cz) = Self::key(r, p);
         let mut e = 0.0;
         let mut g = Vec3::ZERO;
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    let Some(points) = self.cells.get(&(cx + dx, cy + dy, cz + dz)) else { continue };
-                    for q in points {
-                        let d = p.distance(*q);
-                        if d < r && d > 1e-6 {
-                            e += (r - d) * (r - d);
-                            g += -2.0 * (r - d) * (p - *q) / d;
-                        }
+        if self.points.is_empty() {
+            return (e, g);
+        }
+        let r = self.radius;
+        let c = ((p - self.origin) / r).floor();
+        let [nx, ny, nz] = self.dims.map(|d| d as i64);
+        let (cx, cy, cz) = (c.x as i64, c.y as i64, c.z as i64);
+        if cx < -1 || cy < -1 || cz < -1 || cx > nx || cy > ny || cz > nz {
+            return (e, g);
+        }
+        for x in (cx - 1).max(0)..=(cx + 1).min(nx - 1) {
+            for y in (cy - 1).max(0)..=(cy + 1).min(ny - 1) {
+                let row = ((x * ny + y) * nz) as usize;
+                let (z0, z1) = ((cz - 1).max(0) as usize, (cz + 1).min(nz - 1));
+                if z1 < z0 as i64 {
+                    continue;
+                }
+                let (a, b) = (self.starts[row + z0] as usize, self.starts[row + z1 as usize + 1] as usize);
+                for q in &self.points[a..b] {
+                    let d = p.distance(*q);
+                    if d < r && d > 1e-6 {
+                        e += (r - d) * (r - d);
+                        g += -2.0 * (r - d) * (p - *q) / d;
                     }
                 }
             }
@@ -218,8 +245,9 @@ pub struct Sampler {
     known: Tensor,
     labels: Tensor,
     hints: Tensor,
-    targets: Tensor,
-    target_mask: Tensor,
+    controls: Vec<f32>,
+    mask: Vec<u8>,
+    has_hints: bool,
     scene: SceneRepulsion,
     guidance: GuidanceConfig,
     steps: Vec<usize>,
@@ -258,13 +286,6 @@ impl Sampler {
         let frame_labels: Vec<u8> = req.labels.iter().map(|x| x.index() as u8).collect();
         let labels = Tensor::from_vec(token_labels(cfg, &frame_labels), (1, cfg.tokens()), dev)?;
         let hints = Tensor::from_vec(hint_input(cfg, &req.controls, &req.mask), (1, l, cfg.hint_input()), dev)?;
-        let targets = Tensor::from_vec(req.controls.clone(), (1, l, CONTROL_DIM), dev)?;
-        let mask: Vec<f32> = req
-            .mask
-            .iter()
-            .flat_map(|m| [MASK_PELVIS, MASK_LEFT, MASK_RIGHT].map(|bit| (m & bit != 0) as u8 as f32))
-            .collect();
-        let target_mask = Tensor::from_vec(mask, (1, l, 3), dev)?;
         let mut rng = NoiseRng::new(req.seed);
         let x_t = rng.normal((1, l, FEATURE_DIM), dev)?;
         let steps = model.schedule.sampling_steps(cfg.sample_steps);
@@ -277,8 +298,9 @@ impl Sampler {
             known,
             labels,
             hints,
-            targets,
-            target_mask,
+            has_hints: req.mask.iter().any(|m| *m != 0),
+            controls: req.controls,
+            mask: req.mask,
             scene,
             guidance: req.guidance,
             steps,
@@ -344,9 +366,7 @@ impl Sampler {
         x0 = self.with_prefix(&x0)?;
         let last = self.next + 1 == self.steps.len();
         let iterations = if last { self.guidance.final_iterations } else { self.guidance.iterations };
-        for _ in 0..iterations {
-            x0 = self.guide(&x0)?;
-        }
+        x0 = self.guide(&x0, iterations)?;
         if x0.abs()?.max_all()?.to_scalar::<f32>()?.is_nan() || !x0.sum_all()?.to_scalar::<f32>()?.is_finite() {
             return Err(SampleError::NonFinite { step: self.next });
         }
@@ -369,50 +389,52 @@ impl Sampler {
         Ok(self.state)
     }
 
-    /// One guidance iteration on a normalized clean prediction. The step is taken on the denormalized
+    /// Guidance iterations on a normalized clean prediction. Steps are taken on the denormalized
     /// features (metres, radians), where one `tau` suits every term: a pelvis anchor `n` frames into the
     /// window moves by about `2 n tau` of its error per iteration, so `tau` below `1 / (2 window)` never
-    /// overshoots.
-    fn guide(&self, x0: &Tensor) -> Result<Tensor, SampleError> {
+    /// overshoots. The gradient is the exact one of the decoding ([`guidance::backward`]).
+    fn guide(&self, x0: &Tensor, iterations: usize) -> Result<Tensor, SampleError> {
         let g = &self.guidance;
         let cfg = &self.model.config;
-        let stats = &self.model.stat_tensors;
-        let var = Var::from_tensor(&stats.denormalize(x0)?)?;
-        let decoded = decode_window(var.as_tensor())?;
-        let mut terms: Vec<Tensor> = Vec::new();
-        let has_hints = self.target_mask.sum_all()?.to_scalar::<f32>()? > 0.0;
-        if has_hints && (g.root_weight > 0.0 || g.hand_weight > 0.0) {
-            // Pelvis and hand terms share `control_error_sum`; the mask carries the group weights.
-            let w = Tensor::from_vec(vec![g.root_weight, g.hand_weight, g.hand_weight], (1, 1, 3), x0.device())?;
-            let mask = self.target_mask.broadcast_mul(&w)?;
-            terms.push(control_error_sum(&decoded, &self.targets, &mask)?);
-        }
-        if g.scene_weight > 0.0 && !self.scene.is_empty() {
-            let joints = decoded.joints.flatten_all()?.to_vec1::<f32>()?;
-            let mut grad = vec![0.0f32; joints.len()];
-            for f in cfg.prefix..cfg.window() {
-                for j in 0..BODY_JOINTS {
-                    let i = (f * BODY_JOINTS + j) * 3;
-                    let (_, gr) = self.scene.energy(Vec3::from_slice(&joints[i..i + 3]));
-                    grad[i..i + 3].copy_from_slice(&(gr * g.scene_weight).to_array());
-                }
-            }
-            // A linear surrogate whose gradient is the repulsion's.
-            let gt = Tensor::from_vec(grad, decoded.joints.shape(), x0.device())?;
-            terms.push((&decoded.joints * gt)?.sum_all()?);
-        }
-        if terms.is_empty() {
+        let use_hints = self.has_hints && (g.root_weight > 0.0 || g.hand_weight > 0.0);
+        let use_scene = g.scene_weight > 0.0 && !self.scene.is_empty();
+        if iterations == 0 || !(use_hints || use_scene) {
             return Ok(x0.clone());
         }
-        let mut loss = terms[0].clone();
-        for t in &terms[1..] {
-            loss = (loss + t)?;
+        let stats = &self.model.stats;
+        let mut x = x0.flatten_all()?.to_vec1::<f32>()?;
+        for frame in x.chunks_exact_mut(FEATURE_DIM) {
+            stats.denormalize(frame);
         }
-        let grads = loss.backward()?;
-        let Some(grad) = grads.get(var.as_tensor()) else { return Ok(x0.clone()) };
-        let stepped = (var.as_tensor() - (grad * g.tau as f64)?)?;
-        let normalized = stepped.broadcast_sub(&stats.mean)?.broadcast_div(&stats.std)?;
-        Ok(self.with_prefix(&normalized)?)
+        let n = cfg.window();
+        let mut g_joints = vec![Vec3::ZERO; n * BODY_JOINTS];
+        let mut g_columns = vec![Vec3::ZERO; n * 4];
+        for _ in 0..iterations {
+            let d = guidance::decode(&x);
+            g_joints.iter_mut().for_each(|v| *v = Vec3::ZERO);
+            g_columns.iter_mut().for_each(|v| *v = Vec3::ZERO);
+            if use_hints {
+                let w = [g.root_weight, g.hand_weight, g.hand_weight];
+                guidance::hint_energy(&d, &self.controls, &self.mask, w, &mut g_joints, &mut g_columns);
+            }
+            if use_scene {
+                for f in cfg.prefix..n {
+                    for j in 0..BODY_JOINTS {
+                        let (_, gr) = self.scene.energy(d.joints[f * BODY_JOINTS + j]);
+                        g_joints[f * BODY_JOINTS + j] += gr * g.scene_weight;
+                    }
+                }
+            }
+            let grad = guidance::backward(&x, &d, &g_joints, &g_columns);
+            // The prefix is given: it never moves.
+            for (v, gr) in x.iter_mut().zip(&grad).skip(cfg.prefix * FEATURE_DIM) {
+                *v -= g.tau * gr;
+            }
+        }
+        for frame in x.chunks_exact_mut(FEATURE_DIM) {
+            stats.normalize(frame);
+        }
+        Ok(Tensor::from_vec(x, x0.shape(), x0.device())?)
     }
 
     /// Runs every remaining step.
@@ -427,7 +449,8 @@ impl Sampler {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::corpus::windows::CONTROL_DIM;
+    use crate::corpus::windows::{CONTROL_DIM, MASK_PELVIS};
+    use crate::diffusion::decode::decode_window;
     use candle_nn::{VarBuilder, VarMap};
 
     fn tiny_model(control: bool) -> Arc<ScoMoGen> {
@@ -528,5 +551,19 @@ mod tests {
         let (e, g) = s.energy(Vec3::new(0.1, 0.0, 0.0));
         assert!(e > 0.0 && g.x < 0.0, "descending the gradient moves +x, away");
         assert_eq!(s.energy(Vec3::new(0.5, 0.0, 0.0)).0, 0.0);
+        // The grid gives the brute-force answer for scattered points.
+        let pts: Vec<Vec3> = (0..500)
+            .map(|i| {
+                let t = i as f32;
+                Vec3::new((t * 0.37).sin() * 2.0, (t * 0.11).cos() + 1.0, (t * 0.73).sin() * 3.0)
+            })
+            .collect();
+        let grid = SceneRepulsion::new(&pts, 0.3);
+        for k in 0..200 {
+            let t = k as f32;
+            let p = Vec3::new((t * 0.5).cos() * 2.2, (t * 0.3).sin() + 1.0, (t * 0.2).cos() * 3.1);
+            let brute: f32 = pts.iter().map(|q| p.distance(*q)).filter(|d| *d < 0.3).map(|d| (0.3 - d).powi(2)).sum();
+            assert!((grid.energy(p).0 - brute).abs() < 1e-5, "point {p}");
+        }
     }
 }

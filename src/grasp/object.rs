@@ -82,7 +82,8 @@ impl GraspObject {
         let sdf = SceneSdf::new(&scene)?;
         let config = PointCloudConfig { surface_density: 250_000.0, voxel: None, seed: 17 };
         let surface_points = sample_object(&scene, None, id, &config)?.positions;
-        let style = if size.y >= 0.055 { GraspStyle::SideWrap } else { GraspStyle::Top };
+        // Tall, narrow bodies are wrapped; flat or wide ones (a bowl wider than a hand) are taken from above.
+        let style = if size.y >= 0.055 && size.x.max(size.z) <= 0.15 { GraspStyle::SideWrap } else { GraspStyle::Top };
         let grasp_height = match kind {
             "bottle" => 0.10,
             "cup" => 0.05,

@@ -134,9 +134,19 @@ pub fn hand_target(object: &GraspObject, pose: &ObjectPose, hand: Hand, approach
             (forward, palm, axis - palm * (r + gap) - forward * 0.012)
         }
         GraspStyle::Top => {
-            let centre = pose.to_world(Vec3::new(0.0, 0.0, 0.0));
-            let top = top_height(object);
-            (forward, Vec3::NEG_Y, centre + Vec3::Y * (top + gap) - forward * 0.01)
+            // The palm rests on the back half, the fingers drape over the front: its centre goes
+            // behind the object's centre, as high as the highest surface point under the palm.
+            let side = Vec3::Y.cross(forward);
+            let centre = pose.position - forward * 0.035;
+            let mut top = 0.0f32;
+            // Under the palm and the straight fingers (which reach about 13 cm past the palm centre).
+            for a in [-0.03, 0.0, 0.03, 0.06, 0.09, 0.12] {
+                for b in [-0.03, 0.0, 0.03] {
+                    let local = pose.to_local(centre + forward * a + side * b);
+                    top = top.max(top_height(object, local.x, local.z));
+                }
+            }
+            (forward, Vec3::NEG_Y, Vec3::new(centre.x, pose.position.y + top + gap, centre.z))
         }
     };
     let rotation = wrist_rotation(hand, fingers, palm);
@@ -144,27 +154,55 @@ pub fn hand_target(object: &GraspObject, pose: &ObjectPose, hand: Hand, approach
     (contact - rotation * palm_local, rotation)
 }
 
-fn top_height(object: &GraspObject) -> f32 {
-    let (mut lo, mut hi) = (0.0f32, object.size.y + 0.05);
-    for _ in 0..20 {
+/// Height of the object's highest surface point above local `(x, z)` (0 where nothing is there):
+/// a downward march in 3 mm steps, then bisection.
+fn top_height(object: &GraspObject, x: f32, z: f32) -> f32 {
+    let inside = |y: f32| object.local_signed_distance(Vec3::new(x, y, z)) <= 0.0;
+    let mut hi = object.size.y + 0.01;
+    let mut lo = hi;
+    while lo > 0.0 {
+        lo -= 0.003;
+        if inside(lo) {
+            break;
+        }
+        hi = lo;
+    }
+    if lo <= 0.0 {
+        return 0.0;
+    }
+    for _ in 0..10 {
         let mid = 0.5 * (lo + hi);
-        if object.local_signed_distance(Vec3::new(0.0, mid, 0.0)) > 0.0 { hi = mid } else { lo = mid }
+        if inside(mid) { lo = mid } else { hi = mid }
     }
     lo
 }
 
-/// Crouch (m) and forward bend (radians) pairs to try for a wrist at `height` above the floor.
-fn postures(height: f32) -> &'static [(f32, f32)] {
-    if height > 1.05 {
-        &[(0.0, 0.0), (0.0, 0.2)]
-    } else if height > 0.8 {
-        &[(0.0, 0.35), (0.08, 0.5)]
-    } else if height > 0.55 {
-        &[(0.12, 0.6), (0.25, 0.55)]
-    } else {
-        &[(0.3, 0.75), (0.4, 0.7)]
-    }
-}
+/// Crouch (m) and forward bend (radians) pairs to try, least effort first.
+const POSTURES: [(f32, f32); 20] = [
+    (0.0, 0.0),
+    (0.0, 0.2),
+    (0.0, 0.4),
+    (0.05, 0.6),
+    (0.1, 0.3),
+    (0.1, 0.8),
+    (0.15, 0.5),
+    (0.2, 0.3),
+    (0.2, 0.7),
+    (0.25, 0.5),
+    (0.25, 0.9),
+    (0.3, 0.3),
+    (0.3, 0.7),
+    (0.35, 0.5),
+    (0.35, 0.9),
+    (0.4, 0.4),
+    (0.4, 0.7),
+    (0.45, 0.6),
+    (0.45, 0.9),
+    (0.5, 0.8),
+];
+
+/// How many postures each heading tries.
+const POSTURES_PER_HEADING: usize = 2;
 
 /// The pose of a stance before the arm reaches: heading, crouch, bend, pelvis on the floor plane.
 fn stance(skeleton: &Skeleton, heading: f32, crouch: f32, bend: f32, pelvis_xz: (f32, f32), floor: f32) -> Pose {
@@ -311,15 +349,20 @@ pub fn synthesize_grasp(
     let mut standing_room = false;
     for offset in &config.heading_offsets_deg {
         let heading = approach_yaw + offset.to_radians();
-        for &(crouch, bend) in postures(wrist.y - setup.floor) {
-            // Where the shoulder is for a stance at the origin.
+        let mut tried = 0;
+        for &(crouch, bend) in &POSTURES {
+            if tried >= POSTURES_PER_HEADING {
+                break;
+            }
+            // Where the shoulder is for a stance at the origin; the wrist should hang a little below it.
             let trial = stance(skeleton, heading, crouch, bend, (0.0, 0.0), setup.floor);
             let shoulder_joint = if hand == Hand::Left { LEFT_SHOULDER } else { RIGHT_SHOULDER };
             let shoulder = skeleton.forward_kinematics(&trial).positions[shoulder_joint];
             let dy = wrist.y - shoulder.y;
-            if dy.abs() >= target_reach {
+            if dy < -0.8 * target_reach || dy > 0.35 * target_reach {
                 continue;
             }
+            tried += 1;
             let dh = (target_reach * target_reach - dy * dy).sqrt();
             let shoulder_xz = Vec3::new(wrist.x, 0.0, wrist.z) - forward * dh;
             let pelvis_xz = (shoulder_xz.x - shoulder.x, shoulder_xz.z - shoulder.z);
@@ -416,6 +459,25 @@ mod tests {
             let world = body.skeleton.forward_kinematics(&solved.pose);
             for foot in [LEFT_FOOT, RIGHT_FOOT] {
                 assert!(world.positions[foot].y < 0.06, "feet on the floor");
+            }
+        }
+    }
+
+    #[test]
+    fn grasps_every_kind_high_and_low() {
+        let body = BodyModel::canonical();
+        for kind in ["bottle", "cup", "mouse", "book", "bowl", "can"] {
+            let object = GraspObject::new(kind).unwrap();
+            for top in [0.45f32, 0.9, 1.25] {
+                let field = FnField(move |p: Vec3| {
+                    let q = (p - Vec3::new(0.0, top - 0.02, 0.0)).abs() - Vec3::new(0.5, 0.02, 0.3);
+                    (q.max(Vec3::ZERO).length() + q.max_element().min(0.0)).min(p.y + 0.05)
+                });
+                let setup =
+                    GraspSetup { object: &object, pose: ObjectPose::new(Vec3::new(0.0, top, -0.15), 0.4), scene: &field, floor: 0.0 };
+                let solved = synthesize_grasp(body, &setup, Hand::Right, 0.2, &OptimizerConfig::default());
+                let solved = solved.unwrap_or_else(|e| panic!("{kind} at {top}: {e}"));
+                assert!(solved.contact(), "{kind} at {top}");
             }
         }
     }

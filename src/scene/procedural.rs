@@ -96,7 +96,7 @@ pub enum Finish {
 }
 
 impl Finish {
-    fn material(self) -> Material {
+    pub fn material(self) -> Material {
         let (name, rgb, rough) = match self {
             Finish::Floor => ("floor", [0.55, 0.42, 0.30], 0.7),
             Finish::Wall => ("wall", [0.86, 0.85, 0.82], 0.9),

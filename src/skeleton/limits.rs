@@ -79,12 +79,8 @@ impl JointLimit {
         let q = if q.w < 0.0 { -q } else { q }.normalize();
         let v = Vec3::new(q.x, q.y, q.z);
         let along = v.dot(self.bone_axis);
-        let twist_q = Quat::from_xyzw(
-            self.bone_axis.x * along,
-            self.bone_axis.y * along,
-            self.bone_axis.z * along,
-            q.w,
-        );
+        let twist_q =
+            Quat::from_xyzw(self.bone_axis.x * along, self.bone_axis.y * along, self.bone_axis.z * along, q.w);
         let (twist, twist_q) = if twist_q.length_squared() < 1e-12 {
             // A half-turn swing: the twist is undefined, take none.
             (0.0, Quat::IDENTITY)
@@ -120,8 +116,11 @@ impl JointLimit {
     /// The nearest rotation inside the limit (componentwise), `q` itself when inside.
     pub fn clamp(&self, q: Quat) -> Quat {
         let st = self.decompose(q);
-        let clamped =
-            SwingTwist { flex: self.flex.clamp(st.flex), side: self.side.clamp(st.side), twist: self.twist.clamp(st.twist) };
+        let clamped = SwingTwist {
+            flex: self.flex.clamp(st.flex),
+            side: self.side.clamp(st.side),
+            twist: self.twist.clamp(st.twist),
+        };
         if clamped == st { q } else { self.compose(clamped) }
     }
 }
@@ -157,12 +156,16 @@ impl JointLimits {
             left[j] = Some(JointLimit::new(bone(j), Vec3::X, flex, side, twist));
         }
         // Legs. Hip: flex = swing about +X (negative lifts the thigh forward), side = abduction.
-        left[LEFT_HIP] = Some(JointLimit::new(bone(LEFT_HIP), Vec3::X, r(-130.0, 65.0), r(-35.0, 60.0), r(-60.0, 50.0)));
+        left[LEFT_HIP] =
+            Some(JointLimit::new(bone(LEFT_HIP), Vec3::X, r(-130.0, 65.0), r(-35.0, 60.0), r(-60.0, 50.0)));
         // Knee: a hinge about +X, flexing the shin backwards (positive).
-        left[LEFT_KNEE] = Some(JointLimit::new(bone(LEFT_KNEE), Vec3::X, r(-10.0, 150.0), r(-15.0, 15.0), r(-35.0, 50.0)));
+        left[LEFT_KNEE] =
+            Some(JointLimit::new(bone(LEFT_KNEE), Vec3::X, r(-10.0, 150.0), r(-15.0, 15.0), r(-35.0, 50.0)));
         // Ankle: dorsi/plantar flexion about +X (negative lifts the toes), some inversion/eversion.
-        left[LEFT_ANKLE] = Some(JointLimit::new(bone(LEFT_ANKLE), Vec3::X, r(-60.0, 60.0), r(-45.0, 45.0), r(-35.0, 35.0)));
-        left[LEFT_FOOT] = Some(JointLimit::new(bone(LEFT_FOOT), Vec3::X, r(-60.0, 75.0), r(-25.0, 25.0), r(-20.0, 20.0)));
+        left[LEFT_ANKLE] =
+            Some(JointLimit::new(bone(LEFT_ANKLE), Vec3::X, r(-60.0, 60.0), r(-45.0, 45.0), r(-35.0, 35.0)));
+        left[LEFT_FOOT] =
+            Some(JointLimit::new(bone(LEFT_FOOT), Vec3::X, r(-60.0, 75.0), r(-25.0, 25.0), r(-20.0, 20.0)));
         // Arms (bones along +X): flex = swing about +Y (negative brings the bone forward, towards +Z),
         // side = swing about +X x +Y = +Z (positive raises the bone, negative lowers it).
         left[LEFT_COLLAR] =
@@ -263,17 +266,12 @@ impl JointLimits {
 pub const VIOLATION_TOLERANCE: f32 = 1e-4;
 
 fn is_right(j: JointId) -> bool {
-    use super::{RIGHT_ANKLE, RIGHT_COLLAR, RIGHT_ELBOW, RIGHT_FOOT, RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_WRIST};
+    use super::{
+        RIGHT_ANKLE, RIGHT_COLLAR, RIGHT_ELBOW, RIGHT_FOOT, RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_WRIST,
+    };
     matches!(
         j,
-        RIGHT_HIP
-            | RIGHT_KNEE
-            | RIGHT_ANKLE
-            | RIGHT_FOOT
-            | RIGHT_COLLAR
-            | RIGHT_SHOULDER
-            | RIGHT_ELBOW
-            | RIGHT_WRIST
+        RIGHT_HIP | RIGHT_KNEE | RIGHT_ANKLE | RIGHT_FOOT | RIGHT_COLLAR | RIGHT_SHOULDER | RIGHT_ELBOW | RIGHT_WRIST
     ) || (RIGHT_HAND_FIRST..JOINT_COUNT).contains(&j)
 }
 

@@ -536,3 +536,22 @@ mod tests {
         }
     }
 }
+
+/// A neutral standing pose (arms down at the sides, elbows and fingers relaxed), at the origin
+/// facing +Z: where a character starts when no earlier motion exists.
+pub fn standing_pose(skeleton: &Skeleton) -> Pose {
+    let mut pose = Pose::rest(skeleton);
+    // The rest pose holds the arms out along +-X; lower them by ~80 degrees about the forward axis.
+    pose.local_rotations[LEFT_SHOULDER] = Quat::from_rotation_z(-1.4);
+    pose.local_rotations[RIGHT_SHOULDER] = Quat::from_rotation_z(1.4);
+    // Forearms bend slightly forward (+Z): about -Y for the left arm, +Y for the right.
+    pose.local_rotations[LEFT_ELBOW] = Quat::from_rotation_y(-0.25);
+    pose.local_rotations[RIGHT_ELBOW] = Quat::from_rotation_y(0.25);
+    for hand in Hand::BOTH {
+        let curl = finger_curl_rotations(skeleton, hand, RELAXED_CURL);
+        for (k, j) in hand.fingers().enumerate() {
+            pose.local_rotations[j] = curl[k];
+        }
+    }
+    pose
+}

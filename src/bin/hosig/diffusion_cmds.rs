@@ -1,10 +1,19 @@
-//! Subcommands of the motion diffusion model: `train scomogen`.
+//! Subcommands of the motion diffusion model: `train scomogen` and `motion`.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
+use bevy::math::Vec2;
 use bevy_hosig::diffusion::ScoMoGenConfig;
+use bevy_hosig::diffusion::autoregress::{WalkOptions, walk_along};
+use bevy_hosig::diffusion::sampler::{GuidanceConfig, ScoMoGen};
 use bevy_hosig::diffusion::train::{RunPaths, Stage, TrainConfig, train};
+use bevy_hosig::export::animated_glb;
+use bevy_hosig::motion::ActionLabel;
+use bevy_hosig::scene::gltf_load::load_gltf;
+use bevy_hosig::scene::points::{PointCloudConfig, sample_scene};
 use clap::Args;
+use serde_json::json;
 
 #[derive(Args)]
 pub struct TrainScomogenArgs {
@@ -76,6 +85,107 @@ pub fn train_scomogen(a: TrainScomogenArgs) -> Result<(), String> {
             report.final_validation,
             report.weights.display()
         );
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct MotionArgs {
+    /// Floor waypoints the pelvis walks through: "X,Z;X,Z;...".
+    #[arg(long, allow_hyphen_values = true)]
+    waypoints: String,
+    /// Action label of the walk.
+    #[arg(long, default_value = "walk")]
+    label: String,
+    /// Walking speed (m/s); waypoints are spaced every 0.5 m along the path at this speed.
+    #[arg(long, default_value_t = 1.1)]
+    speed: f32,
+    /// Scene for the scene-guidance term (any glTF/GLB).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Turn scene guidance off (ablation).
+    #[arg(long)]
+    no_scene_guidance: bool,
+    /// Model weights.
+    #[arg(long, default_value = "assets/models/scomogen.safetensors")]
+    model: PathBuf,
+    /// Output animated GLB of our humanoid.
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_waypoints(s: &str) -> Result<Vec<Vec2>, String> {
+    let pts: Vec<Vec2> = s
+        .split(';')
+        .filter(|p| !p.trim().is_empty())
+        .map(|p| {
+            let (x, z) = p.split_once(',').ok_or_else(|| format!("waypoint '{p}' is not X,Z"))?;
+            let x: f32 = x.trim().parse().map_err(|_| format!("waypoint '{p}': X is not a number"))?;
+            let z: f32 = z.trim().parse().map_err(|_| format!("waypoint '{p}': Z is not a number"))?;
+            if !(x.is_finite() && z.is_finite()) {
+                return Err(format!("waypoint '{p}' is not finite"));
+            }
+            Ok(Vec2::new(x, z))
+        })
+        .collect::<Result<_, String>>()?;
+    if pts.len() < 2 {
+        return Err("--waypoints needs at least two points".into());
+    }
+    Ok(pts)
+}
+
+pub fn motion(a: MotionArgs) -> Result<(), String> {
+    let points = parse_waypoints(&a.waypoints)?;
+    let label = ActionLabel::from_name(&a.label).ok_or_else(|| format!("unknown label '{}'", a.label))?;
+    if !(a.speed.is_finite() && a.speed > 0.1 && a.speed < 3.0) {
+        return Err(format!("--speed {} is outside 0.1..3 m/s", a.speed));
+    }
+    let scene = match &a.scene {
+        Some(p) => Some(load_gltf(p).map_err(|e| format!("{}: {e}", p.display()))?),
+        None => None,
+    };
+    let scene_points = match &scene {
+        Some(s) => sample_scene(s, &PointCloudConfig::default()).map_err(|e| e.to_string())?.positions,
+        None => Vec::new(),
+    };
+    let model = Arc::new(ScoMoGen::load(&a.model).map_err(|e| e.to_string())?);
+    let result = walk_along(
+        model,
+        &points,
+        &WalkOptions {
+            speed: a.speed,
+            label,
+            seed: a.seed,
+            scene_points,
+            guidance: if a.no_scene_guidance {
+                GuidanceConfig { scene_weight: 0.0, ..GuidanceConfig::default() }
+            } else {
+                GuidanceConfig::default()
+            },
+        },
+    )
+    .map_err(|e| e.to_string())?;
+    let bytes = animated_glb(&result.clip, &[], scene.as_ref()).map_err(|e| e.to_string())?;
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(&a.out, bytes).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    let report = json!({
+        "frames": result.clip.frame_count(),
+        "segments": result.segments,
+        "sample_ms_per_segment": result.sample_ms_per_segment,
+        "realtime_factor": result.realtime_factor,
+        "waypoint_error_m": result.waypoint_error_m,
+        "foot_skating_ratio": result.foot_skating_ratio,
+    });
+    if a.json {
+        println!("{report}");
+    } else {
+        eprintln!("{report}");
     }
     Ok(())
 }

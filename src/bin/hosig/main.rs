@@ -1,6 +1,7 @@
 //! `hosig`: the command-line front end of bevy_hosig. Every subcommand that reports something takes
 //! `--json` and then prints exactly one JSON object on stdout.
 
+mod corpus_preview;
 mod diffusion_cmds;
 mod grasp_cmds;
 mod motion_cmds;
@@ -13,6 +14,13 @@ use clap::{Parser, Subcommand};
 enum TrainCommand {
     /// Train SCoMoGen, the motion diffusion model (stage `main`, then stage `control`).
     Scomogen(diffusion_cmds::TrainScomogenArgs),
+}
+
+/// `hosig corpus ...`: the motion corpus.
+#[derive(Subcommand)]
+enum CorpusCommand {
+    /// Render contact sheets (PNG: poses from the side and the top) of corpus clips.
+    Preview(corpus_preview::CorpusPreviewArgs),
 }
 
 #[derive(Parser)]
@@ -36,9 +44,14 @@ enum Command {
     Nav(scene_cmds::NavArgs),
     /// Build the SGAP grasp training set with the grasp synthesis optimizer.
     GraspDataset(grasp_cmds::GraspDatasetArgs),
+    /// Generate a walk along waypoints with SCoMoGen and write it as an animated GLB.
+    Motion(diffusion_cmds::MotionArgs),
     /// Train a model.
     #[command(subcommand)]
     Train(TrainCommand),
+    /// Work with the motion corpus.
+    #[command(subcommand)]
+    Corpus(CorpusCommand),
 }
 
 fn main() {
@@ -50,7 +63,9 @@ fn main() {
         Command::MakeScene(a) => scene_cmds::make_scene(a),
         Command::Nav(a) => scene_cmds::nav(a),
         Command::GraspDataset(a) => grasp_cmds::grasp_dataset(a),
+        Command::Motion(a) => diffusion_cmds::motion(a),
         Command::Train(TrainCommand::Scomogen(a)) => diffusion_cmds::train_scomogen(a),
+        Command::Corpus(CorpusCommand::Preview(a)) => corpus_preview::corpus_preview(a),
     };
     if let Err(message) = result {
         eprintln!("hosig: {message}");

@@ -1,0 +1,147 @@
+//! SCoMoGen speed: one denoiser call (main branch; main + control), one full segment (all steps, both
+//! branches, guidance with hints and scene points), and the peak memory of a sampler.
+//! `cargo bench --bench scomogen` (release). Weights are random: the cost does not depend on them.
+//! Prints medians, GFLOP/s and the ratio to this machine's nominal peak (2 cores x 2 AVX-512 FMA
+//! units x 16 lanes x 2 flops x 2.6 GHz = 333 GFLOP/s).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use bevy::math::Vec3;
+use bevy_hosig::corpus::windows::{CONTROL_DIM, MASK_PELVIS, MASK_RIGHT};
+use bevy_hosig::diffusion::model::{DTYPE, timestep_embedding};
+use bevy_hosig::diffusion::sampler::{GuidanceConfig, Sampler, ScoMoGen, SegmentRequest};
+use bevy_hosig::diffusion::{Denoiser, DenoiserInput, Mode, ScoMoGenConfig};
+use bevy_hosig::motion::{ActionLabel, FEATURE_DIM, FeatureStats};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+
+/// Counts live heap bytes, to measure a sampler's peak memory.
+struct Counting;
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(layout) };
+        if !p.is_null() {
+            let now = LIVE.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) };
+        LIVE.fetch_sub(layout.size(), Ordering::Relaxed);
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+const PEAK_GFLOPS: f64 = 2.0 * 2.0 * 16.0 * 2.0 * 2.6;
+
+fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
+    f(); // warm-up
+    let mut t: Vec<f64> = (0..runs)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[runs / 2]
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; `cargo test --benches` runs us too: keep that short.
+    let quick = !std::env::args().any(|a| a == "--bench");
+    let runs = if quick { 1 } else { 15 };
+    let cfg = ScoMoGenConfig::default();
+    let dev = Device::Cpu;
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DTYPE, &dev);
+    let model = Denoiser::new(&cfg, vb.clone(), Some(vb.clone())).unwrap();
+    let main_only = Denoiser::new(&cfg, vb, None).unwrap();
+    let params: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
+
+    let frames = Tensor::randn(0f32, 1.0, (1, cfg.window(), cfg.frame_input()), &dev).unwrap();
+    let time = timestep_embedding(&[50.0], cfg.d_model, &dev).unwrap();
+    let labels = Tensor::zeros((1, cfg.tokens()), DType::U32, &dev).unwrap();
+    let hints = Tensor::randn(0f32, 1.0, (1, cfg.window(), cfg.hint_input()), &dev).unwrap();
+    let call = |m: &Denoiser, h: Option<&Tensor>| {
+        m.forward(&DenoiserInput { frames: &frames, time: &time, labels: &labels, hints: h }, Mode::Infer).unwrap()
+    };
+    let main_ms = median_ms(runs * 3, || drop(call(&main_only, None)));
+    let both_ms = median_ms(runs * 3, || drop(call(&model, Some(&hints))));
+    let (f_main, f_both) = (cfg.flops_per_call(false), cfg.flops_per_call(true));
+
+    let stats = FeatureStats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM], frames: 1 };
+    let scomogen = Arc::new(ScoMoGen::from_parts(cfg.clone(), stats, model).unwrap());
+    let l = cfg.window();
+    let mut mask = vec![0u8; l];
+    let mut controls = vec![0.0f32; l * CONTROL_DIM];
+    for f in (cfg.prefix + 14..l).step_by(15) {
+        mask[f] |= MASK_PELVIS;
+        controls[f * CONTROL_DIM + 2] = 0.04 * f as f32;
+        controls[f * CONTROL_DIM + 1] = 0.92;
+    }
+    mask[l - 30] |= MASK_RIGHT;
+    // A wall of points beside the path, 2,000 of them.
+    let scene_points: Vec<Vec3> =
+        (0..2000).map(|i| Vec3::new(0.35, 0.2 + (i % 40) as f32 * 0.04, (i / 40) as f32 * 0.15)).collect();
+    let request = SegmentRequest {
+        prefix: vec![0.0; cfg.prefix * FEATURE_DIM],
+        labels: vec![ActionLabel::Walk; l],
+        controls,
+        mask,
+        scene_points,
+        seed: 1,
+        guidance: GuidanceConfig::default(),
+    };
+    let base = LIVE.load(Ordering::Relaxed);
+    PEAK.store(base, Ordering::Relaxed);
+    let segment_ms = median_ms(runs.max(3) / 3 + 2, || {
+        let mut s = Sampler::new(scomogen.clone(), request.clone()).unwrap();
+        s.run_to_end().unwrap();
+    });
+    let peak_mb = (PEAK.load(Ordering::Relaxed) - base) as f64 / 1e6;
+    let unguided_ms = median_ms(runs.max(3) / 3 + 2, || {
+        let mut r = request.clone();
+        r.guidance = GuidanceConfig::off();
+        Sampler::new(scomogen.clone(), r).unwrap().run_to_end().unwrap();
+    });
+    let seconds_of_motion = cfg.frames as f64 / 30.0;
+    println!(
+        "scomogen config: d={} layers={} tokens={} ({} frames/token), {} steps; {:.2} M parameters ({:.1} MB f32)",
+        cfg.d_model,
+        cfg.layers,
+        cfg.tokens(),
+        cfg.frames_per_token,
+        cfg.sample_steps,
+        params as f64 / 1e6,
+        params as f64 * 4.0 / 1e6
+    );
+    println!(
+        "denoiser call, main branch:        {main_ms:7.2} ms median, {:.3} GFLOP, {:5.1} GFLOP/s ({:.1}% of peak)",
+        f_main / 1e9,
+        f_main / main_ms / 1e6,
+        100.0 * f_main / main_ms / 1e6 / PEAK_GFLOPS
+    );
+    println!(
+        "denoiser call, main + control:     {both_ms:7.2} ms median, {:.3} GFLOP, {:5.1} GFLOP/s ({:.1}% of peak)",
+        f_both / 1e9,
+        f_both / both_ms / 1e6,
+        100.0 * f_both / both_ms / 1e6 / PEAK_GFLOPS
+    );
+    println!(
+        "segment ({} frames, {} steps, both branches, guidance): {segment_ms:.1} ms median = {:.0}x real time; without guidance {unguided_ms:.1} ms",
+        cfg.frames,
+        cfg.sample_steps,
+        seconds_of_motion * 1e3 / segment_ms
+    );
+    println!("sampler peak heap above the loaded model: {peak_mb:.1} MB");
+}

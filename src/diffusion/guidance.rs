@@ -1,0 +1,226 @@
+//! Guidance on the CPU: the window decoding of [`super::decode`] and its exact gradient, written out
+//! by hand. The candle graph of the same decoding costs about 12 ms per backward pass here (dozens of
+//! narrow/stack nodes, each back-propagating a full window); this costs a few microseconds per
+//! frame, so guidance can iterate inside the per-segment budget. A test checks it against candle's
+//! autograd.
+
+use bevy::math::Vec3;
+
+use crate::corpus::windows::{
+    CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
+    MASK_LEFT, MASK_PELVIS, MASK_RIGHT,
+};
+use crate::motion::{FEATURE_DIM, LOCAL_POS, ROOT_ANG_VEL, ROOT_HEIGHT, ROOT_LIN_VEL, hand_range};
+use crate::skeleton::{BODY_JOINTS, Hand, LEFT_WRIST, RIGHT_WRIST};
+
+/// Weight of a 6D rotation error relative to a position error (a 6D error of 0.1 is about 6 degrees,
+/// a position error of 0.1 is 10 cm); the same as the training control loss.
+pub const ROTATION_WEIGHT: f32 = 0.1;
+
+/// A decoded window: what the gradient pass needs from the forward pass.
+pub struct WindowDecode {
+    frames: usize,
+    cos: Vec<f32>,
+    sin: Vec<f32>,
+    /// Per-frame root displacement rotated into the window frame.
+    world_vel: Vec<[f32; 2]>,
+    /// `frames x 22` joint positions (pelvis first), window frame.
+    pub joints: Vec<Vec3>,
+    /// `frames x 2 hands x 2 columns` wrist rotation columns, window frame.
+    pub wrist_columns: Vec<Vec3>,
+}
+
+fn rot(c: f32, s: f32, v: Vec3) -> Vec3 {
+    Vec3::new(v.x * c + v.z * s, v.y, v.z * c - v.x * s)
+}
+
+fn rot_t(c: f32, s: f32, g: Vec3) -> Vec3 {
+    Vec3::new(g.x * c - g.z * s, g.y, g.x * s + g.z * c)
+}
+
+/// Decodes denormalized window features (`frames x FEATURE_DIM`).
+pub fn decode(x: &[f32]) -> WindowDecode {
+    let frames = x.len() / FEATURE_DIM;
+    let mut cos = Vec::with_capacity(frames);
+    let mut sin = Vec::with_capacity(frames);
+    let mut world_vel = Vec::with_capacity(frames);
+    let mut joints = Vec::with_capacity(frames * BODY_JOINTS);
+    let mut wrist_columns = Vec::with_capacity(frames * 4);
+    let (mut h, mut px, mut pz) = (0.0f32, 0.0f32, 0.0f32);
+    for f in 0..frames {
+        let row = &x[f * FEATURE_DIM..(f + 1) * FEATURE_DIM];
+        if f > 0 {
+            h += row[ROOT_ANG_VEL];
+        }
+        let (c, s) = (h.cos(), h.sin());
+        let w = if f > 0 {
+            let (vx, vz) = (row[ROOT_LIN_VEL.start], row[ROOT_LIN_VEL.start + 1]);
+            [vx * c + vz * s, vz * c - vx * s]
+        } else {
+            [0.0, 0.0]
+        };
+        px += w[0];
+        pz += w[1];
+        joints.push(Vec3::new(px, row[ROOT_HEIGHT], pz));
+        for j in 1..BODY_JOINTS {
+            let l = Vec3::from_slice(&row[LOCAL_POS.start + (j - 1) * 3..]);
+            joints.push(rot(c, s, l) + Vec3::new(px, 0.0, pz));
+        }
+        for hand in Hand::BOTH {
+            let r = hand_range(hand).start;
+            for k in 0..2 {
+                wrist_columns.push(rot(c, s, Vec3::from_slice(&row[r + 3 * k..])));
+            }
+        }
+        cos.push(c);
+        sin.push(s);
+        world_vel.push(w);
+    }
+    WindowDecode { frames, cos, sin, world_vel, joints, wrist_columns }
+}
+
+/// Gradient with respect to the features `x`, given gradients on the decoded joints and wrist
+/// columns (same layouts as [`WindowDecode`]).
+pub fn backward(x: &[f32], d: &WindowDecode, g_joints: &[Vec3], g_columns: &[Vec3]) -> Vec<f32> {
+    let n = d.frames;
+    let mut grad = vec![0.0f32; x.len()];
+    // Direct terms, and per frame the total pull on the root position and on the heading.
+    let mut g_root = vec![[0.0f32; 2]; n];
+    let mut g_heading = vec![0.0f32; n];
+    for f in 0..n {
+        let row = &x[f * FEATURE_DIM..(f + 1) * FEATURE_DIM];
+        let out = &mut grad[f * FEATURE_DIM..(f + 1) * FEATURE_DIM];
+        let (c, s) = (d.cos[f], d.sin[f]);
+        let root = d.joints[f * BODY_JOINTS];
+        for j in 0..BODY_JOINTS {
+            let g = g_joints[f * BODY_JOINTS + j];
+            g_root[f][0] += g.x;
+            g_root[f][1] += g.z;
+            if j == 0 {
+                out[ROOT_HEIGHT] += g.y;
+            } else {
+                let l = rot_t(c, s, g);
+                out[LOCAL_POS.start + (j - 1) * 3..][..3].iter_mut().zip(l.to_array()).for_each(|(o, v)| *o += v);
+                // d(rotated local)/dh = (r.z, 0, -r.x).
+                let r = d.joints[f * BODY_JOINTS + j] - Vec3::new(root.x, 0.0, root.z);
+                g_heading[f] += g.x * r.z - g.z * r.x;
+            }
+        }
+        for (hi, hand) in Hand::BOTH.into_iter().enumerate() {
+            let r0 = hand_range(hand).start;
+            for k in 0..2 {
+                let g = g_columns[(f * 2 + hi) * 2 + k];
+                let col = d.wrist_columns[(f * 2 + hi) * 2 + k];
+                let l = rot_t(c, s, g);
+                out[r0 + 3 * k..][..3].iter_mut().zip(l.to_array()).for_each(|(o, v)| *o += v);
+                g_heading[f] += g.x * col.z - g.z * col.x;
+            }
+        }
+        let _ = row;
+    }
+    // Positions are prefix sums of the rotated displacements: suffix sums carry the pulls back.
+    let (mut sx, mut sz) = (0.0f32, 0.0f32);
+    let mut suffix_heading = 0.0f32;
+    for f in (1..n).rev() {
+        sx += g_root[f][0];
+        sz += g_root[f][1];
+        let (c, s) = (d.cos[f], d.sin[f]);
+        let out = &mut grad[f * FEATURE_DIM..(f + 1) * FEATURE_DIM];
+        out[ROOT_LIN_VEL.start] += sx * c - sz * s;
+        out[ROOT_LIN_VEL.start + 1] += sx * s + sz * c;
+        let w = d.world_vel[f];
+        // d(wx)/dh = wz, d(wz)/dh = -wx.
+        suffix_heading += g_heading[f] + sx * w[1] - sz * w[0];
+        out[ROOT_ANG_VEL] += suffix_heading;
+    }
+    grad
+}
+
+/// The guidance energy of hints (pelvis, wrists, wrist rotations at masked frames, `weights` per
+/// group) on a decoded window, and its gradients on joints and wrist columns.
+pub fn hint_energy(
+    d: &WindowDecode,
+    controls: &[f32],
+    mask: &[u8],
+    weights: [f32; 3],
+    g_joints: &mut [Vec3],
+    g_columns: &mut [Vec3],
+) -> f32 {
+    let mut e = 0.0;
+    for (f, m) in mask.iter().enumerate().take(d.frames) {
+        let c = &controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
+        let groups = [
+            (MASK_PELVIS, 0usize, CONTROL_PELVIS, None, weights[0]),
+            (MASK_LEFT, LEFT_WRIST, CONTROL_LEFT_WRIST, Some((0usize, CONTROL_LEFT_ROT)), weights[1]),
+            (MASK_RIGHT, RIGHT_WRIST, CONTROL_RIGHT_WRIST, Some((1usize, CONTROL_RIGHT_ROT)), weights[2]),
+        ];
+        for (bit, joint, pos, rot, w) in groups {
+            if m & bit == 0 || w == 0.0 {
+                continue;
+            }
+            let diff = d.joints[f * BODY_JOINTS + joint] - Vec3::from_slice(&c[pos]);
+            e += w * diff.length_squared();
+            g_joints[f * BODY_JOINTS + joint] += 2.0 * w * diff;
+            if let Some((hand, range)) = rot {
+                for k in 0..2 {
+                    let i = (f * 2 + hand) * 2 + k;
+                    let diff = d.wrist_columns[i] - Vec3::from_slice(&c[range.start + 3 * k..]);
+                    e += w * ROTATION_WEIGHT * diff.length_squared();
+                    g_columns[i] += 2.0 * w * ROTATION_WEIGHT * diff;
+                }
+            }
+        }
+    }
+    e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diffusion::decode::decode_window;
+    use candle_core::{Device, Tensor, Var};
+
+    fn random_window(frames: usize) -> Vec<f32> {
+        (0..frames * FEATURE_DIM)
+            .map(|i| {
+                let t = i as f32;
+                let v = (t * 12.9898).sin() * 43758.547;
+                (v - v.floor() - 0.5) * 0.2
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cpu_decoding_and_gradient_match_candle_autograd() {
+        let frames = 12;
+        let x = random_window(frames);
+        let d = decode(&x);
+        let var = Var::from_vec(x.clone(), (1, frames, FEATURE_DIM), &Device::Cpu).unwrap();
+        let t = decode_window(var.as_tensor()).unwrap();
+        let joints = t.joints.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        for (a, b) in d.joints.iter().zip(joints.chunks(3)) {
+            assert!(a.distance(Vec3::from_slice(b)) < 1e-4);
+        }
+        // An arbitrary linear energy on joints and columns: compare gradients.
+        let gj: Vec<Vec3> =
+            (0..frames * BODY_JOINTS).map(|i| Vec3::new((i % 7) as f32, (i % 3) as f32, -((i % 5) as f32))).collect();
+        let gc: Vec<Vec3> = (0..frames * 4).map(|i| Vec3::new(-((i % 4) as f32), 1.0, (i % 2) as f32)).collect();
+        let ours = backward(&x, &d, &gj, &gc);
+        let flat = |v: &[Vec3]| v.iter().flat_map(|p| p.to_array()).collect::<Vec<f32>>();
+        let gjt = Tensor::from_vec(flat(&gj), t.joints.shape(), &Device::Cpu).unwrap();
+        let gct = Tensor::from_vec(flat(&gc), t.wrist_rotations.shape(), &Device::Cpu).unwrap();
+        let loss = ((&t.joints * gjt).unwrap().sum_all().unwrap()
+            + (&t.wrist_rotations * gct).unwrap().sum_all().unwrap())
+        .unwrap();
+        let theirs =
+            loss.backward().unwrap().get(var.as_tensor()).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        for (i, (a, b)) in ours.iter().zip(&theirs).enumerate() {
+            assert!(
+                (a - b).abs() < 1e-3 * (1.0 + b.abs()),
+                "feature {} of frame {}: {a} vs {b}",
+                i % FEATURE_DIM,
+                i / FEATURE_DIM
+            );
+        }
+    }
+}
