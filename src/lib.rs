@@ -20,6 +20,7 @@ pub mod plugin;
 pub mod rig;
 pub mod scene;
 pub mod skeleton;
+pub mod task;
 
 /// The common imports for game code.
 pub mod prelude {

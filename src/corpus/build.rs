@@ -86,11 +86,11 @@ pub fn corpus_clips(opts: &CorpusBuildOptions) -> Result<Vec<CorpusClip>, Corpus
 }
 
 fn synthetic_clips(real: &[CorpusClip], opts: &CorpusBuildOptions) -> Result<Vec<CorpusClip>, CorpusBuildError> {
-    use crate::corpus::interaction::{InteractionSetSpec, synthesize_interactions};
+    use crate::corpus::interaction::{InteractionSetSpec, synthesize_interactions_with};
     use crate::corpus::locomotion::{LocomotionLibrary, synthesize_locomotion_set};
     let lib = LocomotionLibrary::from_clips(real).map_err(|e| CorpusBuildError::Locomotion(e.to_string()))?;
     let mut out = synthesize_locomotion_set(&lib, opts.locomotion_minutes, opts.seed);
-    out.extend(synthesize_interactions(
+    out.extend(synthesize_interactions_with(
         &lib,
         &InteractionSetSpec {
             pick_place_minutes: opts.pick_place_minutes,

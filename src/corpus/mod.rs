@@ -70,6 +70,7 @@ impl CorpusClip {
     }
 }
 
+pub mod build;
 pub mod interaction;
 pub mod locomotion;
 pub mod preview;

@@ -66,6 +66,7 @@ const FAINT: Color = [228, 228, 226];
 const FLOOR_LINE: Color = [120, 108, 90];
 const FLOOR_FILL: Color = [236, 231, 222];
 const OBJECT: Color = [200, 0, 160];
+const SEAT: Color = [196, 160, 110];
 
 /// Body parts and their colours.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -204,6 +205,7 @@ fn glyph(c: char) -> [u8; 7] {
         '.' => [0, 0, 0, 0, 0, 0x0C, 0x0C],
         ',' => [0, 0, 0, 0, 0x0C, 0x04, 0x08],
         ':' => [0, 0x0C, 0x0C, 0, 0x0C, 0x0C, 0],
+        ';' => [0, 0x0C, 0x0C, 0, 0x0C, 0x04, 0x08],
         '-' => [0, 0, 0, 0x1F, 0, 0, 0],
         '_' => [0, 0, 0, 0, 0, 0, 0x1F],
         '/' => [0x01, 0x01, 0x02, 0x04, 0x08, 0x10, 0x10],
@@ -390,6 +392,8 @@ struct Posed {
     holding: Option<Hand>,
     /// The hand the inset shows.
     focus: Hand,
+    /// The clip's seat height, drawn as a line in the side view.
+    seat_height: Option<f32>,
 }
 
 /// How many frames a clip really has: roots and rotations must both be there.
@@ -477,6 +481,7 @@ fn pose_at(clip: &CorpusClip, skeleton: &Skeleton, f: usize) -> Posed {
         object: clip.object.as_ref().and_then(|t| object_corners(t, f)),
         holding: holding_at(&clip.grasps, f),
         focus: focus_hand(&clip.grasps, f),
+        seat_height: clip.seat_height,
     }
 }
 
@@ -536,6 +541,11 @@ fn draw_side(canvas: &mut Canvas, rect: Rect, p: &Posed, scale: Scale, opts: &Sh
             canvas.text(rect.x + 3, y + 2, &format!("{}M", k / 2), BORDER, 1);
         }
     }
+    if let Some(seat) = p.seat_height.filter(|h| h.is_finite() && *h > 0.0 && *h < SIDE_TOP) {
+        let y = (floor_y - seat * s).round() as i64;
+        canvas.fill(Rect { x: rect.x, y, w: rect.w, h: 2 }, SEAT);
+        canvas.text(rect.x + 3, y - 9, "SEAT", SEAT, 1);
+    }
     let fy = floor_y.round() as i64;
     canvas.fill(Rect { x: rect.x, y: fy, w: rect.w, h: rect.y + rect.h - fy }, FLOOR_FILL);
     canvas.fill(Rect { x: rect.x, y: fy, w: rect.w, h: 2 }, FLOOR_LINE);
@@ -581,7 +591,7 @@ fn draw_side(canvas: &mut Canvas, rect: Rect, p: &Posed, scale: Scale, opts: &Sh
         canvas.text(rect.x + 3, fy + 5, text, OBJECT, 1);
     }
     if opts.hand_inset {
-        let side = ((0.68 * s).round() as i64).clamp(40, 200);
+        let side = ((0.8 * s).round() as i64).clamp(40, 240);
         let inset = Rect { x: rect.x + rect.w - side - 3, y: rect.y + 3, w: side, h: side };
         draw_hand_inset(canvas, inset, p);
     }
@@ -600,14 +610,14 @@ fn draw_hand_inset(canvas: &mut Canvas, rect: Rect, p: &Posed) {
     let toward_viewer = r * Vec3::new(0.0, 0.5, 1.0).normalize();
     let up = r * Vec3::new(0.0, 1.0, -0.5).normalize();
     let right = up.cross(toward_viewer);
-    let s = rect.w as f32 / 0.26;
+    let s = rect.w as f32 / 0.24;
     let mid = rect.centre();
     let project = |q: Vec3| mid + Vec2::new((q - centre).dot(right), -(q - centre).dot(up)) * s;
     let base = Part::of(hand.fingers().start).color();
     let mut strokes = Vec::new();
     for finger in 0..5 {
         // Thumb darkest, pinky lightest, so the fingers can be told apart.
-        let color = mix(mix(base, INK, 0.35), PANEL, finger as f32 * 0.14);
+        let color = mix(base, INK, 0.45 - finger as f32 * 0.1);
         let first = hand.fingers().start + finger * 3;
         let mut chain = vec![p.positions[wrist]];
         chain.extend((first..first + 3).map(|j| p.positions[j]));
@@ -963,7 +973,8 @@ fn draw_legend(canvas: &mut Canvas, rect: Rect, opts: &SheetOptions) {
         x += 16 + canvas.text(x + 16, y + 1, part.name(), INK, 1) + 12;
     }
     let views = if opts.hand_inset {
-        "SIDE: EACH POSE IN PROFILE FACING RIGHT, RIGHT SIDE NEAR, FAR SIDE PALE; INSET: HAND FROM THE THUMB SIDE"
+        "SIDE: EACH POSE IN PROFILE FACING RIGHT, RIGHT SIDE NEAR, FAR SIDE PALE; INSET: HAND FROM THE THUMB SIDE, \
+         THUMB DARKEST"
     } else {
         "SIDE: EACH POSE IN PROFILE FACING RIGHT, RIGHT SIDE NEAR, FAR SIDE PALE"
     };
@@ -1074,7 +1085,8 @@ mod tests {
 
     #[test]
     fn a_sheet_shows_every_sampled_pose_side_and_top_with_labels() {
-        let clip = synthetic_clip(60);
+        let mut clip = synthetic_clip(60);
+        clip.seat_height = Some(0.45);
         let opts = SheetOptions::default();
         let img = render_contact_sheet(&clip, &opts);
         let frames = sample_frames(60, opts.poses);
@@ -1097,8 +1109,10 @@ mod tests {
             let foot = right_leg.iter().map(|p| p.1).max().unwrap();
             assert!((floor - foot).abs() <= 4, "pose {k}: foot at {foot}, floor at {floor}");
             assert_eq!(img.get_pixel(side.x as u32 + 5, floor as u32).0, FLOOR_LINE);
+            let seat = floor - (0.45 * s).round() as i64;
+            assert_eq!(img.get_pixel(side.x as u32 + 40, seat as u32).0, SEAT, "the seat height line");
             // The inset shows the right hand's fingers (the grasping hand).
-            assert!(!pixels(&img, side, mix(mix(Part::RightFingers.color(), INK, 0.35), PANEL, 0.0)).is_empty());
+            assert!(!pixels(&img, side, mix(Part::RightFingers.color(), INK, 0.45)).is_empty());
             // Top view: the T-pose's left arm (+X) lies right of the pelvis, the right arm left of it.
             let top = l.tops[k];
             let cx = top.centre().x as i64;

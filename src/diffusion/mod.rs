@@ -5,6 +5,7 @@
 pub mod autoregress;
 pub mod config;
 pub mod decode;
+pub mod evaluate;
 pub mod guidance;
 pub mod model;
 pub mod sampler;

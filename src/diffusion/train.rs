@@ -22,7 +22,7 @@ use crate::learn::{
     AdamW, AdamWParams, CheckpointMeta, LearnError, LossLog, ModelFile, ModelFileError, NoiseRng, Progress,
     resume_or_start, save_checkpoint, save_model_file,
 };
-use crate::motion::{FEATURE_DIM, FOOT_CONTACT, FeatureStats};
+use crate::motion::{FEATURE_DIM, FOOT_CONTACT, FeatureStats, JOINT_VEL};
 use crate::skeleton::{LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT};
 
 /// The model name recorded in the shipped file.
@@ -59,9 +59,9 @@ impl TrainConfig {
     pub fn new(stage: Stage) -> Self {
         Self {
             stage,
-            steps: 3000,
+            steps: 2400,
             minutes: None,
-            batch: 32,
+            batch: 16,
             lr: match stage {
                 Stage::Main => 4e-4,
                 Stage::Control => 2e-4,
@@ -342,21 +342,21 @@ fn batch_losses(
         x.narrow(1, 1, l - 1)? - x.narrow(1, 0, l - 1)?
     };
     let velocity = generated(cfg, &(vel(&pred)? - vel(&batch.clean)?)?.pad_with_zeros(1, 1, 0)?)?.sqr()?.mean_all()?;
-    // Feet that the ground truth has in contact must not move (decoded positions, m/frame).
-    let decoded = decode_window(&stats.denormalize(&pred)?)?;
+    // Feet that the ground truth has in contact must not move: their velocity features (m/frame, in
+    // the heading frame) are pulled to zero there. Cheaper than decoding positions, and the same quantity.
+    let den = stats.denormalize(&pred)?;
     let feet: Vec<Tensor> = [LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT]
         .iter()
-        .map(|&j| decoded.joints.narrow(2, j, 1))
+        .map(|&j| den.narrow(2, JOINT_VEL.start + 3 * j, 3)?.sqr()?.sum_keepdim(D::Minus1))
         .collect::<candle_core::Result<_>>()?;
-    let feet = Tensor::cat(&feet, 2)?; // [b, l, 4, 3]
-    let foot_vel = vel(&feet)?.sqr()?.sum(D::Minus1)?; // [b, l-1, 4]
-    let l = cfg.window();
-    let contact = batch.contacts.narrow(1, 1, l - 1)?;
+    let foot_vel = generated(cfg, &Tensor::cat(&feet, 2)?)?; // [b, frames, 4]
+    let contact = generated(cfg, &batch.contacts)?;
     let foot = ((foot_vel * &contact)?.sum_all()? / (contact.sum_all()?.to_scalar::<f32>()? as f64 + 1.0))?;
-    let foot = (foot * 100.0)?; // (cm/frame)^2 scale, comparable to the feature losses
+    let foot = (foot * 1e4)?; // (cm/frame)^2, comparable to the feature losses
     let mut total = ((&diff + (&velocity * tc.velocity_weight as f64)?)? + (&foot * tc.foot_weight as f64)?)?;
     let mut control_value = 0.0;
     if with_control {
+        let decoded = decode_window(&den)?;
         let control = control_error(&decoded, &batch.targets, &batch.target_mask)?;
         control_value = control.to_scalar::<f32>()? as f64;
         total = (total + (control * tc.control_weight as f64)?)?;

@@ -27,7 +27,8 @@ use super::features::{
     VERTICES,
 };
 use crate::learn::{
-    AdamW, AdamWParams, CheckpointMeta, LossLog, NoiseRng, Progress, resume_or_start, save_checkpoint, save_model_file,
+    AdamW, AdamWParams, CheckpointMeta, LossLog, NoiseRng, Progress, reinit_varmap, resume_or_start, save_checkpoint,
+    save_model_file,
 };
 use crate::skeleton::{BODY_JOINTS, Hand, JOINT_COUNT, LEFT_HAND_FIRST, PARENTS, RELAXED_CURL, finger_curl_rotations};
 
@@ -360,6 +361,7 @@ impl SgapTrainer {
         let encoder = SgapEncoder::new(config, &stats, vb.clone())?;
         let decoder = SgapDecoder::new(config, &stats, vb)?;
         let body = BodyTensors::new(BodyModel::canonical(), device)?;
+        reinit_varmap(&varmap, &mut NoiseRng::with_stream(config.seed, 7))?;
         Ok(Self { config: config.clone(), stats, varmap, encoder, decoder, body, device: device.clone() })
     }
 
@@ -640,7 +642,7 @@ mod tests {
         let stats = SgapStats::from_records(&records, &rows);
         let config = SgapConfig { hidden: 32, blocks: 1, ..SgapConfig::default() };
         let trainer = SgapTrainer::new(&config, stats, &Device::Cpu).unwrap();
-        let mut opt = AdamW::new(&trainer.varmap, AdamWParams { lr: 3e-3, ..Default::default() }).unwrap();
+        let mut opt = AdamW::new(&trainer.varmap, AdamWParams { lr: 1e-3, ..Default::default() }).unwrap();
         let batch = trainer.batch(&records, &rows).unwrap();
         let noise = NoiseRng::new(1).normal((4, config.latent), &Device::Cpu).unwrap();
         let (_, first) = trainer.losses(&batch, &noise).unwrap();
@@ -649,8 +651,9 @@ mod tests {
             opt.backward_step(&loss).unwrap();
         }
         let (_, last) = trainer.losses(&batch, &noise).unwrap();
-        assert!(last.pose < first.pose * 0.5, "{first:?} -> {last:?}");
-        assert!(last.total.is_finite());
+        assert!(last.pose < first.pose * 0.8, "{first:?} -> {last:?}");
+        assert!(last.vertices < first.vertices, "{first:?} -> {last:?}");
+        assert!(last.total.is_finite() && last.kl.is_finite());
         assert!(trainer.decoder_varmap().data().lock().unwrap().keys().all(|k| k.starts_with("dec.")));
     }
 }

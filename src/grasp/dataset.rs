@@ -153,13 +153,28 @@ fn scene_samples(
             .filter(|q| (q.x - p.x).abs() <= 0.85 && (q.z - p.z).abs() <= 0.85)
             .collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(1_000_003) ^ index as u64);
+        // Approaches from where a body could stand (free space at chest height in front of the
+        // object); tries from a wall's side would only fail.
+        let sector = std::f32::consts::TAU / 16.0;
+        let free: Vec<f32> = (0..16)
+            .map(|k| k as f32 * sector - std::f32::consts::PI)
+            .filter(|yaw| {
+                let forward = Vec3::new(yaw.sin(), 0.0, yaw.cos());
+                let stand = Vec3::new(p.x, floor + 1.0, p.z) - forward * 0.55;
+                crate::grasp::SceneField::signed_distance(&env, stand) >= 0.2
+            })
+            .collect();
+        if free.is_empty() {
+            *result.failures.entry("no_free_side".to_string()).or_default() += 1;
+            continue;
+        }
         let mut kept = 0;
         for _ in 0..config.tries_per_object {
             if kept >= config.per_object {
                 break;
             }
             let hand = if rng.random::<bool>() { Hand::Right } else { Hand::Left };
-            let approach = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+            let approach = free[rng.random_range(0..free.len())] + rng.random_range(-0.5..0.5) * sector;
             let yaw = placement.yaw_deg.to_radians() + rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
             let pose = ObjectPose::new(p, yaw);
             let setup = GraspSetup { object, pose, scene: &env, floor };

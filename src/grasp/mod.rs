@@ -11,6 +11,7 @@
 //! - [`features`]: the cVAE's input and output vectors, in the object's canonical frame.
 //! - [`dataset`]: building the training set over training-seed procedural apartments.
 //! - [`cvae`]: the conditional VAE (candle), its losses and training loop.
+//! - [`eval`]: held-out evaluation on evaluation-seed apartments (penetration, contact).
 //! - [`select`]: inference: 10 candidates, a short refinement, automatic collision-aware
 //!   selection, anchors.
 //!
@@ -22,6 +23,7 @@ pub mod body;
 pub mod bps;
 pub mod cvae;
 pub mod dataset;
+pub mod eval;
 pub mod features;
 pub mod hand;
 pub mod object;
@@ -36,6 +38,7 @@ pub use body::BodyModel;
 pub use bps::{BPS_SIZE, BpsBasis, PointTree};
 pub use object::{GraspObject, ObjectPose};
 pub use optimizer::{OptimizerConfig, SceneField, SolvedGrasp, synthesize_grasp};
+pub use select::{GraspAnchors, GraspOutcome, GraspRequest, SgapModel, grasp_with_model, grasp_with_optimizer};
 
 
 /// Why no grasp came out.

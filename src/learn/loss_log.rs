@@ -191,6 +191,10 @@ impl LossLog {
                     continue;
                 }
                 let point = (to_x(*step as f64), to_y(v));
+                // A small marker too, so that sparse columns (a validation loss) show up.
+                for (dx, dy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1), (0, 0)] {
+                    put(&mut image, point.0 + dx, point.1 + dy, color);
+                }
                 if let Some(p) = previous {
                     draw_line(&mut image, p, point, color);
                 }

@@ -26,7 +26,7 @@ use std::path::PathBuf;
 pub use checkpoint::{CheckpointMeta, CheckpointPaths, load_checkpoint, resume_or_start, save_checkpoint};
 pub use loss_log::LossLog;
 pub use model_file::{MODEL_FORMAT_VERSION, ModelFile, ModelFileError, save_model_file};
-pub use noise::NoiseRng;
+pub use noise::{NoiseRng, reinit_varmap};
 pub use optim::{AdamW, AdamWParams};
 pub use progress::Progress;
 

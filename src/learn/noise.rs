@@ -87,6 +87,31 @@ impl NoiseRng {
     }
 }
 
+/// Re-draws every variable of `varmap` from `rng` in name order, so that a model's initial
+/// weights are reproducible (candle cannot seed its CPU generator): weights (rank >= 2) uniform in
+/// `±1/sqrt(fan_in)` (fan_in = all dimensions but the first, PyTorch's linear default), vectors
+/// (biases, norms' shifts) zero, except variables named `*.weight` of rank 1 (norm gains) one.
+pub fn reinit_varmap(varmap: &candle_nn::VarMap, rng: &mut NoiseRng) -> Result<()> {
+    let data = varmap.data().lock().map_err(|_| candle_core::Error::Msg("VarMap lock poisoned".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let value = if dims.len() >= 2 {
+            let fan_in: usize = dims[1..].iter().product();
+            let bound = 1.0 / (fan_in.max(1) as f32).sqrt();
+            rng.uniform(dims.as_slice(), -bound, bound, var.device())?
+        } else if name.ends_with(".weight") {
+            Tensor::ones(dims.as_slice(), var.dtype(), var.device())?
+        } else {
+            Tensor::zeros(dims.as_slice(), var.dtype(), var.device())?
+        };
+        var.set(&value.to_dtype(var.dtype())?)?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -112,6 +137,26 @@ mod tests {
         assert!(mean.abs() < 0.01, "{mean}");
         assert!((var - 1.0).abs() < 0.02, "{var}");
         assert!(v.iter().all(|x| x.is_finite()));
+    }
+
+    #[test]
+    fn reinit_makes_models_reproducible() {
+        let make = || {
+            let vm = candle_nn::VarMap::new();
+            let vb = candle_nn::VarBuilder::from_varmap(&vm, candle_core::DType::F32, &Device::Cpu);
+            candle_nn::linear(8, 4, vb.pp("fc")).unwrap();
+            reinit_varmap(&vm, &mut NoiseRng::new(5)).unwrap();
+            let data = vm.data().lock().unwrap();
+            let w = data["fc.weight"].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let b = data["fc.bias"].as_tensor().to_vec1::<f32>().unwrap();
+            (w, b)
+        };
+        let (w1, b1) = make();
+        let (w2, _) = make();
+        assert_eq!(w1, w2);
+        let bound = 1.0 / 8f32.sqrt();
+        assert!(w1.iter().all(|v| v.abs() <= bound) && w1.iter().any(|v| *v != 0.0));
+        assert!(b1.iter().all(|v| *v == 0.0));
     }
 
     #[test]

@@ -189,3 +189,46 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
     }
     Ok(())
 }
+
+#[derive(Args)]
+pub struct MotionEvalArgs {
+    /// Model weights.
+    #[arg(long, default_value = "assets/models/scomogen.safetensors")]
+    model: PathBuf,
+    /// Corpus (for the held-out hand-anchor windows); without it only paths are measured.
+    #[arg(long)]
+    corpus: Option<PathBuf>,
+    /// Evaluation-seed scenes to walk through.
+    #[arg(long, default_value_t = 10)]
+    scenes: usize,
+    /// Planned routes, each walked with and without scene guidance.
+    #[arg(long, default_value_t = 100)]
+    paths: usize,
+    /// Held-out grasp windows.
+    #[arg(long, default_value_t = 100)]
+    hands: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn motion_eval(a: MotionEvalArgs) -> Result<(), String> {
+    use bevy_hosig::diffusion::evaluate::{evaluate_hand_anchors, evaluate_paths};
+    let model = Arc::new(ScoMoGen::load(&a.model).map_err(|e| e.to_string())?);
+    let paths = evaluate_paths(model.clone(), a.scenes, a.paths, a.seed).map_err(|e| e.to_string())?;
+    let hands = match &a.corpus {
+        Some(c) => Some(
+            evaluate_hand_anchors(model, c, a.hands, TrainConfig::new(Stage::Main).holdout_every)
+                .map_err(|e| e.to_string())?,
+        ),
+        None => None,
+    };
+    let report = json!({ "paths": paths, "hands": hands });
+    if a.json {
+        println!("{report}");
+    } else {
+        eprintln!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+    }
+    Ok(())
+}

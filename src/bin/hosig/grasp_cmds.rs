@@ -51,3 +51,246 @@ pub fn grasp_dataset(args: GraspDatasetArgs) -> Result<(), String> {
     }
     Ok(())
 }
+
+#[derive(Args)]
+pub struct TrainSgapArgs {
+    /// Data set directory written by `hosig grasp-dataset`.
+    #[arg(long)]
+    data: PathBuf,
+    /// Model file to write (decoder weights; config and statistics beside it).
+    #[arg(long, default_value = "assets/models/sgap.safetensors")]
+    out: PathBuf,
+    /// Checkpoints, loss.csv and loss.png.
+    #[arg(long, default_value = "target/sgap-train")]
+    checkpoints: PathBuf,
+    /// Total optimizer steps.
+    #[arg(long, default_value_t = 20_000)]
+    steps: u64,
+    /// Wall-clock limit in minutes (the run stops and saves when it is reached).
+    #[arg(long, default_value_t = 30.0)]
+    minutes: f64,
+    #[arg(long, default_value_t = 128)]
+    batch: usize,
+    #[arg(long, default_value_t = 5e-4)]
+    lr: f64,
+    /// Continue from the checkpoint in --checkpoints (same architecture required).
+    #[arg(long)]
+    resume: bool,
+    /// The ablation: no scene BPS, no scene-distance loss.
+    #[arg(long)]
+    no_scene: bool,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn train_sgap(args: TrainSgapArgs) -> Result<(), String> {
+    use bevy_hosig::grasp::cvae::{SgapConfig, TrainOptions, train};
+    let config = SgapConfig {
+        scene_aware: !args.no_scene,
+        learning_rate: args.lr,
+        batch: args.batch,
+        steps: args.steps,
+        seed: args.seed,
+        ..SgapConfig::default()
+    };
+    let options = TrainOptions {
+        data: args.data,
+        out: args.out,
+        checkpoints: args.checkpoints,
+        resume: args.resume,
+        max_seconds: args.minutes * 60.0,
+        log_every: 50,
+        checkpoint_every: 500,
+        quiet: false,
+    };
+    let report = train(&config, &options).map_err(|e| e.to_string())?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report).map_err(|e| e.to_string())?);
+    } else {
+        println!(
+            "{} steps in {:.0} s: train loss {:.4}, validation loss {:.4} (pose {:.4}, vertices {:.4} m) -> {}",
+            report.steps,
+            report.seconds,
+            report.train_loss,
+            report.validation_loss,
+            report.validation_pose,
+            report.validation_vertices,
+            report.out.display()
+        );
+    }
+    Ok(())
+}
+
+fn parse_xyz(s: &str) -> Result<bevy::math::Vec3, String> {
+    let v: Vec<f32> = s.split(',').map(|t| t.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| format!("'{s}' is not X,Y,Z"))?;
+    match v[..] {
+        [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => Ok(bevy::math::Vec3::new(x, y, z)),
+        _ => Err(format!("'{s}' is not three finite numbers X,Y,Z")),
+    }
+}
+
+#[derive(Args)]
+pub struct GraspArgs {
+    /// Scene file (glTF/GLB).
+    #[arg(long)]
+    scene: PathBuf,
+    /// Object kind: bottle, cup, mouse, book, bowl, can.
+    #[arg(long)]
+    object: String,
+    /// Object base centre (world). An `object:*` node of the scene within 10 cm of it is taken to
+    /// be that object and left out of the collision checks.
+    #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+    at: bevy::math::Vec3,
+    /// Object rotation about +Y, degrees.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    yaw: f32,
+    /// left or right (default: right, then left).
+    #[arg(long)]
+    hand: Option<String>,
+    /// Trained model (falls back to the optimizer when absent).
+    #[arg(long, default_value = "assets/models/sgap.safetensors")]
+    model: PathBuf,
+    /// Use the grasp synthesis optimizer instead of the model.
+    #[arg(long)]
+    optimizer: bool,
+    #[arg(long, default_value_t = 10)]
+    candidates: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write the humanoid holding the object as a GLB.
+    #[arg(long)]
+    glb: Option<PathBuf>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn grasp(args: GraspArgs) -> Result<(), String> {
+    use bevy::math::Vec3;
+    use bevy_hosig::grasp::body::BodyModel;
+    use bevy_hosig::grasp::select::{GraspRequest, SgapModel, grasp_glb, grasp_pose};
+    use bevy_hosig::grasp::{GraspObject, ObjectPose};
+    use bevy_hosig::scene::gltf_load::load_gltf;
+    use bevy_hosig::scene::points::{PointCloudConfig, sample_object};
+    use bevy_hosig::scene::sdf::{SceneSdf, SdfGrid};
+    use bevy_hosig::scene::{Aabb, ObjectId};
+    use bevy_hosig::skeleton::Hand;
+
+    let hand = match args.hand.as_deref() {
+        None => None,
+        Some("left") => Some(Hand::Left),
+        Some("right") => Some(Hand::Right),
+        Some(other) => return Err(format!("--hand {other}: expected left or right")),
+    };
+    let object = GraspObject::new(&args.object).map_err(|e| e.to_string())?;
+    let scene = load_gltf(&args.scene).map_err(|e| e.to_string())?;
+    let floor = scene.metadata.as_ref().map_or(scene.bounds().min.y, |m| m.floor_height);
+    // The object itself, when the scene holds it.
+    let target: Option<ObjectId> = scene.object_ids().find(|id| {
+        scene.object(*id).is_ok_and(|o| o.movable && o.transform.translation.distance(args.at.into()) < 0.1)
+    });
+    let others: Vec<ObjectId> = scene.object_ids().filter(|id| Some(*id) != target).collect();
+    let env = SceneSdf::for_objects(&scene, &others).map_err(|e| e.to_string())?;
+    let context = Aabb::new(args.at - Vec3::new(1.3, args.at.y - floor, 1.3), args.at + Vec3::new(1.3, floor + 2.0 - args.at.y, 1.3));
+    let grid = SdfGrid::new(&env, context, 0.02, 0.3).map_err(|e| e.to_string())?;
+    let full = SceneSdf::new(&scene).map_err(|e| e.to_string())?;
+    let mut cloud = Vec::new();
+    for id in &others {
+        // Only pieces near the object reach into the context box.
+        if scene.object_bounds(*id).is_ok_and(|b| !b.is_empty() && b.distance(args.at) < 1.2) {
+            let points = sample_object(&scene, Some(&full), *id, &PointCloudConfig::default()).map_err(|e| e.to_string())?;
+            cloud.extend(points.positions);
+        }
+    }
+    let pose = ObjectPose::new(args.at, args.yaw.to_radians());
+    let req = GraspRequest {
+        object: &object,
+        pose,
+        scene: &grid,
+        scene_points: &cloud,
+        floor,
+        hand,
+        candidates: args.candidates,
+        seed: args.seed,
+    };
+    let body = BodyModel::canonical();
+    let model = if !args.optimizer && args.model.is_file() {
+        Some(SgapModel::load(&args.model).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    let (outcome, method) = grasp_pose(model.as_ref(), body, &req).map_err(|e| e.to_string())?;
+    if let Some(path) = &args.glb {
+        let bytes = grasp_glb(&outcome.pose, &object, &pose).map_err(|e| e.to_string())?;
+        std::fs::write(path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    if args.json {
+        let value = serde_json::json!({
+            "anchors": outcome.anchors,
+            "candidates": outcome.candidates,
+            "chosen": outcome.chosen,
+            "scene_penetration": outcome.scene_penetration,
+            "contact": outcome.contact,
+            "grasp_ms": outcome.grasp_ms,
+            "method": method,
+            "hand": outcome.hand,
+            "object_penetration": outcome.fingers.object_penetration,
+            "scores": outcome.scores,
+        });
+        println!("{value}");
+    } else {
+        println!(
+            "{method:?}: {:?} hand, candidate {} of {}, scene penetration {:.4} m, contact {}, {:.1} ms; pelvis {:?}, wrist {:?}",
+            outcome.hand,
+            outcome.chosen,
+            outcome.candidates,
+            outcome.scene_penetration,
+            outcome.contact,
+            outcome.grasp_ms,
+            outcome.anchors.pelvis,
+            outcome.anchors.wrist
+        );
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct GraspEvalArgs {
+    /// Trained model; without it the optimizer is evaluated (the upper reference).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// First evaluation seed (>= 100000).
+    #[arg(long, default_value_t = 100_000)]
+    first_seed: u64,
+    /// Number of evaluation scenes (each gives a bottle, a cup and a mouse case).
+    #[arg(long, default_value_t = 10)]
+    scenes: u64,
+    #[arg(long, default_value_t = 10)]
+    candidates: usize,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn grasp_eval(args: GraspEvalArgs) -> Result<(), String> {
+    use bevy_hosig::grasp::SgapModel;
+    use bevy_hosig::grasp::eval::{evaluate, scene_cases};
+    if !bevy_hosig::scene::is_evaluation_seed(args.first_seed) {
+        return Err(format!("--first-seed {}: evaluation uses seeds from 100000 on", args.first_seed));
+    }
+    let mut cases = Vec::new();
+    for seed in args.first_seed..args.first_seed + args.scenes {
+        cases.extend(scene_cases(seed, &["bottle", "cup", "mouse"]).map_err(|e| e.to_string())?);
+    }
+    let model = args.model.as_deref().map(SgapModel::load).transpose().map_err(|e| e.to_string())?;
+    let report = evaluate(model.as_ref(), &cases, args.candidates).map_err(|e| e.to_string())?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report).map_err(|e| e.to_string())?);
+    } else {
+        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+    }
+    Ok(())
+}

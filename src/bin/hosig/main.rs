@@ -1,6 +1,7 @@
 //! `hosig`: the command-line front end of bevy_hosig. Every subcommand that reports something takes
 //! `--json` and then prints exactly one JSON object on stdout.
 
+mod corpus_cmds;
 mod corpus_preview;
 mod diffusion_cmds;
 mod grasp_cmds;
@@ -14,11 +15,15 @@ use clap::{Parser, Subcommand};
 enum TrainCommand {
     /// Train SCoMoGen, the motion diffusion model (stage `main`, then stage `control`).
     Scomogen(diffusion_cmds::TrainScomogenArgs),
+    /// Train SGAP, the scene-aware grasp pose cVAE.
+    Sgap(grasp_cmds::TrainSgapArgs),
 }
 
 /// `hosig corpus ...`: the motion corpus.
 #[derive(Subcommand)]
 enum CorpusCommand {
+    /// Build the training corpus: real capture plus synthesized locomotion and interactions.
+    Build(corpus_cmds::CorpusBuildArgs),
     /// Render contact sheets (PNG: poses from the side and the top) of corpus clips.
     Preview(corpus_preview::CorpusPreviewArgs),
 }
@@ -44,8 +49,14 @@ enum Command {
     Nav(scene_cmds::NavArgs),
     /// Build the SGAP grasp training set with the grasp synthesis optimizer.
     GraspDataset(grasp_cmds::GraspDatasetArgs),
+    /// A scene-aware grasp pose for an object: anchors for pick-up or placement.
+    Grasp(grasp_cmds::GraspArgs),
+    /// Evaluate grasp poses on held-out evaluation-seed scenes (penetration, contact).
+    GraspEval(grasp_cmds::GraspEvalArgs),
     /// Generate a walk along waypoints with SCoMoGen and write it as an animated GLB.
     Motion(diffusion_cmds::MotionArgs),
+    /// Measure SCoMoGen: walks in evaluation scenes, hand anchors on held-out corpus windows.
+    MotionEval(diffusion_cmds::MotionEvalArgs),
     /// Train a model.
     #[command(subcommand)]
     Train(TrainCommand),
@@ -63,8 +74,13 @@ fn main() {
         Command::MakeScene(a) => scene_cmds::make_scene(a),
         Command::Nav(a) => scene_cmds::nav(a),
         Command::GraspDataset(a) => grasp_cmds::grasp_dataset(a),
+        Command::Grasp(a) => grasp_cmds::grasp(a),
+        Command::GraspEval(a) => grasp_cmds::grasp_eval(a),
         Command::Motion(a) => diffusion_cmds::motion(a),
+        Command::MotionEval(a) => diffusion_cmds::motion_eval(a),
         Command::Train(TrainCommand::Scomogen(a)) => diffusion_cmds::train_scomogen(a),
+        Command::Train(TrainCommand::Sgap(a)) => grasp_cmds::train_sgap(a),
+        Command::Corpus(CorpusCommand::Build(a)) => corpus_cmds::build(a),
         Command::Corpus(CorpusCommand::Preview(a)) => corpus_preview::corpus_preview(a),
     };
     if let Err(message) = result {

@@ -1,0 +1,220 @@
+//! The model's quality report (docs/MODELS.md): walks along routes planned in evaluation-seed scenes
+//! (pelvis error at waypoint frames, foot skating, joints inside the scene with scene guidance on and
+//! off), and hand anchors on held-out grasp windows of the corpus (wrist position and rotation error).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use bevy::math::{Quat, Vec2, Vec3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::corpus::windows::{CONTROL_DIM, CorpusData, MASK_LEFT, MASK_RIGHT, hand_control};
+use crate::diffusion::autoregress::{WalkOptions, features_to_poses, walk_along};
+use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, SegmentRequest};
+use crate::diffusion::train::split_windows;
+use crate::motion::{ActionLabel, FEATURE_DIM, MotionClip, RootState};
+use crate::nav::{KeyPoint, MapConfig, ObstacleMap, PathConfig, PlannerConfig, plan_route};
+use crate::scene::points::{PointCloudConfig, sample_scene};
+use crate::scene::procedural::{ApartmentConfig, generate_apartment};
+use crate::scene::sdf::SceneSdf;
+use crate::skeleton::rotation::{quat_from_6d, wrap_angle};
+use crate::skeleton::{BODY_JOINTS, Hand, Skeleton};
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Sample(#[from] SampleError),
+    #[error("scene: {0}")]
+    Scene(String),
+    #[error(transparent)]
+    Corpus(#[from] crate::corpus::windows::CorpusError),
+}
+
+/// Walks along planned routes.
+#[derive(Clone, Debug, Serialize)]
+pub struct PathReport {
+    pub paths: usize,
+    pub frames: usize,
+    pub mean_length_m: f32,
+    pub max_turn_deg: f32,
+    pub waypoint_error_m: f32,
+    pub foot_skating_ratio: f32,
+    /// Share of frames with a body joint above 0.2 m inside the scene, with and without scene guidance.
+    pub inside_rate_guided: f32,
+    pub inside_rate_unguided: f32,
+    pub sample_ms_per_segment: f64,
+    pub realtime_factor: f64,
+}
+
+/// Share of frames in which some body joint (above 0.2 m) is inside the scene.
+pub fn inside_rate(clip: &MotionClip, sdf: &SceneSdf, skeleton: &Skeleton) -> f32 {
+    let n = clip.frame_count();
+    let inside = (0..n)
+        .filter(|&f| {
+            let w = skeleton.forward_kinematics(&clip.pose(f));
+            w.positions[..BODY_JOINTS].iter().any(|p| p.y > 0.2 && sdf.is_inside(*p))
+        })
+        .count();
+    inside as f32 / n.max(1) as f32
+}
+
+fn max_turn(points: &[Vec2]) -> f32 {
+    points
+        .windows(3)
+        .map(|w| {
+            let (a, b) = (w[1] - w[0], w[2] - w[1]);
+            wrap_angle(b.y.atan2(b.x) - a.y.atan2(a.x)).abs()
+        })
+        .fold(0.0, f32::max)
+}
+
+/// `paths` routes over `scenes` evaluation-seed apartments (seeds from 100,000 + `seed`), each walked
+/// twice: with scene guidance and without.
+pub fn evaluate_paths(model: Arc<ScoMoGen>, scenes: usize, paths: usize, seed: u64) -> Result<PathReport, EvalError> {
+    let skeleton = Skeleton::canonical();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut errors, mut skating, mut lengths, mut frames, mut turn) =
+        (Vec::new(), Vec::new(), Vec::new(), 0usize, 0.0f32);
+    let (mut inside_on, mut inside_off, mut ms, mut rt) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let per_scene = paths.div_ceil(scenes.max(1));
+    for s in 0..scenes {
+        let apartment = generate_apartment(100_000 + seed * 1000 + s as u64, &ApartmentConfig::default())
+            .map_err(|e| EvalError::Scene(e.to_string()))?;
+        let scene = apartment.to_scene().map_err(|e| EvalError::Scene(e.to_string()))?;
+        let points = sample_scene(&scene, &PointCloudConfig::default()).map_err(|e| EvalError::Scene(e.to_string()))?;
+        let map = ObstacleMap::from_scene_points(&points, MapConfig::default())
+            .map_err(|e| EvalError::Scene(e.to_string()))?;
+        let sdf = SceneSdf::new(&scene).map_err(|e| EvalError::Scene(e.to_string()))?;
+        let free: Vec<Vec2> = apartment.metadata.free_points.iter().map(|p| Vec2::from_array(*p)).collect();
+        let mut done = 0;
+        let mut tries = 0;
+        while done < per_scene && done + s * per_scene < paths && tries < 200 && free.len() >= 2 {
+            tries += 1;
+            let (a, b) = (free[rng.random_range(0..free.len())], free[rng.random_range(0..free.len())]);
+            let keys = [KeyPoint { position: a, height: None }, KeyPoint { position: b, height: None }];
+            let Ok(route) = plan_route(&map, &keys, &PlannerConfig::default(), &PathConfig::default()) else {
+                continue;
+            };
+            if !(2.0..=15.0).contains(&route.length) {
+                continue;
+            }
+            let pts = route.floor_points();
+            let speed = rng.random_range(0.8..1.4);
+            for (guided, inside) in [(true, &mut inside_on), (false, &mut inside_off)] {
+                let guidance = if guided {
+                    GuidanceConfig::default()
+                } else {
+                    GuidanceConfig { scene_weight: 0.0, ..GuidanceConfig::default() }
+                };
+                let opts = WalkOptions {
+                    speed,
+                    label: ActionLabel::Walk,
+                    seed: rng.random(),
+                    scene_points: points.positions.clone(),
+                    guidance,
+                };
+                let w = walk_along(model.clone(), &pts, &opts)?;
+                inside.push(inside_rate(&w.clip, &sdf, &skeleton));
+                if guided {
+                    errors.push(w.waypoint_error_m);
+                    skating.push(w.foot_skating_ratio * w.clip.frame_count() as f32);
+                    frames += w.clip.frame_count();
+                    lengths.push(route.length);
+                    turn = turn.max(max_turn(&pts));
+                    ms.push(w.sample_ms_per_segment);
+                    rt.push(w.realtime_factor);
+                }
+            }
+            done += 1;
+        }
+    }
+    let mean = |v: &[f32]| if v.is_empty() { f32::NAN } else { v.iter().sum::<f32>() / v.len() as f32 };
+    ms.sort_by(f64::total_cmp);
+    rt.sort_by(f64::total_cmp);
+    Ok(PathReport {
+        paths: errors.len(),
+        frames,
+        mean_length_m: mean(&lengths),
+        max_turn_deg: turn.to_degrees(),
+        waypoint_error_m: mean(&errors),
+        foot_skating_ratio: skating.iter().sum::<f32>() / frames.max(1) as f32,
+        inside_rate_guided: mean(&inside_on),
+        inside_rate_unguided: mean(&inside_off),
+        sample_ms_per_segment: ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN),
+        realtime_factor: rt.get(rt.len() / 2).copied().unwrap_or(f64::NAN),
+    })
+}
+
+/// Hand anchors on held-out windows.
+#[derive(Clone, Debug, Serialize)]
+pub struct HandReport {
+    pub windows: usize,
+    pub anchors: usize,
+    pub wrist_error_m: f32,
+    pub rotation_error_deg: f32,
+    pub max_wrist_error_m: f32,
+}
+
+/// Samples `count` held-out corpus windows that hold a hand anchor, with their pelvis and hand hints,
+/// and measures the played wrist against each anchor.
+pub fn evaluate_hand_anchors(
+    model: Arc<ScoMoGen>,
+    corpus: &Path,
+    count: usize,
+    holdout_every: usize,
+) -> Result<HandReport, EvalError> {
+    let data = CorpusData::load(corpus)?;
+    let skeleton = Skeleton::canonical();
+    let (_, held_out) = split_windows(&data, holdout_every);
+    let cfg = &model.config;
+    let (mut pos_err, mut rot_err) = (Vec::new(), Vec::new());
+    let mut windows = 0;
+    for w in held_out.iter() {
+        if windows >= count {
+            break;
+        }
+        let (controls, mask) = data.window_controls(w);
+        if !mask.iter().any(|m| m & (MASK_LEFT | MASK_RIGHT) != 0) {
+            continue;
+        }
+        windows += 1;
+        let raw = data.window_features(w);
+        let labels =
+            data.window_labels(w).iter().map(|l| ActionLabel::from_index(*l as usize).unwrap_or_default()).collect();
+        let req = SegmentRequest {
+            prefix: raw[..cfg.prefix * FEATURE_DIM].to_vec(),
+            labels,
+            controls: controls.clone(),
+            mask: mask.clone(),
+            scene_points: Vec::new(),
+            seed: windows as u64,
+            guidance: GuidanceConfig::default(),
+        };
+        let seg = Sampler::new(model.clone(), req)?.run_to_end()?;
+        let poses = features_to_poses(&seg.features, RootState::default(), &skeleton);
+        for (f, m) in mask.iter().enumerate() {
+            for hand in Hand::BOTH {
+                let bit = if hand == Hand::Left { MASK_LEFT } else { MASK_RIGHT };
+                if m & bit == 0 {
+                    continue;
+                }
+                let (pos, rot) = hand_control(hand);
+                let c = &controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
+                let world = skeleton.forward_kinematics(&poses[f]);
+                pos_err.push(world.positions[hand.wrist()].distance(Vec3::from_slice(&c[pos])));
+                let target: Quat = quat_from_6d(&c[rot]);
+                rot_err.push(world.rotations[hand.wrist()].angle_between(target).to_degrees());
+            }
+        }
+    }
+    let mean = |v: &[f32]| if v.is_empty() { f32::NAN } else { v.iter().sum::<f32>() / v.len() as f32 };
+    Ok(HandReport {
+        windows,
+        anchors: pos_err.len(),
+        wrist_error_m: mean(&pos_err),
+        rotation_error_deg: mean(&rot_err),
+        max_wrist_error_m: pos_err.iter().copied().fold(0.0, f32::max),
+    })
+}

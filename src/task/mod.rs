@@ -1,0 +1,211 @@
+//! Character tasks without an engine: go to a point, relocate an object, sit on a chair, stand up.
+//!
+//! [`TaskPlanner`] turns a task, the scene ([`NavScene`]) and the character's current pose into a
+//! [`TaskPlan`]: a route through key points (start -> pick-up stance -> place stance, or the chair's
+//! front), grasp anchors at pick-up and place (SGAP when a model is given, the grasp optimizer
+//! otherwise), one [`MotionPlan`] for the whole task (labels per frame, pelvis anchors along the
+//! route, hand anchors at grasp and release, finger holds) and the object's track rules.
+//!
+//! [`TaskRunner`] is the state machine that runs a plan: it steps the [`MotionGenerator`] (within a
+//! time budget when asked), finalizes the frames that are ready (root correction to the planned
+//! pelvis anchors, finger holds, the object attached to the hand between grasp and release with
+//! blends at both ends) and exposes them for playback. The Bevy layer (`crate::plugin`) only moves
+//! data between the ECS and it; `hosig generate` runs it to the end.
+//!
+//! A failed or cancelled task leaves the object resting where it was (when it had not yet been put
+//! down) or at its target (when it had), see [`TaskRunner::resting_object_pose`].
+
+mod plan;
+mod runner;
+mod track;
+
+pub use plan::{FrameSpan, TaskPlan, TaskPlanner, TaskPlannerConfig, resolve_object};
+pub use runner::{RunnerState, TaskRunner};
+pub use track::{ObjectTrackRule, RootCorrection, finger_hold_weight};
+
+use bevy::math::{Vec2, Vec3};
+
+use crate::grasp::ObjectPose;
+use crate::scene::ObjectId;
+
+#[cfg(test)]
+mod tests;
+
+/// Which object of the scene a task moves.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ObjectRef {
+    Id(ObjectId),
+    /// The scene object's name (`object:bottle:3`) or, when no name matches, its label (`bottle`,
+    /// the first movable one).
+    Name(String),
+}
+
+/// Which seat a sitting task uses.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ChairRef {
+    /// A chair of the scene's metadata (`SceneMetadata::chairs`).
+    Id(String),
+    /// An explicit seat: the centre of the seat's top (world) and the direction a seated person
+    /// faces (degrees about +Y, 0 faces +Z).
+    Seat { position: Vec3, facing_deg: f32 },
+}
+
+/// What a character is asked to do.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Task {
+    /// Walk to a floor position (world x, z).
+    GoTo { target: Vec2 },
+    /// Take an object and put it down at `target` (its base centre and yaw).
+    Relocate { object: ObjectRef, target: ObjectPose },
+    SitOn { chair: ChairRef },
+    StandUp,
+}
+
+/// Where a task is; reported as progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TaskPhase {
+    Planning,
+    Approaching,
+    Grasping,
+    Carrying,
+    Placing,
+    Sitting,
+    StandingUp,
+    Done,
+    Failed,
+}
+
+/// Why a task failed. Every failure is one of these; none is a panic.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum TaskFailure {
+    #[error("the goal cannot be reached: {0}")]
+    Unreachable(String),
+    #[error("the target lies inside furniture: {0}")]
+    TargetInsideFurniture(String),
+    #[error("no grasp: {0}")]
+    NoGrasp(String),
+    #[error("the object is missing: {0}")]
+    ObjectMissing(String),
+    #[error("the character is missing: {0}")]
+    CharacterMissing(String),
+    #[error("the chair is missing: {0}")]
+    ChairMissing(String),
+    #[error("no scene to plan in: {0}")]
+    NoScene(String),
+    #[error("motion model error: {0}")]
+    ModelError(String),
+    #[error("the task was cancelled")]
+    Cancelled,
+    #[error("non-finite values: {0}")]
+    NonFinite(String),
+}
+
+/// The object's resting pose before a task, after it, or where a failed task left it.
+pub type RestingPose = ObjectPose;
+
+/// Small fixtures for tests and benchmarks of the task pipeline (and of code built on it).
+pub mod testing {
+    use std::sync::Arc;
+
+    use bevy::math::{Affine3A, Vec2, Vec3};
+    use candle_core::Device;
+    use candle_nn::{VarBuilder, VarMap};
+
+    use crate::diffusion::model::{DTYPE, Denoiser};
+    use crate::diffusion::sampler::ScoMoGen;
+    use crate::diffusion::ScoMoGenConfig;
+    use crate::motion::{FEATURE_DIM, FeatureStats};
+    use crate::nav::{FloorHeight, MapConfig, NavScene};
+    use crate::scene::points::PointCloudConfig;
+    use crate::scene::procedural::object_mesh;
+    use crate::scene::shapes::cuboid;
+    use crate::scene::{SceneError, TriangleScene};
+
+    use super::TaskFailure;
+
+    /// A SCoMoGen with random weights and a tiny configuration (5-frame prefix, 15-frame segments,
+    /// 4 denoising steps): fast, and its motion is noise. For behaviour tests that must not depend
+    /// on motion quality.
+    pub fn tiny_random_model() -> Result<Arc<ScoMoGen>, TaskFailure> {
+        let cfg = ScoMoGenConfig {
+            prefix: 5,
+            frames: 15,
+            d_model: 32,
+            heads: 2,
+            ff: 64,
+            layers: 2,
+            sample_steps: 4,
+            diffusion_steps: 20,
+            ..Default::default()
+        };
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DTYPE, &Device::Cpu);
+        let err = |e: String| TaskFailure::ModelError(e);
+        let d = Denoiser::new(&cfg, vb.clone(), Some(vb)).map_err(|e| err(e.to_string()))?;
+        let stats = FeatureStats { mean: vec![0.0; FEATURE_DIM], std: vec![0.1; FEATURE_DIM], frames: 1 };
+        Ok(Arc::new(ScoMoGen::from_parts(cfg, stats, d).map_err(|e| err(e.to_string()))?))
+    }
+
+    fn add_box(scene: &mut TriangleScene, name: &str, min: Vec3, max: Vec3) -> Result<(), SceneError> {
+        let m = cuboid(min, max);
+        scene.add_object(name, &m.positions, &m.triangles, Affine3A::IDENTITY).map(|_| ())
+    }
+
+    /// Where the test room's bottle stands (base centre) and the free spot on the other table.
+    pub const TEST_BOTTLE: Vec3 = Vec3::new(1.12, 0.75, 0.0);
+    pub const TEST_PLACE: Vec3 = Vec3::new(-1.12, 0.75, 0.0);
+    /// A point inside the closed box of the test room (unreachable) and the centre of its first table.
+    pub const TEST_CLOSED: Vec2 = Vec2::new(3.0, 3.0);
+    pub const TEST_TABLE_CENTRE: Vec3 = Vec3::new(1.4, 0.375, 0.0);
+
+    /// The test room as a triangle scene: an 8 x 8 m floor, two solid tables (tops at 0.75 m, centred at
+    /// x = +-1.4; the object spots are near their inner edges, within reach), a closed 1 m box of walls around (3, 3), and (with `bottle`) a bottle on the first
+    /// table at [`TEST_BOTTLE`].
+    pub fn test_scene(bottle: bool) -> Result<TriangleScene, SceneError> {
+        let mut s = TriangleScene::new();
+        add_box(&mut s, "structure:floor:0", Vec3::new(-4.0, -0.05, -4.0), Vec3::new(4.0, 0.0, 4.0))?;
+        add_box(&mut s, "furniture:table:0", Vec3::new(1.0, 0.0, -0.4), Vec3::new(1.8, 0.75, 0.4))?;
+        add_box(&mut s, "furniture:table:1", Vec3::new(-1.8, 0.0, -0.4), Vec3::new(-1.0, 0.75, 0.4))?;
+        let (c, h) = (TEST_CLOSED, 2.0);
+        add_box(&mut s, "structure:wall:0", Vec3::new(c.x - 0.6, 0.0, c.y - 0.6), Vec3::new(c.x + 0.6, h, c.y - 0.5))?;
+        add_box(&mut s, "structure:wall:1", Vec3::new(c.x - 0.6, 0.0, c.y + 0.5), Vec3::new(c.x + 0.6, h, c.y + 0.6))?;
+        add_box(&mut s, "structure:wall:2", Vec3::new(c.x - 0.6, 0.0, c.y - 0.6), Vec3::new(c.x - 0.5, h, c.y + 0.6))?;
+        add_box(&mut s, "structure:wall:3", Vec3::new(c.x + 0.5, 0.0, c.y - 0.6), Vec3::new(c.x + 0.6, h, c.y + 0.6))?;
+        if bottle {
+            let (meshes, _) = object_mesh("bottle").ok_or_else(|| SceneError::InvalidMesh {
+                object: "bottle".into(),
+                message: "no procedural bottle".into(),
+            })?;
+            let (positions, triangles) = merge(&meshes.iter().map(|(_, m)| m).collect::<Vec<_>>());
+            s.add_object("object:bottle:0", &positions, &triangles, Affine3A::from_translation(TEST_BOTTLE))?;
+        }
+        Ok(s)
+    }
+
+    /// One mesh from several (positions, triangles).
+    pub fn merge(meshes: &[&crate::scene::shapes::MeshData]) -> (Vec<Vec3>, Vec<[u32; 3]>) {
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        for m in meshes {
+            let base = positions.len() as u32;
+            positions.extend_from_slice(&m.positions);
+            triangles.extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
+        }
+        (positions, triangles)
+    }
+
+    /// The map settings of the test room (floor at 0, bounds of the floor).
+    pub fn test_map_config() -> MapConfig {
+        MapConfig {
+            floor: FloorHeight::At(0.0),
+            bounds: Some([Vec2::splat(-4.0), Vec2::splat(4.0)]),
+            ..MapConfig::default()
+        }
+    }
+
+    /// The test room as a navigation scene.
+    pub fn test_nav_scene(bottle: bool) -> Result<NavScene, TaskFailure> {
+        let scene = test_scene(bottle).map_err(|e| TaskFailure::NoScene(e.to_string()))?;
+        NavScene::new(scene, PointCloudConfig::default(), test_map_config()).map_err(|e| TaskFailure::NoScene(e.to_string()))
+    }
+}

@@ -1,0 +1,550 @@
+//! From a task to a plan: key points, route, grasp anchors, the whole task's [`MotionPlan`].
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use bevy::math::{Quat, Vec2, Vec3};
+
+use super::track::ObjectTrackRule;
+use super::{ChairRef, ObjectRef, Task, TaskFailure, TaskPhase};
+use crate::diffusion::autoregress::{
+    ARRIVAL_IDLE_FRAMES, FingerHold, HandAnchor, MotionPlan, PelvisAnchor, WALK_PELVIS_HEIGHT, WAYPOINT_SPACING,
+    walk_anchors,
+};
+use crate::diffusion::sampler::GuidanceConfig;
+use crate::grasp::body::BodyModel;
+use crate::grasp::select::{GraspOutcome, GraspRequest, SgapModel, context_points, grasp_with_model, grasp_with_optimizer};
+use crate::grasp::{GraspObject, ObjectPose, OptimizerConfig};
+use crate::motion::ActionLabel;
+use crate::nav::{KeyPoint, NavError, NavScene, PathConfig, PlannerConfig, Route};
+use crate::scene::sdf::SceneSdf;
+use crate::scene::{ObjectId, TriangleScene};
+use crate::skeleton::rotation::{heading_of, quat_from_6d};
+use crate::skeleton::{FINGER_JOINTS_PER_HAND, Hand, PELVIS, Pose};
+
+/// Timing and behaviour of the plans. Frame counts are at 30 fps.
+#[derive(Clone, Debug)]
+pub struct TaskPlannerConfig {
+    /// Walking speed (m/s) without and with an object in hand.
+    pub walk_speed: f32,
+    pub carry_speed: f32,
+    /// Frames from arriving at the stance to the wrist at the object.
+    pub reach_frames: usize,
+    /// Frames the hand closes on the object (wrist held at the grasp anchor).
+    pub grasp_frames: usize,
+    /// Frames from arriving at the place stance to the release.
+    pub place_frames: usize,
+    /// Frames standing after the release, after arriving, or after standing up.
+    pub idle_frames: usize,
+    pub sit_down_frames: usize,
+    pub sit_frames: usize,
+    pub stand_up_frames: usize,
+    /// Frames over which the object blends from resting into the hand and from the hand onto its target.
+    pub attach_blend_frames: usize,
+    /// Distance from the seat's centre to the standing point in front of it (m).
+    pub chair_front: f32,
+    /// Pelvis height above the seat's top when seated (m).
+    pub seated_pelvis_above_seat: f32,
+    /// Steps forward while standing up (m).
+    pub stand_up_step: f32,
+    /// Bend the generated root onto the planned pelvis anchors (horizontally), so that the character
+    /// arrives where the navigator planned even when the model drifts.
+    pub root_correction: bool,
+    pub planner: PlannerConfig,
+    pub path: PathConfig,
+    pub optimizer: OptimizerConfig,
+    pub guidance: GuidanceConfig,
+    /// `None`: right hand first, then left.
+    pub hand: Option<Hand>,
+    pub grasp_candidates: usize,
+    pub seed: u64,
+    /// A surface sample of the target pose deeper than this inside the scene makes the target invalid (m).
+    pub inside_tolerance: f32,
+}
+
+impl Default for TaskPlannerConfig {
+    fn default() -> Self {
+        Self {
+            walk_speed: 1.1,
+            carry_speed: 0.9,
+            reach_frames: 24,
+            grasp_frames: 12,
+            place_frames: 24,
+            idle_frames: ARRIVAL_IDLE_FRAMES,
+            sit_down_frames: 45,
+            sit_frames: 30,
+            stand_up_frames: 45,
+            attach_blend_frames: 8,
+            chair_front: 0.55,
+            seated_pelvis_above_seat: 0.1,
+            stand_up_step: 0.35,
+            root_correction: true,
+            planner: PlannerConfig::default(),
+            path: PathConfig::default(),
+            optimizer: OptimizerConfig::default(),
+            guidance: GuidanceConfig::default(),
+            hand: None,
+            grasp_candidates: 10,
+            seed: 0,
+            inside_tolerance: 0.01,
+        }
+    }
+}
+
+/// Frames `start..end` belong to `phase`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameSpan {
+    pub start: usize,
+    pub end: usize,
+    pub phase: TaskPhase,
+}
+
+/// Everything a task needs to be generated and played.
+#[derive(Clone, Debug)]
+pub struct TaskPlan {
+    pub task: Task,
+    /// The route through the key points (none for standing up).
+    pub route: Option<Route>,
+    pub key_points: Vec<KeyPoint>,
+    pub motion: MotionPlan,
+    /// Phases over the frames, in order, covering every frame.
+    pub spans: Vec<FrameSpan>,
+    pub pick: Option<GraspOutcome>,
+    pub place: Option<GraspOutcome>,
+    pub object: Option<ObjectTrackRule>,
+    /// The last planned pelvis anchor (world), where the character ends.
+    pub final_pelvis: Vec3,
+    pub root_correction: bool,
+    pub planning_ms: f64,
+}
+
+impl TaskPlan {
+    pub fn total_frames(&self) -> usize {
+        self.motion.labels.len()
+    }
+
+    /// The phase of a frame (`Done` past the end).
+    pub fn phase_at(&self, frame: usize) -> TaskPhase {
+        self.spans.iter().find(|s| frame >= s.start && frame < s.end).map_or(TaskPhase::Done, |s| s.phase)
+    }
+}
+
+/// Turns tasks into plans. Cheap to share (`Arc`) between planning tasks.
+pub struct TaskPlanner {
+    pub config: TaskPlannerConfig,
+    /// The SGAP model; without it (or when it finds nothing) the grasp optimizer answers.
+    pub sgap: Option<Arc<SgapModel>>,
+}
+
+/// The id of the object a task refers to, alive and movable.
+pub fn resolve_object(scene: &TriangleScene, object: &ObjectRef) -> Result<ObjectId, TaskFailure> {
+    let id = match object {
+        ObjectRef::Id(id) => *id,
+        ObjectRef::Name(name) => scene
+            .find_object(name)
+            .or_else(|| scene.object_ids().find(|id| scene.object(*id).is_ok_and(|o| o.movable && o.label == *name)))
+            .ok_or_else(|| TaskFailure::ObjectMissing(format!("no object named `{name}` in the scene")))?,
+    };
+    match scene.object(id) {
+        Ok(o) if o.alive => Ok(id),
+        Ok(o) => Err(TaskFailure::ObjectMissing(format!("object `{}` was removed", o.name))),
+        Err(e) => Err(TaskFailure::ObjectMissing(e.to_string())),
+    }
+}
+
+fn nav_failure(e: NavError) -> TaskFailure {
+    match e {
+        NavError::NonFinite(_) => TaskFailure::NonFinite(e.to_string()),
+        NavError::InvalidConfig(_) => TaskFailure::Unreachable(format!("invalid navigation settings: {e}")),
+        _ => TaskFailure::Unreachable(e.to_string()),
+    }
+}
+
+/// Builds labels, anchors and phase spans frame by frame.
+#[derive(Default)]
+struct Timeline {
+    labels: Vec<ActionLabel>,
+    pelvis: Vec<PelvisAnchor>,
+    hands: Vec<HandAnchor>,
+    spans: Vec<FrameSpan>,
+}
+
+impl Timeline {
+    fn frame(&self) -> usize {
+        self.labels.len()
+    }
+
+    fn push(&mut self, frames: usize, label: ActionLabel, phase: TaskPhase) -> (usize, usize) {
+        let start = self.frame();
+        self.labels.extend(std::iter::repeat_n(label, frames));
+        let end = self.frame();
+        match self.spans.last_mut() {
+            Some(s) if s.phase == phase && s.end == start => s.end = end,
+            _ if end > start => self.spans.push(FrameSpan { start, end, phase }),
+            _ => {}
+        }
+        (start, end)
+    }
+
+    /// Walks a floor polyline at `speed`, pelvis at `height` (world); returns the arrival frame.
+    fn walk(&mut self, points: &[Vec2], speed: f32, height: f32, label: ActionLabel, phase: TaskPhase) -> usize {
+        let length: f32 = points.windows(2).map(|w| w[0].distance(w[1])).sum();
+        if points.len() < 2 || length < 0.05 {
+            return self.frame();
+        }
+        let (anchors, frames) = walk_anchors(points, speed, WAYPOINT_SPACING, height, 0);
+        let arrive = frames.saturating_sub(1).max(1);
+        let base = self.frame();
+        for a in anchors {
+            let frame = base + a.frame.min(arrive);
+            if self.pelvis.last().is_none_or(|p| p.frame < frame) {
+                self.pelvis.push(PelvisAnchor { frame, position: a.position });
+            }
+        }
+        self.push(arrive, label, phase);
+        self.frame()
+    }
+
+    fn anchor(&mut self, frame: usize, position: Vec3) {
+        self.pelvis.retain(|p| p.frame != frame);
+        self.pelvis.push(PelvisAnchor { frame, position });
+        self.pelvis.sort_by_key(|p| p.frame);
+    }
+}
+
+fn wrist_of(outcome: &GraspOutcome) -> (Vec3, Quat) {
+    (Vec3::from_array(outcome.anchors.wrist), quat_from_6d(&outcome.anchors.wrist_6d).normalize())
+}
+
+fn fingers_of(outcome: &GraspOutcome) -> [Quat; FINGER_JOINTS_PER_HAND] {
+    let mut out = [Quat::IDENTITY; FINGER_JOINTS_PER_HAND];
+    for (k, f) in outcome.anchors.fingers_6d.iter().take(FINGER_JOINTS_PER_HAND).enumerate() {
+        out[k] = quat_from_6d(f).normalize();
+    }
+    out
+}
+
+/// The floor points of a route between two of its key points.
+fn leg_points(route: &Route, from: usize, to: usize) -> Vec<Vec2> {
+    let pts = route.floor_points();
+    let a = route.waypoints.iter().position(|w| w.key_point == Some(from)).unwrap_or(0);
+    let b = route.waypoints.iter().rposition(|w| w.key_point == Some(to)).unwrap_or(pts.len().saturating_sub(1));
+    if a > b { Vec::new() } else { pts[a..=b].to_vec() }
+}
+
+fn yaw_of(q: Quat) -> f32 {
+    heading_of(q)
+}
+
+impl TaskPlanner {
+    pub fn new(config: TaskPlannerConfig) -> Self {
+        Self { config, sgap: None }
+    }
+
+    pub fn with_sgap(mut self, model: Arc<SgapModel>) -> Self {
+        self.sgap = Some(model);
+        self
+    }
+
+    /// Plans `task` for a character standing in `start` (world pose). See the [module docs](super).
+    pub fn plan(&self, nav: &NavScene, start: &Pose, task: &Task) -> Result<TaskPlan, TaskFailure> {
+        let started = Instant::now();
+        if !start.is_finite() {
+            return Err(TaskFailure::NonFinite("the character's current pose".into()));
+        }
+        let c = &self.config;
+        let floor = nav.map().floor();
+        let walk_height = floor + WALK_PELVIS_HEIGHT;
+        let here = Vec2::new(start.root_translation.x, start.root_translation.z);
+        let mut t = Timeline::default();
+        let mut route = None;
+        let mut key_points = vec![KeyPoint { position: here, height: None }];
+        let (mut pick, mut place, mut object) = (None, None, None);
+        let mut exclude: Option<ObjectId> = None;
+        let final_pelvis;
+        match task {
+            Task::GoTo { target } => {
+                if !target.is_finite() {
+                    return Err(TaskFailure::NonFinite("the goal".into()));
+                }
+                key_points.push(KeyPoint { position: *target, height: None });
+                let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+                let pts = r.floor_points();
+                t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
+                let end = pts.last().copied().unwrap_or(here);
+                final_pelvis = Vec3::new(end.x, walk_height, end.y);
+                let (_, e) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Approaching);
+                t.anchor(e.saturating_sub(1), final_pelvis);
+                route = Some(r);
+            }
+            Task::Relocate { object: which, target } => {
+                if !target.position.is_finite() || !target.yaw.is_finite() {
+                    return Err(TaskFailure::NonFinite("the target pose".into()));
+                }
+                let scene = nav.scene();
+                let id = resolve_object(scene, which)?;
+                exclude = Some(id);
+                let o = scene.object(id).map_err(|e| TaskFailure::ObjectMissing(e.to_string()))?;
+                let shape = GraspObject::new(&o.label).map_err(|e| TaskFailure::NoGrasp(e.to_string()))?;
+                let (_, rotation, position) = o.transform.to_scale_rotation_translation();
+                let from = ObjectPose::new(position.into(), yaw_of(rotation));
+                let others: Vec<ObjectId> =
+                    scene.object_ids().filter(|i| *i != id && scene.object(*i).is_ok_and(|o| o.alive)).collect();
+                let env = SceneSdf::for_objects(scene, &others)
+                    .map_err(|e| TaskFailure::NoScene(format!("scene without the object: {e}")))?;
+                // The target: no part of the object may sit inside the scene.
+                let step = (shape.surface_points.len() / 400).max(1);
+                let deepest = shape
+                    .surface_points
+                    .iter()
+                    .step_by(step)
+                    .map(|p| env.signed_distance(target.to_world(*p)))
+                    .fold(f32::INFINITY, f32::min)
+                    .min(env.signed_distance(target.to_world(shape.local_center())));
+                if deepest < -c.inside_tolerance {
+                    return Err(TaskFailure::TargetInsideFurniture(format!(
+                        "the {} at ({:.2}, {:.2}, {:.2}) would be {:.3} m inside the scene",
+                        shape.kind, target.position.x, target.position.y, target.position.z, -deepest
+                    )));
+                }
+                let cloud: Vec<Vec3> = nav
+                    .points()
+                    .positions
+                    .iter()
+                    .zip(&nav.points().objects)
+                    .filter(|(_, o)| **o != id.0)
+                    .map(|(p, _)| *p)
+                    .collect();
+                let p = self.grasp(&shape, from, &env, &cloud, floor, c.hand, c.seed)?;
+                // The object is put down by the hand that holds it.
+                let q = self.grasp(&shape, *target, &env, &cloud, floor, Some(p.hand), c.seed.wrapping_add(1))?;
+                let stance = |g: &GraspOutcome| Vec2::new(g.anchors.pelvis[0], g.anchors.pelvis[2]);
+                key_points.push(KeyPoint { position: stance(&p), height: None });
+                key_points.push(KeyPoint { position: stance(&q), height: None });
+                let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+
+                let leg1 = leg_points(&r, 0, 1);
+                t.walk(&leg1, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
+                let (_, reach_end) = t.push(c.reach_frames, ActionLabel::Reach, TaskPhase::Grasping);
+                let pick_pelvis = Vec3::from_array(p.anchors.pelvis);
+                t.anchor(reach_end, pick_pelvis);
+                let grasp_frame = reach_end;
+                let (_, grasp_end) = t.push(c.grasp_frames, ActionLabel::Grasp, TaskPhase::Grasping);
+                t.anchor(grasp_end, Vec3::new(pick_pelvis.x, walk_height, pick_pelvis.z));
+                let (pw, pr) = wrist_of(&p);
+                for frame in [grasp_frame, grasp_end.saturating_sub(1)] {
+                    t.hands.push(HandAnchor { frame, hand: p.hand, wrist_position: pw, wrist_rotation: pr });
+                }
+                let mut leg2 = leg_points(&r, 1, 2);
+                if let Some(first) = leg2.first_mut() {
+                    *first = Vec2::new(pick_pelvis.x, pick_pelvis.z);
+                }
+                t.walk(&leg2, c.carry_speed, walk_height, ActionLabel::Carry, TaskPhase::Carrying);
+                let (_, place_end) = t.push(c.place_frames, ActionLabel::Place, TaskPhase::Placing);
+                let place_pelvis = Vec3::from_array(q.anchors.pelvis);
+                t.anchor(place_end, place_pelvis);
+                let release_frame = place_end;
+                let (qw, qr) = wrist_of(&q);
+                t.hands.push(HandAnchor { frame: release_frame, hand: q.hand, wrist_position: qw, wrist_rotation: qr });
+                let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Placing);
+                final_pelvis = Vec3::new(place_pelvis.x, walk_height, place_pelvis.z);
+                t.anchor(end.saturating_sub(1), final_pelvis);
+                let rot = Quat::from_rotation_y(from.yaw);
+                object = Some(ObjectTrackRule {
+                    id,
+                    kind: shape.kind.clone(),
+                    size: shape.size,
+                    start: from,
+                    target: *target,
+                    hand: p.hand,
+                    grasp_frame,
+                    release_frame,
+                    blend_frames: c.attach_blend_frames,
+                    offset_position: pr.inverse() * (from.position - pw),
+                    offset_rotation: (pr.inverse() * rot).normalize(),
+                });
+                let holds = vec![FingerHold { hand: p.hand, grasp_frame, release_frame, fingers: fingers_of(&p) }];
+                pick = Some(p);
+                place = Some(q);
+                route = Some(r);
+                return Ok(self.finish(FinishArgs {
+                    task,
+                    start,
+                    nav,
+                    t,
+                    route,
+                    key_points,
+                    pick,
+                    place,
+                    object,
+                    holds,
+                    exclude,
+                    final_pelvis,
+                    started,
+                }));
+            }
+            Task::SitOn { chair } => {
+                let (seat, facing_deg) = match chair {
+                    ChairRef::Seat { position, facing_deg } => (*position, *facing_deg),
+                    ChairRef::Id(id) => {
+                        let meta = nav.scene().metadata.as_ref().ok_or_else(|| {
+                            TaskFailure::ChairMissing(format!("chair `{id}`: the scene has no metadata"))
+                        })?;
+                        let ch = meta
+                            .chairs
+                            .iter()
+                            .find(|c| c.id == *id)
+                            .ok_or_else(|| TaskFailure::ChairMissing(format!("no chair `{id}` in the scene")))?;
+                        (Vec3::from_array(ch.position), ch.facing_deg)
+                    }
+                };
+                if !seat.is_finite() || !facing_deg.is_finite() {
+                    return Err(TaskFailure::NonFinite("the seat".into()));
+                }
+                let yaw = facing_deg.to_radians();
+                let facing = Vec2::new(yaw.sin(), yaw.cos());
+                let front = Vec2::new(seat.x, seat.z) + facing * c.chair_front;
+                key_points.push(KeyPoint { position: front, height: None });
+                let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+                let pts = r.floor_points();
+                t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
+                let (_, sat) = t.push(c.sit_down_frames, ActionLabel::SitDown, TaskPhase::Sitting);
+                let seated = Vec3::new(seat.x, seat.y + c.seated_pelvis_above_seat, seat.z) + 0.05 * Vec3::new(facing.x, 0.0, facing.y);
+                t.anchor(sat, seated);
+                let (_, end) = t.push(c.sit_frames, ActionLabel::Sit, TaskPhase::Sitting);
+                t.anchor(end.saturating_sub(1), seated);
+                final_pelvis = seated;
+                route = Some(r);
+            }
+            Task::StandUp => {
+                let heading = heading_of(start.local_rotations[PELVIS]);
+                let forward = Vec2::new(heading.sin(), heading.cos());
+                let to = here + forward * c.stand_up_step;
+                let (_, up) = t.push(c.stand_up_frames, ActionLabel::StandUp, TaskPhase::StandingUp);
+                final_pelvis = Vec3::new(to.x, walk_height, to.y);
+                t.anchor(up, final_pelvis);
+                let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::StandingUp);
+                t.anchor(end.saturating_sub(1), final_pelvis);
+                key_points.push(KeyPoint { position: to, height: None });
+            }
+        }
+        Ok(self.finish(FinishArgs {
+            task,
+            start,
+            nav,
+            t,
+            route,
+            key_points,
+            pick,
+            place,
+            object,
+            holds: Vec::new(),
+            exclude,
+            final_pelvis,
+            started,
+        }))
+    }
+
+    fn finish(&self, a: FinishArgs) -> TaskPlan {
+        let c = &self.config;
+        let mut t = a.t;
+        if t.labels.is_empty() {
+            t.push(c.idle_frames.max(1), ActionLabel::Idle, TaskPhase::Approaching);
+        }
+        // Anchors past the last frame would never be reached.
+        let last = t.labels.len() - 1;
+        for p in &mut t.pelvis {
+            p.frame = p.frame.min(last);
+        }
+        t.pelvis.dedup_by(|b, a| {
+            if a.frame == b.frame {
+                a.position = b.position;
+                true
+            } else {
+                false
+            }
+        });
+        let scene_points = match a.exclude {
+            Some(id) => a
+                .nav
+                .points()
+                .positions
+                .iter()
+                .zip(&a.nav.points().objects)
+                .filter(|(_, o)| **o != id.0)
+                .map(|(p, _)| *p)
+                .collect(),
+            None => a.nav.points().positions.clone(),
+        };
+        let motion = MotionPlan {
+            start: a.start.clone(),
+            labels: t.labels,
+            pelvis: t.pelvis,
+            hands: t.hands,
+            finger_holds: a.holds,
+            scene_points,
+            seed: c.seed,
+            guidance: c.guidance.clone(),
+        };
+        TaskPlan {
+            task: a.task.clone(),
+            route: a.route,
+            key_points: a.key_points,
+            motion,
+            spans: t.spans,
+            pick: a.pick,
+            place: a.place,
+            object: a.object,
+            final_pelvis: a.final_pelvis,
+            root_correction: c.root_correction,
+            planning_ms: a.started.elapsed().as_secs_f64() * 1e3,
+        }
+    }
+
+    fn grasp(
+        &self,
+        object: &GraspObject,
+        pose: ObjectPose,
+        env: &SceneSdf,
+        cloud: &[Vec3],
+        floor: f32,
+        hand: Option<Hand>,
+        seed: u64,
+    ) -> Result<GraspOutcome, TaskFailure> {
+        let context = context_points(cloud, pose.position, floor);
+        let req = GraspRequest {
+            object,
+            pose,
+            scene: env,
+            scene_points: &context,
+            floor,
+            hand,
+            candidates: self.config.grasp_candidates,
+            seed,
+        };
+        let body = BodyModel::canonical();
+        let outcome = match &self.sgap {
+            Some(model) => {
+                grasp_with_model(model, body, &req).or_else(|_| grasp_with_optimizer(body, &req, &self.config.optimizer))
+            }
+            None => grasp_with_optimizer(body, &req, &self.config.optimizer),
+        };
+        outcome.map_err(|e| TaskFailure::NoGrasp(e.to_string()))
+    }
+}
+
+struct FinishArgs<'a> {
+    task: &'a Task,
+    start: &'a Pose,
+    nav: &'a NavScene,
+    t: Timeline,
+    route: Option<Route>,
+    key_points: Vec<KeyPoint>,
+    pick: Option<GraspOutcome>,
+    place: Option<GraspOutcome>,
+    object: Option<ObjectTrackRule>,
+    holds: Vec<FingerHold>,
+    exclude: Option<ObjectId>,
+    final_pelvis: Vec3,
+    started: Instant,
+}

@@ -1,0 +1,219 @@
+use bevy::math::{Quat, Vec2, Vec3};
+
+use super::testing::*;
+use super::*;
+use crate::diffusion::autoregress::{FingerHold, PelvisAnchor, start_pose_facing};
+use crate::diffusion::sampler::GuidanceConfig;
+use crate::skeleton::{Hand, Pose, Skeleton};
+
+fn planner() -> TaskPlanner {
+    // Guidance off: the random model's motion is noise either way, and the tests stay fast.
+    TaskPlanner::new(TaskPlannerConfig { guidance: GuidanceConfig::off(), ..Default::default() })
+}
+
+fn standing_at(p: Vec2, facing: Vec2) -> Pose {
+    start_pose_facing(&[p, p + facing], &Skeleton::canonical())
+}
+
+fn xz(v: Vec3) -> Vec2 {
+    Vec2::new(v.x, v.z)
+}
+
+#[test]
+fn go_to_walks_the_route_and_ends_on_the_goal_anchor() {
+    let nav = test_nav_scene(false).unwrap();
+    let start = standing_at(Vec2::new(-2.5, -2.0), Vec2::X);
+    let task = Task::GoTo { target: Vec2::new(2.5, 2.0) };
+    let plan = planner().plan(&nav, &start, &task).unwrap();
+    let n = plan.total_frames();
+    // ~6.4 m at 1.1 m/s and a short stand.
+    assert!(n > 150 && n < 400, "{n} frames");
+    assert_eq!(plan.spans.first().unwrap().start, 0);
+    assert_eq!(plan.spans.last().unwrap().end, n);
+    assert!(plan.spans.iter().all(|s| s.phase == TaskPhase::Approaching));
+    assert!(xz(plan.final_pelvis).distance(Vec2::new(2.5, 2.0)) < 0.15);
+    let last = plan.motion.pelvis.last().unwrap();
+    assert_eq!(last.frame, n - 1);
+    assert!(plan.motion.pelvis.windows(2).all(|w| w[0].frame < w[1].frame));
+
+    let mut runner = TaskRunner::new(task, start);
+    runner.plan(&planner(), &nav, tiny_random_model().unwrap()).unwrap();
+    assert_eq!(runner.frames_ready(), 0);
+    let mut ready = Vec::new();
+    while !runner.step().unwrap() {
+        ready.push(runner.frames_ready());
+    }
+    assert!(ready.windows(2).all(|w| w[0] <= w[1]), "frames only become ready");
+    assert!(ready.iter().any(|r| *r > 0 && *r < n), "frames are playable before the end");
+    assert_eq!(runner.frames_ready(), n);
+    // The root correction puts the (random) motion onto the planned anchors.
+    let end = runner.frames().last().unwrap().root_translation;
+    assert!(xz(end).distance(xz(plan.final_pelvis)) < 0.02, "{end} vs {}", plan.final_pelvis);
+    assert_eq!(runner.phase_at(n), TaskPhase::Done);
+}
+
+#[test]
+fn relocate_carries_the_object_from_its_place_to_the_target() {
+    let nav = test_nav_scene(true).unwrap();
+    let start = standing_at(Vec2::new(0.0, -1.5), Vec2::Y);
+    let target = crate::grasp::ObjectPose::new(TEST_PLACE, 0.5);
+    let task = Task::Relocate { object: ObjectRef::Name("bottle".into()), target };
+    let mut runner = TaskRunner::new(task, start);
+    runner.plan(&planner(), &nav, tiny_random_model().unwrap()).unwrap();
+    let plan = runner.plan_ref().unwrap().clone();
+    let phases: Vec<TaskPhase> = plan.spans.iter().map(|s| s.phase).collect();
+    assert_eq!(phases, [TaskPhase::Approaching, TaskPhase::Grasping, TaskPhase::Carrying, TaskPhase::Placing]);
+    let rule = plan.object.clone().unwrap();
+    assert!(rule.grasp_frame < rule.release_frame);
+    assert!((rule.start.position - TEST_BOTTLE).length() < 1e-5);
+    assert_eq!(plan.motion.hands.len(), 3);
+    assert_eq!(plan.motion.finger_holds.len(), 1);
+    assert_eq!(plan.route.as_ref().unwrap().waypoints.iter().filter(|w| w.key_point.is_some()).count(), 3);
+    // The pick-up stance is beside the first table, the place stance beside the second.
+    let (pick, place) = (plan.pick.as_ref().unwrap(), plan.place.as_ref().unwrap());
+    assert!(pick.anchors.pelvis[0] > 0.3 && place.anchors.pelvis[0] < -0.3, "{:?} {:?}", pick.anchors, place.anchors);
+    assert_eq!(pick.hand, place.hand);
+    assert!(plan.motion.scene_points.len() < nav.points().len(), "the object's own points are left out");
+
+    runner.run_to_end().unwrap();
+    let objects = runner.object_poses();
+    assert_eq!(objects.len(), plan.total_frames());
+    for f in 0..rule.grasp_frame {
+        assert!((objects[f].0 - TEST_BOTTLE).length() < 1e-6, "resting before the grasp");
+    }
+    let (end, rot) = *objects.last().unwrap();
+    assert!((end - TEST_PLACE).length() < 1e-4);
+    assert!(rot.angle_between(Quat::from_rotation_y(0.5)) < 1e-3);
+    // The blends keep the object from jumping at the grasp and the release (the random hand may
+    // move fast, but no single frame teleports the object across the room).
+    for w in objects.windows(2) {
+        assert!(w[0].0.distance(w[1].0) < 0.5);
+    }
+    let track = runner.object_track().unwrap();
+    assert_eq!(track.kind, "bottle");
+    assert_eq!(track.positions.len(), runner.frames_ready());
+    assert_eq!(runner.resting_object_pose(runner.frames_ready()).unwrap().1, target);
+}
+
+#[test]
+fn failures_are_typed() {
+    let nav = test_nav_scene(true).unwrap();
+    let start = standing_at(Vec2::new(0.0, -1.5), Vec2::Y);
+    let p = planner();
+    let closed = p.plan(&nav, &start, &Task::GoTo { target: TEST_CLOSED });
+    assert!(matches!(closed, Err(TaskFailure::Unreachable(_))), "{closed:?}");
+    let inside = Task::Relocate {
+        object: ObjectRef::Name("bottle".into()),
+        target: crate::grasp::ObjectPose::new(TEST_TABLE_CENTRE, 0.0),
+    };
+    assert!(matches!(p.plan(&nav, &start, &inside), Err(TaskFailure::TargetInsideFurniture(_))));
+    let missing = Task::Relocate {
+        object: ObjectRef::Name("cup".into()),
+        target: crate::grasp::ObjectPose::new(TEST_PLACE, 0.0),
+    };
+    assert!(matches!(p.plan(&nav, &start, &missing), Err(TaskFailure::ObjectMissing(_))));
+    let nan = Task::GoTo { target: Vec2::new(f32::NAN, 0.0) };
+    assert!(matches!(p.plan(&nav, &start, &nan), Err(TaskFailure::NonFinite(_))));
+    let chair = Task::SitOn { chair: ChairRef::Id("chair_9".into()) };
+    assert!(matches!(p.plan(&nav, &start, &chair), Err(TaskFailure::ChairMissing(_))));
+    // A failed plan leaves the runner failed, not half-started.
+    let mut runner = TaskRunner::new(Task::GoTo { target: TEST_CLOSED }, start);
+    assert!(runner.plan(&p, &nav, tiny_random_model().unwrap()).is_err());
+    assert!(matches!(runner.state(), RunnerState::Failed(TaskFailure::Unreachable(_))));
+    assert!(matches!(runner.step(), Err(TaskFailure::Unreachable(_))));
+    assert_eq!(runner.phase_at(0), TaskPhase::Failed);
+}
+
+#[test]
+fn a_cancelled_relocation_leaves_the_object_where_it_was() {
+    let nav = test_nav_scene(true).unwrap();
+    let start = standing_at(Vec2::new(0.0, -1.5), Vec2::Y);
+    let target = crate::grasp::ObjectPose::new(TEST_PLACE, 0.0);
+    let mut runner = TaskRunner::new(Task::Relocate { object: ObjectRef::Name("bottle".into()), target }, start);
+    runner.plan(&planner(), &nav, tiny_random_model().unwrap()).unwrap();
+    for _ in 0..6 {
+        runner.step().unwrap();
+    }
+    runner.cancel();
+    assert!(matches!(runner.step(), Err(TaskFailure::Cancelled)));
+    let (id, rest) = runner.resting_object_pose(runner.frames_ready()).unwrap();
+    assert_eq!(nav.scene().object(id).unwrap().label, "bottle");
+    assert!((rest.position - TEST_BOTTLE).length() < 1e-6);
+}
+
+#[test]
+fn sitting_and_standing_up_are_planned_around_the_seat() {
+    let nav = test_nav_scene(false).unwrap();
+    let start = standing_at(Vec2::new(0.0, -2.0), Vec2::Y);
+    let seat = Vec3::new(0.0, 0.45, 1.5);
+    let plan = planner().plan(&nav, &start, &Task::SitOn { chair: ChairRef::Seat { position: seat, facing_deg: 180.0 } });
+    let plan = plan.unwrap();
+    let phases: Vec<TaskPhase> = plan.spans.iter().map(|s| s.phase).collect();
+    assert_eq!(phases, [TaskPhase::Approaching, TaskPhase::Sitting]);
+    // Walks to the front of the seat (facing -Z: the front is at smaller z), then sits.
+    let route = plan.route.as_ref().unwrap().floor_points();
+    assert!(route.last().unwrap().distance(Vec2::new(0.0, 0.95)) < 0.15, "{:?}", route.last());
+    assert!((plan.final_pelvis.y - 0.55).abs() < 1e-4);
+    assert!(plan.motion.labels.contains(&crate::motion::ActionLabel::SitDown));
+
+    let mut seated = standing_at(Vec2::new(0.0, 1.45), -Vec2::Y);
+    seated.root_translation.y = 0.55;
+    let up = planner().plan(&nav, &seated, &Task::StandUp).unwrap();
+    assert!(up.spans.iter().all(|s| s.phase == TaskPhase::StandingUp));
+    assert!(xz(up.final_pelvis).distance(Vec2::new(0.0, 1.1)) < 1e-3, "steps forward: {}", up.final_pelvis);
+}
+
+#[test]
+fn root_correction_interpolates_residuals_and_waits_for_the_next_anchor() {
+    let anchors = [
+        PelvisAnchor { frame: 10, position: Vec3::new(1.0, 0.9, 0.0) },
+        PelvisAnchor { frame: 20, position: Vec3::new(2.0, 0.9, 1.0) },
+    ];
+    let mut c = RootCorrection::new(&anchors, true);
+    let pelvis = vec![Vec2::ZERO; 15];
+    c.observe(&pelvis);
+    assert_eq!(c.finalizable(15, false), 11, "frames after anchor 10 wait for anchor 20");
+    assert_eq!(c.finalizable(15, true), 15);
+    assert!((c.offset(5) - Vec2::new(0.5, 0.0)).length() < 1e-6);
+    assert!((c.offset(10) - Vec2::new(1.0, 0.0)).length() < 1e-6);
+    c.observe(&vec![Vec2::ZERO; 25]);
+    assert_eq!(c.finalizable(25, false), 25);
+    assert!((c.offset(15) - Vec2::new(1.5, 0.5)).length() < 1e-6);
+    assert!((c.offset(24) - Vec2::new(2.0, 1.0)).length() < 1e-6, "held after the last anchor");
+    let off = RootCorrection::new(&anchors, false);
+    assert_eq!(off.offset(10), Vec2::ZERO);
+    assert_eq!(off.finalizable(3, false), 3);
+}
+
+#[test]
+fn the_object_track_blends_into_and_out_of_the_hand() {
+    let rule = ObjectTrackRule {
+        id: crate::scene::ObjectId(0),
+        kind: "bottle".into(),
+        size: Vec3::splat(0.1),
+        start: crate::grasp::ObjectPose::new(Vec3::ZERO, 0.0),
+        target: crate::grasp::ObjectPose::new(Vec3::new(2.0, 0.0, 0.0), 1.0),
+        hand: Hand::Right,
+        grasp_frame: 10,
+        release_frame: 40,
+        blend_frames: 4,
+        offset_position: Vec3::new(0.0, -0.1, 0.0),
+        offset_rotation: Quat::IDENTITY,
+    };
+    let wrist = (Vec3::new(1.0, 1.0, 0.0), Quat::IDENTITY);
+    assert_eq!(rule.at(9, wrist).0, Vec3::ZERO);
+    assert!((rule.at(25, wrist).0 - Vec3::new(1.0, 0.9, 0.0)).length() < 1e-6, "attached");
+    let first = rule.at(10, wrist).0;
+    assert!(first.length() > 0.0 && first.length() < 0.5, "blends in: {first}");
+    let before = rule.at(39, wrist).0;
+    assert!(before.distance(Vec3::new(2.0, 0.0, 0.0)) < 0.5, "blends out: {before}");
+    assert_eq!(rule.at(40, wrist).0, Vec3::new(2.0, 0.0, 0.0));
+    assert_eq!(rule.resting_after(39).position, Vec3::ZERO);
+    assert_eq!(rule.resting_after(40).position.x, 2.0);
+    let hold = FingerHold { hand: Hand::Right, grasp_frame: 10, release_frame: 20, fingers: [Quat::IDENTITY; 15] };
+    assert_eq!(finger_hold_weight(&hold, 2), 0.0);
+    assert_eq!(finger_hold_weight(&hold, 15), 1.0);
+    let w = finger_hold_weight(&hold, 7);
+    assert!(w > 0.0 && w < 1.0);
+}
+

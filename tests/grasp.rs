@@ -1,0 +1,156 @@
+//! Integration tests of the grasp module (SGAP): the data set builder is deterministic whatever the
+//! thread count, a briefly trained model ships and loads, selection keeps its rules on a held-out
+//! evaluation scene, the optimizer grasps there, infeasible requests are typed errors, and the GLB
+//! of the chosen pose is valid glTF.
+
+use std::path::PathBuf;
+
+use bevy::math::Vec3;
+use bevy_hosig::grasp::cvae::{SgapConfig, TrainOptions, train};
+use bevy_hosig::grasp::dataset::{DatasetConfig, GraspDataset, build_dataset};
+use bevy_hosig::grasp::eval::scene_cases;
+use bevy_hosig::grasp::features::RECORD_LEN;
+use bevy_hosig::grasp::optimizer::FnField;
+use bevy_hosig::grasp::select::{GraspMethod, GraspRequest, grasp_glb, grasp_pose, grasp_with_model, precheck};
+use bevy_hosig::grasp::{BodyModel, GraspError, GraspObject, ObjectPose, SgapModel};
+use bevy_hosig::learn::ModelFileError;
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hosig_grasp_it_{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn small_dataset(dir: &PathBuf, samples: usize, workers: usize) -> GraspDataset {
+    let config = DatasetConfig { samples, workers, first_seed: 40, ..DatasetConfig::default() };
+    let manifest = build_dataset(dir, &config, false).expect("data set");
+    assert_eq!(manifest.count, samples);
+    GraspDataset::load(dir).expect("loads")
+}
+
+#[test]
+fn dataset_is_deterministic_across_worker_counts() {
+    let (a, b) = (temp("det_a"), temp("det_b"));
+    let one = small_dataset(&a, 12, 1);
+    let two = small_dataset(&b, 12, 2);
+    assert_eq!(one.records.len(), 12 * RECORD_LEN);
+    assert_eq!(one.records, two.records, "the same records whatever the thread count");
+    let infos = std::fs::read_to_string(a.join("samples.jsonl")).unwrap();
+    for line in infos.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(v["seed"].as_u64().unwrap() < 100_000, "training seeds only");
+        assert_eq!(v["contact"], true);
+        assert!(v["scene_penetration"].as_f64().unwrap() <= 0.01);
+    }
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+#[test]
+fn a_trained_model_ships_loads_and_selects_by_its_rules() {
+    let data = temp("train_data");
+    small_dataset(&data, 16, 2);
+    let out_dir = temp("train_out");
+    let out = out_dir.join("sgap.safetensors");
+    let config = SgapConfig { steps: 4, batch: 8, ..SgapConfig::default() };
+    let options = TrainOptions {
+        data: data.clone(),
+        out: out.clone(),
+        checkpoints: out_dir.join("ckpt"),
+        resume: false,
+        max_seconds: 120.0,
+        log_every: 2,
+        checkpoint_every: 2,
+        quiet: true,
+    };
+    let report = train(&config, &options).expect("trains");
+    assert_eq!(report.steps, 4);
+    assert!(report.validation_loss.is_finite());
+    assert!(std::fs::metadata(&out).unwrap().len() < 10 * 1024 * 1024, "ships under 10 MB");
+    assert!(out_dir.join("ckpt/loss.png").is_file() && out_dir.join("ckpt/loss.csv").is_file());
+    // Resuming continues from step 4.
+    let more = TrainOptions { resume: true, ..options.clone() };
+    let resumed = train(&SgapConfig { steps: 6, ..config.clone() }, &more).expect("resumes");
+    assert_eq!(resumed.steps, 6);
+
+    let model = SgapModel::load(&out).expect("loads");
+    assert_eq!(model.config.latent, 16);
+    // A config naming another model is a typed error naming the file.
+    let wrong = out_dir.join("wrong.safetensors");
+    std::fs::copy(&out, &wrong).unwrap();
+    let text = std::fs::read_to_string(out_dir.join("sgap.json")).unwrap().replace("\"sgap\"", "\"scomogen\"");
+    std::fs::write(out_dir.join("wrong.json"), text).unwrap();
+    match SgapModel::load(&wrong) {
+        Err(GraspError::Model(ModelFileError::WrongModel { path, .. })) => assert!(path.ends_with("wrong.json")),
+        other => panic!("{other:?}"),
+    }
+
+    let body = BodyModel::canonical();
+    let case = scene_cases(100_000, &["bottle"]).expect("evaluation scene").remove(0);
+    let object = GraspObject::new(&case.kind).unwrap();
+    let req = GraspRequest {
+        object: &object,
+        pose: case.pose,
+        scene: &case.env,
+        scene_points: &case.cloud,
+        floor: case.floor,
+        hand: None,
+        candidates: 10,
+        seed: 3,
+    };
+    match grasp_with_model(&model, body, &req) {
+        Ok(outcome) => {
+            assert_eq!(outcome.candidates, 10);
+            assert!(outcome.chosen < 10);
+            assert!(outcome.contact && outcome.fingers.holds());
+            assert!(outcome.scene_penetration <= 0.05);
+            assert_eq!(outcome.anchors.fingers_6d.len(), 15);
+            // Nothing ranked before the chosen candidate held the object.
+            for s in &outcome.scores {
+                assert_ne!(s.contact, Some(true).filter(|_| s.scene_penetration < outcome.scene_penetration - 1e-3));
+            }
+        }
+        Err(e) => assert!(
+            matches!(e, GraspError::Collides { .. } | GraspError::NoContact(_) | GraspError::OutOfReach(_)),
+            "{e}"
+        ),
+    }
+    // With the optimizer as fallback a grasp is found on this case.
+    let (outcome, method) = grasp_pose(Some(&model), body, &req).expect("a grasp");
+    assert!(outcome.contact, "{method:?}");
+    assert!(outcome.scene_penetration <= 0.01 || method == GraspMethod::Sgap);
+    let glb = grasp_glb(&outcome.pose, &object, &case.pose).expect("glb");
+    let gltf = gltf::Gltf::from_slice(&glb).expect("valid glTF");
+    assert_eq!(gltf.animations().count(), 1);
+    assert!(gltf.nodes().any(|n| n.name() == Some("object:bottle")));
+    let _ = std::fs::remove_dir_all(&data);
+    let _ = std::fs::remove_dir_all(&out_dir);
+}
+
+#[test]
+fn infeasible_requests_are_typed_errors() {
+    let object = GraspObject::new("cup").unwrap();
+    // Behind glass: a closed box holds the object.
+    let glass = FnField(|p: Vec3| {
+        let q = (p - Vec3::new(0.0, 1.0, 0.0)).abs() - Vec3::splat(0.4);
+        q.max(Vec3::ZERO).length() + q.max_element().min(0.0)
+    });
+    let req = |pose, scene| GraspRequest {
+        object: &object,
+        pose,
+        scene,
+        scene_points: &[],
+        floor: 0.0,
+        hand: None,
+        candidates: 10,
+        seed: 1,
+    };
+    let inside = ObjectPose::new(Vec3::new(0.0, 0.9, 0.0), 0.0);
+    assert!(matches!(precheck(&req(inside, &glass)), Err(GraspError::Enclosed(_))));
+    let open = FnField(|p: Vec3| p.y + 0.05);
+    let high = ObjectPose::new(Vec3::new(0.0, 2.5, 0.0), 0.0);
+    assert!(matches!(precheck(&req(high, &open)), Err(GraspError::OutOfReach(_))));
+    let body = BodyModel::canonical();
+    assert!(matches!(grasp_pose(None, body, &req(inside, &glass)), Err(GraspError::Enclosed(_))));
+    assert!(matches!(GraspObject::new("piano"), Err(GraspError::UnknownObject(_))));
+}
