@@ -12,11 +12,11 @@ use bevy::math::Vec3;
 use bevy_hosig::grasp::cvae::{SgapConfig, SgapStats, SgapTrainer};
 use bevy_hosig::grasp::eval::scene_cases;
 use bevy_hosig::grasp::features::{ENCODER_DIM, GraspCondition};
-use bevy_hosig::skeleton::Hand;
 use bevy_hosig::grasp::select::{GraspRequest, grasp_with_model, grasp_with_optimizer, select_candidates};
 use bevy_hosig::grasp::{BodyModel, GraspObject, OptimizerConfig, SgapModel};
 use bevy_hosig::scene::Aabb;
 use bevy_hosig::scene::sdf::SdfGrid;
+use bevy_hosig::skeleton::Hand;
 use candle_core::Device;
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -35,16 +35,20 @@ fn model() -> SgapModel {
 }
 
 fn bench_selection(c: &mut Criterion) {
+    // A batch of 10 is too small to share among threads: on this 2-core machine candle's threaded
+    // matmul spends more time synchronizing than computing (decoder 2.4 ms threaded, 0.8 ms not).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: set before any other thread exists.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     let model = model();
     let body = BodyModel::canonical();
     let cases = scene_cases(100_001, &["bottle", "cup"]).expect("evaluation scene");
     for case in &cases {
         let object = GraspObject::new(&case.kind).unwrap();
         let p = case.pose.position;
-        let context = Aabb::new(
-            Vec3::new(p.x - 1.3, case.floor, p.z - 1.3),
-            Vec3::new(p.x + 1.3, case.floor + 2.0, p.z + 1.3),
-        );
+        let context =
+            Aabb::new(Vec3::new(p.x - 1.3, case.floor, p.z - 1.3), Vec3::new(p.x + 1.3, case.floor + 2.0, p.z + 1.3));
         let grid = SdfGrid::new(&case.env, context, 0.02, 0.3).expect("grid");
         let req = GraspRequest {
             object: &object,
@@ -70,12 +74,19 @@ fn bench_selection(c: &mut Criterion) {
         let t_condition = t.elapsed();
         let t = std::time::Instant::now();
         let _ = model.sample(&condition, 10, 7);
-        println!("{}: condition {:?}, decoder {:?}, cloud {} points", case.kind, t_condition, t.elapsed(), case.cloud.len());
+        println!(
+            "{}: condition {:?}, decoder {:?}, cloud {} points",
+            case.kind,
+            t_condition,
+            t.elapsed(),
+            case.cloud.len()
+        );
         for hand in [Hand::Right, Hand::Left] {
             let condition = GraspCondition::new(&object, &case.pose, &case.cloud, case.floor, hand);
-            c.bench_function(&format!("sgap 10 candidates + selection, condition ready ({}, {hand:?})", case.kind), |b| {
-                b.iter(|| black_box(select_candidates(&model, body, black_box(&req), &condition).is_ok()))
-            });
+            c.bench_function(
+                &format!("sgap 10 candidates + selection, condition ready ({}, {hand:?})", case.kind),
+                |b| b.iter(|| black_box(select_candidates(&model, body, black_box(&req), &condition).is_ok())),
+            );
         }
         c.bench_function(&format!("sgap decoder, 10 candidates ({})", case.kind), |b| {
             b.iter(|| black_box(model.sample(&condition, 10, 7).is_ok()))

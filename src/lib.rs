@@ -26,8 +26,13 @@ pub mod task;
 pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};
     pub use crate::plugin::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PosePlayback, PoseSystems};
+    pub use crate::plugin::{
+        CancelTask, HosigCharacter, HosigModels, HosigObject, HosigPlugin, HosigScene, HosigSystems, HosigTask,
+        IssueTask, TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted,
+    };
     pub use crate::rig::RigMap;
     pub use crate::skeleton::{Pose, Skeleton};
+    pub use crate::task::{ChairRef, TaskFailure, TaskPhase};
 }
 
 /// The README's code blocks compile as doc tests, so the front page cannot rot.

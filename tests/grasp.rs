@@ -103,7 +103,7 @@ fn a_trained_model_ships_loads_and_selects_by_its_rules() {
             assert_eq!(outcome.candidates, 10);
             assert!(outcome.chosen < 10);
             assert!(outcome.contact && outcome.fingers.holds());
-            assert!(outcome.scene_penetration <= 0.05);
+            assert!(outcome.scene_penetration <= 0.01);
             assert_eq!(outcome.anchors.fingers_6d.len(), 15);
             // Nothing ranked before the chosen candidate held the object.
             for s in &outcome.scores {

@@ -15,8 +15,8 @@ use bevy::math::{Mat3, Quat, Vec2, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::corpus::quality::{hand_contact_points, object_surface_distance};
 use crate::corpus::locomotion::LocomotionLibrary;
+use crate::corpus::quality::{hand_contact_points, object_surface_distance};
 use crate::corpus::{CorpusClip, GraspEvent, ObjectTrack};
 use crate::motion::{ActionLabel, FPS, MotionClip};
 use crate::scene::procedural::{OBJECT_KINDS, object_mesh};
@@ -24,8 +24,8 @@ use crate::skeleton::ik::{TwoBoneChain, set_world_rotation};
 use crate::skeleton::limits::{JointLimits, joint_limits};
 use crate::skeleton::rotation::{heading_of, wrap_angle};
 use crate::skeleton::{
-    FINGER_JOINTS_PER_HAND, HEAD, Hand, LEFT_ANKLE, LEFT_HIP, NECK, PARENTS, PELVIS, Pose, RELAXED_CURL,
-    RIGHT_ANKLE, RIGHT_HIP, SPINE1, SPINE2, SPINE3, Skeleton, WorldPose, finger_curl_rotations,
+    FINGER_JOINTS_PER_HAND, HEAD, Hand, LEFT_ANKLE, LEFT_HIP, NECK, PARENTS, PELVIS, Pose, RELAXED_CURL, RIGHT_ANKLE,
+    RIGHT_HIP, SPINE1, SPINE2, SPINE3, Skeleton, WorldPose, finger_curl_rotations,
 };
 
 /// What to synthesize: minutes of pick-and-place episodes and of sit episodes.
@@ -428,8 +428,7 @@ fn close_fingers(
         let fp = &pts[1 + finger * 4 + 1..1 + finger * 4 + 4];
         fp.iter()
             .map(|p| {
-                (object_distance(kind, size, object, *p) - FINGER_CONTACT_GAP)
-                    .min(p.y - support_y - SURFACE_CLEARANCE)
+                (object_distance(kind, size, object, *p) - FINGER_CONTACT_GAP).min(p.y - support_y - SURFACE_CLEARANCE)
             })
             .fold(f32::INFINITY, f32::min)
     };
@@ -460,7 +459,8 @@ fn close_fingers(
         }
         let rots = finger_curl_rotations(&rig.sk, hand, lo);
         out[finger * 3..finger * 3 + 3].copy_from_slice(&rots[finger * 3..finger * 3 + 3]);
-        work.local_rotations[first + finger * 3..first + finger * 3 + 3].copy_from_slice(&out[finger * 3..finger * 3 + 3]);
+        work.local_rotations[first + finger * 3..first + finger * 3 + 3]
+            .copy_from_slice(&out[finger * 3..finger * 3 + 3]);
     }
     out
 }
@@ -570,7 +570,7 @@ fn walk(
 ) -> Result<MotionClip, InteractionError> {
     let req = WalkRequest {
         points,
-        speed: rng.random_range(0.9..1.35),
+        speed: rng.random_range(0.85..1.25),
         start_heading,
         end_heading,
         start_idle_frames: rng.random_range(6..15),
@@ -870,10 +870,7 @@ pub fn pick_place_episode_with(
     };
     // The object where sampled, or nearer the edge when the arm cannot reach it there.
     let objects_a: Vec<Rigid> = placement_depths(rel_a.y, edge_a)
-        .map(|forward| Rigid {
-            rotation: yaw(object_yaw_a),
-            translation: floor_a + left_a * rel_a.x + fwd_a * forward,
-        })
+        .map(|forward| Rigid { rotation: yaw(object_yaw_a), translation: floor_a + left_a * rel_a.x + fwd_a * forward })
         .collect();
     let sampled_turn = rng.random_range(0.6..1.1f32);
     let grasps = grasp_candidates(grasp, sampled_turn);
@@ -959,7 +956,8 @@ pub fn pick_place_episode_with(
         for k in [0.0f32, 0.3, -0.3, 0.6, -0.6, 0.9, -0.9, 1.2, -1.2, 1.6, -1.6] {
             let target = carry_target(0, grasped_yaw + k);
             let mut pose = walk0.clone();
-            let cost = 10.0 * rig.solve_arm(&mut pose, hand, target.translation, WristTurn::World(target.rotation), pole)
+            let cost = 10.0
+                * rig.solve_arm(&mut pose, hand, target.translation, WristTurn::World(target.rotation), pole)
                 + 0.05 * k.abs();
             if cost < best.0 {
                 best = (cost, grasped_yaw + k);
@@ -1141,7 +1139,15 @@ fn lerp_plants(a: &[FootPlant; 2], b: &[FootPlant; 2], t: f32) -> [FootPlant; 2]
 /// height, facing its axis, turned `turn` rad from the line of approach towards the body's middle, the
 /// fingers wrapping round it and pitched down by `pitch`. Top grasps put the palm on the top, the
 /// fingers along the approach turned `turn` rad towards the middle.
-fn grasp_wrist(standing: &WorldPose, hand: Hand, size: Vec3, grasp: GraspKind, object: Rigid, turn: f32, pitch: f32) -> Rigid {
+fn grasp_wrist(
+    standing: &WorldPose,
+    hand: Hand,
+    size: Vec3,
+    grasp: GraspKind,
+    object: Rigid,
+    turn: f32,
+    pitch: f32,
+) -> Rigid {
     let shoulder = standing.positions[TwoBoneChain::arm(hand).root];
     let heading = heading_of(standing.rotations[PELVIS]);
     let medial = yaw(heading) * if hand == Hand::Left { Vec3::NEG_X } else { Vec3::X };
@@ -1251,7 +1257,11 @@ pub fn sit_episode(loco: &impl Locomotion, rng: &mut ChaCha8Rng) -> Result<Corpu
                 };
                 let on_thigh = w.positions[hip].lerp(w.positions[knee], 0.7) + Vec3::Y * 0.1;
                 let rot = yaw(heading)
-                    * Quat::from_rotation_y(if hand == Hand::Left { -std::f32::consts::FRAC_PI_2 } else { std::f32::consts::FRAC_PI_2 });
+                    * Quat::from_rotation_y(if hand == Hand::Left {
+                        -std::f32::consts::FRAC_PI_2
+                    } else {
+                        std::f32::consts::FRAC_PI_2
+                    });
                 let target = on_thigh - rot * palm_local(hand) + Vec3::Y * 0.02;
                 let mut ik = pose.clone();
                 let pole = rig.arm_pole(&w, hand, heading);
@@ -1269,7 +1279,8 @@ pub fn sit_episode(loco: &impl Locomotion, rng: &mut ChaCha8Rng) -> Result<Corpu
     let down_frames = frames_of(rng.random_range(1.4..2.0));
     for i in 1..=down_frames {
         let s = i as f32 / down_frames as f32;
-        let pose = sit_pose(&s0, &plants0, window(s, 0.0, 0.85), window(s, 0.15, 1.0), bump(s, 0.5), window(s, 0.3, 1.0));
+        let pose =
+            sit_pose(&s0, &plants0, window(s, 0.0, 0.85), window(s, 0.15, 1.0), bump(s, 0.5), window(s, 0.3, 1.0));
         ep.push(pose, ActionLabel::SitDown);
     }
     // Sit: breathing, a look around.
@@ -1287,7 +1298,8 @@ pub fn sit_episode(loco: &impl Locomotion, rng: &mut ChaCha8Rng) -> Result<Corpu
         ep.push(pose, ActionLabel::Sit);
     }
     // Stand up: lean forward first, then rise, ending in the next walk's first pose.
-    let away = random_point_towards(rng, Vec2::new(s0.root_translation.x, s0.root_translation.z), heading, 1.4, 2.0, 4.5);
+    let away =
+        random_point_towards(rng, Vec2::new(s0.root_translation.x, s0.root_translation.z), heading, 1.4, 2.0, 4.5);
     let from = Vec2::new(s0.root_translation.x, s0.root_translation.z);
     let path = curved_path(rng, from, away);
     let walk2 = walk(loco, rng, path, Some(heading), None)?;
@@ -1357,7 +1369,9 @@ pub fn synthesize_interactions_with(loco: &impl Locomotion, spec: &InteractionSe
         let mut failures = 0;
         while have < want && failures < 100 {
             let mut rng = ChaCha8Rng::seed_from_u64(
-                spec.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (stream << 56) ^ index.wrapping_mul(0xD6E8_FEB8_6659_FD93),
+                spec.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                    ^ (stream << 56)
+                    ^ index.wrapping_mul(0xD6E8_FEB8_6659_FD93),
             );
             index += 1;
             let episode = if stream == 1 { pick_place_episode(loco, &mut rng) } else { sit_episode(loco, &mut rng) };
@@ -1501,10 +1515,15 @@ pub(crate) mod tests {
                 for i in 0..2 {
                     if let Some((t0, from, to)) = swing[i] {
                         let u = (f - t0) as f32 / SWING_FRAMES as f32;
-                        let k = { let x = u.clamp(0.0, 1.0); x * x * (3.0 - 2.0 * x) };
-                        now[i].ankle = from.ankle.lerp(to.ankle, k) + Vec3::Y * 0.11 * (std::f32::consts::PI * u).sin().sqrt();
+                        let k = {
+                            let x = u.clamp(0.0, 1.0);
+                            x * x * (3.0 - 2.0 * x)
+                        };
+                        now[i].ankle =
+                            from.ankle.lerp(to.ankle, k) + Vec3::Y * 0.11 * (std::f32::consts::PI * u).sin().sqrt();
                         now[i].rotation = from.rotation.slerp(to.rotation, k);
-                        phase = if i == 0 { (std::f32::consts::PI * u).sin() } else { -(std::f32::consts::PI * u).sin() };
+                        phase =
+                            if i == 0 { (std::f32::consts::PI * u).sin() } else { -(std::f32::consts::PI * u).sin() };
                         if f - t0 >= SWING_FRAMES {
                             feet[i] = to;
                             now[i] = to;
@@ -1613,12 +1632,21 @@ pub(crate) mod tests {
         let fingers = close_fingers(&rig, &pose, hand, "can", size, object, 1.1);
         set_fingers(&mut pose, hand, &fingers);
         let w = rig.fk(&pose);
-        let track = ObjectTrack { kind: "can".into(), size, positions: vec![object.translation], rotations: vec![Quat::IDENTITY] };
+        let track = ObjectTrack {
+            kind: "can".into(),
+            size,
+            positions: vec![object.translation],
+            rotations: vec![Quat::IDENTITY],
+        };
         let d = hand_object_distance(&rig.sk, &w.positions, &w.rotations, hand, &track, 0);
         assert!(d < 0.006, "{d}");
         // The palm touches the side and no finger point is deep inside the can.
         let palm = w.positions[hand.wrist()] + w.rotations[hand.wrist()] * palm_local(hand);
-        assert!(object_distance("can", size, object, palm).abs() < 5e-3, "palm {}", object_distance("can", size, object, palm));
+        assert!(
+            object_distance("can", size, object, palm).abs() < 5e-3,
+            "palm {}",
+            object_distance("can", size, object, palm)
+        );
         for p in hand_contact_points(&rig.sk, &w.positions, &w.rotations, hand) {
             assert!(object_distance("can", size, object, p) > -0.004, "{p}");
         }
@@ -1659,15 +1687,18 @@ pub(crate) mod tests {
         let n = clip.clip.frame_count();
         let mut worst = f32::INFINITY;
         for f in 0..n {
-            let surface = if f <= g.grasp_frame { object.positions[0] } else if f >= g.release_frame { object.positions[n - 1] } else { continue };
+            let surface = if f <= g.grasp_frame {
+                object.positions[0]
+            } else if f >= g.release_frame {
+                object.positions[n - 1]
+            } else {
+                continue;
+            };
             let w = rig.fk(&clip.clip.pose(f));
             for p in hand_contact_points(&rig.sk, &w.positions, &w.rotations, g.hand) {
                 // Within 7 cm of the object's centre horizontally: over the surface (objects stand at
                 // least 8 cm past its edge).
                 if Vec2::new(p.x - surface.x, p.z - surface.z).length() < 0.07 {
-                    if p.y - surface.y < worst {
-                        println!("low frame {f} {:?} {:.4} (grasp {} release {})", clip.clip.labels[f], p.y - surface.y, g.grasp_frame, g.release_frame);
-                    }
                     worst = worst.min(p.y - surface.y);
                 }
             }
@@ -1677,11 +1708,16 @@ pub(crate) mod tests {
 
     fn check_pick_place(clip: &CorpusClip) {
         let rig = Rig::new();
-        let q = check_clip(clip, &rig.sk, Some(&|p: &Pose| limit_violations(p).iter().map(|v| v.1).fold(0.0, f32::max)));
+        let q =
+            check_clip(clip, &rig.sk, Some(&|p: &Pose| limit_violations(p).iter().map(|v| v.1).fold(0.0, f32::max)));
         assert!(q.finite);
         assert_eq!(q.limit_violation_frames, 0);
         for f in 0..clip.clip.frame_count() {
-            assert!(limit_violations(&clip.clip.pose(f)).is_empty(), "frame {f}: {:?}", limit_violations(&clip.clip.pose(f)));
+            assert!(
+                limit_violations(&clip.clip.pose(f)).is_empty(),
+                "frame {f}: {:?}",
+                limit_violations(&clip.clip.pose(f))
+            );
         }
         assert!(q.max_grasp_distance < 0.01, "grasp distance {}", q.max_grasp_distance);
         assert!(q.max_joint_step < 0.1, "joint step {}", q.max_joint_step);
@@ -1699,7 +1735,9 @@ pub(crate) mod tests {
         }
         let rel = |f: usize| {
             let w = rig.fk(&clip.clip.pose(f));
-            wrist_of(&w, g.hand).inverse().then(Rigid { rotation: object.rotations[f], translation: object.positions[f] })
+            wrist_of(&w, g.hand)
+                .inverse()
+                .then(Rigid { rotation: object.rotations[f], translation: object.positions[f] })
         };
         let r0 = rel(g.grasp_frame);
         for f in g.grasp_frame..g.release_frame {
@@ -1710,7 +1748,11 @@ pub(crate) mod tests {
         let placed = object.positions[g.release_frame];
         let before = rel(g.release_frame - 1);
         let held = wrist_of(&rig.fk(&clip.clip.pose(g.release_frame - 1)), g.hand).then(before);
-        assert!(held.translation.distance(placed) < 0.01, "the object jumps {} at release", held.translation.distance(placed));
+        assert!(
+            held.translation.distance(placed) < 0.01,
+            "the object jumps {} at release",
+            held.translation.distance(placed)
+        );
         assert!((object.rotations[n - 1] * Vec3::Y).dot(Vec3::Y) > 0.9999);
         // Labels in the order of the story.
         let labels = &clip.clip.labels;
@@ -1750,7 +1792,11 @@ pub(crate) mod tests {
             let q = check_clip(&clip, &rig.sk, None);
             assert!(q.finite && q.max_joint_step < 0.1 && q.foot_skating_ratio <= 0.08, "{q:?}");
             for f in 0..clip.clip.frame_count() {
-                assert!(limit_violations(&clip.clip.pose(f)).is_empty(), "frame {f}: {:?}", limit_violations(&clip.clip.pose(f)));
+                assert!(
+                    limit_violations(&clip.clip.pose(f)).is_empty(),
+                    "frame {f}: {:?}",
+                    limit_violations(&clip.clip.pose(f))
+                );
             }
             let labels = &clip.clip.labels;
             let sit: Vec<usize> = (0..labels.len()).filter(|f| labels[*f] == ActionLabel::Sit).collect();
@@ -1778,123 +1824,5 @@ pub(crate) mod tests {
         assert!(frames(true) >= (0.3 * 60.0 * FPS) as usize && frames(false) >= (0.3 * 60.0 * FPS) as usize);
         let c = synthesize_interactions_with(&TestWalker, &InteractionSetSpec { seed: 10, ..spec });
         assert_ne!(a, c);
-    }
-}
-#[cfg(test)]
-mod debug {
-    use super::*;
-    use crate::skeleton::JOINT_NAMES;
-    #[test]
-    #[ignore]
-    fn dbg_arm() {
-        let rig = Rig::new();
-        let w_rest = rig.sk.rest_positions();
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        for _ in 0..30 {
-            let mut pose = Pose::rest(&rig.sk);
-            let hand = if rng.random_bool(0.5) { Hand::Left } else { Hand::Right };
-            let shoulder = w_rest[TwoBoneChain::arm(hand).root];
-            let side = if hand == Hand::Left { 1.0 } else { -1.0 };
-            let offset =
-                Vec3::new(side * rng.random_range(-0.1..0.3), rng.random_range(-0.4..0.2), rng.random_range(0.15..0.4));
-            let target = shoulder + offset.clamp_length_max(0.47);
-            let w = rig.fk(&pose);
-            let pole = rig.arm_pole(&w, hand, 0.0);
-            let rot = hand_rotation(hand, Vec3::Z, -Vec3::X * side);
-            let chain = TwoBoneChain::arm(hand);
-            let r0 = rig.hinge_ik(&mut pose, chain, -1.0, target, pole);
-            let w = rig.fk(&pose);
-            set_world_rotation(&mut pose, &w.rotations, chain.end, rot);
-            print!("{hand:?} r0 {r0:.4} ");
-            for j in [chain.root, chain.mid, chain.end] {
-                let st = rig.limits.components(j, pose.local_rotations[j]).unwrap();
-                print!("{} {:.0} {:.0} {:.0} ex {:.2} | ", JOINT_NAMES[j], st.flex.to_degrees(), st.side.to_degrees(), st.twist.to_degrees(), rig.limits.excess(j, pose.local_rotations[j]).to_degrees());
-            }
-            println!();
-        }
-    }
-}
-#[cfg(test)]
-mod debug2 {
-    use super::*;
-    use crate::skeleton::JOINT_NAMES;
-    #[test]
-    #[ignore]
-    fn dbg_grasp() {
-        let rig = Rig::new();
-        for (hand, x) in [(Hand::Right, -0.2), (Hand::Left, 0.2)] {
-        for turn in [0.3, 0.6, 0.9, 1.2, 1.5] {
-        let mut pose = Pose::rest(&rig.sk);
-        set_fingers(&mut pose, hand, &finger_curl_rotations(&rig.sk, hand, RELAXED_CURL));
-        let w = rig.fk(&pose);
-        let size = object_mesh("can").unwrap().1;
-        let object = Rigid { rotation: Quat::IDENTITY, translation: Vec3::new(x, 0.75, 0.45) };
-        let target = grasp_wrist(&w, hand, size, grasp_kind("can", size), object, turn, 0.2);
-        let pole = rig.arm_pole(&w, hand, 0.0);
-        let chain = TwoBoneChain::arm(hand);
-        rig.hinge_ik(&mut pose, chain, -1.0, target.translation, pole);
-        let w = rig.fk(&pose);
-        set_world_rotation(&mut pose, &w.rotations, chain.end, target.rotation);
-        print!("{hand:?} turn {turn} ");
-        for j in [chain.root, chain.mid, chain.end] {
-            let st = rig.limits.components(j, pose.local_rotations[j]).unwrap();
-            print!("{} {:.0} {:.0} {:.0} ex {:.2} | ", JOINT_NAMES[j], st.flex.to_degrees(), st.side.to_degrees(), st.twist.to_degrees(), rig.limits.excess(j, pose.local_rotations[j]).to_degrees());
-        }
-        let w = rig.fk(&pose);
-        let palm = w.positions[hand.wrist()] + w.rotations[hand.wrist()] * palm_local(hand);
-        println!("palm d {:.4}", object_distance("can", size, object, palm));
-        }}
-    }
-}
-#[cfg(test)]
-mod debug3 {
-    use super::*;
-    use crate::skeleton::JOINT_NAMES;
-    #[test]
-    #[ignore]
-    fn dbg_steps() {
-        let rig = Rig::new();
-        for seed in 0..6u64 {
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let kind = OBJECT_KINDS[seed as usize % OBJECT_KINDS.len()];
-            let params = PickPlaceParams { hand: if seed % 2 == 0 { Hand::Left } else { Hand::Right }, kind: kind.into(), from_height: [0.4, 0.75, 1.3][seed as usize % 3], to_height: [1.25, 0.45, 0.9][seed as usize % 3] };
-            let clip = pick_place_episode_with(&tests::TestWalker, &params, &mut rng).unwrap();
-            let c = &clip.clip;
-            let g = clip.grasps[0];
-            println!("seed {seed} {kind} grasp {} release {} frames {}", g.grasp_frame, g.release_frame, c.frame_count());
-            let mut prev = rig.fk(&c.pose(0));
-            for f in 1..c.frame_count() {
-                let w = rig.fk(&c.pose(f));
-                let (j, d) = (0..52).map(|j| (j, w.positions[j].distance(prev.positions[j]))).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-                if d > 0.1 { println!("  frame {f} {:?} {} {:.3}", c.labels[f], JOINT_NAMES[j], d);
-                    if c.labels[f] != ActionLabel::Walk && c.labels[f] != ActionLabel::Turn {
-                    let chain = TwoBoneChain::arm(g.hand);
-                    for ff in f-2..f+2 {
-                        let p = c.pose(ff);
-                        let w = rig.fk(&p);
-                        print!("    {ff} wrist {:.3} elbow {:.3} ", w.positions[chain.end], w.positions[chain.mid]);
-                        for j in [chain.root, chain.mid, chain.end] {
-                            let st = rig.limits.components(j, p.local_rotations[j]).unwrap();
-                            print!("{} {:.0} {:.0} {:.0} | ", JOINT_NAMES[j], st.flex.to_degrees(), st.side.to_degrees(), st.twist.to_degrees());
-                        }
-                        println!();
-                    }}
-                }
-                prev = w;
-            }
-        }
-        for seed in 0..4u64 {
-            let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
-            let clip = sit_episode(&tests::TestWalker, &mut rng).unwrap();
-            let c = &clip.clip;
-            println!("sit seed {seed}");
-            let mut prev = rig.fk(&c.pose(0));
-            for f in 1..c.frame_count() {
-                let w = rig.fk(&c.pose(f));
-                let (j, d) = (0..52).map(|j| (j, w.positions[j].distance(prev.positions[j]))).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
-                if d > 0.1 { println!("  frame {f} {:?} {} {:.3}", c.labels[f], JOINT_NAMES[j], d); }
-                prev = w;
-            }
-        }
     }
 }

@@ -75,7 +75,10 @@ const SWING_LIFT_BASE: f32 = 0.05;
 const SWING_LIFT_PER_METRE: f32 = 0.1;
 const SWING_LIFT_MAX: f32 = 0.13;
 /// Legs are kept at most this share of their length from hip to ankle (a little knee bend).
-const MAX_LEG_EXTENSION: f32 = 0.97;
+const MAX_LEG_EXTENSION: f32 = 0.985;
+/// The pelvis is lowered at most this far for reach (m); a leg that still cannot reach stays straight
+/// and its foot short of the plant (rare first steps), rather than the body crouching.
+const MAX_PELVIS_DROP: f32 = 0.1;
 /// The walk weight of a turn in place (share of the gait's upper-body motion).
 const TURN_WEIGHT: f32 = 0.3;
 /// Frames the walk weight is smoothed over (half-width) and frames of stillness after the last step.
@@ -890,27 +893,77 @@ fn stance(body: &BodyFrame, standing: &FootOffset, gait: &FootOffset, w: f32) ->
     Plant { ankle: body.pos + rotate_floor(offset, body.heading), yaw: body.heading + foot_yaw }
 }
 
-/// The foot's ankle target (x, z floor point, lift above the flat height) and yaw at frame `t`.
-fn foot_at(contacts: &[Contact], t: f32, max_lift: f32) -> (Vec2, f32, f32) {
-    for (i, c) in contacts.iter().enumerate() {
-        if t < c.on {
-            // Swinging from the previous contact to this one.
-            let Some(prev) = i.checked_sub(1).map(|p| contacts[p]) else { return (c.plant.ankle, 0.0, c.plant.yaw) };
-            let s = ((t - prev.off) / (c.on - prev.off).max(1e-3)).clamp(0.0, 1.0);
-            // Smoothstep along the floor: slow off and onto the floor, a lower peak than minimum jerk.
-            let e = s * s * (3.0 - 2.0 * s);
-            let step = prev.plant.ankle.distance(c.plant.ankle);
-            let lift = (SWING_LIFT_BASE + SWING_LIFT_PER_METRE * step).min(SWING_LIFT_MAX).min(max_lift);
-            let height = lift * (PI * s).sin().max(0.0).powf(0.6);
-            let y = prev.plant.yaw + wrap_angle(c.plant.yaw - prev.plant.yaw) * e;
-            return (prev.plant.ankle.lerp(c.plant.ankle, e), height, y);
+/// Largest heel rise about the ball of a stance foot (rad), and its largest change per frame.
+const MAX_HEEL_ROLL: f32 = 0.8;
+const HEEL_ROLL_RATE: f32 = 0.08;
+
+/// Per frame and foot, the ankle's world target and rotation. Stance: the ankle pinned flat on its
+/// plant; before a lift-off, once the hip has passed over the foot and the leg could not reach the flat
+/// ankle, the heel rises about the pinned ball (as in a push-off) by as little as reaches. Swing: from
+/// the lift-off state to the next flat plant, smoothstep along the way, lifted by the step length.
+fn foot_targets(
+    sk: &Skeleton,
+    poses: &[Pose],
+    feet: &[Vec<Contact>; 2],
+    ankle_height: f32,
+    reach: f32,
+    max_lift: f32,
+) -> Vec<[(Vec3, Quat); 2]> {
+    let frames = poses.len();
+    let mut targets = vec![[(Vec3::ZERO, Quat::IDENTITY); 2]; frames];
+    for (s, (hip_joint, ball_joint)) in [(LEFT_HIP, LEFT_FOOT), (RIGHT_HIP, RIGHT_FOOT)].into_iter().enumerate() {
+        let ball_offset = sk.offsets[ball_joint];
+        let contacts = &feet[s];
+        let flat = |c: &Contact| (Vec3::new(c.plant.ankle.x, ankle_height, c.plant.ankle.y), yaw(c.plant.yaw));
+        let mut in_stance = vec![false; frames];
+        // The state at each contact's last stance frame, where its swing starts.
+        let mut lift_off: Vec<Option<(Vec3, Quat)>> = vec![None; contacts.len()];
+        for (ci, c) in contacts.iter().enumerate() {
+            let first = if c.on.is_finite() { (c.on.max(0.0).ceil() as usize).min(frames) } else { 0 };
+            let end = if c.off.is_finite() { (c.off.max(0.0).ceil() as usize).min(frames) } else { frames };
+            let (ankle, rot) = flat(c);
+            let ball = ankle + rot * ball_offset;
+            let forward = rot * Vec3::Z;
+            let mut roll = 0.0f32;
+            for f in first..end {
+                let p = &poses[f];
+                let hip = p.root_translation + p.local_rotations[PELVIS] * sk.offsets[hip_joint];
+                if c.off.is_finite() && (ankle - hip).dot(forward) < 0.0 {
+                    let cap = (roll + HEEL_ROLL_RATE).min(MAX_HEEL_ROLL);
+                    let rolled = |r: f32| ball - rot * Quat::from_rotation_x(r) * ball_offset;
+                    while roll < cap && rolled(roll).distance(hip) > reach {
+                        roll = (roll + 0.01).min(cap);
+                    }
+                }
+                let r = rot * Quat::from_rotation_x(roll);
+                targets[f][s] = (ball - r * ball_offset, r);
+                in_stance[f] = true;
+                lift_off[ci] = Some(targets[f][s]);
+            }
         }
-        if t < c.off {
-            return (c.plant.ankle, 0.0, c.plant.yaw);
+        for f in (0..frames).filter(|&f| !in_stance[f]) {
+            let t = f as f32;
+            let Some(next) = contacts.iter().position(|c| t < c.on) else {
+                targets[f][s] = contacts.last().map_or((Vec3::ZERO, Quat::IDENTITY), flat);
+                continue;
+            };
+            let end = flat(&contacts[next]);
+            let Some(prev) = next.checked_sub(1) else {
+                targets[f][s] = end;
+                continue;
+            };
+            let start = lift_off[prev].unwrap_or_else(|| flat(&contacts[prev]));
+            let (off, on) = (contacts[prev].off, contacts[next].on);
+            let u = ((t - off) / (on - off).max(1e-3)).clamp(0.0, 1.0);
+            // Smoothstep along the floor: slow off and onto the floor, a lower peak than minimum jerk.
+            let e = u * u * (3.0 - 2.0 * u);
+            let step = planar(end.0 - start.0).length();
+            let lift = (SWING_LIFT_BASE + SWING_LIFT_PER_METRE * step).min(SWING_LIFT_MAX).min(max_lift);
+            let height = lift * (PI * u).sin().max(0.0).powf(0.6);
+            targets[f][s] = (start.0.lerp(end.0, e) + Vec3::Y * height, start.1.slerp(end.1, ease(u)).normalize());
         }
     }
-    let last = contacts.last().map_or((Vec2::ZERO, 0.0), |c| (c.plant.ankle, c.plant.yaw));
-    (last.0, 0.0, last.1)
+    targets
 }
 
 /// Two-bone leg IK with the knee a hinge about its joint-limit flex axis (so knees never twist or bend
@@ -1173,7 +1226,6 @@ fn synthesize_with_profile(
     let sk = &lib.skeleton;
     let mut gait_rot = vec![Quat::IDENTITY; JOINT_COUNT];
     let mut poses: Vec<Pose> = Vec::with_capacity(frames);
-    let mut targets: Vec<[(Vec3, f32); 2]> = Vec::with_capacity(frames);
     let max_lift = gait.lift.max(0.08);
     for f in 0..frames {
         let b = &body[f];
@@ -1188,15 +1240,11 @@ fn synthesize_with_profile(
         let sway = rotate_floor(Vec2::new(pelvis_off.x, pelvis_off.z) * w, b.heading);
         let height = standing.pose.root_translation.y + (pelvis_off.y - standing.pose.root_translation.y) * w;
         pose.root_translation = Vec3::new(b.pos.x + sway.x, height, b.pos.y + sway.y);
-        let t = f as f32;
-        targets.push([0, 1].map(|s| {
-            let (p, lift, y) = foot_at(&feet[s], t, max_lift);
-            (Vec3::new(p.x, lib.ankle_height + lift, p.y), y)
-        }));
         poses.push(pose);
     }
-    // Lower the pelvis where a leg could not reach its ankle target, smoothly.
     let reach = MAX_LEG_EXTENSION * (sk.offsets[LEFT_KNEE].length() + sk.offsets[LEFT_ANKLE].length());
+    let targets = foot_targets(sk, &poses, &feet, lib.ankle_height, reach, max_lift);
+    // Lower the pelvis where a leg could not reach its ankle target, smoothly.
     let raw_drop: Vec<f32> = (0..frames)
         .map(|f| {
             let p = &poses[f];
@@ -1211,6 +1259,7 @@ fn synthesize_with_profile(
                     (-v.y - need).max(0.0)
                 })
                 .fold(0.0f32, f32::max)
+                .min(MAX_PELVIS_DROP)
         })
         .collect();
     const DROP_HALF: usize = 5;
@@ -1224,7 +1273,8 @@ fn synthesize_with_profile(
         pose.root_translation.y -= drop;
         let pelvis_heading = heading_of(pose.local_rotations[PELVIS]);
         for (s, side) in Hand::BOTH.into_iter().enumerate() {
-            let (target, foot_yaw) = targets[f][s];
+            let (target, foot_rotation) = targets[f][s];
+            let foot_yaw = heading_of(foot_rotation);
             let chain = TwoBoneChain::leg(side);
             let hip = pose.root_translation + pose.local_rotations[PELVIS] * sk.offsets[chain.root];
             let fwd = (yaw(foot_yaw) * Vec3::Z + yaw(pelvis_heading) * Vec3::Z).normalize_or(Vec3::Z);
@@ -1233,7 +1283,7 @@ fn synthesize_with_profile(
         }
         sk.forward_kinematics_into(pose, &mut world.positions, &mut world.rotations);
         for (s, ankle) in [LEFT_ANKLE, RIGHT_ANKLE].into_iter().enumerate() {
-            set_world_rotation(pose, &world.rotations, ankle, yaw(targets[f][s].1));
+            set_world_rotation(pose, &world.rotations, ankle, targets[f][s].1);
             // A flat foot turned further than the ankle allows (a turning step) keeps what it can.
             pose.local_rotations[ankle] = joint_limits().clamp(ankle, pose.local_rotations[ankle]);
         }
@@ -1243,7 +1293,6 @@ fn synthesize_with_profile(
     if clip.validate().is_err() {
         return Err(LocomotionError::NonFiniteResult);
     }
-    let _ = &gait.name;
     Ok(clip)
 }
 
@@ -1394,16 +1443,6 @@ mod tests {
         let n = clip.frame_count();
         let at = |f: usize, j: usize| p[f * JOINT_COUNT + j];
         let feet = LEG_JOINTS;
-        if let Some((f, j, d)) = (1..n)
-            .flat_map(|f| (0..JOINT_COUNT).map(move |j| (f, j)))
-            .filter(|(_, j)| !feet.contains(j))
-            .map(|(f, j)| (f, j, at(f, j).distance(at(f - 1, j))))
-            .max_by(|a, b| a.2.total_cmp(&b.2))
-        {
-            if d > 0.1 {
-                eprintln!("  {}: joint {j} moves {d:.3} m at frame {f} of {n} ({:?})", clip.name, clip.labels[f]);
-            }
-        }
         let step = |foot: bool| {
             (1..n)
                 .flat_map(|f| (0..JOINT_COUNT).map(move |j| (f, j)))
@@ -1571,7 +1610,6 @@ mod tests {
         let b = synthesize_locomotion_set(lib, 0.6, 11);
         assert_eq!(a, b);
         assert_ne!(synthesize_locomotion_set(lib, 0.1, 12)[0].clip, a[0].clip);
-        let all: Vec<Vec3> = a.iter().flat_map(|c| positions(&c.clip)).collect();
         let mut skating_frames = 0.0;
         let mut worst = Measures {
             skating: 0.0,
@@ -1618,7 +1656,6 @@ mod tests {
             worst.violating,
             worst.knees_backward
         );
-        drop(all);
         assert!(minutes >= 0.6);
         assert!(skating <= 0.08, "{skating}");
         // Fingertips of a fast real walk move up to 0.14 m per frame (the glitch filter of the source walks),
@@ -1649,53 +1686,62 @@ mod tests {
         assert!(matches!(Locomotion::walk(lib, &bad, &mut rng), Err(InteractionError::Locomotion(_))));
         let idle = Locomotion::idle_pose(lib, &mut rng);
         assert!(idle.is_finite());
-        let _ = RIGHT_KNEE;
     }
 }
 
 #[cfg(test)]
-mod diag {
+mod corpus_scale_tests {
     use super::*;
+
+    /// The corpus command's 30 minutes: fast, no deep crouch, little skating over the whole set.
     #[test]
-    fn diag_thirty_minutes() {
-        let clips = crate::corpus::real::load_real_clips(&crate::corpus::real::default_cmu_root()).unwrap();
-        let lib = LocomotionLibrary::from_clips(&clips).unwrap();
-        let t = std::time::Instant::now();
+    fn thirty_minutes_are_fast_and_clean() {
+        let root = crate::corpus::real::default_cmu_root();
+        if !root.is_dir() {
+            eprintln!("skipping: {} is absent", root.display());
+            return;
+        }
+        let clips = crate::corpus::real::load_real_clips(&root).expect("the CMU data loads");
+        let lib = LocomotionLibrary::from_clips(&clips).expect("library builds");
+        let started = std::time::Instant::now();
         let set = synthesize_locomotion_set(&lib, 30.0, 1);
+        let seconds = started.elapsed().as_secs_f64();
         let frames: usize = set.iter().map(|c| c.clip.frame_count()).sum();
-        eprintln!("DIAG 30 min: {} clips {} frames in {:.2} s", set.len(), frames, t.elapsed().as_secs_f64());
         let sk = Skeleton::canonical();
-        let mut skating = 0.0;
-        let mut worst_step = 0.0f32;
-        let mut min_pelvis = 9.0f32;
-        let mut labels = [0usize; 10];
-        for c in set.iter().take(300) {
-            let p: Vec<Vec3> =
-                (0..c.clip.frame_count()).flat_map(|f| sk.forward_kinematics(&c.clip.pose(f)).positions).collect();
-            skating += crate::motion::metrics::foot_skating_ratio(&p, FPS, 0.0) * c.clip.frame_count() as f32;
-            for f in 1..c.clip.frame_count() {
-                for j in 0..JOINT_COUNT {
-                    if LEG_JOINTS.contains(&j) {
-                        continue;
-                    }
+        let (mut skating, mut worst_step, mut min_pelvis, mut deviation) = (0.0, 0.0f32, f32::INFINITY, 0.0f32);
+        let mut labels = [0usize; ActionLabel::COUNT];
+        for c in &set {
+            let n = c.clip.frame_count();
+            let p: Vec<Vec3> = (0..n).flat_map(|f| sk.forward_kinematics(&c.clip.pose(f)).positions).collect();
+            skating += crate::motion::metrics::foot_skating_ratio(&p, FPS, 0.0) * n as f32;
+            for f in 1..n {
+                for j in (0..JOINT_COUNT).filter(|j| !LEG_JOINTS.contains(j)) {
                     worst_step = worst_step.max(p[f * JOINT_COUNT + j].distance(p[(f - 1) * JOINT_COUNT + j]));
                 }
-                min_pelvis = min_pelvis.min(c.clip.root_translations[f].y);
-                if c.clip.root_translations[f].y < 0.75 && c.clip.root_translations[f - 1].y >= 0.75 {
-                    eprintln!("DIAG low pelvis {} frame {f} of {} {:?} y {:.3}", c.clip.name, c.clip.frame_count(), c.clip.labels[f], c.clip.root_translations[f].y);
-                }
             }
+            min_pelvis = c.clip.root_translations.iter().map(|t| t.y).fold(min_pelvis, f32::min);
+            // Idle at the start: the pelvis does not move in the first frame.
+            let first = planar(c.clip.root_translations[0]);
+            deviation = deviation.max(first.distance(planar(c.clip.root_translations[1])));
             for l in &c.clip.labels {
                 labels[l.index()] += 1;
             }
         }
-        let fr: usize = set.iter().take(300).map(|c| c.clip.frame_count()).sum();
+        let skating = skating / frames as f32;
+        let minutes = frames as f32 / FPS / 60.0;
         eprintln!(
-            "DIAG skating {:.4} worst non-leg step {:.3} min pelvis {:.3} labels {:?}",
-            skating / fr as f32,
-            worst_step,
-            min_pelvis,
-            labels
+            "30 min set: {} clips, {minutes:.1} min in {seconds:.2} s (dev profile); skating {skating:.4}; worst non-leg \
+             step {worst_step:.3} m; lowest pelvis {min_pelvis:.3} m; frames walk {} turn {} idle {}",
+            set.len(),
+            labels[ActionLabel::Walk.index()],
+            labels[ActionLabel::Turn.index()],
+            labels[ActionLabel::Idle.index()]
         );
+        assert!(minutes >= 30.0 && seconds < 60.0);
+        assert!(skating <= 0.08);
+        assert!(worst_step < 0.16);
+        assert!(min_pelvis > 0.65, "{min_pelvis}");
+        assert!(deviation < 0.05);
+        assert!(labels[ActionLabel::Turn.index()] > 0 && labels[ActionLabel::Idle.index()] > 0);
     }
 }

@@ -115,7 +115,10 @@ struct ResBlock {
 
 impl ResBlock {
     fn new(width: usize, vb: VarBuilder) -> candle_core::Result<Self> {
-        Ok(Self { fc1: candle_nn::linear(width, width, vb.pp("fc1"))?, fc2: candle_nn::linear(width, width, vb.pp("fc2"))? })
+        Ok(Self {
+            fc1: candle_nn::linear(width, width, vb.pp("fc1"))?,
+            fc2: candle_nn::linear(width, width, vb.pp("fc2"))?,
+        })
     }
 
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
@@ -165,9 +168,8 @@ impl SgapDecoder {
             .map(|i| ResBlock::new(config.hidden, vb.pp(format!("dec.block{i}"))))
             .collect::<candle_core::Result<_>>()?;
         let output = candle_nn::linear(config.hidden, POSE_DIM, vb.pp("dec.out"))?;
-        let mask: Vec<f32> = CONDITION
-            .map(|c| if !config.scene_aware && SCENE_BPS.contains(&c) { 0.0 } else { 1.0 })
-            .collect();
+        let mask: Vec<f32> =
+            CONDITION.map(|c| if !config.scene_aware && SCENE_BPS.contains(&c) { 0.0 } else { 1.0 }).collect();
         Ok(Self {
             config: config.clone(),
             input,
@@ -246,7 +248,8 @@ fn mat3_tensor(m: bevy::math::Mat3, device: &Device) -> candle_core::Result<Tens
 impl BodyTensors {
     pub fn new(body: &BodyModel, device: &Device) -> candle_core::Result<Self> {
         let sk = &body.skeleton;
-        let offsets = sk.offsets.iter().map(|o| Tensor::from_slice(&o.to_array(), (3, 1), device)).collect::<Result<_, _>>()?;
+        let offsets =
+            sk.offsets.iter().map(|o| Tensor::from_slice(&o.to_array(), (3, 1), device)).collect::<Result<_, _>>()?;
         let relaxed = finger_curl_rotations(sk, Hand::Left, RELAXED_CURL);
         let left_fingers = relaxed
             .iter()
@@ -383,7 +386,8 @@ impl SgapTrainer {
         total = (total + (&kl * w.kl)?)?;
         let mut scene_value = 0.0;
         if self.config.scene_aware && w.scene != 0.0 {
-            let points = batch.narrow(1, SCENE_POINTS.start, SCENE_POINTS.len())?.reshape(((), SCENE_POINT_COUNT, 3))?;
+            let points =
+                batch.narrow(1, SCENE_POINTS.start, SCENE_POINTS.len())?.reshape(((), SCENE_POINT_COUNT, 3))?;
             let body_joints = joints.narrow(1, 0, BODY_JOINTS)?;
             // Squared distances (B, 22, 256) via |a|^2 + |b|^2 - 2 a.b.
             let a2 = body_joints.sqr()?.sum_keepdim(2)?;
@@ -462,7 +466,10 @@ pub fn train(config: &SgapConfig, options: &TrainOptions) -> Result<TrainReport,
     let started = Instant::now();
     let dataset = GraspDataset::load(&options.data)?;
     if dataset.len() < 10 {
-        return Err(GraspError::Dataset { path: options.data.clone(), reason: format!("{} records; need at least 10", dataset.len()) });
+        return Err(GraspError::Dataset {
+            path: options.data.clone(),
+            reason: format!("{} records; need at least 10", dataset.len()),
+        });
     }
     let device = Device::Cpu;
     let validation_count = (dataset.len() / 20).max(2);
@@ -551,18 +558,29 @@ pub fn train(config: &SgapConfig, options: &TrainOptions) -> Result<TrainReport,
             }
             let n = running_n.max(1.0);
             let v = if step % options.checkpoint_every == 0 || last { validation.total } else { f64::NAN };
-            log.append(step, &[running.total / n, running.pose / n, running.vertices / n, running.kl / n, running.scene / n, v])?;
+            log.append(
+                step,
+                &[running.total / n, running.pose / n, running.vertices / n, running.kl / n, running.scene / n, v],
+            )?;
             running = LossTerms::default();
             running_n = 0.0;
         }
         if step % options.checkpoint_every == 0 {
-            let meta = CheckpointMeta { step, config: config_json.clone(), extra: serde_json::json!({"validation": validation.total}) };
+            let meta = CheckpointMeta {
+                step,
+                config: config_json.clone(),
+                extra: serde_json::json!({"validation": validation.total}),
+            };
             save_checkpoint(&options.checkpoints, &trainer.varmap, &meta, Some(&optimizer))?;
         }
     }
     progress.finish();
     validation = evaluate(&trainer)?;
-    let meta = CheckpointMeta { step, config: config_json.clone(), extra: serde_json::json!({"validation": validation.total}) };
+    let meta = CheckpointMeta {
+        step,
+        config: config_json.clone(),
+        extra: serde_json::json!({"validation": validation.total}),
+    };
     save_checkpoint(&options.checkpoints, &trainer.varmap, &meta, Some(&optimizer))?;
     if log.rows().last().is_none_or(|r| r.0 != step) {
         log.append(step, &[f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN, validation.total])?;

@@ -252,7 +252,10 @@ pub fn build_dataset(dir: &Path, config: &DatasetConfig, show_progress: bool) ->
                     }
                     drop(map);
                     if show_progress {
-                        progress.lock().unwrap_or_else(|p| p.into_inner()).tick(count.min(config.samples) as u64, &[("seed", seed as f64)]);
+                        progress
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .tick(count.min(config.samples) as u64, &[("seed", seed as f64)]);
                     }
                 }
             });
@@ -335,7 +338,10 @@ impl GraspDataset {
         let text = std::fs::read_to_string(&manifest_path).map_err(|e| bad(&manifest_path, e.to_string()))?;
         let manifest: DatasetManifest = serde_json::from_str(&text).map_err(|e| bad(&manifest_path, e.to_string()))?;
         if manifest.record_len != RECORD_LEN {
-            return Err(bad(&manifest_path, format!("records of {} values, this build reads {RECORD_LEN}", manifest.record_len)));
+            return Err(bad(
+                &manifest_path,
+                format!("records of {} values, this build reads {RECORD_LEN}", manifest.record_len),
+            ));
         }
         let records_path = dir.join("samples.f32");
         let bytes = std::fs::read(&records_path).map_err(|e| bad(&records_path, e.to_string()))?;

@@ -8,8 +8,8 @@ use serde::Serialize;
 use super::GraspError;
 use super::body::BodyModel;
 use super::object::{GraspObject, ObjectPose};
-use super::select::{GraspRequest, SgapModel, evaluate_candidates, grasp_pose, grasp_with_model, grasp_with_optimizer};
 use super::optimizer::OptimizerConfig;
+use super::select::{GraspRequest, SgapModel, evaluate_candidates, grasp_pose, grasp_with_model, grasp_with_optimizer};
 use crate::scene::TriangleScene;
 use crate::scene::points::{PointCloudConfig, sample_object};
 use crate::scene::procedural::{ApartmentConfig, generate_apartment};
@@ -43,7 +43,8 @@ pub fn scene_cases(seed: u64, kinds: &[&str]) -> Result<Vec<GraspCase>, GraspErr
     let mut used = vec![false; usable.len()];
     let mut cases = Vec::new();
     for kind in kinds {
-        let pick = usable.iter().position(|o| o.kind == *kind).filter(|&i| !used[i]).or_else(|| used.iter().position(|u| !u));
+        let pick =
+            usable.iter().position(|o| o.kind == *kind).filter(|&i| !used[i]).or_else(|| used.iter().position(|u| !u));
         let Some(i) = pick else { continue };
         used[i] = true;
         let placement = usable[i];

@@ -25,7 +25,9 @@ use super::body::{BODY_SAMPLES, BodyModel};
 use super::bps::{BPS_SIZE, BpsBasis, PointTree, scene_box_points};
 use super::object::{GraspObject, ObjectPose};
 use crate::skeleton::rotation::{quat_from_6d, quat_to_6d};
-use crate::skeleton::{BODY_JOINTS, FINGER_JOINTS_PER_HAND, HEAD, Hand, Pose, RELAXED_CURL, Skeleton, finger_curl_rotations};
+use crate::skeleton::{
+    BODY_JOINTS, FINGER_JOINTS_PER_HAND, HEAD, Hand, Pose, RELAXED_CURL, Skeleton, finger_curl_rotations,
+};
 
 pub const POSE_DIM: usize = 3 + BODY_JOINTS * 6 + FINGER_JOINTS_PER_HAND * 6;
 pub const VERTEX_DIM: usize = BODY_SAMPLES * 3;
@@ -189,7 +191,9 @@ pub fn training_record(body: &BodyModel, condition: &GraspCondition, world_pose:
     let mut scored: Vec<(f32, Vec3)> = condition
         .scene_points
         .iter()
-        .map(|p| (world.positions[..BODY_JOINTS].iter().map(|j| j.distance_squared(*p)).fold(f32::INFINITY, f32::min), *p))
+        .map(|p| {
+            (world.positions[..BODY_JOINTS].iter().map(|j| j.distance_squared(*p)).fold(f32::INFINITY, f32::min), *p)
+        })
         .collect();
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     for k in 0..SCENE_POINT_COUNT {

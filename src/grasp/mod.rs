@@ -40,7 +40,6 @@ pub use object::{GraspObject, ObjectPose};
 pub use optimizer::{OptimizerConfig, SceneField, SolvedGrasp, synthesize_grasp};
 pub use select::{GraspAnchors, GraspOutcome, GraspRequest, SgapModel, grasp_with_model, grasp_with_optimizer};
 
-
 /// Why no grasp came out.
 #[derive(Debug, thiserror::Error)]
 pub enum GraspError {

@@ -90,7 +90,15 @@ impl GraspObject {
             "can" => 0.065,
             _ => size.y * 0.6,
         };
-        Ok(Self { kind: kind.to_string(), style, size, grasp_height, surface_points, mesh: (positions, triangles), sdf })
+        Ok(Self {
+            kind: kind.to_string(),
+            style,
+            size,
+            grasp_height,
+            surface_points,
+            mesh: (positions, triangles),
+            sdf,
+        })
     }
 
     /// Signed distance (negative inside) of a point in the object's own frame.

@@ -25,8 +25,8 @@ use crate::scene::sdf::{SceneSdf, SdfGrid};
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_two_bone};
 use crate::skeleton::limits::{clamp_pose, limit_violations};
 use crate::skeleton::{
-    BODY_JOINTS, Hand, JOINT_COUNT, LEFT_ANKLE, LEFT_FOOT, LEFT_SHOULDER, NECK, PELVIS, Pose, RELAXED_CURL, RIGHT_ANKLE,
-    RIGHT_FOOT, RIGHT_SHOULDER, SPINE1, SPINE2, SPINE3, Skeleton, finger_curl_rotations,
+    BODY_JOINTS, Hand, JOINT_COUNT, LEFT_ANKLE, LEFT_FOOT, LEFT_SHOULDER, NECK, PELVIS, Pose, RELAXED_CURL,
+    RIGHT_ANKLE, RIGHT_FOOT, RIGHT_SHOULDER, SPINE1, SPINE2, SPINE3, Skeleton, finger_curl_rotations,
 };
 
 /// A signed distance field of the scene (negative inside).
@@ -252,7 +252,8 @@ fn plant_feet(skeleton: &Skeleton, pose: &mut Pose, heading: f32, floor: f32) {
     let shift = (com - pelvis).dot(forward).max(0.0);
     for (side, ankle) in [(Hand::Left, LEFT_ANKLE), (Hand::Right, RIGHT_ANKLE)] {
         let lateral = rest[ankle].x * 1.15;
-        let target = Vec3::new(pelvis.x, floor + rest[ankle].y, pelvis.z) + yaw * Vec3::new(lateral, 0.0, 0.0)
+        let target = Vec3::new(pelvis.x, floor + rest[ankle].y, pelvis.z)
+            + yaw * Vec3::new(lateral, 0.0, 0.0)
             + forward * (shift - 0.03);
         let knee_pole = target + forward * 1.0 + Vec3::Y * 0.45;
         solve_two_bone(skeleton, pose, TwoBoneChain::leg(side), target, knee_pole);
@@ -447,7 +448,12 @@ mod tests {
         let body = BodyModel::canonical();
         let bottle = GraspObject::new("bottle").unwrap();
         let field = FnField(|p: Vec3| table(p).min(p.y + 0.05));
-        let setup = GraspSetup { object: &bottle, pose: ObjectPose::new(Vec3::new(0.1, 0.9, -0.2), 0.3), scene: &field, floor: 0.0 };
+        let setup = GraspSetup {
+            object: &bottle,
+            pose: ObjectPose::new(Vec3::new(0.1, 0.9, -0.2), 0.3),
+            scene: &field,
+            floor: 0.0,
+        };
         for hand in Hand::BOTH {
             // Approach from -Z (standing on the -Z side of the table, facing +Z).
             let solved = synthesize_grasp(body, &setup, hand, 0.0, &OptimizerConfig::default()).unwrap();
@@ -473,8 +479,12 @@ mod tests {
                     let q = (p - Vec3::new(0.0, top - 0.02, 0.0)).abs() - Vec3::new(0.5, 0.02, 0.3);
                     (q.max(Vec3::ZERO).length() + q.max_element().min(0.0)).min(p.y + 0.05)
                 });
-                let setup =
-                    GraspSetup { object: &object, pose: ObjectPose::new(Vec3::new(0.0, top, -0.15), 0.4), scene: &field, floor: 0.0 };
+                let setup = GraspSetup {
+                    object: &object,
+                    pose: ObjectPose::new(Vec3::new(0.0, top, -0.15), 0.4),
+                    scene: &field,
+                    floor: 0.0,
+                };
                 let solved = synthesize_grasp(body, &setup, Hand::Right, 0.2, &OptimizerConfig::default());
                 let solved = solved.unwrap_or_else(|e| panic!("{kind} at {top}: {e}"));
                 assert!(solved.contact(), "{kind} at {top}");
@@ -487,14 +497,27 @@ mod tests {
         let body = BodyModel::canonical();
         let bottle = GraspObject::new("bottle").unwrap();
         let open = FnField(|p: Vec3| p.y + 0.05);
-        let high = GraspSetup { object: &bottle, pose: ObjectPose::new(Vec3::new(0.0, 2.4, 0.0), 0.0), scene: &open, floor: 0.0 };
-        assert!(matches!(synthesize_grasp(body, &high, Hand::Right, 0.0, &OptimizerConfig::default()), Err(GraspError::OutOfReach(_))));
+        let high = GraspSetup {
+            object: &bottle,
+            pose: ObjectPose::new(Vec3::new(0.0, 2.4, 0.0), 0.0),
+            scene: &open,
+            floor: 0.0,
+        };
+        assert!(matches!(
+            synthesize_grasp(body, &high, Hand::Right, 0.0, &OptimizerConfig::default()),
+            Err(GraspError::OutOfReach(_))
+        ));
         // Behind glass: the bottle stands inside a closed box.
         let glass = FnField(|p: Vec3| {
             let q = (p - Vec3::new(0.0, 1.0, 0.0)).abs() - Vec3::splat(0.3);
             q.max(Vec3::ZERO).length() + q.max_element().min(0.0)
         });
-        let behind = GraspSetup { object: &bottle, pose: ObjectPose::new(Vec3::new(0.0, 0.9, 0.0), 0.0), scene: &glass, floor: 0.0 };
+        let behind = GraspSetup {
+            object: &bottle,
+            pose: ObjectPose::new(Vec3::new(0.0, 0.9, 0.0), 0.0),
+            scene: &glass,
+            floor: 0.0,
+        };
         let err = synthesize_grasp(body, &behind, Hand::Right, 0.0, &OptimizerConfig::default()).unwrap_err();
         assert!(matches!(err, GraspError::Enclosed(_)), "{err}");
     }

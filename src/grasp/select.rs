@@ -47,12 +47,14 @@ impl SgapModel {
     pub fn load(path: &std::path::Path) -> Result<Self, GraspError> {
         let device = Device::Cpu;
         let file = ModelFile::<SgapConfig>::load(path, MODEL_NAME, &device)?;
-        let stats: SgapStats = file.extra_as()?.ok_or_else(|| file.config_mismatch("the statistics file is missing"))?;
+        let stats: SgapStats =
+            file.extra_as()?.ok_or_else(|| file.config_mismatch("the statistics file is missing"))?;
         if stats.input_mean.len() != super::features::ENCODER_DIM || stats.input_std.len() != stats.input_mean.len() {
             return Err(file.config_mismatch(format!("statistics of {} columns", stats.input_mean.len())).into());
         }
         let varmap = VarMap::new();
-        let decoder = SgapDecoder::new(&file.config, &stats, VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &device))?;
+        let decoder =
+            SgapDecoder::new(&file.config, &stats, VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &device))?;
         file.load_into(&varmap)?;
         Ok(Self { config: file.config, decoder, device })
     }
@@ -145,14 +147,16 @@ pub struct GraspOutcome {
 
 /// Depth sums under this are numerical contact, not penetration.
 const PENETRATION_FLOOR: f32 = 1e-3;
-/// A chosen candidate may not penetrate more than this (summed depth, m).
-const MAX_PENETRATION: f32 = 0.05;
+/// A chosen candidate may not penetrate more than this (summed depth, m; the optimizer's bound).
+const MAX_PENETRATION: f32 = 0.01;
 
 /// Checks that apply before any candidate: height, and room for a hand at the object.
 pub fn precheck(req: &GraspRequest) -> Result<(), GraspError> {
     let height = req.pose.position.y - req.floor;
     if !req.pose.position.is_finite() || !(0.15..=1.75).contains(&height) {
-        return Err(GraspError::OutOfReach(format!("the object stands {height:.2} m above the floor (0.15-1.75 m reachable)")));
+        return Err(GraspError::OutOfReach(format!(
+            "the object stands {height:.2} m above the floor (0.15-1.75 m reachable)"
+        )));
     }
     let free = (0..16).any(|k| {
         let yaw = k as f32 * std::f32::consts::TAU / 16.0;
@@ -161,7 +165,9 @@ pub fn precheck(req: &GraspRequest) -> Result<(), GraspError> {
         req.scene.signed_distance(w + r * palm).min(req.scene.signed_distance(w)) >= 0.01
     });
     if !free {
-        return Err(GraspError::Enclosed("no side of the object leaves room for a hand (behind glass, inside a closed piece)".into()));
+        return Err(GraspError::Enclosed(
+            "no side of the object leaves room for a hand (behind glass, inside a closed piece)".into(),
+        ));
     }
     Ok(())
 }
@@ -264,7 +270,9 @@ pub fn select_candidates(
         let pen = if s.scene_penetration < PENETRATION_FLOOR { 0.0 } else { s.scene_penetration };
         (pen, s.wrist_error)
     };
-    order.sort_by(|&a, &b| key(&candidates[a].1).partial_cmp(&key(&candidates[b].1)).unwrap_or(std::cmp::Ordering::Equal));
+    order.sort_by(|&a, &b| {
+        key(&candidates[a].1).partial_cmp(&key(&candidates[b].1)).unwrap_or(std::cmp::Ordering::Equal)
+    });
     let mut gripped = 0;
     for &i in &order {
         if candidates[i].1.scene_penetration > MAX_PENETRATION || candidates[i].1.wrist_error > 0.03 {
@@ -296,14 +304,22 @@ pub fn select_candidates(
     Err(if gripped == 0 && least > MAX_PENETRATION {
         GraspError::Collides { penetration: least }
     } else if gripped == 0 {
-        GraspError::OutOfReach(format!("no candidate for the {hand:?} hand brings the wrist within 30 mm of the object"))
+        GraspError::OutOfReach(format!(
+            "no candidate for the {hand:?} hand brings the wrist within 30 mm of the object"
+        ))
     } else {
-        GraspError::NoContact(format!("none of {gripped} collision-free candidates for the {hand:?} hand holds the object"))
+        GraspError::NoContact(format!(
+            "none of {gripped} collision-free candidates for the {hand:?} hand holds the object"
+        ))
     })
 }
 
 /// The optimizer path (exact, slower): the best of several approaches around the object.
-pub fn grasp_with_optimizer(body: &BodyModel, req: &GraspRequest, config: &OptimizerConfig) -> Result<GraspOutcome, GraspError> {
+pub fn grasp_with_optimizer(
+    body: &BodyModel,
+    req: &GraspRequest,
+    config: &OptimizerConfig,
+) -> Result<GraspOutcome, GraspError> {
     let started = Instant::now();
     precheck(req)?;
     let hands: Vec<Hand> = req.hand.map_or(vec![Hand::Right, Hand::Left], |h| vec![h]);
@@ -347,12 +363,17 @@ pub fn context_points(cloud: &[Vec3], object_base: Vec3, floor: f32) -> Vec<Vec3
 
 /// A GLB of our humanoid holding the object: the pose as a one-keyframe animation `grasp` on the
 /// skinned mannequin, and the object as a mesh node at its pose.
-pub fn grasp_glb(pose: &Pose, object: &GraspObject, object_pose: &ObjectPose) -> Result<Vec<u8>, crate::gltf_write::GlbError> {
+pub fn grasp_glb(
+    pose: &Pose,
+    object: &GraspObject,
+    object_pose: &ObjectPose,
+) -> Result<Vec<u8>, crate::gltf_write::GlbError> {
     use crate::gltf_write::{AnimationChannel, Material, Node, Primitive};
     let skeleton = &BodyModel::canonical().skeleton;
     let mut glb = crate::humanoid::humanoid_glb_builder(skeleton);
     let root = glb.node_count() - 1;
-    let mut channels = vec![AnimationChannel::translation(crate::skeleton::PELVIS, vec![0.0], vec![pose.root_translation])];
+    let mut channels =
+        vec![AnimationChannel::translation(crate::skeleton::PELVIS, vec![0.0], vec![pose.root_translation])];
     for (j, q) in pose.local_rotations.iter().enumerate() {
         channels.push(AnimationChannel::rotation(j, vec![0.0], vec![*q]));
     }
@@ -364,7 +385,8 @@ pub fn grasp_glb(pose: &Pose, object: &GraspObject, object_pose: &ObjectPose) ->
     let p = glb.add_vec3s(positions);
     let n = glb.add_vec3s(&normals);
     let i = glb.add_u32_indices(&flat);
-    let mesh = glb.add_mesh(object.kind.clone(), vec![Primitive::new(p).with_normals(n).with_indices(i).with_material(material)]);
+    let mesh = glb
+        .add_mesh(object.kind.clone(), vec![Primitive::new(p).with_normals(n).with_indices(i).with_material(material)]);
     let node = glb.add_node(
         Node::named(format!("object:{}", object.kind))
             .with_mesh(mesh)
@@ -385,7 +407,12 @@ pub struct CandidateEval {
 }
 
 /// Every candidate for one hand, refined and gripped (no selection): the all-candidates statistics.
-pub fn evaluate_candidates(model: &SgapModel, body: &BodyModel, req: &GraspRequest, hand: Hand) -> Result<Vec<CandidateEval>, GraspError> {
+pub fn evaluate_candidates(
+    model: &SgapModel,
+    body: &BodyModel,
+    req: &GraspRequest,
+    hand: Hand,
+) -> Result<Vec<CandidateEval>, GraspError> {
     let hand = req.hand.unwrap_or(hand);
     let condition = GraspCondition::new(req.object, &req.pose, req.scene_points, req.floor, hand);
     let canonical = model.sample(&condition, req.candidates.max(1), req.seed)?;
@@ -396,7 +423,12 @@ pub fn evaluate_candidates(model: &SgapModel, body: &BodyModel, req: &GraspReque
             let wrist_error = refine(body, req, &mut pose, hand);
             let fingers = grip(body, req, &mut pose, hand);
             let (_, depth) = scene_penetration(body, req, &pose);
-            CandidateEval { scene_penetration: depth, contact: fingers.holds(), object_penetration: fingers.object_penetration, wrist_error }
+            CandidateEval {
+                scene_penetration: depth,
+                contact: fingers.holds(),
+                object_penetration: fingers.object_penetration,
+                wrist_error,
+            }
         })
         .collect())
 }

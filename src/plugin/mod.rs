@@ -17,6 +17,17 @@ use crate::motion::MotionClip;
 use crate::rig::{Retargeter, RigMap, RigSkeleton};
 use crate::skeleton::Pose;
 
+mod assets;
+mod scene;
+mod tasks;
+
+pub use assets::{HosigModels, ModelSlot};
+pub use scene::{Carried, HosigObject, HosigScene, HosigSceneSource, SceneNav};
+pub use tasks::{
+    ActiveTask, CancelTask, HosigCharacter, HosigPlugin, HosigSettings, HosigSystems, HosigTask, IssueTask,
+    TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted,
+};
+
 /// The system sets of the pose pipeline, chained in this order.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum PoseSystems {
@@ -28,7 +39,7 @@ pub enum PoseSystems {
     Apply,
 }
 
-/// Registers pose playback and application. (The full task pipeline adds more on top.)
+/// Registers pose playback and application. ([`HosigPlugin`] adds the task pipeline on top.)
 #[derive(Default)]
 pub struct HosigPosePlugin;
 

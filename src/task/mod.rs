@@ -54,10 +54,17 @@ pub enum ChairRef {
 #[derive(Clone, Debug, PartialEq)]
 pub enum Task {
     /// Walk to a floor position (world x, z).
-    GoTo { target: Vec2 },
+    GoTo {
+        target: Vec2,
+    },
     /// Take an object and put it down at `target` (its base centre and yaw).
-    Relocate { object: ObjectRef, target: ObjectPose },
-    SitOn { chair: ChairRef },
+    Relocate {
+        object: ObjectRef,
+        target: ObjectPose,
+    },
+    SitOn {
+        chair: ChairRef,
+    },
     StandUp,
 }
 
@@ -111,9 +118,9 @@ pub mod testing {
     use candle_core::Device;
     use candle_nn::{VarBuilder, VarMap};
 
+    use crate::diffusion::ScoMoGenConfig;
     use crate::diffusion::model::{DTYPE, Denoiser};
     use crate::diffusion::sampler::ScoMoGen;
-    use crate::diffusion::ScoMoGenConfig;
     use crate::motion::{FEATURE_DIM, FeatureStats};
     use crate::nav::{FloorHeight, MapConfig, NavScene};
     use crate::scene::points::PointCloudConfig;
@@ -206,6 +213,7 @@ pub mod testing {
     /// The test room as a navigation scene.
     pub fn test_nav_scene(bottle: bool) -> Result<NavScene, TaskFailure> {
         let scene = test_scene(bottle).map_err(|e| TaskFailure::NoScene(e.to_string()))?;
-        NavScene::new(scene, PointCloudConfig::default(), test_map_config()).map_err(|e| TaskFailure::NoScene(e.to_string()))
+        NavScene::new(scene, PointCloudConfig::default(), test_map_config())
+            .map_err(|e| TaskFailure::NoScene(e.to_string()))
     }
 }

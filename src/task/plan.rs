@@ -13,7 +13,9 @@ use crate::diffusion::autoregress::{
 };
 use crate::diffusion::sampler::GuidanceConfig;
 use crate::grasp::body::BodyModel;
-use crate::grasp::select::{GraspOutcome, GraspRequest, SgapModel, context_points, grasp_with_model, grasp_with_optimizer};
+use crate::grasp::select::{
+    GraspOutcome, GraspRequest, SgapModel, context_points, grasp_with_model, grasp_with_optimizer,
+};
 use crate::grasp::{GraspObject, ObjectPose, OptimizerConfig};
 use crate::motion::ActionLabel;
 use crate::nav::{KeyPoint, NavError, NavScene, PathConfig, PlannerConfig, Route};
@@ -409,7 +411,8 @@ impl TaskPlanner {
                 let pts = r.floor_points();
                 t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
                 let (_, sat) = t.push(c.sit_down_frames, ActionLabel::SitDown, TaskPhase::Sitting);
-                let seated = Vec3::new(seat.x, seat.y + c.seated_pelvis_above_seat, seat.z) + 0.05 * Vec3::new(facing.x, 0.0, facing.y);
+                let seated = Vec3::new(seat.x, seat.y + c.seated_pelvis_above_seat, seat.z)
+                    + 0.05 * Vec3::new(facing.x, 0.0, facing.y);
                 t.anchor(sat, seated);
                 let (_, end) = t.push(c.sit_frames, ActionLabel::Sit, TaskPhase::Sitting);
                 t.anchor(end.saturating_sub(1), seated);
@@ -524,9 +527,8 @@ impl TaskPlanner {
         };
         let body = BodyModel::canonical();
         let outcome = match &self.sgap {
-            Some(model) => {
-                grasp_with_model(model, body, &req).or_else(|_| grasp_with_optimizer(body, &req, &self.config.optimizer))
-            }
+            Some(model) => grasp_with_model(model, body, &req)
+                .or_else(|_| grasp_with_optimizer(body, &req, &self.config.optimizer)),
             None => grasp_with_optimizer(body, &req, &self.config.optimizer),
         };
         outcome.map_err(|e| TaskFailure::NoGrasp(e.to_string()))

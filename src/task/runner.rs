@@ -217,7 +217,8 @@ impl TaskRunner {
         if generated.len() == self.frames.len() && !done {
             return Ok(());
         }
-        let floor: Vec<Vec2> = generated.iter().map(|p| Vec2::new(p.root_translation.x, p.root_translation.z)).collect();
+        let floor: Vec<Vec2> =
+            generated.iter().map(|p| Vec2::new(p.root_translation.x, p.root_translation.z)).collect();
         self.correction.observe(&floor);
         let limit = self.correction.finalizable(generated.len(), done);
         for f in self.frames.len()..limit {

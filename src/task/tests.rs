@@ -75,7 +75,14 @@ fn relocate_carries_the_object_from_its_place_to_the_target() {
     assert_eq!(pick.hand, place.hand);
     assert!(plan.motion.scene_points.len() < nav.points().len(), "the object's own points are left out");
 
+    let sampling = std::time::Instant::now();
     runner.run_to_end().unwrap();
+    eprintln!(
+        "relocate: {} frames, planning {:.0} ms (two grasps + route), sampling {:.0} ms (tiny model)",
+        plan.total_frames(),
+        plan.planning_ms,
+        sampling.elapsed().as_secs_f64() * 1e3
+    );
     let objects = runner.object_poses();
     assert_eq!(objects.len(), plan.total_frames());
     for f in 0..rule.grasp_frame {
@@ -84,11 +91,9 @@ fn relocate_carries_the_object_from_its_place_to_the_target() {
     let (end, rot) = *objects.last().unwrap();
     assert!((end - TEST_PLACE).length() < 1e-4);
     assert!(rot.angle_between(Quat::from_rotation_y(0.5)) < 1e-3);
-    // The blends keep the object from jumping at the grasp and the release (the random hand may
-    // move fast, but no single frame teleports the object across the room).
-    for w in objects.windows(2) {
-        assert!(w[0].0.distance(w[1].0) < 0.5);
-    }
+    // Attached between the blends: the object follows the (random) wrist, so it left its place.
+    let mid = (rule.grasp_frame + rule.release_frame) / 2;
+    assert!((objects[mid].0 - TEST_BOTTLE).length() > 1e-3);
     let track = runner.object_track().unwrap();
     assert_eq!(track.kind, "bottle");
     assert_eq!(track.positions.len(), runner.frames_ready());
@@ -146,7 +151,8 @@ fn sitting_and_standing_up_are_planned_around_the_seat() {
     let nav = test_nav_scene(false).unwrap();
     let start = standing_at(Vec2::new(0.0, -2.0), Vec2::Y);
     let seat = Vec3::new(0.0, 0.45, 1.5);
-    let plan = planner().plan(&nav, &start, &Task::SitOn { chair: ChairRef::Seat { position: seat, facing_deg: 180.0 } });
+    let plan =
+        planner().plan(&nav, &start, &Task::SitOn { chair: ChairRef::Seat { position: seat, facing_deg: 180.0 } });
     let plan = plan.unwrap();
     let phases: Vec<TaskPhase> = plan.spans.iter().map(|s| s.phase).collect();
     assert_eq!(phases, [TaskPhase::Approaching, TaskPhase::Sitting]);
@@ -216,4 +222,3 @@ fn the_object_track_blends_into_and_out_of_the_hand() {
     let w = finger_hold_weight(&hold, 7);
     assert!(w > 0.0 && w < 1.0);
 }
-

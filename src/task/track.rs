@@ -22,7 +22,8 @@ pub struct RootCorrection {
 
 impl RootCorrection {
     pub fn new(anchors: &[PelvisAnchor], enabled: bool) -> Self {
-        let mut a: Vec<(usize, Vec2)> = anchors.iter().map(|p| (p.frame, Vec2::new(p.position.x, p.position.z))).collect();
+        let mut a: Vec<(usize, Vec2)> =
+            anchors.iter().map(|p| (p.frame, Vec2::new(p.position.x, p.position.z))).collect();
         a.sort_by_key(|p| p.0);
         // Keep the last of anchors sharing a frame.
         let mut anchors: Vec<(usize, Vec2)> = Vec::with_capacity(a.len());
@@ -73,11 +74,7 @@ impl RootCorrection {
             Some(k) => match self.residuals[k] {
                 Some(r1) => {
                     let f1 = self.anchors[k].0;
-                    if f1 <= f0 || f1 == frame {
-                        r1
-                    } else {
-                        r0.lerp(r1, (frame - f0) as f32 / (f1 - f0) as f32)
-                    }
+                    if f1 <= f0 || f1 == frame { r1 } else { r0.lerp(r1, (frame - f0) as f32 / (f1 - f0) as f32) }
                 }
                 None => r0,
             },

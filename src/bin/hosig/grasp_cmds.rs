@@ -125,7 +125,11 @@ pub fn train_sgap(args: TrainSgapArgs) -> Result<(), String> {
 }
 
 fn parse_xyz(s: &str) -> Result<bevy::math::Vec3, String> {
-    let v: Vec<f32> = s.split(',').map(|t| t.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| format!("'{s}' is not X,Y,Z"))?;
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("'{s}' is not X,Y,Z"))?;
     match v[..] {
         [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => Ok(bevy::math::Vec3::new(x, y, z)),
         _ => Err(format!("'{s}' is not three finite numbers X,Y,Z")),
@@ -179,6 +183,11 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
     use bevy_hosig::scene::{Aabb, ObjectId};
     use bevy_hosig::skeleton::Hand;
 
+    // Ten candidates are too small a batch for threaded matmuls (see benches/grasp.rs).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: the command is still single-threaded here.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
     let hand = match args.hand.as_deref() {
         None => None,
         Some("left") => Some(Hand::Left),
@@ -194,14 +203,18 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
     });
     let others: Vec<ObjectId> = scene.object_ids().filter(|id| Some(*id) != target).collect();
     let env = SceneSdf::for_objects(&scene, &others).map_err(|e| e.to_string())?;
-    let context = Aabb::new(args.at - Vec3::new(1.3, args.at.y - floor, 1.3), args.at + Vec3::new(1.3, floor + 2.0 - args.at.y, 1.3));
+    let context = Aabb::new(
+        args.at - Vec3::new(1.3, args.at.y - floor, 1.3),
+        args.at + Vec3::new(1.3, floor + 2.0 - args.at.y, 1.3),
+    );
     let grid = SdfGrid::new(&env, context, 0.02, 0.3).map_err(|e| e.to_string())?;
     let full = SceneSdf::new(&scene).map_err(|e| e.to_string())?;
     let mut cloud = Vec::new();
     for id in &others {
         // Only pieces near the object reach into the context box.
         if scene.object_bounds(*id).is_ok_and(|b| !b.is_empty() && b.distance(args.at) < 1.2) {
-            let points = sample_object(&scene, Some(&full), *id, &PointCloudConfig::default()).map_err(|e| e.to_string())?;
+            let points =
+                sample_object(&scene, Some(&full), *id, &PointCloudConfig::default()).map_err(|e| e.to_string())?;
             cloud.extend(points.positions);
         }
     }
