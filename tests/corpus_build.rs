@@ -112,3 +112,22 @@ fn write_corpus_fixture() {
     let _ = std::fs::remove_dir_all(dir);
     bevy_hosig::corpus::windows::save_corpus(dir, &picked, &spec, 1, &Skeleton::canonical()).unwrap();
 }
+
+/// Lists the clips of a built corpus that fail a check (diagnostics):
+/// `cargo test --test corpus_build -- --ignored list_corpus_outliers --nocapture`.
+#[test]
+#[ignore]
+fn list_corpus_outliers() {
+    let source = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/target/corpus"));
+    let clips = load_clips(source).unwrap();
+    let skeleton = Skeleton::canonical();
+    let limits = |p: &bevy_hosig::skeleton::Pose| {
+        bevy_hosig::skeleton::limits::limit_violations(p).iter().map(|(_, r)| *r).fold(0.0f32, f32::max)
+    };
+    for c in &clips {
+        let q = check_clip(c, &skeleton, Some(&limits));
+        if q.max_joint_step > 0.2 || q.limit_violation_frames > 0 || q.max_grasp_distance > 0.008 {
+            println!("{} ({:?}): {:?}", c.clip.name, c.source, q);
+        }
+    }
+}

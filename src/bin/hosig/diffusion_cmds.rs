@@ -114,6 +114,9 @@ pub struct MotionArgs {
     /// Output animated GLB of our humanoid.
     #[arg(long)]
     out: PathBuf,
+    /// Also save the motion as a clip (`.hclip` binary or `.json`), e.g. for the playback example.
+    #[arg(long)]
+    clip: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -174,6 +177,9 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     }
     std::fs::write(&a.out, bytes).map_err(|e| format!("{}: {e}", a.out.display()))?;
+    if let Some(path) = &a.clip {
+        result.clip.save(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     let report = json!({
         "frames": result.clip.frame_count(),
         "segments": result.segments,
