@@ -103,11 +103,8 @@ pub fn evaluate_paths(model: Arc<ScoMoGen>, scenes: usize, paths: usize, seed: u
             let pts = route.floor_points();
             let speed = rng.random_range(0.8..1.4);
             for (guided, inside) in [(true, &mut inside_on), (false, &mut inside_off)] {
-                let guidance = if guided {
-                    GuidanceConfig::default()
-                } else {
-                    GuidanceConfig { scene_weight: 0.0, ..GuidanceConfig::default() }
-                };
+                let scene_weight = if guided { crate::diffusion::sampler::SCENE_WEIGHT } else { 0.0 };
+                let guidance = GuidanceConfig { scene_weight, ..GuidanceConfig::default() };
                 let opts = WalkOptions {
                     speed,
                     label: ActionLabel::Walk,

@@ -99,10 +99,12 @@ impl Default for GuidanceConfig {
         Self {
             root_weight: 1.0,
             hand_weight: 1.0,
-            scene_weight: 1.0,
+            // Off by default: summed over every scene point near every joint, the repulsion still
+            // overwhelms the anchor terms in narrow passages (docs/MODELS.md); `SCENE_WEIGHT` turns it on.
+            scene_weight: 0.0,
             tau: 0.002,
             iterations: 1,
-            final_iterations: 12,
+            final_iterations: 30,
             scene_radius: 0.3,
         }
     }
@@ -236,6 +238,12 @@ impl SceneRepulsion {
         (e, g)
     }
 }
+
+/// The scene term's weight when it is switched on (`hosig motion --scene`, the evaluation).
+pub const SCENE_WEIGHT: f32 = 0.02;
+
+/// Relative guidance step of the root's heading rate (see `Sampler::guide`).
+pub const HEADING_STEP_SCALE: f32 = 0.05;
 
 /// One segment being sampled.
 pub struct Sampler {
@@ -407,15 +415,37 @@ impl Sampler {
             stats.denormalize(frame);
         }
         let n = cfg.window();
+        // Gradient descent on summed root displacements is stable below 1 / (sum over hinted frames of
+        // the frames integrated to reach them): the largest curvature of the anchor energy. With many
+        // waypoints that bound is far below `tau`, and a larger step makes the root oscillate.
+        let integrated: f32 = self
+            .mask
+            .iter()
+            .enumerate()
+            .filter(|(_, m)| **m != 0)
+            .map(|(f, m)| {
+                let w = if m & crate::corpus::windows::MASK_PELVIS != 0 { g.root_weight } else { 0.0 }
+                    + if m & (crate::corpus::windows::MASK_LEFT | crate::corpus::windows::MASK_RIGHT) != 0 {
+                        g.hand_weight
+                    } else {
+                        0.0
+                    };
+                w * (f + 1).saturating_sub(cfg.prefix) as f32
+            })
+            .sum();
+        let tau = if use_hints { g.tau.min(0.5 / integrated.max(1.0)) } else { g.tau };
         let mut g_joints = vec![Vec3::ZERO; n * BODY_JOINTS];
         let mut g_columns = vec![Vec3::ZERO; n * 4];
+        let mut tau = tau;
+        let mut previous: Option<(f32, Vec<f32>)> = None;
         for _ in 0..iterations {
             let d = guidance::decode(&x);
             g_joints.iter_mut().for_each(|v| *v = Vec3::ZERO);
             g_columns.iter_mut().for_each(|v| *v = Vec3::ZERO);
+            let mut energy = 0.0;
             if use_hints {
                 let w = [g.root_weight, g.hand_weight, g.hand_weight];
-                guidance::hint_energy(&d, &self.controls, &self.mask, w, &mut g_joints, &mut g_columns);
+                energy += guidance::hint_energy(&d, &self.controls, &self.mask, w, &mut g_joints, &mut g_columns);
             }
             if use_scene {
                 for f in cfg.prefix..n {
@@ -425,10 +455,25 @@ impl Sampler {
                     }
                 }
             }
+            // Backtracking on the anchor energy: a step that raised it is undone and the step halved, so
+            // guidance never takes the motion further from its anchors. (The scene repulsion is left out
+            // of this test: pushing a shoulder off a door frame may cost a little anchor energy.)
+            if let Some((e_prev, x_prev)) = &previous {
+                if energy > *e_prev {
+                    x.copy_from_slice(x_prev);
+                    tau *= 0.5;
+                    previous = None;
+                    continue;
+                }
+            }
             let grad = guidance::backward(&x, &d, &g_joints, &g_columns);
+            previous = Some((energy, x.clone()));
             // The prefix is given: it never moves.
-            for (v, gr) in x.iter_mut().zip(&grad).skip(cfg.prefix * FEATURE_DIM) {
-                *v -= g.tau * gr;
+            for (i, (v, gr)) in x.iter_mut().zip(&grad).enumerate().skip(cfg.prefix * FEATURE_DIM) {
+                // A heading change swings every later displacement about it: its curvature is larger
+                // by the squared lever arm, so it takes a smaller step.
+                let scale = if i % FEATURE_DIM == crate::motion::ROOT_ANG_VEL { HEADING_STEP_SCALE } else { 1.0 };
+                *v -= tau * scale * gr;
             }
         }
         for frame in x.chunks_exact_mut(FEATURE_DIM) {

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use bevy::math::Vec2;
 use bevy_hosig::diffusion::ScoMoGenConfig;
 use bevy_hosig::diffusion::autoregress::{WalkOptions, walk_along};
-use bevy_hosig::diffusion::sampler::{GuidanceConfig, ScoMoGen};
+use bevy_hosig::diffusion::sampler::{GuidanceConfig, SCENE_WEIGHT, ScoMoGen};
 use bevy_hosig::diffusion::train::{RunPaths, Stage, TrainConfig, train};
 use bevy_hosig::export::animated_glb;
 use bevy_hosig::motion::ActionLabel;
@@ -141,7 +141,17 @@ fn parse_waypoints(s: &str) -> Result<Vec<Vec2>, String> {
     Ok(pts)
 }
 
+/// One sampler's matmuls are too small for candle's thread pool (measured: 222 ms vs 299 ms per
+/// segment on 2 cores); many characters parallelize across samplers instead.
+fn single_threaded_candle() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: called first thing in a command, before any thread is spawned.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+}
+
 pub fn motion(a: MotionArgs) -> Result<(), String> {
+    single_threaded_candle();
     let points = parse_waypoints(&a.waypoints)?;
     let label = ActionLabel::from_name(&a.label).ok_or_else(|| format!("unknown label '{}'", a.label))?;
     if !(a.speed.is_finite() && a.speed > 0.1 && a.speed < 3.0) {
@@ -164,10 +174,9 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
             label,
             seed: a.seed,
             scene_points,
-            guidance: if a.no_scene_guidance {
-                GuidanceConfig { scene_weight: 0.0, ..GuidanceConfig::default() }
-            } else {
-                GuidanceConfig::default()
+            guidance: GuidanceConfig {
+                scene_weight: if a.no_scene_guidance { 0.0 } else { SCENE_WEIGHT },
+                ..GuidanceConfig::default()
             },
         },
     )
@@ -220,6 +229,7 @@ pub struct MotionEvalArgs {
 }
 
 pub fn motion_eval(a: MotionEvalArgs) -> Result<(), String> {
+    single_threaded_candle();
     use bevy_hosig::diffusion::evaluate::{evaluate_hand_anchors, evaluate_paths};
     let model = Arc::new(ScoMoGen::load(&a.model).map_err(|e| e.to_string())?);
     let paths = evaluate_paths(model.clone(), a.scenes, a.paths, a.seed).map_err(|e| e.to_string())?;
