@@ -31,6 +31,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::corpus::CorpusClip;
 use crate::corpus::interaction::{InteractionError, Locomotion, WalkRequest};
+use crate::motion::runs::{close_gaps, drop_short_runs};
 use crate::motion::{ActionLabel, FPS, MotionClip};
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_two_bone};
 use crate::skeleton::limits::joint_limits;
@@ -335,42 +336,6 @@ fn rotate_floor(v: Vec2, h: f32) -> Vec2 {
 fn ease(t: f32) -> f32 {
     let t = t.clamp(0.0, 1.0);
     t * t * t * (t * (6.0 * t - 15.0) + 10.0)
-}
-
-fn close_gaps(flags: &mut [bool], max_gap: usize) {
-    let n = flags.len();
-    let mut f = 0;
-    while f < n {
-        if flags[f] {
-            f += 1;
-            continue;
-        }
-        let start = f;
-        while f < n && !flags[f] {
-            f += 1;
-        }
-        if start > 0 && f < n && f - start <= max_gap {
-            flags[start..f].iter_mut().for_each(|x| *x = true);
-        }
-    }
-}
-
-fn drop_short_runs(flags: &mut [bool], min_run: usize) {
-    let n = flags.len();
-    let mut f = 0;
-    while f < n {
-        if !flags[f] {
-            f += 1;
-            continue;
-        }
-        let start = f;
-        while f < n && flags[f] {
-            f += 1;
-        }
-        if f - start < min_run {
-            flags[start..f].iter_mut().for_each(|x| *x = false);
-        }
-    }
 }
 
 fn median(mut v: Vec<f32>) -> Option<f32> {

@@ -24,6 +24,7 @@ use bevy::math::Vec3;
 use crate::bvh::{BvhImportError, BvhImportOptions, import_bvh_file, label_locomotion};
 use crate::corpus::CorpusClip;
 use crate::motion::clip::{ActionLabel, MotionClip};
+use crate::motion::runs::{close_gaps, drop_short_runs};
 use crate::skeleton::{
     Hand, JOINT_COUNT, LEFT_ANKLE, LEFT_FOOT, LEFT_SHOULDER, RIGHT_ANKLE, RIGHT_FOOT, RIGHT_SHOULDER, Skeleton,
 };
@@ -260,7 +261,7 @@ fn label_reaches(clip: &mut MotionClip, positions: &[Vec3]) {
             feet < FEET_STAY_SPEED && clip.labels[f] != ActionLabel::Walk && reaching(f)
         })
         .collect();
-    close_gaps(&mut reach, REACH_MIN_RUN);
+    close_gaps(&mut reach, REACH_MIN_RUN - 1);
     drop_short_runs(&mut reach, REACH_MIN_RUN);
     // Lead-in: the frames before a run in which a wrist rises towards the raised position.
     let starts: Vec<usize> = (1..n).filter(|&f| reach[f] && !reach[f - 1]).collect();
@@ -278,42 +279,6 @@ fn label_reaches(clip: &mut MotionClip, positions: &[Vec3]) {
     for (label, r) in clip.labels.iter_mut().zip(reach) {
         if r {
             *label = ActionLabel::Reach;
-        }
-    }
-}
-
-fn close_gaps(flags: &mut [bool], max_gap: usize) {
-    let n = flags.len();
-    let mut f = 0;
-    while f < n {
-        if flags[f] {
-            f += 1;
-            continue;
-        }
-        let start = f;
-        while f < n && !flags[f] {
-            f += 1;
-        }
-        if start > 0 && f < n && f - start < max_gap {
-            flags[start..f].iter_mut().for_each(|x| *x = true);
-        }
-    }
-}
-
-fn drop_short_runs(flags: &mut [bool], min_run: usize) {
-    let n = flags.len();
-    let mut f = 0;
-    while f < n {
-        if !flags[f] {
-            f += 1;
-            continue;
-        }
-        let start = f;
-        while f < n && flags[f] {
-            f += 1;
-        }
-        if f - start < min_run {
-            flags[start..f].iter_mut().for_each(|x| *x = false);
         }
     }
 }
@@ -340,15 +305,6 @@ mod tests {
             return None;
         }
         Some(load_real_corpus(&root).expect("the CMU data loads"))
-    }
-
-    #[test]
-    fn gaps_and_short_runs() {
-        let mut f = vec![true, false, false, true, true, false, true, false, false, false, false];
-        close_gaps(&mut f, 3);
-        assert_eq!(f, [true, true, true, true, true, true, true, false, false, false, false]);
-        drop_short_runs(&mut f, 8);
-        assert!(f.iter().all(|x| !x));
     }
 
     #[test]

@@ -77,6 +77,28 @@ impl ScoMoGen {
     pub fn has_control(&self) -> bool {
         self.denoiser.has_control()
     }
+
+    /// A model with random weights and a tiny configuration (5-frame prefix, 15-frame segments, 4
+    /// denoising steps): fast, and its motion is noise. For behaviour tests that must not depend on
+    /// motion quality.
+    pub fn tiny_random(with_control: bool) -> Result<Self, SampleError> {
+        let config = ScoMoGenConfig {
+            prefix: 5,
+            frames: 15,
+            d_model: 32,
+            heads: 2,
+            ff: 64,
+            layers: 2,
+            sample_steps: 4,
+            diffusion_steps: 20,
+            ..Default::default()
+        };
+        let varmap = candle_nn::VarMap::new();
+        let vb = candle_nn::VarBuilder::from_varmap(&varmap, DTYPE, &Device::Cpu);
+        let denoiser = Denoiser::new(&config, vb.clone(), with_control.then_some(vb))?;
+        let stats = FeatureStats { mean: vec![0.0; FEATURE_DIM], std: vec![0.1; FEATURE_DIM], frames: 1 };
+        Self::from_parts(config, stats, denoiser)
+    }
 }
 
 /// Guidance weights. Each term can be switched off for ablations.
@@ -496,25 +518,9 @@ mod tests {
     use super::*;
     use crate::corpus::windows::{CONTROL_DIM, MASK_PELVIS};
     use crate::diffusion::decode::decode_window;
-    use candle_nn::{VarBuilder, VarMap};
 
     fn tiny_model(control: bool) -> Arc<ScoMoGen> {
-        let cfg = ScoMoGenConfig {
-            prefix: 5,
-            frames: 15,
-            d_model: 32,
-            heads: 2,
-            ff: 64,
-            layers: 2,
-            sample_steps: 4,
-            diffusion_steps: 20,
-            ..Default::default()
-        };
-        let vm = VarMap::new();
-        let vb = VarBuilder::from_varmap(&vm, DTYPE, &Device::Cpu);
-        let d = Denoiser::new(&cfg, vb.clone(), control.then_some(vb)).unwrap();
-        let stats = FeatureStats { mean: vec![0.0; FEATURE_DIM], std: vec![0.1; FEATURE_DIM], frames: 1 };
-        Arc::new(ScoMoGen::from_parts(cfg, stats, d).unwrap())
+        Arc::new(ScoMoGen::tiny_random(control).unwrap())
     }
 
     fn request(model: &ScoMoGen, seed: u64) -> SegmentRequest {

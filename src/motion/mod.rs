@@ -4,6 +4,7 @@
 pub mod clip;
 pub mod features;
 pub mod metrics;
+pub mod runs;
 
 pub use clip::*;
 pub use features::*;

@@ -115,13 +115,8 @@ pub mod testing {
     use std::sync::Arc;
 
     use bevy::math::{Affine3A, Vec2, Vec3};
-    use candle_core::Device;
-    use candle_nn::{VarBuilder, VarMap};
 
-    use crate::diffusion::ScoMoGenConfig;
-    use crate::diffusion::model::{DTYPE, Denoiser};
     use crate::diffusion::sampler::ScoMoGen;
-    use crate::motion::{FEATURE_DIM, FeatureStats};
     use crate::nav::{FloorHeight, MapConfig, NavScene};
     use crate::scene::points::PointCloudConfig;
     use crate::scene::procedural::object_mesh;
@@ -134,23 +129,7 @@ pub mod testing {
     /// 4 denoising steps): fast, and its motion is noise. For behaviour tests that must not depend
     /// on motion quality.
     pub fn tiny_random_model() -> Result<Arc<ScoMoGen>, TaskFailure> {
-        let cfg = ScoMoGenConfig {
-            prefix: 5,
-            frames: 15,
-            d_model: 32,
-            heads: 2,
-            ff: 64,
-            layers: 2,
-            sample_steps: 4,
-            diffusion_steps: 20,
-            ..Default::default()
-        };
-        let vm = VarMap::new();
-        let vb = VarBuilder::from_varmap(&vm, DTYPE, &Device::Cpu);
-        let err = |e: String| TaskFailure::ModelError(e);
-        let d = Denoiser::new(&cfg, vb.clone(), Some(vb)).map_err(|e| err(e.to_string()))?;
-        let stats = FeatureStats { mean: vec![0.0; FEATURE_DIM], std: vec![0.1; FEATURE_DIM], frames: 1 };
-        Ok(Arc::new(ScoMoGen::from_parts(cfg, stats, d).map_err(|e| err(e.to_string()))?))
+        ScoMoGen::tiny_random(true).map(Arc::new).map_err(|e| TaskFailure::ModelError(e.to_string()))
     }
 
     fn add_box(scene: &mut TriangleScene, name: &str, min: Vec3, max: Vec3) -> Result<(), SceneError> {
