@@ -20,7 +20,7 @@ use crate::corpus::quality::{hand_contact_points, object_surface_distance};
 use crate::corpus::{CorpusClip, GraspEvent, ObjectTrack};
 use crate::motion::{ActionLabel, FPS, MotionClip};
 use crate::scene::procedural::{OBJECT_KINDS, object_mesh};
-use crate::skeleton::ik::{TwoBoneChain, set_world_rotation};
+use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_hinge};
 use crate::skeleton::limits::{JointLimits, joint_limits};
 use crate::skeleton::rotation::{heading_of, wrap_angle};
 use crate::skeleton::{
@@ -172,38 +172,9 @@ impl Rig {
     /// elbows -). Returns the residual distance.
     fn hinge_ik(&self, pose: &mut Pose, chain: TwoBoneChain, flex_sign: f32, target: Vec3, pole: Vec3) -> f32 {
         let w = self.fk(pose);
-        let h = self.limits.flex_axis(chain.mid).unwrap_or(Vec3::X).normalize();
-        let a = w.positions[chain.root];
-        let o1 = self.sk.offsets[chain.mid];
-        let o2 = self.sk.offsets[chain.end];
-        let (l1, l2) = (o1.length(), o2.length());
-        // |o1 + R_h(theta) o2|^2 = l1^2 + l2^2 + 2 (c0 + rho cos(theta - phi)).
-        let o2_par = h * h.dot(o2);
-        let o2_perp = o2 - o2_par;
-        let (ca, cb, c0) = (o1.dot(o2_perp), o1.dot(h.cross(o2_perp)), o1.dot(o2_par));
-        let rho = (ca * ca + cb * cb).sqrt().max(1e-9);
-        let phi = cb.atan2(ca);
-        let reach_max = (l1 * l1 + l2 * l2 + 2.0 * (c0 + rho)).max(0.0).sqrt();
-        let reach_min = (l1 * l1 + l2 * l2 + 2.0 * (c0 - rho)).max(0.0).sqrt();
-        let to = target - a;
-        let raw = to.length();
-        let d = raw.clamp(reach_min + 1e-3, reach_max * 0.9995);
-        let k = 0.5 * (d * d - l1 * l1 - l2 * l2);
-        let delta = ((k - c0) / rho).clamp(-1.0, 1.0).acos();
-        let theta = phi + flex_sign * delta;
-        let mid_local = Quat::from_axis_angle(h, theta);
-        let e1 = (o1 + mid_local * o2).normalize();
-        let h_perp = (h - e1 * h.dot(e1)).normalize_or(e1.any_orthonormal_vector());
-        let big_e1 = if raw > 1e-6 { to / raw } else { (w.positions[chain.end] - a).normalize_or(Vec3::NEG_Y) };
-        let mut pw = pole - a;
-        pw -= big_e1 * pw.dot(big_e1);
-        let pw = pw.try_normalize().unwrap_or(big_e1.any_orthonormal_vector()) * flex_sign;
-        let m_local = Mat3::from_cols(e1, h_perp, e1.cross(h_perp));
-        let m_world = Mat3::from_cols(big_e1, pw.cross(big_e1), pw);
-        let root_world = Quat::from_mat3(&(m_world * m_local.transpose())).normalize();
+        let h = self.limits.flex_axis(chain.mid).unwrap_or(Vec3::X);
         let parent = PARENTS[chain.root].map_or(Quat::IDENTITY, |p| w.rotations[p]);
-        pose.local_rotations[chain.root] = (parent.inverse() * root_world).normalize();
-        pose.local_rotations[chain.mid] = mid_local;
+        solve_hinge(&self.sk, pose, chain, h, flex_sign, w.positions[chain.root], parent, target, pole);
         let after = self.fk(pose);
         after.positions[chain.end].distance(target)
     }

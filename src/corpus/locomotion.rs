@@ -33,7 +33,7 @@ use crate::corpus::CorpusClip;
 use crate::corpus::interaction::{InteractionError, Locomotion, WalkRequest};
 use crate::motion::runs::{close_gaps, drop_short_runs};
 use crate::motion::{ActionLabel, FPS, MotionClip};
-use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_two_bone};
+use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_hinge, solve_two_bone};
 use crate::skeleton::limits::joint_limits;
 use crate::skeleton::rotation::{heading_of, wrap_angle};
 use crate::skeleton::{
@@ -940,38 +940,10 @@ fn hinge_leg_ik(sk: &Skeleton, pose: &mut Pose, chain: TwoBoneChain, target: Vec
         solve_two_bone(sk, pose, chain, target, pole);
         return;
     };
-    // The hips hang from the pelvis, whose local rotation is its world rotation.
+    // The hips hang from the pelvis, whose local rotation is its world rotation. Knees flex positively.
     let parent = pose.local_rotations[PELVIS];
-    let a = pose.root_translation + parent * sk.offsets[chain.root];
-    let (o1, o2) = (sk.offsets[chain.mid], sk.offsets[chain.end]);
-    let (l1, l2) = (o1.length(), o2.length());
-    // |o1 + R_h(theta) o2|^2 = l1^2 + l2^2 + 2 (c0 + rho cos(theta - phi)).
-    let o2_par = h * h.dot(o2);
-    let o2_perp = o2 - o2_par;
-    let (ca, cb, c0) = (o1.dot(o2_perp), o1.dot(h.cross(o2_perp)), o1.dot(o2_par));
-    let rho = (ca * ca + cb * cb).sqrt().max(1e-9);
-    let phi = cb.atan2(ca);
-    let reach_max = (l1 * l1 + l2 * l2 + 2.0 * (c0 + rho)).max(0.0).sqrt();
-    let reach_min = (l1 * l1 + l2 * l2 + 2.0 * (c0 - rho)).max(0.0).sqrt();
-    let to = target - a;
-    let raw = to.length();
-    let d = raw.clamp(reach_min + 1e-3, reach_max * 0.9995);
-    let k = 0.5 * (d * d - l1 * l1 - l2 * l2);
-    let delta = ((k - c0) / rho).clamp(-1.0, 1.0).acos();
-    // Knees flex positively about their axis.
-    let theta = phi + delta;
-    let mid_local = Quat::from_axis_angle(h, theta);
-    let e1 = (o1 + mid_local * o2).normalize();
-    let h_perp = (h - e1 * h.dot(e1)).normalize_or(e1.any_orthonormal_vector());
-    let big_e1 = if raw > 1e-6 { to / raw } else { Vec3::NEG_Y };
-    let mut pw = pole - a;
-    pw -= big_e1 * pw.dot(big_e1);
-    let pw = pw.try_normalize().unwrap_or(big_e1.any_orthonormal_vector());
-    let m_local = bevy::math::Mat3::from_cols(e1, h_perp, e1.cross(h_perp));
-    let m_world = bevy::math::Mat3::from_cols(big_e1, pw.cross(big_e1), pw);
-    let root_world = Quat::from_mat3(&(m_world * m_local.transpose())).normalize();
-    pose.local_rotations[chain.root] = (parent.inverse() * root_world).normalize();
-    pose.local_rotations[chain.mid] = mid_local;
+    let hip = pose.root_translation + parent * sk.offsets[chain.root];
+    solve_hinge(sk, pose, chain, h, 1.0, hip, parent, target, pole);
 }
 
 // ---- synthesis -----------------------------------------------------------------------------------

@@ -2,7 +2,7 @@
 //! set a joint's world rotation. Used by the corpus synthesizer (foot locks, reaching, sitting) and the
 //! grasp optimizer; engine-free.
 
-use bevy::math::{Quat, Vec3};
+use bevy::math::{Mat3, Quat, Vec3};
 
 use crate::skeleton::rotation::rotation_between;
 use crate::skeleton::{
@@ -100,6 +100,56 @@ pub fn solve_two_bone(skeleton: &Skeleton, pose: &mut Pose, chain: TwoBoneChain,
     rotate_world(pose, &rot, chain.mid, rotation_between(pos[chain.end] - pos[chain.mid], new_c - pos[chain.mid]));
     skeleton.forward_kinematics_into(pose, &mut pos, &mut rot);
     IkReport { residual: pos[chain.end].distance(target), clamped }
+}
+
+/// Two-bone IK whose middle joint is a hinge about `axis` (in the middle joint's parent frame), so knees
+/// and elbows never twist or bend sideways: flexes the middle joint by the angle that puts the end at
+/// `target`'s distance from the root joint, then turns the root joint so the chain points at the
+/// target with the middle joint bulging towards `pole`. `flex_sign` is the sign of a flexion about
+/// the axis (knees +, elbows -). `root_position` and `parent_rotation` are the root joint's world
+/// position and its parent's world rotation. Sets the two local rotations.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_hinge(
+    skeleton: &Skeleton,
+    pose: &mut Pose,
+    chain: TwoBoneChain,
+    axis: Vec3,
+    flex_sign: f32,
+    root_position: Vec3,
+    parent_rotation: Quat,
+    target: Vec3,
+    pole: Vec3,
+) {
+    let h = axis.normalize_or(Vec3::X);
+    let a = root_position;
+    let (o1, o2) = (skeleton.offsets[chain.mid], skeleton.offsets[chain.end]);
+    let (l1, l2) = (o1.length(), o2.length());
+    // |o1 + R_h(theta) o2|^2 = l1^2 + l2^2 + 2 (c0 + rho cos(theta - phi)).
+    let o2_par = h * h.dot(o2);
+    let o2_perp = o2 - o2_par;
+    let (ca, cb, c0) = (o1.dot(o2_perp), o1.dot(h.cross(o2_perp)), o1.dot(o2_par));
+    let rho = (ca * ca + cb * cb).sqrt().max(1e-9);
+    let phi = cb.atan2(ca);
+    let reach_max = (l1 * l1 + l2 * l2 + 2.0 * (c0 + rho)).max(0.0).sqrt();
+    let reach_min = (l1 * l1 + l2 * l2 + 2.0 * (c0 - rho)).max(0.0).sqrt();
+    let to = target - a;
+    let raw = to.length();
+    let d = raw.clamp(reach_min + 1e-3, reach_max * 0.9995);
+    let k = 0.5 * (d * d - l1 * l1 - l2 * l2);
+    let delta = ((k - c0) / rho).clamp(-1.0, 1.0).acos();
+    let mid_local = Quat::from_axis_angle(h, phi + flex_sign * delta);
+    // The chain's frame (root -> end direction, hinge axis) in the root's local frame and in the world.
+    let e1 = (o1 + mid_local * o2).normalize();
+    let h_perp = (h - e1 * h.dot(e1)).normalize_or(e1.any_orthonormal_vector());
+    let big_e1 = if raw > 1e-6 { to / raw } else { Vec3::NEG_Y };
+    let mut pw = pole - a;
+    pw -= big_e1 * pw.dot(big_e1);
+    let pw = pw.try_normalize().unwrap_or(big_e1.any_orthonormal_vector()) * flex_sign;
+    let m_local = Mat3::from_cols(e1, h_perp, e1.cross(h_perp));
+    let m_world = Mat3::from_cols(big_e1, pw.cross(big_e1), pw);
+    let root_world = Quat::from_mat3(&(m_world * m_local.transpose())).normalize();
+    pose.local_rotations[chain.root] = (parent_rotation.inverse() * root_world).normalize();
+    pose.local_rotations[chain.mid] = mid_local;
 }
 
 #[cfg(test)]
