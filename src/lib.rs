@@ -9,6 +9,7 @@
 pub mod bvh;
 pub mod corpus;
 pub mod diffusion;
+pub mod eval;
 pub mod export;
 pub mod gltf_write;
 pub mod grasp;
@@ -30,6 +31,8 @@ pub mod prelude {
         CancelTask, HosigCharacter, HosigModels, HosigObject, HosigPlugin, HosigScene, HosigSystems, HosigTask,
         IssueTask, TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted,
     };
+    #[cfg(feature = "viewer")]
+    pub use crate::plugin::{HosigDebugPlugin, HosigDebugView};
     pub use crate::rig::RigMap;
     pub use crate::skeleton::{Pose, Skeleton};
     pub use crate::task::{ChairRef, TaskFailure, TaskPhase};

@@ -154,3 +154,41 @@ fn infeasible_requests_are_typed_errors() {
     assert!(matches!(grasp_pose(None, body, &req(inside, &glass)), Err(GraspError::Enclosed(_))));
     assert!(matches!(GraspObject::new("piano"), Err(GraspError::UnknownObject(_))));
 }
+
+/// The shipped model (assets/models/sgap.safetensors) on two held-out evaluation scenes: most cases
+/// get a held, collision-free grasp from the model alone, and every failure is a typed reason.
+#[test]
+fn the_shipped_model_grasps_held_out_cases() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models/sgap.safetensors");
+    let model = SgapModel::load(&path).expect("the shipped SGAP model loads");
+    let body = BodyModel::canonical();
+    let mut held = 0;
+    let mut cases = 0;
+    for seed in [100_003u64, 100_004] {
+        for case in scene_cases(seed, &["bottle", "cup", "mouse"]).expect("evaluation cases") {
+            cases += 1;
+            let object = GraspObject::new(&case.kind).unwrap();
+            let req = GraspRequest {
+                object: &object,
+                pose: case.pose,
+                scene: &case.env,
+                scene_points: &case.cloud,
+                floor: case.floor,
+                hand: None,
+                candidates: 10,
+                seed: 1,
+            };
+            match grasp_with_model(&model, body, &req) {
+                Ok(outcome) => {
+                    assert!(outcome.contact && outcome.scene_penetration <= 0.01, "{}: {outcome:?}", case.kind);
+                    held += 1;
+                }
+                Err(e) => assert!(
+                    matches!(e, GraspError::Collides { .. } | GraspError::NoContact(_) | GraspError::OutOfReach(_)),
+                    "{e}"
+                ),
+            }
+        }
+    }
+    assert!(held * 3 >= cases * 2, "the model alone held {held} of {cases} cases");
+}

@@ -1,13 +1,20 @@
 //! Headless Bevy tests of the task pipeline (MinimalPlugins, manual time, a tiny random-weight
-//! model): tasks complete end to end, and every way a task can fail reports the right reason.
+//! model): tasks complete end to end, and every way a task can fail reports the right reason;
+//! routes closed mid-task are re-planned or fail as unreachable; models load as assets, and a
+//! missing or mismatched model file fails tasks with an error naming it.
 
+use std::path::PathBuf;
 use std::time::Duration;
 
+use bevy::asset::AssetPlugin;
+use bevy::math::Affine3A;
 use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 use bevy_hosig::diffusion::sampler::GuidanceConfig;
 use bevy_hosig::grasp::ObjectPose;
 use bevy_hosig::plugin::*;
+use bevy_hosig::scene::TriangleScene;
+use bevy_hosig::scene::shapes::cuboid;
 use bevy_hosig::task::testing::*;
 use bevy_hosig::task::{TaskFailure, TaskPhase, TaskPlannerConfig};
 
@@ -213,4 +220,256 @@ fn cancelled_and_replaced_tasks_report_cancelled() {
     // The replaced relocation put the object back where it was (it had not been put down).
     let t = app.world().get::<Transform>(w.bottle).unwrap();
     assert!(t.translation.distance(TEST_BOTTLE) < 1e-5, "{}", t.translation);
+}
+
+// ---- routes that close mid-task ----------------------------------------------------------------
+
+/// The test room with extra wall boxes `(min, max)`.
+fn room_with(walls: &[(Vec3, Vec3)]) -> TriangleScene {
+    let mut scene = test_scene(false).unwrap();
+    for (k, (min, max)) in walls.iter().enumerate() {
+        let m = cuboid(*min, *max);
+        scene.add_object(&format!("structure:wall:extra{k}"), &m.positions, &m.triangles, Affine3A::IDENTITY).unwrap();
+    }
+    scene
+}
+
+/// Four walls closing a square of half size `half` around `c` (floor x, z).
+fn closed_box(c: Vec2, half: f32) -> Vec<(Vec3, Vec3)> {
+    let (t, h) = (0.1, 2.0);
+    vec![
+        (Vec3::new(c.x - half, 0.0, c.y - half), Vec3::new(c.x + half, h, c.y - half + t)),
+        (Vec3::new(c.x - half, 0.0, c.y + half - t), Vec3::new(c.x + half, h, c.y + half)),
+        (Vec3::new(c.x - half, 0.0, c.y - half), Vec3::new(c.x - half + t, h, c.y + half)),
+        (Vec3::new(c.x + half - t, 0.0, c.y - half), Vec3::new(c.x + half, h, c.y + half)),
+    ]
+}
+
+fn scene_entity(app: &mut App) -> Entity {
+    let mut q = app.world_mut().query_filtered::<Entity, With<HosigScene>>();
+    q.single(app.world()).unwrap()
+}
+
+fn generation(app: &mut App) -> Option<u64> {
+    let e = scene_entity(app);
+    app.world().get::<SceneNav>(e).map(|s| s.generation)
+}
+
+fn set_time_step(app: &mut App, seconds: f64) {
+    app.insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(seconds)));
+}
+
+/// Replaces the level's triangles (a door closing, furniture moved) while time stands still, and
+/// keeps it still until the running task has reacted (re-planned or ended): manual time makes the
+/// test independent of how fast the rebuild runs.
+fn close_route_and_wait(app: &mut App, id: TaskId, walls: &[(Vec3, Vec3)]) {
+    let before = generation(app).unwrap();
+    set_time_step(app, 0.0);
+    let root = scene_entity(app);
+    let mut scene = HosigScene::from_triangles(room_with(walls));
+    scene.map = test_map_config();
+    app.world_mut().entity_mut(root).insert(scene);
+    assert!(
+        run_until(app, 5000, |a| { a.world().resource::<HosigStats>().replans > 0 || finished(a, id) }),
+        "the closure is noticed"
+    );
+    assert!(generation(app).unwrap() > before, "the scene was rebuilt");
+    set_time_step(app, 1.0 / 30.0);
+}
+
+fn phase_playing(app: &App, character: Entity, phase: TaskPhase) -> bool {
+    app.world().get::<ActiveTask>(character).is_some_and(|a| a.phase == phase && a.time_s > 0.2)
+}
+
+#[test]
+fn a_goal_closed_off_mid_walk_fails_as_unreachable() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let goal = Vec2::new(0.0, 2.5);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(goal)));
+    assert!(run_until(&mut app, 1000, |a| phase_playing(a, w.character, TaskPhase::Approaching)));
+    assert!(!finished(&app, id));
+    close_route_and_wait(&mut app, id, &closed_box(goal, 0.6));
+    assert!(run_until(&mut app, 2000, |a| finished(a, id)));
+    assert!(matches!(failure(&app, id), Some(TaskFailure::Unreachable(_))), "{:?}", failure(&app, id));
+    assert!(app.world().get::<ActiveTask>(w.character).is_none());
+    assert_eq!(app.world().resource::<HosigStats>().replans, 1);
+}
+
+#[test]
+fn a_route_blocked_mid_walk_is_replanned_and_completes() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let goal = Vec2::new(0.0, 2.5);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(goal)));
+    assert!(run_until(&mut app, 1000, |a| phase_playing(a, w.character, TaskPhase::Approaching)));
+    // A wall across the gap between the tables: the way around them stays open.
+    close_route_and_wait(&mut app, id, &[(Vec3::new(-1.0, 0.0, -0.05), Vec3::new(1.0, 1.0, 0.05))]);
+    assert!(app.world().get::<ActiveTask>(w.character).is_some_and(|a| a.replans == 1));
+    assert!(run_until(&mut app, 4000, |a| finished(a, id)), "the task ends");
+    assert_eq!(failure(&app, id), None);
+    let t = app.world().get::<Transform>(w.character).unwrap();
+    let end = Vec2::new(t.translation.x, t.translation.z);
+    assert!(end.distance(goal) < 0.2, "{end}");
+    assert_eq!(app.world().resource::<HosigStats>().replans, 1);
+}
+
+#[test]
+fn a_target_closed_off_mid_carry_fails_as_unreachable_and_the_object_rests() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 3000, |a| phase_playing(a, w.character, TaskPhase::Carrying)));
+    assert!(app.world().get::<Carried>(w.bottle).is_some());
+    // Walls around the other table and the place to stand at it.
+    let mut walls = closed_box(Vec2::new(-1.25, 0.0), 1.0);
+    walls.push((Vec3::new(-2.3, 0.0, -1.0), Vec3::new(-2.2, 2.0, 1.0)));
+    close_route_and_wait(&mut app, id, &walls);
+    assert!(run_until(&mut app, 2000, |a| finished(a, id)));
+    assert!(matches!(failure(&app, id), Some(TaskFailure::Unreachable(_))), "{:?}", failure(&app, id));
+    // Carried objects go back where they were taken from (always a valid resting place).
+    let t = app.world().get::<Transform>(w.bottle).unwrap();
+    assert!(t.translation.distance(TEST_BOTTLE) < 1e-5, "{}", t.translation);
+    assert!(app.world().get::<Carried>(w.bottle).is_none());
+}
+
+#[test]
+fn a_route_blocked_mid_carry_is_replanned_and_the_object_reaches_its_target() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 3000, |a| phase_playing(a, w.character, TaskPhase::Carrying)));
+    // A wall between the tables, across the carry: the way around it stays open.
+    close_route_and_wait(&mut app, id, &[(Vec3::new(-0.05, 0.0, -1.2), Vec3::new(0.05, 1.0, 1.2))]);
+    assert!(app.world().get::<ActiveTask>(w.character).is_some_and(|a| a.replans == 1));
+    assert!(run_until(&mut app, 4000, |a| finished(a, id)), "the task ends");
+    assert_eq!(failure(&app, id), None);
+    assert!(reached(&app, id, TaskPhase::Placing));
+    let t = app.world().get::<Transform>(w.bottle).unwrap();
+    assert!(t.translation.distance(TEST_PLACE) < 0.05, "{}", t.translation);
+    assert!(app.world().get::<Carried>(w.bottle).is_none());
+}
+
+#[test]
+fn cancelling_mid_carry_leaves_the_object_resting_where_it_was() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 3000, |a| phase_playing(a, w.character, TaskPhase::Carrying)));
+    let held = app.world().get::<Transform>(w.bottle).unwrap().translation;
+    assert!(held.distance(TEST_BOTTLE) > 0.05, "the bottle is in the hand: {held}");
+    app.world_mut().commands().trigger(CancelTask { character: w.character });
+    assert!(run_until(&mut app, 10, |a| finished(a, id)));
+    assert_eq!(failure(&app, id), Some(TaskFailure::Cancelled));
+    app.update();
+    let t = app.world().get::<Transform>(w.bottle).unwrap();
+    assert!(t.translation.distance(TEST_BOTTLE) < 1e-5, "{}", t.translation);
+    assert!(app.world().get::<Carried>(w.bottle).is_none());
+    // The scene has it at rest there too: another task can take it.
+    let again = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 3000, |a| finished(a, again)));
+    assert_eq!(failure(&app, again), None);
+    assert!(app.world().get::<Transform>(w.bottle).unwrap().translation.distance(TEST_PLACE) < 0.05);
+}
+
+// ---- models as assets --------------------------------------------------------------------------
+
+fn asset_app(root: PathBuf, motion: Option<&str>, sgap: Option<&str>) -> App {
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin { file_path: root.to_string_lossy().into_owned(), ..Default::default() },
+        TransformPlugin,
+        HosigPlugin {
+            motion_model: motion.map(String::from),
+            sgap_model: sgap.map(String::from),
+            guidance: GuidanceConfig::off(),
+            ..Default::default()
+        },
+    ))
+    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 30.0)))
+    .init_resource::<Log>()
+    .add_systems(Last, collect);
+    app.finish();
+    app.cleanup();
+    app
+}
+
+fn temp_assets(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hosig_plugin_assets_{name}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("models")).unwrap();
+    dir
+}
+
+/// A task on an app whose motion model cannot load fails with a model error; returns its message.
+fn model_error_of_a_task(app: &mut App) -> String {
+    let w = spawn(app);
+    let id = issue(app, IssueTask::new(w.character, HosigTask::GoTo(Vec2::new(2.5, 2.0))));
+    assert!(run_until(app, 3000, |a| finished(a, id)), "the task ends");
+    match failure(app, id) {
+        Some(TaskFailure::ModelError(m)) => m,
+        other => panic!("expected a model error, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_missing_model_file_fails_tasks_with_its_name() {
+    let dir = temp_assets("missing");
+    let mut app = asset_app(dir.clone(), Some("models/absent.safetensors"), Some("models/sgap.safetensors"));
+    let message = model_error_of_a_task(&mut app);
+    assert!(message.contains("absent.safetensors"), "{message}");
+    // The optional grasp model is simply not there: not loading, not an error that stops tasks.
+    assert!(!app.world().resource::<HosigModels>().sgap.is_loading());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_mismatched_model_config_fails_tasks_naming_the_config() {
+    let dir = temp_assets("mismatched");
+    std::fs::write(dir.join("models/bad.safetensors"), b"not used").unwrap();
+    std::fs::write(dir.join("models/bad.json"), r#"{"model":"sgap","format_version":1,"config":{}}"#).unwrap();
+    let mut app = asset_app(dir.clone(), Some("models/bad.safetensors"), None);
+    let message = model_error_of_a_task(&mut app);
+    assert!(message.contains("bad.json") && message.contains("sgap"), "{message}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn without_an_asset_plugin_configured_models_fail_with_a_message() {
+    let mut app = App::new();
+    app.add_plugins((MinimalPlugins, TransformPlugin, HosigPlugin::default()))
+        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 30.0)))
+        .init_resource::<Log>()
+        .add_systems(Last, collect);
+    app.finish();
+    app.cleanup();
+    let message = model_error_of_a_task(&mut app);
+    assert!(message.contains("scomogen.safetensors") && message.contains("AssetPlugin"), "{message}");
+}
+
+#[test]
+fn the_shipped_motion_model_loads_as_an_asset() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
+    if !root.join("models/scomogen.safetensors").is_file() {
+        eprintln!("skipped: no shipped model");
+        return;
+    }
+    let mut app = asset_app(root, Some("models/scomogen.safetensors"), Some("models/sgap.safetensors"));
+    let loaded = run_until(&mut app, 20_000, |a| {
+        let m = a.world().resource::<HosigModels>();
+        !m.motion.is_loading() && !m.sgap.is_loading()
+    });
+    assert!(loaded, "the models finish loading");
+    let models = app.world().resource::<HosigModels>();
+    let motion = models.motion.ready().unwrap_or_else(|| panic!("{:?}", models.motion.problem()));
+    assert!(motion.has_control());
+    // SGAP is optional: either trained and loaded, or absent with a message naming the file.
+    if models.sgap.ready().is_none() {
+        let problem = models.sgap.problem().unwrap();
+        assert!(problem.contains("sgap"), "{problem}");
+    }
 }

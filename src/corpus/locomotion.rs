@@ -33,7 +33,7 @@ use crate::corpus::CorpusClip;
 use crate::corpus::interaction::{InteractionError, Locomotion, WalkRequest};
 use crate::motion::runs::{close_gaps, drop_short_runs};
 use crate::motion::{ActionLabel, FPS, MotionClip};
-use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_hinge, solve_two_bone};
+use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_leg_hinge};
 use crate::skeleton::limits::joint_limits;
 use crate::skeleton::rotation::{heading_of, wrap_angle};
 use crate::skeleton::{
@@ -133,6 +133,8 @@ struct FootOffset {
 /// Consecutive gait cycles (left heel strike to left heel strike) of one real walk.
 #[derive(Clone, Debug)]
 struct Gait {
+    /// The real clip it comes from (for test messages and debugging).
+    #[cfg_attr(not(test), allow(dead_code))]
     name: String,
     /// `frames x JOINT_COUNT` local rotations; the pelvis' relative to its cycle's walking direction.
     rotations: Vec<Quat>,
@@ -931,21 +933,6 @@ fn foot_targets(
     targets
 }
 
-/// Two-bone leg IK with the knee a hinge about its joint-limit flex axis (so knees never twist or bend
-/// sideways): flexes the knee by the angle that puts the ankle at `target`'s distance from the hip, then
-/// turns the hip so the leg points at the target with the knee towards `pole`. Falls back to
-/// [`solve_two_bone`] when the limits have no knee axis.
-fn hinge_leg_ik(sk: &Skeleton, pose: &mut Pose, chain: TwoBoneChain, target: Vec3, pole: Vec3) {
-    let Some(h) = joint_limits().flex_axis(chain.mid).and_then(|a| a.try_normalize()) else {
-        solve_two_bone(sk, pose, chain, target, pole);
-        return;
-    };
-    // The hips hang from the pelvis, whose local rotation is its world rotation. Knees flex positively.
-    let parent = pose.local_rotations[PELVIS];
-    let hip = pose.root_translation + parent * sk.offsets[chain.root];
-    solve_hinge(sk, pose, chain, h, 1.0, hip, parent, target, pole);
-}
-
 // ---- synthesis -----------------------------------------------------------------------------------
 
 fn validate(req: &PathRequest) -> Result<(), LocomotionError> {
@@ -1216,7 +1203,7 @@ fn synthesize_with_profile(
             let hip = pose.root_translation + pose.local_rotations[PELVIS] * sk.offsets[chain.root];
             let fwd = (yaw(foot_yaw) * Vec3::Z + yaw(pelvis_heading) * Vec3::Z).normalize_or(Vec3::Z);
             let pole = (hip + target) * 0.5 + fwd;
-            hinge_leg_ik(sk, pose, chain, target, pole);
+            solve_leg_hinge(sk, pose, chain, target, pole);
         }
         sk.forward_kinematics_into(pose, &mut world.positions, &mut world.rotations);
         for (s, ankle) in [LEFT_ANKLE, RIGHT_ANKLE].into_iter().enumerate() {

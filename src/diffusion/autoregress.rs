@@ -15,6 +15,7 @@ use bevy::math::{Quat, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
 use crate::corpus::windows::{CONTROL_DIM, MASK_PELVIS, controls_to_window_frame, hand_control, hand_mask};
+use crate::diffusion::contact::{FootLock, contact_flags, reach_hand_anchors};
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, Segment, SegmentRequest};
 use crate::motion::{
     ActionLabel, FEATURE_DIM, FPS, MotionClip, MotionFeatures, ROOT_ANG_VEL, RootState, decode_clip, encode_clip,
@@ -63,6 +64,8 @@ pub struct MotionPlan {
     pub finger_holds: Vec<FingerHold>,
     /// Scene points (world); cropped per segment to 0.2-1.8 m height and the segment's corridor.
     pub scene_points: Vec<Vec3>,
+    /// Height of the floor the feet are planted on (world y).
+    pub floor_y: f32,
     pub seed: u64,
     pub guidance: GuidanceConfig,
 }
@@ -172,6 +175,7 @@ pub struct MotionGenerator {
     current: Option<(Sampler, RootState, std::time::Instant)>,
     segments_done: usize,
     timings: Vec<SegmentTiming>,
+    feet: FootLock,
     cancelled: bool,
 }
 
@@ -193,6 +197,7 @@ impl MotionGenerator {
             current: None,
             segments_done: 0,
             timings: Vec::new(),
+            feet: FootLock::default(),
             cancelled: false,
         })
     }
@@ -331,9 +336,15 @@ impl MotionGenerator {
         if sampler.is_finished() {
             let (mut sampler, root, started) = self.current.take().expect("current segment");
             let segment: Segment = sampler.take_segment().ok_or(SampleError::Finished)?;
-            let poses = features_to_poses(&segment.features, root, &self.skeleton);
             let p = self.model.config.prefix;
-            self.poses.extend(poses.into_iter().skip(p));
+            let mut poses: Vec<Pose> =
+                features_to_poses(&segment.features, root, &self.skeleton).into_iter().skip(p).collect();
+            let contacts = contact_flags(&segment.features[p * FEATURE_DIM..]);
+            self.feet.apply(&self.skeleton, &mut poses, &contacts, self.plan.floor_y);
+            // Output frame of the segment's first new pose (the internal pose list starts with the prefix).
+            let first_out = self.poses.len() - p;
+            reach_hand_anchors(&self.skeleton, &mut poses, first_out, &self.plan.hands);
+            self.poses.extend(poses);
             self.timings.push(SegmentTiming { sample_ms: started.elapsed().as_secs_f64() * 1e3 });
             self.segments_done += 1;
         }
@@ -451,6 +462,7 @@ pub fn walk_along(model: Arc<ScoMoGen>, points: &[Vec2], opts: &WalkOptions) -> 
         hands: Vec::new(),
         finger_holds: Vec::new(),
         scene_points: opts.scene_points.clone(),
+        floor_y: 0.0,
         seed: opts.seed,
         guidance: opts.guidance.clone(),
     };

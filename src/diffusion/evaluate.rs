@@ -10,8 +10,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::corpus::windows::{CONTROL_DIM, CorpusData, MASK_LEFT, MASK_RIGHT, hand_control};
-use crate::diffusion::autoregress::{WalkOptions, features_to_poses, walk_along};
+use crate::corpus::windows::{CONTROL_DIM, CorpusData, MASK_LEFT, MASK_RIGHT, hand_control, hand_mask};
+use crate::diffusion::autoregress::{HandAnchor, WalkOptions, features_to_poses, walk_along};
+use crate::diffusion::contact::reach_hand_anchors;
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, SegmentRequest};
 use crate::diffusion::train::split_windows;
 use crate::motion::{ActionLabel, FEATURE_DIM, MotionClip, RootState};
@@ -149,9 +150,14 @@ pub fn evaluate_paths(model: Arc<ScoMoGen>, scenes: usize, paths: usize, seed: u
 pub struct HandReport {
     pub windows: usize,
     pub anchors: usize,
+    /// The model's own wrists (decoded, before the contact clean-up).
     pub wrist_error_m: f32,
     pub rotation_error_deg: f32,
     pub max_wrist_error_m: f32,
+    /// After the arm IK of [`reach_hand_anchors`], as played.
+    pub played_wrist_error_m: f32,
+    pub played_rotation_error_deg: f32,
+    pub played_max_wrist_error_m: f32,
 }
 
 /// Samples `count` held-out corpus windows that hold a hand anchor, with their pelvis and hand hints,
@@ -167,6 +173,7 @@ pub fn evaluate_hand_anchors(
     let (_, held_out) = split_windows(&data, holdout_every);
     let cfg = &model.config;
     let (mut pos_err, mut rot_err) = (Vec::new(), Vec::new());
+    let (mut played_pos, mut played_rot) = (Vec::new(), Vec::new());
     let mut windows = 0;
     for w in held_out.iter() {
         if windows >= count {
@@ -191,6 +198,30 @@ pub fn evaluate_hand_anchors(
         };
         let seg = Sampler::new(model.clone(), req)?.run_to_end()?;
         let poses = features_to_poses(&seg.features, RootState::default(), &skeleton);
+        // The played poses: the same, with the arms bent onto this window's hand anchors.
+        let anchors: Vec<HandAnchor> = mask
+            .iter()
+            .enumerate()
+            .flat_map(|(f, m)| {
+                let c = &controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
+                Hand::BOTH.into_iter().filter(move |h| m & hand_mask(*h) != 0).map(move |hand| {
+                    let (pos, rot) = hand_control(hand);
+                    HandAnchor {
+                        frame: f,
+                        hand,
+                        wrist_position: Vec3::from_slice(&c[pos]),
+                        wrist_rotation: quat_from_6d(&c[rot]),
+                    }
+                })
+            })
+            .collect();
+        let mut played = poses.clone();
+        reach_hand_anchors(&skeleton, &mut played, 0, &anchors);
+        for a in &anchors {
+            let world = skeleton.forward_kinematics(&played[a.frame]);
+            played_pos.push(world.positions[a.hand.wrist()].distance(a.wrist_position));
+            played_rot.push(world.rotations[a.hand.wrist()].angle_between(a.wrist_rotation).to_degrees());
+        }
         for (f, m) in mask.iter().enumerate() {
             for hand in Hand::BOTH {
                 let bit = if hand == Hand::Left { MASK_LEFT } else { MASK_RIGHT };
@@ -213,5 +244,8 @@ pub fn evaluate_hand_anchors(
         wrist_error_m: mean(&pos_err),
         rotation_error_deg: mean(&rot_err),
         max_wrist_error_m: pos_err.iter().copied().fold(0.0, f32::max),
+        played_wrist_error_m: mean(&played_pos),
+        played_rotation_error_deg: mean(&played_rot),
+        played_max_wrist_error_m: played_pos.iter().copied().fold(0.0, f32::max),
     })
 }

@@ -4,6 +4,7 @@
 
 pub mod autoregress;
 pub mod config;
+pub mod contact;
 pub mod decode;
 pub mod evaluate;
 pub mod guidance;

@@ -49,10 +49,34 @@ pub struct ScoMoGen {
 
 impl ScoMoGen {
     /// Loads `weights` (+ its `.json` config and `.stats.json` normalization). The file must hold
-    /// both branches: a missing, extra or misshapen tensor is an error naming the file.
+    /// both branches: a missing, extra or misshapen tensor is an error naming the file. Reads the
+    /// files and hands them to [`ScoMoGen::from_bytes`].
     pub fn load(weights: &Path) -> Result<Self, SampleError> {
+        let read = |path: &Path| {
+            std::fs::read(path).map_err(|source| match source.kind() {
+                std::io::ErrorKind::NotFound => ModelFileError::Missing { path: path.to_path_buf() },
+                _ => ModelFileError::Io { path: path.to_path_buf(), source },
+            })
+        };
+        let config = read(&crate::learn::model_file::config_path_for(weights))?;
+        let bytes = read(weights)?;
+        let stats_path = crate::learn::model_file::extra_path_for(weights);
+        let stats = if stats_path.is_file() { Some(read(&stats_path)?) } else { None };
+        Self::from_bytes(
+            weights,
+            crate::learn::model_file::ModelFileBytes { weights: &bytes, config: &config, extra: stats.as_deref() },
+        )
+    }
+
+    /// A model from the contents of its three files (read by an asset loader, or by
+    /// [`ScoMoGen::load`]). `weights` names the weights file in errors; the config and statistics
+    /// files are named after it (`NAME.json`, `NAME.stats.json`).
+    pub fn from_bytes(
+        weights: &Path,
+        bytes: crate::learn::model_file::ModelFileBytes<'_>,
+    ) -> Result<Self, SampleError> {
         let device = Device::Cpu;
-        let file = ModelFile::<ScoMoGenConfig>::load(weights, MODEL_NAME, &device)?;
+        let file = ModelFile::<ScoMoGenConfig>::from_bytes(weights, bytes, MODEL_NAME, &device)?;
         file.config.validate().map_err(|e| file.config_mismatch(e))?;
         let stats: FeatureStats = file
             .extra_as()?

@@ -3,8 +3,9 @@
 //!
 //! Refinement of a candidate (analytic, microseconds): the feet are put back on the floor, the
 //! hand target is computed exactly from the object's surface for the approach the candidate's
-//! forearm shows ([`super::optimizer::hand_target`]) and the arm re-solved to it within the joint
-//! limits. Selection: the candidates are ranked by scene penetration (summed interior depth of
+//! forearm shows ([`super::optimizer::hand_target`]; when the hand does not fit there, or the grip
+//! fails, the nearest free approaches, up to three per candidate) and the arm re-solved to it within
+//! the joint limits. Selection: the candidates are ranked by scene penetration (summed interior depth of
 //! 1200 body vertices, depths under 1 mm ignored), and in that order the fingers are closed until
 //! contact; the first that holds the object is chosen (so penetration comes first, contact second,
 //! and fingers are closed only for as few candidates as needed).
@@ -26,7 +27,7 @@ use super::{GraspError, bps};
 use crate::learn::{ModelFile, NoiseRng};
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_two_bone};
 use crate::skeleton::limits::clamp_pose;
-use crate::skeleton::rotation::{heading_of, quat_to_6d};
+use crate::skeleton::rotation::{heading_of, quat_to_6d, wrap_angle};
 use crate::skeleton::{Hand, LEFT_ANKLE, PELVIS, Pose, RIGHT_ANKLE};
 
 /// A trained SGAP decoder, ready for inference.
@@ -44,11 +45,36 @@ impl std::fmt::Debug for SgapModel {
 
 impl SgapModel {
     /// Loads `sgap.safetensors` with its `sgap.json` config and `sgap.stats.json` statistics.
+    /// Reads the files and hands them to [`SgapModel::from_bytes`].
     pub fn load(path: &std::path::Path) -> Result<Self, GraspError> {
+        let read = |p: &std::path::Path| {
+            std::fs::read(p).map_err(|source| match source.kind() {
+                std::io::ErrorKind::NotFound => crate::learn::ModelFileError::Missing { path: p.to_path_buf() },
+                _ => crate::learn::ModelFileError::Io { path: p.to_path_buf(), source },
+            })
+        };
+        let config = read(&crate::learn::model_file::config_path_for(path))?;
+        let bytes = read(path)?;
+        let stats_path = crate::learn::model_file::extra_path_for(path);
+        let stats = if stats_path.is_file() { Some(read(&stats_path)?) } else { None };
+        Self::from_bytes(
+            path,
+            crate::learn::model_file::ModelFileBytes { weights: &bytes, config: &config, extra: stats.as_deref() },
+        )
+    }
+
+    /// A model from the contents of its three files (read by an asset loader, or by
+    /// [`SgapModel::load`]). `path` names the weights file in errors; the config and statistics
+    /// files are named after it.
+    pub fn from_bytes(
+        path: &std::path::Path,
+        bytes: crate::learn::model_file::ModelFileBytes<'_>,
+    ) -> Result<Self, GraspError> {
         let device = Device::Cpu;
-        let file = ModelFile::<SgapConfig>::load(path, MODEL_NAME, &device)?;
-        let stats: SgapStats =
-            file.extra_as()?.ok_or_else(|| file.config_mismatch("the statistics file is missing"))?;
+        let file = ModelFile::<SgapConfig>::from_bytes(path, bytes, MODEL_NAME, &device)?;
+        let stats: SgapStats = file.extra_as()?.ok_or_else(|| crate::learn::ModelFileError::Missing {
+            path: crate::learn::model_file::extra_path_for(path),
+        })?;
         if stats.input_mean.len() != super::features::ENCODER_DIM || stats.input_std.len() != stats.input_mean.len() {
             return Err(file.config_mismatch(format!("statistics of {} columns", stats.input_mean.len())).into());
         }
@@ -172,8 +198,42 @@ pub fn precheck(req: &GraspRequest) -> Result<(), GraspError> {
     Ok(())
 }
 
-/// Refines a candidate world pose in place; returns the wrist error.
-fn refine(body: &BodyModel, req: &GraspRequest, pose: &mut Pose, hand: Hand) -> f32 {
+/// The approach (horizontal direction of the fingers, yaw about +Y) that a pose's forearm shows.
+fn forearm_approach(body: &BodyModel, pose: &Pose, hand: Hand) -> f32 {
+    let world = body.skeleton.forward_kinematics(pose);
+    let (f0, _, _) = rest_frame(hand);
+    let fingers = world.rotations[hand.wrist()] * f0;
+    fingers.x.atan2(fingers.z)
+}
+
+/// Approaches to try for a candidate, best first: the forearm's own when the hand fits there, then
+/// the free ones of 16 directions closest to it (at most [`APPROACHES_PER_CANDIDATE`]). A network
+/// pose whose forearm points into the shelf wall is still a good stance for a nearby free approach.
+fn approaches_for(req: &GraspRequest, hand: Hand, forearm: f32) -> Vec<f32> {
+    let fits = |yaw: f32| {
+        let (w, r) = hand_target(req.object, &req.pose, hand, yaw, 0.003);
+        let (_, _, palm) = rest_frame(hand);
+        req.scene.signed_distance(w + r * palm).min(req.scene.signed_distance(w)) >= 0.01
+    };
+    let mut out = Vec::with_capacity(APPROACHES_PER_CANDIDATE);
+    if fits(forearm) {
+        out.push(forearm);
+    }
+    let mut others: Vec<f32> = (0..16).map(|k| k as f32 * std::f32::consts::TAU / 16.0).filter(|y| fits(*y)).collect();
+    others.sort_by(|a, b| wrap_angle(a - forearm).abs().total_cmp(&wrap_angle(b - forearm).abs()));
+    out.extend(others.into_iter().filter(|y| wrap_angle(y - forearm).abs() > 0.05));
+    out.truncate(APPROACHES_PER_CANDIDATE);
+    if out.is_empty() {
+        out.push(forearm);
+    }
+    out
+}
+
+/// Approaches refined and gripped per candidate before it is given up.
+const APPROACHES_PER_CANDIDATE: usize = 3;
+
+/// Refines a candidate world pose in place for an approach; returns the wrist error.
+fn refine(body: &BodyModel, req: &GraspRequest, pose: &mut Pose, hand: Hand, approach: f32) -> f32 {
     let sk = &body.skeleton;
     let world = sk.forward_kinematics(pose);
     let heading = heading_of(pose.local_rotations[PELVIS]);
@@ -187,11 +247,7 @@ fn refine(body: &BodyModel, req: &GraspRequest, pose: &mut Pose, hand: Hand) -> 
         let w = sk.forward_kinematics(pose);
         set_world_rotation(pose, &w.rotations, ankle, Quat::from_rotation_y(heading));
     }
-    // The hand target for the approach the forearm shows.
-    let world = sk.forward_kinematics(pose);
-    let (f0, _, _) = rest_frame(hand);
-    let fingers = world.rotations[hand.wrist()] * f0;
-    let approach = fingers.x.atan2(fingers.z);
+    // The hand target for the approach.
     let (wrist, rotation) = hand_target(req.object, &req.pose, hand, approach, 0.003);
     let chain = TwoBoneChain::arm(hand);
     let mut error = f32::INFINITY;
@@ -256,15 +312,22 @@ pub fn select_candidates(
     let hand = if condition.frame.mirrored { Hand::Left } else { Hand::Right };
     let frame: CanonicalFrame = condition.frame;
     let canonical = model.sample(condition, req.candidates.max(1), req.seed)?;
-    let mut candidates: Vec<(Pose, CandidateScore)> = canonical
+    // Each candidate: its network pose, the approaches to try, and the pose refined for the first.
+    let raw: Vec<(Pose, Vec<f32>)> = canonical
         .iter()
         .map(|c| {
-            let mut pose = frame.pose_from_canonical(c);
-            let wrist_error = refine(body, req, &mut pose, hand);
-            let (count, depth) = scene_penetration(body, req, &pose);
-            (pose, CandidateScore { scene_penetration: depth, penetrating_vertices: count, contact: None, wrist_error })
+            let pose = frame.pose_from_canonical(c);
+            let approaches = approaches_for(req, hand, forearm_approach(body, &pose, hand));
+            (pose, approaches)
         })
         .collect();
+    let refined = |k: usize, approach: f32| {
+        let mut pose = raw[k].0.clone();
+        let wrist_error = refine(body, req, &mut pose, hand, approach);
+        let (count, depth) = scene_penetration(body, req, &pose);
+        (pose, CandidateScore { scene_penetration: depth, penetrating_vertices: count, contact: None, wrist_error })
+    };
+    let mut candidates: Vec<(Pose, CandidateScore)> = (0..raw.len()).map(|k| refined(k, raw[k].1[0])).collect();
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     let key = |s: &CandidateScore| {
         let pen = if s.scene_penetration < PENETRATION_FLOOR { 0.0 } else { s.scene_penetration };
@@ -275,29 +338,34 @@ pub fn select_candidates(
     });
     let mut gripped = 0;
     for &i in &order {
-        if candidates[i].1.scene_penetration > MAX_PENETRATION || candidates[i].1.wrist_error > 0.03 {
-            continue;
-        }
-        gripped += 1;
-        let fingers = grip(body, req, &mut candidates[i].0, hand);
-        candidates[i].1.contact = Some(fingers.holds());
-        if fingers.holds() {
-            let (count, depth) = scene_penetration(body, req, &candidates[i].0);
-            candidates[i].1.scene_penetration = depth;
-            candidates[i].1.penetrating_vertices = count;
-            let pose = candidates[i].0.clone();
-            return Ok(GraspOutcome {
-                anchors: GraspAnchors::from_pose(body, &pose, hand),
-                pose,
-                hand,
-                candidates: candidates.len(),
-                chosen: i,
-                scene_penetration: depth,
-                contact: true,
-                fingers,
-                scores: candidates.into_iter().map(|c| c.1).collect(),
-                grasp_ms: started.elapsed().as_secs_f64() * 1e3,
-            });
+        for (n, &approach) in raw[i].1.iter().enumerate() {
+            if n > 0 {
+                candidates[i] = refined(i, approach);
+            }
+            if candidates[i].1.scene_penetration > MAX_PENETRATION || candidates[i].1.wrist_error > 0.03 {
+                continue;
+            }
+            gripped += 1;
+            let fingers = grip(body, req, &mut candidates[i].0, hand);
+            candidates[i].1.contact = Some(fingers.holds());
+            if fingers.holds() {
+                let (count, depth) = scene_penetration(body, req, &candidates[i].0);
+                candidates[i].1.scene_penetration = depth;
+                candidates[i].1.penetrating_vertices = count;
+                let pose = candidates[i].0.clone();
+                return Ok(GraspOutcome {
+                    anchors: GraspAnchors::from_pose(body, &pose, hand),
+                    pose,
+                    hand,
+                    candidates: candidates.len(),
+                    chosen: i,
+                    scene_penetration: depth,
+                    contact: true,
+                    fingers,
+                    scores: candidates.into_iter().map(|c| c.1).collect(),
+                    grasp_ms: started.elapsed().as_secs_f64() * 1e3,
+                });
+            }
         }
     }
     let least = candidates.iter().map(|c| c.1.scene_penetration).fold(f32::INFINITY, f32::min);
@@ -420,7 +488,9 @@ pub fn evaluate_candidates(
         .iter()
         .map(|c| {
             let mut pose = condition.frame.pose_from_canonical(c);
-            let wrist_error = refine(body, req, &mut pose, hand);
+            // The first approach the selection would try for this candidate.
+            let approach = approaches_for(req, hand, forearm_approach(body, &pose, hand))[0];
+            let wrist_error = refine(body, req, &mut pose, hand, approach);
             let fingers = grip(body, req, &mut pose, hand);
             let (_, depth) = scene_penetration(body, req, &pose);
             CandidateEval {

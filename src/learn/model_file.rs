@@ -69,19 +69,50 @@ pub fn extra_path_for(weights: &Path) -> PathBuf {
     weights.with_extension("stats.json")
 }
 
-fn read_json(path: &Path) -> Result<serde_json::Value, ModelFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| match source.kind() {
+/// The contents of a model's files, read by whoever has them (the file system in
+/// [`ModelFile::load`], the asset server in the Bevy plugin's loaders). `extra` is `None` when the
+/// `NAME.stats.json` file does not exist.
+#[derive(Clone, Copy, Debug)]
+pub struct ModelFileBytes<'a> {
+    pub weights: &'a [u8],
+    pub config: &'a [u8],
+    pub extra: Option<&'a [u8]>,
+}
+
+fn parse_json(path: &Path, bytes: &[u8]) -> Result<serde_json::Value, ModelFileError> {
+    serde_json::from_slice(bytes).map_err(|source| ModelFileError::Json { path: path.to_path_buf(), source })
+}
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>, ModelFileError> {
+    std::fs::read(path).map_err(|source| match source.kind() {
         std::io::ErrorKind::NotFound => ModelFileError::Missing { path: path.to_path_buf() },
         _ => ModelFileError::Io { path: path.to_path_buf(), source },
-    })?;
-    serde_json::from_str(&text).map_err(|source| ModelFileError::Json { path: path.to_path_buf(), source })
+    })
 }
 
 impl<C: DeserializeOwned> ModelFile<C> {
     /// Loads `weights` and its config (which must say `model`), and the extra JSON if present.
+    /// Reads the files and hands them to [`ModelFile::from_bytes`].
     pub fn load(weights: &Path, model: &str, device: &Device) -> Result<Self, ModelFileError> {
+        // The config first: a missing config is the likelier mistake and names the file to fix.
+        let config = read_bytes(&config_path_for(weights))?;
+        let weight_bytes = read_bytes(weights)?;
+        let extra_path = extra_path_for(weights);
+        let extra = if extra_path.is_file() { Some(read_bytes(&extra_path)?) } else { None };
+        let bytes = ModelFileBytes { weights: &weight_bytes, config: &config, extra: extra.as_deref() };
+        Self::from_bytes(weights, bytes, model, device)
+    }
+
+    /// A model file from its files' contents. `weights` is the weights file's path, used to name
+    /// the config (`NAME.json`) and extra (`NAME.stats.json`) files in errors.
+    pub fn from_bytes(
+        weights: &Path,
+        bytes: ModelFileBytes<'_>,
+        model: &str,
+        device: &Device,
+    ) -> Result<Self, ModelFileError> {
         let config_path = config_path_for(weights);
-        let envelope: Envelope = serde_json::from_value(read_json(&config_path)?)
+        let envelope: Envelope = serde_json::from_value(parse_json(&config_path, bytes.config)?)
             .map_err(|source| ModelFileError::Json { path: config_path.clone(), source })?;
         if envelope.model != model {
             return Err(ModelFileError::WrongModel {
@@ -99,15 +130,9 @@ impl<C: DeserializeOwned> ModelFile<C> {
         }
         let config: C = serde_json::from_value(envelope.config)
             .map_err(|e| ModelFileError::ConfigMismatch { path: config_path.clone(), reason: e.to_string() })?;
-        if !weights.is_file() {
-            return Err(ModelFileError::Missing { path: weights.to_path_buf() });
-        }
-        let bytes =
-            std::fs::read(weights).map_err(|source| ModelFileError::Io { path: weights.to_path_buf(), source })?;
-        let tensors = candle_core::safetensors::load_buffer(&bytes, device)
+        let tensors = candle_core::safetensors::load_buffer(bytes.weights, device)
             .map_err(|e| ModelFileError::Safetensors { path: weights.to_path_buf(), reason: e.to_string() })?;
-        let extra_path = extra_path_for(weights);
-        let extra = if extra_path.is_file() { Some(read_json(&extra_path)?) } else { None };
+        let extra = bytes.extra.map(|b| parse_json(&extra_path_for(weights), b)).transpose()?;
         Ok(Self { weights_path: weights.to_path_buf(), config_path, config, extra, tensors })
     }
 }

@@ -1,21 +1,153 @@
-//! The shipped models, loaded in the background: SCoMoGen (`.safetensors` + `.json` config +
-//! `.stats.json` normalization) and, optionally, SGAP. A missing or mismatched file becomes an error
-//! line naming the file, never a panic; tasks then fail with `TaskFailure::ModelError`.
+//! The shipped models as Bevy assets: [`ScoMoGenAsset`] and [`SgapAsset`], loaded by the
+//! `AssetServer` from `NAME.safetensors` with `NAME.json` (config) and `NAME.stats.json`
+//! (normalization) read beside it through the loader's `LoadContext`. A missing or mismatched file
+//! becomes an error naming the file, never a panic; tasks then fail with `TaskFailure::ModelError`.
+//!
+//! SGAP is optional (its weights may not have been trained yet): its file is first looked up
+//! through the asset source, and only loaded when it exists; otherwise the planner keeps using the
+//! grasp optimizer and the log says so once, as information rather than as an error.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use bevy::asset::io::{AssetReaderError, Reader};
+use bevy::asset::{AssetLoader, AssetPath, LoadContext, LoadState, ReadAssetBytesError};
 use bevy::prelude::*;
 use bevy::tasks::futures::check_ready;
-use bevy::tasks::{AsyncComputeTaskPool, Task};
+use bevy::tasks::{IoTaskPool, Task};
 
+use super::tasks::HosigSettings;
 use crate::diffusion::sampler::ScoMoGen;
 use crate::grasp::SgapModel;
+use crate::learn::ModelFileError;
+use crate::learn::model_file::{ModelFileBytes, config_path_for, extra_path_for};
 
-/// A model that is not configured, loading, ready, or failed (with the message naming the file).
+/// A SCoMoGen model loaded by the asset server (`models/scomogen.safetensors`).
+#[derive(Asset, TypePath, Clone)]
+pub struct ScoMoGenAsset(pub Arc<ScoMoGen>);
+
+/// An SGAP grasp model loaded by the asset server (`models/sgap.safetensors`).
+#[derive(Asset, TypePath, Clone)]
+pub struct SgapAsset(pub Arc<SgapModel>);
+
+/// Why a model asset could not be loaded; the message names the file at fault.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{0}")]
+pub struct ModelAssetError(pub String);
+
+impl From<ModelFileError> for ModelAssetError {
+    fn from(e: ModelFileError) -> Self {
+        Self(e.to_string())
+    }
+}
+
+/// Loads [`ScoMoGenAsset`]s (`.safetensors` + `.json` + `.stats.json`).
+#[derive(Default, TypePath)]
+pub struct ScoMoGenLoader;
+
+/// Loads [`SgapAsset`]s (`.safetensors` + `.json` + `.stats.json`).
+#[derive(Default, TypePath)]
+pub struct SgapLoader;
+
+/// One file beside the loaded one, from the same asset source; `None` when it does not exist.
+async fn read_sibling(ctx: &mut LoadContext<'_>, path: &Path) -> Result<Option<Vec<u8>>, ModelFileError> {
+    let asset_path = AssetPath::from_path_buf(path.to_path_buf()).with_source(ctx.path().source().clone_owned());
+    match ctx.read_asset_bytes(asset_path).await {
+        Ok(bytes) => Ok(Some(bytes)),
+        Err(ReadAssetBytesError::AssetReaderError(AssetReaderError::NotFound(_))) => Ok(None),
+        Err(e) => Err(ModelFileError::Io { path: path.to_path_buf(), source: std::io::Error::other(e.to_string()) }),
+    }
+}
+
+/// The three files of a model: weights (from `reader`), config (required) and extra (optional).
+struct ModelFiles {
+    weights_path: PathBuf,
+    weights: Vec<u8>,
+    config: Vec<u8>,
+    extra: Option<Vec<u8>>,
+}
+
+impl ModelFiles {
+    async fn read(reader: &mut dyn Reader, ctx: &mut LoadContext<'_>) -> Result<Self, ModelFileError> {
+        let weights_path = ctx.path().path().to_path_buf();
+        let mut weights = Vec::new();
+        reader
+            .read_to_end(&mut weights)
+            .await
+            .map_err(|source| ModelFileError::Io { path: weights_path.clone(), source })?;
+        let config_path = config_path_for(&weights_path);
+        let config =
+            read_sibling(ctx, &config_path).await?.ok_or(ModelFileError::Missing { path: config_path.clone() })?;
+        let extra = read_sibling(ctx, &extra_path_for(&weights_path)).await?;
+        Ok(Self { weights_path, weights, config, extra })
+    }
+
+    fn bytes(&self) -> ModelFileBytes<'_> {
+        ModelFileBytes { weights: &self.weights, config: &self.config, extra: self.extra.as_deref() }
+    }
+}
+
+impl AssetLoader for ScoMoGenLoader {
+    type Asset = ScoMoGenAsset;
+    type Settings = ();
+    type Error = ModelAssetError;
+
+    async fn load(
+        &self,
+        reader: &mut dyn Reader,
+        _settings: &(),
+        ctx: &mut LoadContext<'_>,
+    ) -> Result<ScoMoGenAsset, ModelAssetError> {
+        let files = ModelFiles::read(reader, ctx).await?;
+        let model =
+            ScoMoGen::from_bytes(&files.weights_path, files.bytes()).map_err(|e| ModelAssetError(e.to_string()))?;
+        Ok(ScoMoGenAsset(Arc::new(model)))
+    }
+
+    fn extensions(&self) -> &[&str] {
+        &["safetensors"]
+    }
+}
+
+impl AssetLoader for SgapLoader {
+    type Asset = SgapAsset;
+    type Settings = ();
+    type Error = ModelAssetError;
+
+    async fn load(
+        &self,
+        reader: &mut dyn Reader,
+        _settings: &(),
+        ctx: &mut LoadContext<'_>,
+    ) -> Result<SgapAsset, ModelAssetError> {
+        let files = ModelFiles::read(reader, ctx).await?;
+        let model =
+            SgapModel::from_bytes(&files.weights_path, files.bytes()).map_err(|e| ModelAssetError(e.to_string()))?;
+        Ok(SgapAsset(Arc::new(model)))
+    }
+
+    fn extensions(&self) -> &[&str] {
+        &["safetensors"]
+    }
+}
+
+/// Registers the asset types and loaders when the app has an `AssetServer` (called from
+/// `HosigPlugin::finish`, when every plugin has been built). Without one, configured model paths
+/// fail with a message saying so.
+pub(crate) fn register_model_assets(app: &mut App) {
+    if app.world().contains_resource::<AssetServer>() {
+        app.init_asset::<ScoMoGenAsset>()
+            .init_asset::<SgapAsset>()
+            .register_asset_loader(ScoMoGenLoader)
+            .register_asset_loader(SgapLoader);
+    }
+}
+
+/// A model that is not configured, loading (from the asset path), ready, or failed (with the
+/// message naming the file).
 pub enum ModelSlot<T> {
     NotConfigured,
-    Loading(PathBuf, Task<Result<T, String>>),
+    Loading(String),
     Ready(Arc<T>),
     Failed(String),
 }
@@ -62,56 +194,142 @@ impl HosigModels {
     }
 }
 
-/// Which files to load (from `HosigPlugin`).
-#[derive(Resource, Clone, Debug, Default)]
-pub(crate) struct ModelPaths {
-    pub motion: Option<PathBuf>,
-    /// Loaded only when the file exists (the grasp optimizer answers otherwise).
-    pub sgap: Option<PathBuf>,
+enum SgapLoad {
+    Idle,
+    /// Whether the optional file exists in its asset source.
+    Probing(Task<Result<bool, String>>),
+    Loading(Handle<SgapAsset>),
 }
 
-pub(crate) fn start_model_loads(paths: Res<ModelPaths>, mut models: ResMut<HosigModels>) {
-    let pool = AsyncComputeTaskPool::get();
+/// The asset handles being loaded (kept so the assets stay alive while loading).
+#[derive(Resource)]
+pub(crate) struct ModelLoads {
+    motion: Option<Handle<ScoMoGenAsset>>,
+    sgap: SgapLoad,
+}
+
+impl Default for ModelLoads {
+    fn default() -> Self {
+        Self { motion: None, sgap: SgapLoad::Idle }
+    }
+}
+
+const NO_ASSETS: &str =
+    "no AssetServer with the HosigPlugin model loaders (add AssetPlugin, e.g. through DefaultPlugins)";
+
+async fn asset_exists(server: AssetServer, path: AssetPath<'static>) -> Result<bool, String> {
+    let source = server.get_source(path.source()).map_err(|e| format!("{path}: {e}"))?;
+    match source.reader().read(path.path()).await {
+        Ok(_) => Ok(true),
+        Err(AssetReaderError::NotFound(_)) => Ok(false),
+        Err(e) => Err(format!("{path}: {e}")),
+    }
+}
+
+pub(crate) fn start_model_loads(
+    settings: Res<HosigSettings>,
+    mut models: ResMut<HosigModels>,
+    mut loads: ResMut<ModelLoads>,
+    server: Option<Res<AssetServer>>,
+    motion_assets: Option<Res<Assets<ScoMoGenAsset>>>,
+) {
+    let registered = server.is_some() && motion_assets.is_some();
     if matches!(models.motion, ModelSlot::NotConfigured)
-        && let Some(path) = paths.motion.clone()
+        && let Some(path) = settings.motion_model.clone()
     {
-        let p = path.clone();
-        let task = pool.spawn(async move {
-            if !p.is_file() {
-                return Err(format!("{}: model file not found", p.display()));
+        match server.as_ref().filter(|_| registered) {
+            Some(server) => {
+                loads.motion = Some(server.load::<ScoMoGenAsset>(path.clone()));
+                models.motion = ModelSlot::Loading(path);
             }
-            ScoMoGen::load(&p).map_err(|e| e.to_string())
-        });
-        models.motion = ModelSlot::Loading(path, task);
+            None => {
+                let message = format!("{path}: cannot load the motion model: {NO_ASSETS}");
+                error!("bevy_hosig: {message}");
+                models.motion = ModelSlot::Failed(message);
+            }
+        }
     }
     if matches!(models.sgap, ModelSlot::NotConfigured)
-        && let Some(path) = paths.sgap.clone().filter(|p| p.is_file())
+        && matches!(loads.sgap, SgapLoad::Idle)
+        && let Some(path) = settings.sgap_model.clone()
     {
-        let p = path.clone();
-        let task = pool.spawn(async move { SgapModel::load(&p).map_err(|e| e.to_string()) });
-        models.sgap = ModelSlot::Loading(path, task);
+        match server.as_ref().filter(|_| registered) {
+            Some(server) => {
+                let probe = asset_exists((**server).clone(), AssetPath::parse(&path).into_owned());
+                loads.sgap = SgapLoad::Probing(IoTaskPool::get().spawn(probe));
+                models.sgap = ModelSlot::Loading(path);
+            }
+            None => {
+                info!("bevy_hosig: grasps come from the optimizer: {path} cannot be loaded: {NO_ASSETS}");
+                models.sgap = ModelSlot::Failed(format!("{path}: {NO_ASSETS}"));
+            }
+        }
     }
 }
 
-fn poll_slot<T>(slot: &mut ModelSlot<T>, what: &str) {
-    if let ModelSlot::Loading(path, task) = slot
-        && let Some(result) = check_ready(task)
-    {
-        *slot = match result {
-            Ok(model) => {
-                info!("bevy_hosig: {what} model loaded from {}", path.display());
-                ModelSlot::Ready(Arc::new(model))
-            }
-            Err(e) => {
-                error!("bevy_hosig: cannot load the {what} model: {e}");
-                ModelSlot::Failed(e)
-            }
-        };
+/// The slot's state after looking at its handle's load state.
+fn poll_handle<A: Asset, T>(
+    slot: &mut ModelSlot<T>,
+    handle: &Handle<A>,
+    server: &AssetServer,
+    assets: Option<&Assets<A>>,
+    model: impl Fn(&A) -> Arc<T>,
+    what: &str,
+) {
+    let ModelSlot::Loading(path) = slot else { return };
+    match server.load_state(handle.id()) {
+        LoadState::Loaded => {
+            let Some(asset) = assets.and_then(|a| a.get(handle)) else { return };
+            info!("bevy_hosig: {what} model loaded from {path}");
+            *slot = ModelSlot::Ready(model(asset));
+        }
+        LoadState::Failed(e) => {
+            error!("bevy_hosig: cannot load the {what} model: {e}");
+            *slot = ModelSlot::Failed(format!("{path}: {e}"));
+        }
+        LoadState::NotLoaded | LoadState::Loading => {}
     }
 }
 
-pub(crate) fn poll_model_loads(mut models: ResMut<HosigModels>) {
-    let models = &mut *models;
-    poll_slot(&mut models.motion, "motion");
-    poll_slot(&mut models.sgap, "grasp");
+pub(crate) fn poll_model_loads(
+    mut models: ResMut<HosigModels>,
+    mut loads: ResMut<ModelLoads>,
+    server: Option<Res<AssetServer>>,
+    motion_assets: Option<Res<Assets<ScoMoGenAsset>>>,
+    sgap_assets: Option<Res<Assets<SgapAsset>>>,
+) {
+    let Some(server) = server else { return };
+    let (models, loads) = (&mut *models, &mut *loads);
+    if let Some(handle) = &loads.motion {
+        poll_handle(&mut models.motion, handle, &server, motion_assets.as_deref(), |a| Arc::clone(&a.0), "motion");
+    }
+    let next = match &mut loads.sgap {
+        SgapLoad::Probing(task) => match check_ready(task) {
+            None => None,
+            Some(Ok(true)) => match &models.sgap {
+                ModelSlot::Loading(path) => Some(SgapLoad::Loading(server.load::<SgapAsset>(path.clone()))),
+                _ => Some(SgapLoad::Idle),
+            },
+            Some(Ok(false)) => {
+                if let ModelSlot::Loading(path) = &models.sgap {
+                    info!("bevy_hosig: {path} not found: grasps come from the optimizer");
+                    models.sgap = ModelSlot::Failed(format!("{path}: model file not found (optional)"));
+                }
+                Some(SgapLoad::Idle)
+            }
+            Some(Err(e)) => {
+                warn!("bevy_hosig: grasps come from the optimizer: {e}");
+                models.sgap = ModelSlot::Failed(e);
+                Some(SgapLoad::Idle)
+            }
+        },
+        SgapLoad::Loading(handle) => {
+            poll_handle(&mut models.sgap, handle, &server, sgap_assets.as_deref(), |a| Arc::clone(&a.0), "grasp");
+            None
+        }
+        SgapLoad::Idle => None,
+    };
+    if let Some(next) = next {
+        loads.sgap = next;
+    }
 }

@@ -18,13 +18,17 @@ use crate::rig::{Retargeter, RigMap, RigSkeleton};
 use crate::skeleton::Pose;
 
 mod assets;
+#[cfg(feature = "viewer")]
+mod debug;
 mod scene;
 mod tasks;
 
-pub use assets::{HosigModels, ModelSlot};
+pub use assets::{HosigModels, ModelAssetError, ModelSlot, ScoMoGenAsset, ScoMoGenLoader, SgapAsset, SgapLoader};
+#[cfg(feature = "viewer")]
+pub use debug::{ClickMode, HosigDebugPlugin, HosigDebugView};
 pub use scene::{Carried, HosigObject, HosigScene, HosigSceneSource, SceneNav};
 pub use tasks::{
-    ActiveTask, CancelTask, HosigCharacter, HosigPlugin, HosigSettings, HosigSystems, HosigTask, IssueTask,
+    ActiveTask, CancelTask, HosigCharacter, HosigPlugin, HosigSettings, HosigStats, HosigSystems, HosigTask, IssueTask,
     TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted,
 };
 

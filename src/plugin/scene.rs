@@ -2,7 +2,7 @@
 //! [`NavScene`] (triangles, point cloud, obstacle map), built on the async compute pool and rebuilt
 //! when they change; [`HosigObject`]s are added to it, moved and removed incrementally.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, RwLock};
 
 use bevy::ecs::relationship::Relationship;
@@ -60,11 +60,17 @@ pub struct SceneNav {
     pub objects: HashMap<Entity, ObjectId>,
     /// Counts rebuilds.
     pub generation: u64,
+    /// Counts changes of the obstacle map: rebuilds and incremental object updates (running tasks
+    /// check their routes when it changes).
+    pub revision: u64,
 }
 
-/// An object being carried by a task: the scene keeps its resting place until the task ends.
+/// An object being carried by a task: the scene keeps it at its resting place (`resting`, its
+/// transform when the task took it) until the task ends, rebuilds included.
 #[derive(Component, Clone, Copy, Debug)]
-pub struct Carried;
+pub struct Carried {
+    pub resting: Transform,
+}
 
 type BuildResult = Result<(NavScene, HashMap<Entity, ObjectId>), String>;
 
@@ -104,7 +110,7 @@ pub(crate) fn start_scene_builds(
     children: Query<&Children>,
     meshes: Query<(&Mesh3d, &GlobalTransform, Option<&Name>)>,
     excluded: Query<(), Or<(With<HosigObject>, With<HosigCharacter>)>>,
-    objects: Query<(Entity, &HosigObject, &Transform)>,
+    objects: Query<(Entity, &HosigObject, &Transform, Option<&Carried>)>,
     assets: Option<Res<Assets<Mesh>>>,
 ) {
     for (root, hs, nav, dirty) in &scenes {
@@ -149,8 +155,9 @@ pub(crate) fn start_scene_builds(
                 scene
             }
         };
+        // A carried object counts where it rests, not where the hand holds it now.
         let objects: Vec<(Entity, String, Transform)> =
-            objects.iter().map(|(e, o, t)| (e, o.kind.clone(), *t)).collect();
+            objects.iter().map(|(e, o, t, c)| (e, o.kind.clone(), c.map_or(*t, |c| c.resting))).collect();
         let (cloud, map) = (hs.cloud.clone(), hs.map.clone());
         let task = AsyncComputeTaskPool::get().spawn(async move {
             let mut nav = NavScene::new(scene, cloud, map).map_err(|e| e.to_string())?;
@@ -184,22 +191,28 @@ pub(crate) fn poll_scene_builds(
         match result {
             Ok((nav, objects)) => {
                 let generation = old.map_or(0, |o| o.generation + 1);
-                ec.insert(SceneNav { nav: Arc::new(RwLock::new(nav)), objects, generation });
+                let revision = old.map_or(0, |o| o.revision + 1);
+                ec.insert(SceneNav { nav: Arc::new(RwLock::new(nav)), objects, generation, revision });
             }
             Err(err) => error!("bevy_hosig: the scene of {e} cannot be built: {err}"),
         }
     }
 }
 
-/// Meshes that changed below a scene root mark it for a rebuild.
+/// Meshes that changed below a scene root, or a changed [`HosigScene`] (new triangles, settings),
+/// mark it for a rebuild.
 #[allow(clippy::type_complexity)]
 pub(crate) fn mark_changed_scenes(
     mut commands: Commands,
+    changed_roots: Query<Entity, (Changed<HosigScene>, With<SceneNav>)>,
     changed: Query<Entity, (With<Mesh3d>, Or<(Changed<Mesh3d>, Changed<GlobalTransform>)>)>,
     parents: Query<&ChildOf>,
     scenes: Query<(), (With<HosigScene>, With<SceneNav>)>,
     excluded: Query<(), Or<(With<HosigObject>, With<HosigCharacter>)>>,
 ) {
+    for root in &changed_roots {
+        commands.entity(root).insert(SceneDirty);
+    }
     for e in &changed {
         let mut cur = e;
         for _ in 0..256 {
@@ -223,13 +236,16 @@ pub(crate) fn mark_changed_scenes(
 #[allow(clippy::type_complexity)]
 pub(crate) fn sync_objects(
     mut scenes: Query<&mut SceneNav>,
-    all: Query<(Entity, &HosigObject, &Transform)>,
-    moved: Query<(Entity, &Transform), (With<HosigObject>, Changed<Transform>, Without<Carried>)>,
+    all: Query<(Entity, &HosigObject, &Transform, Has<Carried>)>,
+    moved: Query<Entity, (With<HosigObject>, Changed<Transform>, Without<Carried>)>,
     mut removed: RemovedComponents<HosigObject>,
     mut pending: Local<Vec<Entity>>,
+    mut pending_moves: Local<HashSet<Entity>>,
 ) {
-    // Removals wait while a planning task reads the scene; they are not lost.
+    // Removals and moves wait while a planning task or a route check reads the scene; they are
+    // not lost (a change is seen on one frame only).
     pending.extend(removed.read());
+    pending_moves.extend(moved.iter());
     let mut all_applied = true;
     for mut sn in &mut scenes {
         let sn = &mut *sn;
@@ -237,15 +253,17 @@ pub(crate) fn sync_objects(
             all_applied = false;
             continue;
         };
+        let mut changed = false;
         for e in pending.iter() {
-            if let Some(id) = sn.objects.remove(e)
-                && let Err(err) = nav.remove_object(id)
-            {
-                warn!("bevy_hosig: removing object {e}: {err}");
+            if let Some(id) = sn.objects.remove(e) {
+                changed = true;
+                if let Err(err) = nav.remove_object(id) {
+                    warn!("bevy_hosig: removing object {e}: {err}");
+                }
             }
         }
         // Every object not yet in the scene (also those spawned while it was being built).
-        for (e, o, t) in &all {
+        for (e, o, t, _) in &all {
             if sn.objects.contains_key(&e) {
                 continue;
             }
@@ -253,6 +271,7 @@ pub(crate) fn sync_objects(
                 match nav.add_object(&format!("object:{}:{e}", o.kind), &p, &tri, t.compute_affine()) {
                     Ok((id, _)) => {
                         sn.objects.insert(e, id);
+                        changed = true;
                     }
                     Err(err) => warn!("bevy_hosig: object {e} not added: {err}"),
                 }
@@ -260,17 +279,26 @@ pub(crate) fn sync_objects(
                 warn!("bevy_hosig: object {e}: unknown kind `{}`", o.kind);
             }
         }
-        for (e, t) in &moved {
-            if let Some(id) = sn.objects.get(&e) {
+        for e in pending_moves.iter() {
+            // A carried object keeps its resting place in the scene until its task ends.
+            let Ok((_, _, t, false)) = all.get(*e) else { continue };
+            if let Some(id) = sn.objects.get(e) {
                 let target = t.compute_affine();
                 let same = nav.scene().object(*id).is_ok_and(|o| o.transform.abs_diff_eq(target, 1e-5));
-                if !same && let Err(err) = nav.move_object(*id, target) {
-                    warn!("bevy_hosig: moving object {e}: {err}");
+                if !same {
+                    changed = true;
+                    if let Err(err) = nav.move_object(*id, target) {
+                        warn!("bevy_hosig: moving object {e}: {err}");
+                    }
                 }
             }
+        }
+        if changed {
+            sn.revision += 1;
         }
     }
     if all_applied {
         pending.clear();
+        pending_moves.clear();
     }
 }

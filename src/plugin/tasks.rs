@@ -2,6 +2,19 @@
 //! pool, playback interpolated to the frame time, the object following its track, root motion
 //! moving the character. Every way a task can end (done, failed, cancelled, replaced, its object or
 //! character despawned) reports one message and drops its background work.
+//!
+//! Route closures: when the obstacle map changes ([`SceneNav::revision`]: an object moved, added or
+//! removed, the scene rebuilt) while a character walks (approaching or carrying), the route still
+//! ahead is checked on the async pool ([`crate::task::first_blocked`]). When it is blocked the task
+//! is re-planned from the pose a few frames ahead of playback ([`HosigSettings::replan_lead_frames`];
+//! playback goes on up to there, and waits there if the new plan is not ready yet): a relocation
+//! with the object in the hand goes on carrying it to the same place grasp. When no route exists
+//! any more the task fails with [`TaskFailure::Unreachable`].
+//!
+//! Where the object rests when a task ends early: at its target once it has been put down, and
+//! otherwise back where the task took it from (also when it was in the hand). That place is always
+//! valid (the object stood there, and the scene kept it there while it was carried), unlike a drop
+//! under the hand, which may be over a gap or inside the furniture the route was closed by.
 
 use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
@@ -13,7 +26,7 @@ use bevy::prelude::*;
 use bevy::tasks::futures::check_ready;
 use bevy::tasks::{AsyncComputeTaskPool, Task as BgTask};
 
-use super::assets::{HosigModels, ModelPaths, poll_model_loads, start_model_loads};
+use super::assets::{HosigModels, ModelLoads, poll_model_loads, register_model_assets, start_model_loads};
 use super::scene::{
     Carried, HosigObject, SceneBuild, SceneNav, mark_changed_scenes, poll_scene_builds, start_scene_builds,
     sync_objects,
@@ -26,7 +39,8 @@ use crate::scene::ObjectId;
 use crate::skeleton::rotation::heading_of;
 use crate::skeleton::{PELVIS, Pose, Skeleton, standing_pose};
 use crate::task::{
-    ChairRef, FrameSpan, ObjectRef, Task, TaskFailure, TaskPhase, TaskPlanner, TaskPlannerConfig, TaskRunner,
+    ChairRef, FrameSpan, ObjectRef, RouteSample, Task, TaskFailure, TaskPhase, TaskPlan, TaskPlanner,
+    TaskPlannerConfig, TaskRunner, first_blocked, route_samples,
 };
 
 /// The task pipeline's system sets, chained in this order in [`HosigPlugin::schedule`].
@@ -43,14 +57,19 @@ pub enum HosigSystems {
 }
 
 /// The whole pipeline: models, scenes, objects, characters and their tasks (adds [`HosigPosePlugin`]).
+///
+/// The models are assets: with an `AssetPlugin` (e.g. from `DefaultPlugins`) the SCoMoGen weights
+/// at `motion_model` (an asset path, `models/scomogen.safetensors` under `assets/` by default) are
+/// loaded with their `.json` and `.stats.json`, and the optional SGAP weights at `sgap_model` when
+/// that file exists. `None` loads nothing (insert [`HosigModels`] yourself).
 pub struct HosigPlugin {
     pub schedule: InternedScheduleLabel,
     /// Sampling time per character per frame, spent on the async compute pool (ms).
     pub sampling_budget_ms: f32,
-    /// SCoMoGen weights (`None`: insert [`HosigModels`] yourself).
-    pub motion_model: Option<std::path::PathBuf>,
-    /// SGAP weights, used when the file exists (the grasp optimizer otherwise).
-    pub sgap_model: Option<std::path::PathBuf>,
+    /// SCoMoGen weights, an asset path (`None`: insert [`HosigModels`] yourself).
+    pub motion_model: Option<String>,
+    /// SGAP weights, an asset path, used when the file exists (the grasp optimizer otherwise).
+    pub sgap_model: Option<String>,
     pub guidance: GuidanceConfig,
     pub planner: TaskPlannerConfig,
 }
@@ -60,19 +79,50 @@ impl Default for HosigPlugin {
         Self {
             schedule: Update.intern(),
             sampling_budget_ms: 6.0,
-            motion_model: Some("assets/models/scomogen.safetensors".into()),
-            sgap_model: Some("assets/models/sgap.safetensors".into()),
+            motion_model: Some("models/scomogen.safetensors".into()),
+            sgap_model: Some("models/sgap.safetensors".into()),
             guidance: GuidanceConfig::default(),
             planner: TaskPlannerConfig::default(),
         }
     }
 }
 
-/// Settings the systems read.
+/// Settings the systems read (from [`HosigPlugin`]).
 #[derive(Resource, Clone)]
 pub struct HosigSettings {
     pub sampling_budget: Duration,
+    /// The planner's settings, guidance included.
     pub planner: TaskPlannerConfig,
+    /// The model asset paths being (or to be) loaded.
+    pub motion_model: Option<String>,
+    pub sgap_model: Option<String>,
+    /// A re-plan takes over this many frames after the frame playing when a closure is found, so
+    /// playback goes on while the new plan is made.
+    pub replan_lead_frames: usize,
+}
+
+/// Counters of the pipeline, for benchmarks and the debug view.
+///
+/// A segment switch is playback moving onto frames that the sampler appended after playback had
+/// started (a new segment, or a re-plan's first frames); it was *ready* when those frames were
+/// there before playback reached the end of the previous ones.
+#[derive(Resource, Clone, Debug, Default, PartialEq)]
+pub struct HosigStats {
+    pub segment_switches: u64,
+    pub segment_switches_ready: u64,
+    /// Frames on which a character's playback waited for the sampler (or a re-plan).
+    pub stalled_frames: u64,
+    /// Route checks run after the obstacle map changed, and the re-plans they started.
+    pub route_checks: u64,
+    pub replans: u64,
+    pub tasks_started: u64,
+}
+
+impl HosigStats {
+    /// The fraction of segment switches that were ready (1 when there were none).
+    pub fn ready_fraction(&self) -> f64 {
+        if self.segment_switches == 0 { 1.0 } else { self.segment_switches_ready as f64 / self.segment_switches as f64 }
+    }
 }
 
 impl Plugin for HosigPlugin {
@@ -85,9 +135,13 @@ impl Plugin for HosigPlugin {
         app.insert_resource(HosigSettings {
             sampling_budget: Duration::from_secs_f32(self.sampling_budget_ms.max(0.1) / 1e3),
             planner,
+            motion_model: self.motion_model.clone(),
+            sgap_model: self.sgap_model.clone(),
+            replan_lead_frames: 10,
         })
-        .insert_resource(ModelPaths { motion: self.motion_model.clone(), sgap: self.sgap_model.clone() })
         .init_resource::<HosigModels>()
+        .init_resource::<ModelLoads>()
+        .init_resource::<HosigStats>()
         .init_resource::<TaskRegistry>()
         .add_message::<TaskStarted>()
         .add_message::<TaskProgress>()
@@ -117,11 +171,18 @@ impl Plugin for HosigPlugin {
                 )
                     .chain()
                     .in_set(HosigSystems::Perceive),
-                (cancel_requested, start_tasks, poll_planning).chain().in_set(HosigSystems::Plan),
+                (cancel_requested, start_tasks, poll_planning, check_routes, poll_replans)
+                    .chain()
+                    .in_set(HosigSystems::Plan),
                 step_sampling.in_set(HosigSystems::Sample),
                 play_tasks.in_set(HosigSystems::Apply),
             ),
         );
+    }
+
+    fn finish(&self, app: &mut App) {
+        // After every plugin's build, so an AssetPlugin added after this one is found too.
+        register_model_assets(app);
     }
 }
 
@@ -223,13 +284,31 @@ pub struct TaskFailed {
 #[derive(Component)]
 struct CancelRequested;
 
+/// A plan ready to run, made on the async compute pool: the runner, a copy of its plan (for debug
+/// views and re-plans) and the samples of its route (for closure checks).
+struct Planned {
+    runner: Box<TaskRunner>,
+    plan: Arc<TaskPlan>,
+    route: Arc<[RouteSample]>,
+}
+
+type PlanTask = BgTask<Result<Planned, TaskFailure>>;
+
 enum Slot {
-    Planning(BgTask<Result<Box<TaskRunner>, TaskFailure>>),
+    Planning(PlanTask),
     Ready(Box<TaskRunner>),
     Stepping(BgTask<(Box<TaskRunner>, Result<bool, TaskFailure>)>),
 }
 
-/// The task a character is running, for playback and debug views.
+/// A re-plan in flight: its frames continue after frame `after` (global).
+struct Replan {
+    after: usize,
+    revision: u64,
+    task: PlanTask,
+}
+
+/// The task a character is running, for playback and debug views. Frame indices are the task's
+/// (global): after a re-plan, the new plan's frame 0 is frame `plan_offset`.
 #[derive(Component)]
 pub struct ActiveTask {
     pub id: TaskId,
@@ -250,7 +329,81 @@ pub struct ActiveTask {
     pub target: Option<ObjectPose>,
     /// The plan's phases over its frames.
     pub spans: Vec<FrameSpan>,
+    /// The plan being played (route, waypoints, grasps; `None` while planning) and the task frame
+    /// of its frame 0.
+    pub plan: Option<Arc<TaskPlan>>,
+    pub plan_offset: usize,
+    /// Re-plans after route closures.
+    pub replans: usize,
     slot: Option<Slot>,
+    route: Arc<[RouteSample]>,
+    /// The scene revision the route was last checked against.
+    checked_revision: Option<u64>,
+    check: Option<(u64, BgTask<Option<RouteSample>>)>,
+    replan: Option<Replan>,
+    /// Where the frames appended after playback started begin, and whether playback had to wait for them.
+    boundaries: VecDeque<(usize, bool)>,
+    waiting: bool,
+}
+
+impl ActiveTask {
+    fn new(id: TaskId, task: HosigTask, object: Option<(Entity, ObjectId, ObjectPose)>, slot: Slot) -> Self {
+        Self {
+            id,
+            task,
+            phase: TaskPhase::Planning,
+            object,
+            frames: Vec::new(),
+            object_poses: Vec::new(),
+            total_frames: 0,
+            generation_done: false,
+            time_s: 0.0,
+            stalls: 0,
+            planned_pelvis: Vec3::ZERO,
+            release_frame: None,
+            target: None,
+            spans: Vec::new(),
+            plan: None,
+            plan_offset: 0,
+            replans: 0,
+            slot: Some(slot),
+            route: Arc::from(Vec::new()),
+            checked_revision: None,
+            check: None,
+            replan: None,
+            boundaries: VecDeque::new(),
+            waiting: false,
+        }
+    }
+
+    /// Whether a re-plan is being made (playback holds at its switch frame until it is ready).
+    pub fn is_replanning(&self) -> bool {
+        self.replan.is_some()
+    }
+
+    /// The frame being played.
+    pub fn current_frame(&self) -> usize {
+        ((self.time_s * FPS) as usize).min(self.frames.len().saturating_sub(1))
+    }
+
+    /// Takes over a plan whose frame 0 is task frame `offset`.
+    fn adopt(&mut self, planned: Planned, offset: usize) {
+        let plan = &planned.plan;
+        self.total_frames = offset + plan.total_frames();
+        self.planned_pelvis = plan.final_pelvis;
+        self.release_frame = plan.object.as_ref().map(|o| offset + o.release_frame);
+        self.target = plan.object.as_ref().map(|o| o.target);
+        self.spans.retain(|s| s.start < offset);
+        if let Some(last) = self.spans.last_mut() {
+            last.end = last.end.min(offset);
+        }
+        self.spans.extend(plan.spans.iter().map(|s| FrameSpan { start: s.start + offset, end: s.end + offset, ..*s }));
+        self.plan = Some(Arc::clone(&planned.plan));
+        self.plan_offset = offset;
+        self.route = planned.route;
+        self.generation_done = false;
+        self.slot = Some(Slot::Ready(planned.runner));
+    }
 }
 
 /// What each running task would need to clean up if its character vanished.
@@ -401,6 +554,7 @@ fn start_tasks(
         (With<HosigCharacter>, Without<ActiveTask>),
     >,
     object_poses: Query<&Transform, (With<HosigObject>, Without<HosigCharacter>)>,
+    mut stats: ResMut<HosigStats>,
     mut started: MessageWriter<TaskStarted>,
     mut progress: MessageWriter<TaskProgress>,
     mut failed: MessageWriter<TaskFailed>,
@@ -455,30 +609,21 @@ fn start_tasks(
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
             let mut runner = TaskRunner::new(core, start);
             runner.plan(&planner, &nav, model)?;
-            Ok(Box::new(runner))
+            let plan = runner.plan_ref().cloned().ok_or_else(|| TaskFailure::ModelError("no plan".into()))?;
+            let route = route_samples(&plan, nav.map(), 0).into();
+            Ok(Planned { runner: Box::new(runner), plan: Arc::new(plan), route })
         });
         progress.write(TaskProgress { character, task: id, phase: TaskPhase::Planning });
+        stats.tasks_started += 1;
         registry.running.insert(character, (id, object.map(|(e, _, p)| (e, p))));
-        if let Some((e, _, _)) = object {
-            commands.entity(e).insert(Carried);
+        if let Some((e, _, p)) = object {
+            let resting = Transform::from_translation(p.position).with_rotation(Quat::from_rotation_y(p.yaw));
+            commands.entity(e).insert(Carried { resting });
         }
-        commands.entity(character).insert(ActiveTask {
-            id,
-            task,
-            phase: TaskPhase::Planning,
-            object,
-            frames: Vec::new(),
-            object_poses: Vec::new(),
-            total_frames: 0,
-            generation_done: false,
-            time_s: 0.0,
-            stalls: 0,
-            planned_pelvis: Vec3::ZERO,
-            release_frame: None,
-            target: None,
-            spans: Vec::new(),
-            slot: Some(Slot::Planning(bg)),
-        });
+        let mut active = ActiveTask::new(id, task, object, Slot::Planning(bg));
+        // The plan reads the scene as it is now; later changes are checked against its route.
+        active.checked_revision = Some(scene.revision);
+        commands.entity(character).insert(active);
     }
 }
 
@@ -495,15 +640,7 @@ fn poll_planning(
         let Some(Slot::Planning(bg)) = active.slot.as_mut() else { continue };
         let Some(result) = check_ready(bg) else { continue };
         match result {
-            Ok(runner) => {
-                let plan = runner.plan_ref().expect("planned");
-                active.total_frames = plan.total_frames();
-                active.planned_pelvis = plan.final_pelvis;
-                active.release_frame = plan.object.as_ref().map(|o| o.release_frame);
-                active.target = plan.object.as_ref().map(|o| o.target);
-                active.spans = plan.spans.clone();
-                active.slot = Some(Slot::Ready(runner));
-            }
+            Ok(planned) => active.adopt(planned, 0),
             Err(reason) => {
                 active.slot = None;
                 end_task(
@@ -521,6 +658,136 @@ fn poll_planning(
     }
 }
 
+/// Whether the phase at a frame walks a route (the only time a closure is acted on).
+fn walking(phase: TaskPhase) -> bool {
+    matches!(phase, TaskPhase::Approaching | TaskPhase::Carrying)
+}
+
+/// When the obstacle map changed (an object moved, a scene rebuilt), checks on the async pool
+/// whether the route still ahead is open; when it is not, re-plans from the pose a few frames
+/// ahead of playback (the frames up to there keep playing while the new plan is made).
+#[allow(clippy::type_complexity)]
+fn check_routes(
+    settings: Res<HosigSettings>,
+    models: Res<HosigModels>,
+    mut stats: ResMut<HosigStats>,
+    scenes: Query<&SceneNav>,
+    mut tasks: Query<(Entity, &mut ActiveTask)>,
+) {
+    let Some(scene) = scenes.iter().next() else { return };
+    let pool = AsyncComputeTaskPool::get();
+    for (character, mut active) in &mut tasks {
+        let active = &mut *active;
+        if active.plan.is_none() || active.replan.is_some() || active.frames.is_empty() {
+            continue;
+        }
+        let now = active.current_frame();
+        let phase = active.spans.iter().find(|s| now >= s.start && now < s.end).map_or(TaskPhase::Done, |s| s.phase);
+        if !walking(phase) {
+            // Checked once walking resumes (a route may close while the character grasps).
+            continue;
+        }
+        if active.check.is_none() && active.checked_revision != Some(scene.revision) {
+            let (nav, route) = (Arc::clone(&scene.nav), Arc::clone(&active.route));
+            let task = pool.spawn(async move {
+                let nav = nav.read().ok()?;
+                first_blocked(&route, nav.map(), now)
+            });
+            active.check = Some((scene.revision, task));
+            active.checked_revision = Some(scene.revision);
+            stats.route_checks += 1;
+        }
+        let Some((revision, task)) = active.check.as_mut() else { continue };
+        let Some(blocked) = check_ready(task) else { continue };
+        let revision = *revision;
+        active.check = None;
+        let (Some(blocked), Some(model), Some(old)) = (blocked, models.motion.ready(), active.plan.clone()) else {
+            continue;
+        };
+        // The switch frame: ahead of playback, within the frames of the current plan that are ready.
+        let after =
+            (active.current_frame() + settings.replan_lead_frames).max(active.plan_offset).min(active.frames.len() - 1);
+        let Some(local) = after.checked_sub(active.plan_offset) else {
+            // The current plan has no frames yet: check again once it has.
+            active.checked_revision = None;
+            continue;
+        };
+        debug!(
+            "bevy_hosig: the route of {character} is blocked at ({:.2}, {:.2}): re-planning from frame {after}",
+            blocked.position.x, blocked.position.y
+        );
+        let start = active.frames[after].clone();
+        let object_now = active.object_poses.get(after).map_or_else(
+            || active.object.map_or(ObjectPose::new(Vec3::ZERO, 0.0), |o| o.2),
+            |(p, q)| ObjectPose::new(*p, heading_of(*q)),
+        );
+        let object_id = active.object.and_then(|(e, _, _)| scene.objects.get(&e).copied());
+        if let (Some(o), Some(id)) = (active.object.as_mut(), object_id) {
+            o.1 = id;
+        }
+        // The old plan's sampling stops (dropping its task cancels it) and its frames past the
+        // switch are dropped: the new plan continues from the switch frame's pose.
+        active.slot = None;
+        active.frames.truncate(after + 1);
+        active.object_poses.truncate(after + 1);
+        active.boundaries.retain(|b| b.0 <= after);
+        active.generation_done = false;
+        let nav = Arc::clone(&scene.nav);
+        let planner = TaskPlanner { config: settings.planner.clone(), sgap: models.sgap.ready() };
+        let core = old.task.clone();
+        let task = pool.spawn(async move {
+            let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
+            let plan = planner.replan(&nav, &start, &old, local, object_id, object_now)?;
+            let route = route_samples(&plan, nav.map(), after + 1).into();
+            let mut runner = TaskRunner::new(core, start);
+            runner.start_plan(plan.clone(), model)?;
+            Ok(Planned { runner: Box::new(runner), plan: Arc::new(plan), route })
+        });
+        active.replan = Some(Replan { after, revision, task });
+        active.replans += 1;
+        stats.replans += 1;
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn poll_replans(
+    mut commands: Commands,
+    mut registry: ResMut<TaskRegistry>,
+    mut tasks: Query<(Entity, &mut ActiveTask)>,
+    mut objects: Query<&mut Transform, (With<HosigObject>, Without<HosigCharacter>)>,
+    mut completed: MessageWriter<TaskCompleted>,
+    mut failed: MessageWriter<TaskFailed>,
+) {
+    for (e, mut active) in &mut tasks {
+        let Some(replan) = active.replan.as_mut() else { continue };
+        let Some(result) = check_ready(&mut replan.task) else { continue };
+        let (after, revision) = (replan.after, replan.revision);
+        active.replan = None;
+        match result {
+            Ok(planned) => {
+                active.adopt(planned, after + 1);
+                // The new route was planned on the map of `revision` or later.
+                active.checked_revision = Some(revision);
+            }
+            // No route any more: the typed reason (unreachable), the object back at rest.
+            Err(reason) => end_task(
+                &mut commands,
+                &mut registry,
+                e,
+                &active,
+                Err(reason),
+                &mut objects,
+                &mut completed,
+                &mut failed,
+            ),
+        }
+    }
+}
+
+/// Advances the samplers on the async compute pool, earliest deadline first: at most two steps per
+/// pool thread are in flight, and the runners whose playback will run out of frames
+/// soonest step first. (Spawning a step for every runner would queue them in spawn order, so a
+/// character about to run out would wait behind characters seconds ahead.)
 #[allow(clippy::too_many_arguments)]
 fn step_sampling(
     mut commands: Commands,
@@ -530,49 +797,74 @@ fn step_sampling(
     mut objects: Query<&mut Transform, (With<HosigObject>, Without<HosigCharacter>)>,
     mut completed: MessageWriter<TaskCompleted>,
     mut failed: MessageWriter<TaskFailed>,
+    mut waiting: Local<Vec<(f32, Entity)>>,
 ) {
     let pool = AsyncComputeTaskPool::get();
+    let mut in_flight = 0usize;
+    waiting.clear();
     for (e, mut active) in &mut tasks {
         let active = &mut *active;
-        let slot = active.slot.take();
-        active.slot = match slot {
-            Some(Slot::Ready(mut runner)) if !runner.is_finished() => {
-                let budget = settings.sampling_budget;
-                Some(Slot::Stepping(pool.spawn(async move {
-                    let r = runner.step_for(budget);
-                    (runner, r)
-                })))
-            }
-            Some(Slot::Stepping(mut bg)) => match check_ready(&mut bg) {
-                None => Some(Slot::Stepping(bg)),
-                Some((runner, result)) => {
-                    let n = active.frames.len();
-                    active.frames.extend_from_slice(&runner.frames()[n..]);
-                    let m = active.object_poses.len();
-                    active.object_poses.extend_from_slice(&runner.object_poses()[m..]);
-                    match result {
-                        Ok(done) => {
-                            active.generation_done = done;
-                            Some(Slot::Ready(runner))
-                        }
-                        Err(reason) => {
-                            end_task(
-                                &mut commands,
-                                &mut registry,
-                                e,
-                                active,
-                                Err(reason),
-                                &mut objects,
-                                &mut completed,
-                                &mut failed,
-                            );
-                            None
-                        }
-                    }
+        if let Some(Slot::Stepping(bg)) = active.slot.as_mut() {
+            let Some((runner, result)) = check_ready(bg) else {
+                in_flight += 1;
+                continue;
+            };
+            // Only the frames that are new: the runner's frame k is task frame offset + k.
+            let n = active.frames.len();
+            let have = n.saturating_sub(active.plan_offset);
+            if let Some(new) = runner.frames().get(have..).filter(|f| !f.is_empty()) {
+                if n > 0 {
+                    active.boundaries.push_back((n, active.waiting));
+                    active.waiting = false;
                 }
-            },
-            other => other,
-        };
+                active.frames.extend_from_slice(new);
+            }
+            let have = active.object_poses.len().saturating_sub(active.plan_offset);
+            if let Some(new) = runner.object_poses().get(have..) {
+                active.object_poses.extend_from_slice(new);
+            }
+            match result {
+                Ok(done) => {
+                    active.generation_done = done;
+                    active.slot = Some(Slot::Ready(runner));
+                }
+                Err(reason) => {
+                    active.slot = None;
+                    end_task(
+                        &mut commands,
+                        &mut registry,
+                        e,
+                        active,
+                        Err(reason),
+                        &mut objects,
+                        &mut completed,
+                        &mut failed,
+                    );
+                    continue;
+                }
+            }
+        }
+        if let Some(Slot::Ready(runner)) = &active.slot
+            && !runner.is_finished()
+        {
+            // Seconds of ready frames ahead of playback.
+            let lead = active.frames.len().saturating_sub(active.current_frame() + 1) as f32 / FPS;
+            waiting.push((lead, e));
+        }
+    }
+    waiting.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // Two per thread: when a step ends the next is already queued, so no thread idles until the
+    // next frame spawns more.
+    let free = (2 * pool.thread_num().max(1)).saturating_sub(in_flight);
+    for &(_, e) in waiting.iter().take(free) {
+        let Ok((_, mut active)) = tasks.get_mut(e) else { continue };
+        if let Some(Slot::Ready(mut runner)) = active.slot.take() {
+            let budget = settings.sampling_budget;
+            active.slot = Some(Slot::Stepping(pool.spawn(async move {
+                let r = runner.step_for(budget);
+                (runner, r)
+            })));
+        }
     }
 }
 
@@ -580,6 +872,7 @@ fn step_sampling(
 fn play_tasks(
     mut commands: Commands,
     mut registry: ResMut<TaskRegistry>,
+    mut stats: ResMut<HosigStats>,
     time: Res<Time>,
     mut characters: Query<(Entity, &mut ActiveTask, &mut Transform, &mut CurrentPose), With<HosigCharacter>>,
     mut objects: Query<&mut Transform, (With<HosigObject>, Without<HosigCharacter>)>,
@@ -603,13 +896,23 @@ fn play_tasks(
         let last = (n - 1) as f32 / FPS;
         let mut t = active.time_s + time.delta_secs();
         if t > last {
-            if !active.generation_done {
+            if !active.generation_done || active.replan.is_some() {
                 active.stalls += 1;
+                stats.stalled_frames += 1;
+                active.waiting = true;
             }
             t = last;
         }
         active.time_s = t;
         let x = t * FPS;
+        // Playback moved onto frames appended after it started: a segment switch.
+        while let Some(&(b, waited)) = active.boundaries.front()
+            && x > (b - 1) as f32
+        {
+            active.boundaries.pop_front();
+            stats.segment_switches += 1;
+            stats.segment_switches_ready += u64::from(!waited);
+        }
         let i = (x.floor() as usize).min(n - 1);
         let j = (i + 1).min(n - 1);
         let w = (x - i as f32).clamp(0.0, 1.0);
@@ -630,7 +933,7 @@ fn play_tasks(
             active.phase = phase;
             progress.write(TaskProgress { character: e, task: active.id, phase });
         }
-        if active.generation_done && i + 1 >= n && n >= active.total_frames {
+        if active.generation_done && active.replan.is_none() && i + 1 >= n && n >= active.total_frames {
             end_task(&mut commands, &mut registry, e, active, Ok(()), &mut objects, &mut completed, &mut failed);
         }
     }

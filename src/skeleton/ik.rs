@@ -1,13 +1,14 @@
 //! Inverse kinematics on the canonical skeleton: analytic two-bone chains (legs, arms) and helpers to
-//! set a joint's world rotation. Used by the corpus synthesizer (foot locks, reaching, sitting) and the
-//! grasp optimizer; engine-free.
+//! set a joint's world rotation. Used by the corpus synthesizer (foot locks, reaching, sitting), the
+//! contact clean-up of generated motion and the grasp optimizer; engine-free.
 
 use bevy::math::{Mat3, Quat, Vec3};
 
+use crate::skeleton::limits::joint_limits;
 use crate::skeleton::rotation::rotation_between;
 use crate::skeleton::{
-    Hand, JointId, LEFT_ANKLE, LEFT_ELBOW, LEFT_HIP, LEFT_KNEE, LEFT_SHOULDER, LEFT_WRIST, PARENTS, Pose, RIGHT_ANKLE,
-    RIGHT_ELBOW, RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_WRIST, Skeleton,
+    Hand, JointId, LEFT_ANKLE, LEFT_ELBOW, LEFT_HIP, LEFT_KNEE, LEFT_SHOULDER, LEFT_WRIST, PARENTS, PELVIS, Pose,
+    RIGHT_ANKLE, RIGHT_ELBOW, RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_WRIST, Skeleton,
 };
 
 /// A chain of three joints, each the parent of the next.
@@ -150,6 +151,21 @@ pub fn solve_hinge(
     let root_world = Quat::from_mat3(&(m_world * m_local.transpose())).normalize();
     pose.local_rotations[chain.root] = (parent_rotation.inverse() * root_world).normalize();
     pose.local_rotations[chain.mid] = mid_local;
+}
+
+/// Two-bone leg IK with the knee a hinge about its joint-limit flex axis (so knees never twist or bend
+/// sideways): flexes the knee by the angle that puts the ankle at `target`'s distance from the hip, then
+/// turns the hip so the leg points at the target with the knee towards `pole`. Falls back to
+/// [`solve_two_bone`] when the limits have no knee axis.
+pub fn solve_leg_hinge(sk: &Skeleton, pose: &mut Pose, chain: TwoBoneChain, target: Vec3, pole: Vec3) {
+    let Some(h) = joint_limits().flex_axis(chain.mid).and_then(|a| a.try_normalize()) else {
+        solve_two_bone(sk, pose, chain, target, pole);
+        return;
+    };
+    // The hips hang from the pelvis, whose local rotation is its world rotation. Knees flex positively.
+    let parent = pose.local_rotations[PELVIS];
+    let hip = pose.root_translation + parent * sk.offsets[chain.root];
+    solve_hinge(sk, pose, chain, h, 1.0, hip, parent, target, pole);
 }
 
 #[cfg(test)]

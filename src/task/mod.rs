@@ -16,10 +16,12 @@
 //! down) or at its target (when it had), see [`TaskRunner::resting_object_pose`].
 
 mod plan;
+mod route_check;
 mod runner;
 mod track;
 
-pub use plan::{FrameSpan, TaskPlan, TaskPlanner, TaskPlannerConfig, resolve_object};
+pub use plan::{FrameSpan, TaskPlan, TaskPlanner, TaskPlannerConfig, WalkLeg, resolve_object};
+pub use route_check::{ROUTE_MIN_CLEARANCE, RouteSample, first_blocked, route_samples};
 pub use runner::{RunnerState, TaskRunner};
 pub use track::{ObjectTrackRule, RootCorrection, finger_hold_weight};
 

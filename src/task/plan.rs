@@ -101,6 +101,14 @@ pub struct FrameSpan {
     pub phase: TaskPhase,
 }
 
+/// One walk of a plan: frames `start..end` follow the floor polyline `points` at constant speed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WalkLeg {
+    pub start: usize,
+    pub end: usize,
+    pub points: Vec<Vec2>,
+}
+
 /// Everything a task needs to be generated and played.
 #[derive(Clone, Debug)]
 pub struct TaskPlan {
@@ -111,6 +119,8 @@ pub struct TaskPlan {
     pub motion: MotionPlan,
     /// Phases over the frames, in order, covering every frame.
     pub spans: Vec<FrameSpan>,
+    /// The walks, in order (to check the route that remains when the map changes).
+    pub walks: Vec<WalkLeg>,
     pub pick: Option<GraspOutcome>,
     pub place: Option<GraspOutcome>,
     pub object: Option<ObjectTrackRule>,
@@ -169,6 +179,7 @@ struct Timeline {
     pelvis: Vec<PelvisAnchor>,
     hands: Vec<HandAnchor>,
     spans: Vec<FrameSpan>,
+    walks: Vec<WalkLeg>,
 }
 
 impl Timeline {
@@ -204,6 +215,7 @@ impl Timeline {
             }
         }
         self.push(arrive, label, phase);
+        self.walks.push(WalkLeg { start: base, end: self.frame(), points: points.to_vec() });
         self.frame()
     }
 
@@ -448,6 +460,93 @@ impl TaskPlanner {
         }))
     }
 
+    /// Re-plans what remains of `old` for a character standing in `start` (its world pose where the
+    /// new plan takes over, at `old`'s frame `from_frame`), on the current map. A relocation whose
+    /// object is in the hand at `from_frame` goes on carrying it: a walk to the place stance `old`
+    /// planned (same grip, same place grasp), the placing and the idle frames; its object rule
+    /// attaches the object to the wrist from frame 0, without blends (it is in the hand already),
+    /// and its `start` is the object's pose at the switch, `object_now`; where a failed carry leaves
+    /// the object is the caller's choice. Any other task is planned again from `start`; a relocation
+    /// refers to its object by `object` (its id in `nav`, which a rebuilt scene renumbers).
+    pub fn replan(
+        &self,
+        nav: &NavScene,
+        start: &Pose,
+        old: &TaskPlan,
+        from_frame: usize,
+        object: Option<ObjectId>,
+        object_now: ObjectPose,
+    ) -> Result<TaskPlan, TaskFailure> {
+        let carrying = old.object.as_ref().filter(|r| from_frame >= r.grasp_frame && from_frame < r.release_frame);
+        match (&old.task, carrying, &old.pick, &old.place) {
+            (Task::Relocate { .. }, Some(rule), Some(pick), Some(place)) => {
+                let id = object.unwrap_or(rule.id);
+                self.plan_carry(nav, start, &old.task, rule, pick, place, id, object_now)
+            }
+            (Task::Relocate { object: which, target }, _, _, _) => {
+                let which = match object.or(old.object.as_ref().map(|r| r.id)) {
+                    Some(id) => ObjectRef::Id(id),
+                    None => which.clone(),
+                };
+                self.plan(nav, start, &Task::Relocate { object: which, target: *target })
+            }
+            (task, _, _, _) => self.plan(nav, start, task),
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn plan_carry(
+        &self,
+        nav: &NavScene,
+        start: &Pose,
+        task: &Task,
+        rule: &ObjectTrackRule,
+        pick: &GraspOutcome,
+        place: &GraspOutcome,
+        id: ObjectId,
+        object_now: ObjectPose,
+    ) -> Result<TaskPlan, TaskFailure> {
+        let started = Instant::now();
+        if !start.is_finite() {
+            return Err(TaskFailure::NonFinite("the character's current pose".into()));
+        }
+        let c = &self.config;
+        let walk_height = nav.map().floor() + WALK_PELVIS_HEIGHT;
+        let here = Vec2::new(start.root_translation.x, start.root_translation.z);
+        let stance = Vec2::new(place.anchors.pelvis[0], place.anchors.pelvis[2]);
+        let key_points = vec![KeyPoint { position: here, height: None }, KeyPoint { position: stance, height: None }];
+        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+        let mut t = Timeline::default();
+        t.walk(&leg_points(&r, 0, 1), c.carry_speed, walk_height, ActionLabel::Carry, TaskPhase::Carrying);
+        let (_, place_end) = t.push(c.place_frames, ActionLabel::Place, TaskPhase::Placing);
+        let place_pelvis = Vec3::from_array(place.anchors.pelvis);
+        t.anchor(place_end, place_pelvis);
+        let release_frame = place_end;
+        let (qw, qr) = wrist_of(place);
+        t.hands.push(HandAnchor { frame: release_frame, hand: place.hand, wrist_position: qw, wrist_rotation: qr });
+        let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Placing);
+        let final_pelvis = Vec3::new(place_pelvis.x, walk_height, place_pelvis.z);
+        t.anchor(end.saturating_sub(1), final_pelvis);
+        let object =
+            ObjectTrackRule { id, start: object_now, grasp_frame: 0, release_frame, blend_frames: 0, ..rule.clone() };
+        let holds = vec![FingerHold { hand: rule.hand, grasp_frame: 0, release_frame, fingers: fingers_of(pick) }];
+        Ok(self.finish(FinishArgs {
+            task,
+            start,
+            nav,
+            t,
+            route: Some(r),
+            key_points,
+            pick: Some(pick.clone()),
+            place: Some(place.clone()),
+            object: Some(object),
+            holds,
+            exclude: Some(id),
+            final_pelvis,
+            started,
+        }))
+    }
+
     fn finish(&self, a: FinishArgs) -> TaskPlan {
         let c = &self.config;
         let mut t = a.t;
@@ -486,6 +585,7 @@ impl TaskPlanner {
             hands: t.hands,
             finger_holds: a.holds,
             scene_points,
+            floor_y: a.nav.map().floor(),
             seed: c.seed,
             guidance: c.guidance.clone(),
         };
@@ -495,6 +595,7 @@ impl TaskPlanner {
             key_points: a.key_points,
             motion,
             spans: t.spans,
+            walks: t.walks,
             pick: a.pick,
             place: a.place,
             object: a.object,

@@ -127,6 +127,12 @@ impl TaskRunner {
         &self.frames
     }
 
+    /// The model's frames as generated, before the root correction and the finger holds (to
+    /// measure how closely the model itself follows the planned anchors; `hosig eval`).
+    pub fn generated_frames(&self) -> &[Pose] {
+        self.generator.as_ref().map_or(&[], |g| g.poses())
+    }
+
     /// The handled object's pose at each ready frame (empty when the task moves no object).
     pub fn object_poses(&self) -> &[(Vec3, Quat)] {
         &self.objects

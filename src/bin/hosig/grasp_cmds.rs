@@ -154,7 +154,7 @@ pub struct GraspArgs {
     /// left or right (default: right, then left).
     #[arg(long)]
     hand: Option<String>,
-    /// Trained model (falls back to the optimizer when absent).
+    /// Trained model (a missing file is an error; `--optimizer` uses the optimizer instead).
     #[arg(long, default_value = "assets/models/sgap.safetensors")]
     model: PathBuf,
     /// Use the grasp synthesis optimizer instead of the model.
@@ -167,6 +167,9 @@ pub struct GraspArgs {
     /// Write the humanoid holding the object as a GLB.
     #[arg(long)]
     glb: Option<PathBuf>,
+    /// Write a picture of the chosen pose (side and top view, the gripping hand magnified).
+    #[arg(long)]
+    png: Option<PathBuf>,
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
@@ -230,15 +233,23 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
         seed: args.seed,
     };
     let body = BodyModel::canonical();
-    let model = if !args.optimizer && args.model.is_file() {
+    let model = if args.optimizer {
+        None
+    } else if args.model.is_file() {
         Some(SgapModel::load(&args.model).map_err(|e| e.to_string())?)
     } else {
-        None
+        return Err(format!(
+            "{}: no such model file (train one with `hosig train sgap`, or pass --optimizer)",
+            args.model.display()
+        ));
     };
     let (outcome, method) = grasp_pose(model.as_ref(), body, &req).map_err(|e| e.to_string())?;
     if let Some(path) = &args.glb {
         let bytes = grasp_glb(&outcome.pose, &object, &pose).map_err(|e| e.to_string())?;
         std::fs::write(path, bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    if let Some(path) = &args.png {
+        write_grasp_png(&outcome.pose, outcome.hand, &object, &pose, &args.object, path)?;
     }
     if args.json {
         let value = serde_json::json!({
@@ -306,4 +317,35 @@ pub fn grasp_eval(args: GraspEvalArgs) -> Result<(), String> {
         println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
     }
     Ok(())
+}
+
+/// The chosen pose as a one-pose contact sheet: side and top view with the object, the gripping hand
+/// magnified.
+fn write_grasp_png(
+    pose: &bevy_hosig::skeleton::Pose,
+    hand: bevy_hosig::skeleton::Hand,
+    object: &bevy_hosig::grasp::GraspObject,
+    object_pose: &bevy_hosig::grasp::ObjectPose,
+    kind: &str,
+    path: &std::path::Path,
+) -> Result<(), String> {
+    use bevy::math::Quat;
+    use bevy_hosig::corpus::preview::{SheetOptions, render_contact_sheet};
+    use bevy_hosig::corpus::{CorpusClip, GraspEvent, ObjectTrack};
+    use bevy_hosig::motion::{ActionLabel, MotionClip};
+
+    let mut clip =
+        CorpusClip::synthetic(MotionClip::from_poses(format!("grasp {kind}"), &[pose.clone()], ActionLabel::Grasp));
+    clip.object = Some(ObjectTrack {
+        kind: kind.to_string(),
+        size: object.size,
+        positions: vec![object_pose.position],
+        rotations: vec![Quat::from_rotation_y(object_pose.yaw)],
+    });
+    clip.grasps = vec![GraspEvent { hand, grasp_frame: 0, release_frame: 1 }];
+    let sheet = render_contact_sheet(
+        &clip,
+        &SheetOptions { poses: 1, pixels_per_metre: 200.0, hand_inset: true, trajectory: false },
+    );
+    sheet.save(path).map_err(|e| format!("{}: {e}", path.display()))
 }

@@ -4,6 +4,7 @@
 mod corpus_cmds;
 mod corpus_preview;
 mod diffusion_cmds;
+mod eval_cmds;
 mod grasp_cmds;
 mod motion_cmds;
 mod scene_cmds;
@@ -57,6 +58,10 @@ enum Command {
     Motion(diffusion_cmds::MotionArgs),
     /// Measure SCoMoGen: walks in evaluation scenes, hand anchors on held-out corpus windows.
     MotionEval(diffusion_cmds::MotionEvalArgs),
+    /// The whole pipeline on one task: an object moved in a scene, as an animated GLB plus metrics.
+    Generate(eval_cmds::GenerateArgs),
+    /// The paper's evaluation on evaluation-seed scenes (cases in parallel, tables in JSON/Markdown).
+    Eval(eval_cmds::EvalArgs),
     /// Train a model.
     #[command(subcommand)]
     Train(TrainCommand),
@@ -78,6 +83,8 @@ fn main() {
         Command::GraspEval(a) => grasp_cmds::grasp_eval(a),
         Command::Motion(a) => diffusion_cmds::motion(a),
         Command::MotionEval(a) => diffusion_cmds::motion_eval(a),
+        Command::Generate(a) => eval_cmds::generate(a),
+        Command::Eval(a) => eval_cmds::eval(a),
         Command::Train(TrainCommand::Scomogen(a)) => diffusion_cmds::train_scomogen(a),
         Command::Train(TrainCommand::Sgap(a)) => grasp_cmds::train_sgap(a),
         Command::Corpus(CorpusCommand::Build(a)) => corpus_cmds::build(a),

@@ -1,0 +1,385 @@
+//! The crowd benchmark, headless: 16 NPCs doing random relocation tasks in a procedural apartment
+//! with the shipped SCoMoGen (`assets/models/scomogen.safetensors`, loaded through the asset
+//! server), `MinimalPlugins`, time advanced at 60 fps and frames paced to real time (the sampling
+//! runs on the async compute pool meanwhile, as in a game).
+//!
+//! Measured per frame, on the thread that calls `app.update()`:
+//! - the plugin's main-thread cost: the wall time from just before `HosigSystems::Perceive` to just
+//!   after `HosigSystems::Apply` in `Update`, plus from just before `PoseSystems::Bind` to just after
+//!   `PoseSystems::Apply` in `PostUpdate` (both schedules run single-threaded here, so every plugin
+//!   system, its commands and its observers run on that thread and nothing else of the app runs in
+//!   between); the background work (planning, sampling, route checks, scene builds) is not in it;
+//! - the same span's thread CPU time (wall time minus the time the OS gave the core to other
+//!   threads: the async pool, candle, anything else on the machine);
+//! - the whole `app.update()` for reference;
+//! - from [`HosigStats`]: the segment switches and how many had the next segment ready.
+//!
+//! `cargo bench --bench crowd` (release) runs 60 s of play; `cargo test --benches` runs 2 s.
+//! `CROWD_SECONDS=N` overrides the length.
+
+use std::collections::{HashMap, HashSet};
+use std::time::{Duration, Instant};
+
+use bevy::asset::AssetPlugin;
+use bevy::ecs::schedule::SingleThreadedExecutor;
+use bevy::prelude::*;
+use bevy::time::TimeUpdateStrategy;
+use bevy_hosig::grasp::ObjectPose;
+use bevy_hosig::nav::{FloorHeight, MapConfig, NavScene};
+use bevy_hosig::plugin::*;
+use bevy_hosig::scene::metadata::SceneMetadata;
+use bevy_hosig::scene::points::PointCloudConfig;
+use bevy_hosig::scene::procedural::{Apartment, ApartmentConfig, generate_apartment};
+use bevy_hosig::skeleton::{Skeleton, standing_pose};
+use bevy_hosig::task::TaskFailure;
+use bevy_hosig::task::{ObjectRef, Task, TaskPlanner, TaskPlannerConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const NPCS: usize = 16;
+const FPS: f64 = 60.0;
+const SEED: u64 = 7;
+const SPIKE_MS: f64 = 4.0;
+
+#[repr(C)]
+struct Timespec {
+    sec: i64,
+    nsec: i64,
+}
+
+unsafe extern "C" {
+    fn clock_gettime(clock: i32, tp: *mut Timespec) -> i32;
+}
+
+/// CPU time of the calling thread (Linux `CLOCK_THREAD_CPUTIME_ID`).
+fn thread_cpu() -> Duration {
+    let mut t = Timespec { sec: 0, nsec: 0 };
+    // SAFETY: `t` is a valid, writable timespec; clock 3 is CLOCK_THREAD_CPUTIME_ID on Linux.
+    let ok = unsafe { clock_gettime(3, &mut t) } == 0;
+    if ok { Duration::new(t.sec as u64, t.nsec as u32) } else { Duration::ZERO }
+}
+
+/// The plugin's span of this frame (wall, thread CPU), summed over both schedules.
+#[derive(Resource, Default)]
+struct Probe {
+    started: Option<(Instant, Duration)>,
+    wall: Duration,
+    cpu: Duration,
+}
+
+fn mark_start(mut p: ResMut<Probe>) {
+    p.started = Some((Instant::now(), thread_cpu()));
+}
+
+fn mark_end(mut p: ResMut<Probe>) {
+    if let Some((wall, cpu)) = p.started.take() {
+        p.wall += wall.elapsed();
+        p.cpu += thread_cpu().saturating_sub(cpu);
+    }
+}
+
+/// Gives every idle NPC a new random relocation: an object that no task holds to a free spot. The
+/// spots are where the generator placed objects (reachable places on counters, tables and shelves);
+/// half of them hold an object at the start.
+#[derive(Resource)]
+struct Driver {
+    rng: ChaCha8Rng,
+    spots: Vec<ObjectPose>,
+    /// The spot each object stands on (`None`: on none, e.g. left elsewhere by a failed task).
+    at: HashMap<Entity, Option<usize>>,
+    /// Running tasks: their object and target spot.
+    busy: HashMap<TaskId, (Entity, usize)>,
+    completed: usize,
+    failed: HashMap<String, usize>,
+    examples: Vec<String>,
+}
+
+#[derive(Component)]
+struct Npc;
+
+/// The failure's variant name (`Unreachable`, `NoGrasp`, ...).
+fn failure_kind(f: &TaskFailure) -> String {
+    format!("{f:?}").split('(').next().unwrap_or_default().to_string()
+}
+
+fn drive(
+    mut commands: Commands,
+    mut driver: ResMut<Driver>,
+    models: Res<HosigModels>,
+    npcs: Query<(Entity, &TaskQueue, Has<ActiveTask>), With<Npc>>,
+    objects: Query<&Transform, With<HosigObject>>,
+    mut done: MessageReader<TaskCompleted>,
+    mut failed: MessageReader<TaskFailed>,
+) {
+    let d = &mut *driver;
+    let mut ended = Vec::new();
+    for m in done.read() {
+        ended.extend(d.busy.remove(&m.task));
+        d.completed += 1;
+    }
+    for m in failed.read() {
+        ended.extend(d.busy.remove(&m.task));
+        let kind = failure_kind(&m.reason);
+        if d.failed.get(&kind).is_none_or(|n| *n < 2) {
+            d.examples.push(m.reason.to_string());
+        }
+        *d.failed.entry(kind).or_default() += 1;
+    }
+    // Where each object of an ended task stands now.
+    for (object, _) in ended {
+        let spot = objects
+            .get(object)
+            .ok()
+            .and_then(|t| d.spots.iter().position(|s| s.position.distance(t.translation) < 0.05));
+        d.at.insert(object, spot);
+    }
+    if models.motion.ready().is_none() {
+        return;
+    }
+    let held: HashSet<Entity> = d.busy.values().map(|b| b.0).collect();
+    let mut used: HashSet<usize> = d.at.values().flatten().copied().collect();
+    used.extend(d.busy.values().map(|b| b.1));
+    let mut free_objects: Vec<Entity> = d.at.keys().filter(|e| !held.contains(e)).copied().collect();
+    free_objects.sort();
+    let mut free_spots: Vec<usize> = (0..d.spots.len()).filter(|s| !used.contains(s)).collect();
+    for (npc, queue, active) in &npcs {
+        if active || !queue.tasks.is_empty() || free_objects.is_empty() || free_spots.is_empty() {
+            continue;
+        }
+        let object = free_objects.swap_remove(d.rng.random_range(0..free_objects.len()));
+        let spot = free_spots.swap_remove(d.rng.random_range(0..free_spots.len()));
+        let mut target = d.spots[spot];
+        target.yaw += d.rng.random_range(-0.5..0.5);
+        let event = IssueTask::new(npc, HosigTask::Relocate { object, target });
+        d.busy.insert(event.id, (object, spot));
+        commands.trigger(event);
+    }
+}
+
+fn level() -> (Apartment, SceneMetadata) {
+    let config = ApartmentConfig {
+        width: Some(14.0),
+        depth: Some(12.0),
+        rooms: Some(6),
+        objects_per_room: [5, 7],
+        free_points_per_room: 4,
+        ..Default::default()
+    };
+    let apartment = generate_apartment(SEED, &config).expect("a procedural apartment");
+    let metadata = apartment.metadata.clone();
+    (apartment, metadata)
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+struct Summary {
+    median: f64,
+    p99: f64,
+    max: f64,
+    spikes: usize,
+}
+
+fn summarize(ms: &[f64]) -> Summary {
+    let mut s = ms.to_vec();
+    s.sort_by(f64::total_cmp);
+    Summary {
+        median: percentile(&s, 0.5),
+        p99: percentile(&s, 0.99),
+        max: s.last().copied().unwrap_or(0.0),
+        spikes: s.iter().filter(|m| **m > SPIKE_MS).count(),
+    }
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; `cargo test --benches` runs us too: keep that short.
+    let quick = !std::env::args().any(|a| a == "--bench");
+    let seconds: f64 =
+        std::env::var("CROWD_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(if quick { 2.0 } else { 60.0 });
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // Candle's own threads would compete with the game's: each sampling task runs on one core,
+        // and the async compute pool runs several at once. SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+    let assets = concat!(env!("CARGO_MANIFEST_DIR"), "/assets");
+    if !std::path::Path::new(assets).join("models/scomogen.safetensors").is_file() {
+        eprintln!("crowd: skipped, {assets}/models/scomogen.safetensors is missing");
+        return;
+    }
+
+    let (apartment, metadata) = level();
+    let mut structure = apartment.clone();
+    structure.parts.retain(|p| !p.name.starts_with("object:"));
+    let triangles = structure.to_scene().expect("the apartment's triangles");
+    let b = &metadata.bounds;
+    let mut scene = HosigScene::from_triangles(triangles);
+    scene.map = MapConfig {
+        floor: FloorHeight::At(metadata.floor_height),
+        bounds: Some([Vec2::new(b.min[0], b.min[2]), Vec2::new(b.max[0], b.max[2])]),
+        ..MapConfig::default()
+    };
+
+    // Spots a character can take an object from and put one on (the generator also fills the lowest
+    // shelf boards and spots behind furniture): each placement is planned once as a relocation onto
+    // itself, engine-free, before the app starts (not measured).
+    let checked = Instant::now();
+    let nav =
+        NavScene::new(apartment.to_scene().expect("the apartment"), PointCloudConfig::default(), scene.map.clone())
+            .expect("the apartment's navigation scene");
+    let planner = TaskPlanner::new(TaskPlannerConfig::default());
+    let mut stand = standing_pose(&Skeleton::canonical());
+    let p0 = metadata.free_points[0];
+    stand.root_translation = Vec3::new(p0[0], stand.root_translation.y + metadata.floor_height, p0[1]);
+    let placements: Vec<_> = metadata
+        .objects
+        .iter()
+        .filter(|o| {
+            let target = ObjectPose::new(Vec3::from_array(o.position), o.yaw_deg.to_radians());
+            let task = Task::Relocate { object: ObjectRef::Name(o.node.clone()), target };
+            planner.plan(&nav, &stand, &task).is_ok()
+        })
+        .cloned()
+        .collect();
+    println!(
+        "crowd: {} of {} object placements can be taken and put back ({:.1} s to check)",
+        placements.len(),
+        metadata.objects.len(),
+        checked.elapsed().as_secs_f64()
+    );
+    let spots: Vec<ObjectPose> =
+        placements.iter().map(|o| ObjectPose::new(Vec3::from_array(o.position), o.yaw_deg.to_radians())).collect();
+
+    let mut app = App::new();
+    app.add_plugins((
+        MinimalPlugins,
+        AssetPlugin { file_path: assets.into(), ..Default::default() },
+        TransformPlugin,
+        HosigPlugin::default(),
+    ))
+    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / FPS)))
+    .init_resource::<Probe>()
+    .insert_resource(Driver {
+        rng: ChaCha8Rng::seed_from_u64(SEED),
+        spots: spots.clone(),
+        at: HashMap::new(),
+        busy: HashMap::new(),
+        completed: 0,
+        failed: HashMap::new(),
+        examples: Vec::new(),
+    })
+    .add_systems(PreUpdate, drive)
+    .add_systems(Update, (mark_start.before(HosigSystems::Perceive), mark_end.after(HosigSystems::Apply)))
+    .add_systems(PostUpdate, (mark_start.before(PoseSystems::Bind), mark_end.after(PoseSystems::Apply)));
+    app.edit_schedule(Update, |s| {
+        s.set_executor(SingleThreadedExecutor::new());
+    });
+    app.edit_schedule(PostUpdate, |s| {
+        s.set_executor(SingleThreadedExecutor::new());
+    });
+    app.finish();
+    app.cleanup();
+
+    let w = app.world_mut();
+    w.spawn(scene);
+    let mut at = HashMap::new();
+    for (k, o) in placements.iter().enumerate().filter(|(k, _)| k % 2 == 0) {
+        let t = Transform::from_translation(Vec3::from_array(o.position))
+            .with_rotation(Quat::from_rotation_y(o.yaw_deg.to_radians()));
+        at.insert(w.spawn((HosigObject { kind: o.kind.clone() }, t)).id(), Some(k));
+    }
+    w.resource_mut::<Driver>().at = at;
+    for k in 0..NPCS {
+        let p = metadata.free_points[(k * 7) % metadata.free_points.len()];
+        w.spawn((HosigCharacter, Npc, Transform::from_xyz(p[0], metadata.floor_height, p[1])));
+    }
+    println!(
+        "crowd: {NPCS} NPCs, {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps",
+        app.world().resource::<Driver>().at.len(),
+        spots.len(),
+        b.max[0] - b.min[0],
+        b.max[2] - b.min[2]
+    );
+
+    // Until the model is loaded and the scene built (not measured).
+    let frame = Duration::from_secs_f64(1.0 / FPS);
+    let ready = Instant::now();
+    loop {
+        app.update();
+        let w = app.world_mut();
+        let built = w.query::<&SceneNav>().iter(w).next().is_some();
+        let models = w.resource::<HosigModels>();
+        if let Some(problem) = models.motion.problem() {
+            eprintln!("crowd: the motion model did not load: {problem}");
+            std::process::exit(1);
+        }
+        if built && models.motion.ready().is_some() {
+            break;
+        }
+        std::thread::sleep(frame);
+    }
+    println!("crowd: model loaded and scene built in {:.1} s", ready.elapsed().as_secs_f64());
+
+    let frames = (seconds * FPS) as usize;
+    let before = app.world().resource::<HosigStats>().clone();
+    let (mut plugin_ms, mut plugin_cpu_ms, mut update_ms, mut update_cpu_ms) = (vec![], vec![], vec![], vec![]);
+    let mut late = 0usize;
+    let mut busy_sum = 0usize;
+    let start = Instant::now();
+    for k in 0..frames {
+        *app.world_mut().resource_mut::<Probe>() = Probe::default();
+        let (t, c) = (Instant::now(), thread_cpu());
+        app.update();
+        update_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        update_cpu_ms.push(thread_cpu().saturating_sub(c).as_secs_f64() * 1e3);
+        let w = app.world_mut();
+        busy_sum += w.query::<&ActiveTask>().iter(w).filter(|a| !a.frames.is_empty()).count();
+        let p = app.world().resource::<Probe>();
+        plugin_ms.push(p.wall.as_secs_f64() * 1e3);
+        plugin_cpu_ms.push(p.cpu.as_secs_f64() * 1e3);
+        let next = start + frame * (k as u32 + 1);
+        match next.checked_duration_since(Instant::now()) {
+            Some(wait) => std::thread::sleep(wait),
+            None => late += 1,
+        }
+    }
+    let after = app.world().resource::<HosigStats>().clone();
+    let switches = after.segment_switches - before.segment_switches;
+    let ready_switches = after.segment_switches_ready - before.segment_switches_ready;
+    let driver = app.world().resource::<Driver>();
+
+    let report = |name: &str, ms: &[f64]| {
+        let s = summarize(ms);
+        println!(
+            "  {name:<28} median {:>6.3} ms  p99 {:>6.3} ms  max {:>7.3} ms  frames > {SPIKE_MS} ms: {}",
+            s.median, s.p99, s.max, s.spikes
+        );
+    };
+    println!(
+        "crowd: {frames} frames ({late} finished after their 60 fps slot), {:.1} NPCs playing a task on average",
+        busy_sum as f64 / frames.max(1) as f64
+    );
+    report("plugin main thread (wall)", &plugin_ms);
+    report("plugin main thread (CPU)", &plugin_cpu_ms);
+    report("app.update() (wall)", &update_ms);
+    report("app.update() (CPU)", &update_cpu_ms);
+    println!(
+        "  segment switches {switches}, next segment ready {ready_switches} ({:.1} %), stalled frames {}",
+        if switches == 0 { 100.0 } else { 100.0 * ready_switches as f64 / switches as f64 },
+        after.stalled_frames - before.stalled_frames
+    );
+    println!(
+        "  tasks started {}, completed {}, failed {:?}; route checks {}, re-plans {}",
+        after.tasks_started - before.tasks_started,
+        driver.completed,
+        driver.failed,
+        after.route_checks - before.route_checks,
+        after.replans - before.replans
+    );
+    for e in &driver.examples {
+        println!("    e.g. {e}");
+    }
+}
