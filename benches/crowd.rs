@@ -65,10 +65,26 @@ struct Probe {
     started: Option<(Instant, Duration)>,
     wall: Duration,
     cpu: Duration,
+    /// Thread CPU time per set: Perceive, Plan, Sample, Apply, and the pose sets.
+    sets: [Duration; 5],
+    lap: Duration,
 }
 
+const SETS: [&str; 5] = ["Perceive", "Plan", "Sample", "Apply", "PoseSystems (PostUpdate)"];
+
 fn mark_start(mut p: ResMut<Probe>) {
-    p.started = Some((Instant::now(), thread_cpu()));
+    let cpu = thread_cpu();
+    p.started = Some((Instant::now(), cpu));
+    p.lap = cpu;
+}
+
+fn lap(k: usize) -> impl FnMut(ResMut<Probe>) {
+    move |mut p: ResMut<Probe>| {
+        let cpu = thread_cpu();
+        let d = cpu.saturating_sub(p.lap);
+        p.sets[k] += d;
+        p.lap = cpu;
+    }
 }
 
 fn mark_end(mut p: ResMut<Probe>) {
@@ -80,7 +96,7 @@ fn mark_end(mut p: ResMut<Probe>) {
 
 /// Gives every idle NPC a new random relocation: an object that no task holds to a free spot. The
 /// spots are where the generator placed objects (reachable places on counters, tables and shelves);
-/// half of them hold an object at the start.
+/// the objects start on the generator's placements, and twice as many spots as NPCs are free.
 #[derive(Resource)]
 struct Driver {
     rng: ChaCha8Rng,
@@ -234,24 +250,50 @@ fn main() {
     let mut stand = standing_pose(&Skeleton::canonical());
     let p0 = metadata.free_points[0];
     stand.root_translation = Vec3::new(p0[0], stand.root_translation.y + metadata.floor_height, p0[1]);
+    let can_take_and_place = |node: &str, target: ObjectPose| {
+        let task = Task::Relocate { object: ObjectRef::Name(node.to_string()), target };
+        planner.plan(&nav, &stand, &task).is_ok()
+    };
     let placements: Vec<_> = metadata
         .objects
         .iter()
-        .filter(|o| {
-            let target = ObjectPose::new(Vec3::from_array(o.position), o.yaw_deg.to_radians());
-            let task = Task::Relocate { object: ObjectRef::Name(o.node.clone()), target };
-            planner.plan(&nav, &stand, &task).is_ok()
-        })
+        .filter(|o| can_take_and_place(&o.node, ObjectPose::new(Vec3::from_array(o.position), o.yaw_deg.to_radians())))
         .cloned()
         .collect();
+    // More free spots on tables, counters and shelves within reach, checked with one of those objects.
+    let mut rng = ChaCha8Rng::seed_from_u64(SEED + 1);
+    let mut spots: Vec<ObjectPose> =
+        placements.iter().map(|o| ObjectPose::new(Vec3::from_array(o.position), o.yaw_deg.to_radians())).collect();
+    let surfaces: Vec<_> = metadata
+        .surfaces
+        .iter()
+        .filter(|s| s.clear_height >= 0.3 && (0.5..1.4).contains(&(s.height - metadata.floor_height)))
+        .collect();
+    if let Some(probe) = placements.first() {
+        for _ in 0..4 {
+            for s in &surfaces {
+                if spots.len() >= 2 * NPCS + placements.len() / 2 + 4 {
+                    break;
+                }
+                let (lo, hi) = (Vec2::from_array(s.min) + 0.1, Vec2::from_array(s.max) - 0.1);
+                if hi.x <= lo.x || hi.y <= lo.y {
+                    continue;
+                }
+                let p = Vec3::new(rng.random_range(lo.x..hi.x), s.height, rng.random_range(lo.y..hi.y));
+                let target = ObjectPose::new(p, rng.random_range(-3.1..3.1));
+                if spots.iter().all(|o| o.position.distance(p) > 0.25) && can_take_and_place(&probe.node, target) {
+                    spots.push(target);
+                }
+            }
+        }
+    }
     println!(
-        "crowd: {} of {} object placements can be taken and put back ({:.1} s to check)",
+        "crowd: {} of {} object placements can be taken and put back, {} spots in all ({:.1} s to check)",
         placements.len(),
         metadata.objects.len(),
+        spots.len(),
         checked.elapsed().as_secs_f64()
     );
-    let spots: Vec<ObjectPose> =
-        placements.iter().map(|o| ObjectPose::new(Vec3::from_array(o.position), o.yaw_deg.to_radians())).collect();
 
     let mut app = App::new();
     app.add_plugins((
@@ -272,8 +314,20 @@ fn main() {
         examples: Vec::new(),
     })
     .add_systems(PreUpdate, drive)
-    .add_systems(Update, (mark_start.before(HosigSystems::Perceive), mark_end.after(HosigSystems::Apply)))
-    .add_systems(PostUpdate, (mark_start.before(PoseSystems::Bind), mark_end.after(PoseSystems::Apply)));
+    .add_systems(
+        Update,
+        (
+            mark_start.before(HosigSystems::Perceive),
+            lap(0).after(HosigSystems::Perceive).before(HosigSystems::Plan),
+            lap(1).after(HosigSystems::Plan).before(HosigSystems::Sample),
+            lap(2).after(HosigSystems::Sample).before(HosigSystems::Apply),
+            (lap(3), mark_end).chain().after(HosigSystems::Apply),
+        ),
+    )
+    .add_systems(
+        PostUpdate,
+        (mark_start.before(PoseSystems::Bind), (lap(4), mark_end).chain().after(PoseSystems::Apply)),
+    );
     app.edit_schedule(Update, |s| {
         s.set_executor(SingleThreadedExecutor::new());
     });
@@ -286,7 +340,7 @@ fn main() {
     let w = app.world_mut();
     w.spawn(scene);
     let mut at = HashMap::new();
-    for (k, o) in placements.iter().enumerate().filter(|(k, _)| k % 2 == 0) {
+    for (k, o) in placements.iter().enumerate() {
         let t = Transform::from_translation(Vec3::from_array(o.position))
             .with_rotation(Quat::from_rotation_y(o.yaw_deg.to_radians()));
         at.insert(w.spawn((HosigObject { kind: o.kind.clone() }, t)).id(), Some(k));
@@ -328,6 +382,7 @@ fn main() {
     let (mut plugin_ms, mut plugin_cpu_ms, mut update_ms, mut update_cpu_ms) = (vec![], vec![], vec![], vec![]);
     let mut late = 0usize;
     let mut busy_sum = 0usize;
+    let mut per_set: [Vec<f64>; 5] = Default::default();
     let start = Instant::now();
     for k in 0..frames {
         *app.world_mut().resource_mut::<Probe>() = Probe::default();
@@ -340,6 +395,9 @@ fn main() {
         let p = app.world().resource::<Probe>();
         plugin_ms.push(p.wall.as_secs_f64() * 1e3);
         plugin_cpu_ms.push(p.cpu.as_secs_f64() * 1e3);
+        for (k, d) in p.sets.iter().enumerate() {
+            per_set[k].push(d.as_secs_f64() * 1e3);
+        }
         let next = start + frame * (k as u32 + 1);
         match next.checked_duration_since(Instant::now()) {
             Some(wait) => std::thread::sleep(wait),
@@ -366,6 +424,9 @@ fn main() {
     report("plugin main thread (CPU)", &plugin_cpu_ms);
     report("app.update() (wall)", &update_ms);
     report("app.update() (CPU)", &update_cpu_ms);
+    for (k, ms) in per_set.iter().enumerate() {
+        report(&format!("  CPU in {}", SETS[k]), ms);
+    }
     println!(
         "  segment switches {switches}, next segment ready {ready_switches} ({:.1} %), stalled frames {}",
         if switches == 0 { 100.0 } else { 100.0 * ready_switches as f64 / switches as f64 },

@@ -7,7 +7,7 @@
 //! cargo run --release --features viewer --example apartment
 //! xvfb-run -s "-screen 0 1280x720x24" cargo run --release --features viewer --example apartment -- \
 //!     --screenshot-at carrying=docs/images/apartment_carry.png \
-//!     --screenshot-at sitting=docs/images/apartment_sit.png --frames 3000
+//!     --screenshot-at done=docs/images/apartment_sit.png --frames 4000
 //! ```
 //!
 //! Options: `--seed N`, `--debug` (open the debug panel), `--rig PATH` (another skinned humanoid),

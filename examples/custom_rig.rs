@@ -7,7 +7,7 @@
 //! cargo run --release --features viewer --example custom_rig
 //! cargo run --release --features viewer --example custom_rig -- --rig path/to/any_humanoid.glb
 //! xvfb-run -s "-screen 0 1280x720x24" cargo run --release --features viewer --example custom_rig -- \
-//!     --screenshot-at carrying=docs/images/custom_rig.png --frames 3000
+//!     --screenshot-at carrying=docs/images/custom_rig.png --frames 4000
 //! ```
 //!
 //! When the rig file is absent it says so and exits with status 0 (the file is not shipped with the

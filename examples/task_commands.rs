@@ -73,8 +73,9 @@ fn main() {
                 list.push(e);
             }
             // Over the kitchen and the dining room, from the south.
-            let centre = Vec3::new(4.3, 0.0, 2.9);
-            commands.spawn((Camera3d::default(), Transform::from_xyz(4.3, 7.2, -2.6).looking_at(centre, Vec3::Y)));
+            // Shifted west (screen left) so that the debug panel, on the left, covers little of them.
+            let centre = Vec3::new(5.5, 0.0, 3.2);
+            commands.spawn((Camera3d::default(), Transform::from_xyz(5.5, 8.8, -3.1).looking_at(centre, Vec3::Y)));
             common::spawn_lights(&mut commands, centre);
             commands.spawn((
                 HelpText,

@@ -40,6 +40,12 @@ fn collect(
 }
 
 fn app() -> App {
+    app_with(20.0, 1.0 / 30.0)
+}
+
+/// The headless test app: the tiny random model, `budget_ms` of sampling per frame, `frame_s` of time
+/// per update.
+fn app_with(budget_ms: f32, frame_s: f64) -> App {
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
@@ -47,13 +53,13 @@ fn app() -> App {
         HosigPlugin {
             motion_model: None,
             sgap_model: None,
-            sampling_budget_ms: 20.0,
+            sampling_budget_ms: budget_ms,
             guidance: GuidanceConfig::off(),
             planner: TaskPlannerConfig::default(),
             ..Default::default()
         },
     ))
-    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 30.0)))
+    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(frame_s)))
     .insert_resource(HosigModels::with_motion(tiny_random_model().unwrap()))
     .init_resource::<Log>()
     .add_systems(Last, collect);
@@ -220,6 +226,22 @@ fn cancelled_and_replaced_tasks_report_cancelled() {
     // The replaced relocation put the object back where it was (it had not been put down).
     let t = app.world().get::<Transform>(w.bottle).unwrap();
     assert!(t.translation.distance(TEST_BOTTLE) < 1e-5, "{}", t.translation);
+}
+
+#[test]
+fn segment_switches_that_playback_waits_for_are_counted() {
+    // One denoising step per sampling task and half a second per update: the sampler is slower than
+    // playback, which runs out of frames at every segment.
+    let mut app = app_with(0.1, 0.5);
+    let w = spawn(&mut app);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(Vec2::new(2.5, 2.0))));
+    assert!(run_until(&mut app, 3000, |a| finished(a, id)));
+    assert_eq!(failure(&app, id), None);
+    let stats = app.world().resource::<HosigStats>().clone();
+    assert!(stats.segment_switches > 0, "{stats:?}");
+    assert!(stats.segment_switches_ready < stats.segment_switches, "{stats:?}");
+    assert!(stats.stalled_frames > 0 && stats.ready_fraction() < 1.0, "{stats:?}");
+    assert_eq!(stats.tasks_started, 1);
 }
 
 // ---- routes that close mid-task ----------------------------------------------------------------

@@ -50,6 +50,8 @@ pub struct Options {
     pub npcs: usize,
     /// Open the debug panel at start.
     pub debug: bool,
+    /// Open it with the obstacle heat map shown.
+    pub heat_map: bool,
     pub size: (u32, u32),
 }
 
@@ -62,7 +64,7 @@ impl Options {
 pub const USAGE: &str = "options: --screenshot PATH --frames N (a PNG at frame N, then exit); \
      --screenshot-at PHASE=PATH (PHASE: approaching, grasping, carrying, placing, sitting, done; \
      repeatable; --frames N is then the last frame); --rig PATH; --seed N; --npcs N; --debug \
-     (open the debug panel); --size WxH";
+     (open the debug panel); --heat-map (open it with the obstacle heat map); --size WxH";
 
 fn phase_trigger(name: &str) -> Result<ShotTrigger, String> {
     Ok(match name {
@@ -96,6 +98,10 @@ pub fn parse_options(defaults: Options) -> Result<Options, String> {
             "--seed" => o.seed = value()?.parse().map_err(|_| "--seed needs a number".to_string())?,
             "--npcs" => o.npcs = value()?.parse().map_err(|_| "--npcs needs a number".to_string())?,
             "--debug" => o.debug = true,
+            "--heat-map" => {
+                o.debug = true;
+                o.heat_map = true;
+            }
             "--size" => {
                 let v = value()?;
                 let (w, h) = v.split_once('x').ok_or("--size needs WxH")?;
@@ -112,7 +118,7 @@ pub fn parse_options(defaults: Options) -> Result<Options, String> {
 }
 
 pub fn defaults(seed: u64, npcs: usize) -> Options {
-    Options { shots: Vec::new(), frames: None, rig: None, seed, npcs, debug: false, size: (960, 540) }
+    Options { shots: Vec::new(), frames: None, rig: None, seed, npcs, debug: false, heat_map: false, size: (960, 540) }
 }
 
 /// Options or a clear message and exit code 2.
@@ -149,6 +155,9 @@ pub fn base_app(title: &str, options: &Options) -> App {
     .insert_resource(GlobalAmbientLight { brightness: 500.0, ..default() })
     .insert_resource(ClearColor(Color::srgb(0.78, 0.84, 0.9)))
     .add_systems(Update, print_task_messages.after(HosigSystems::Apply));
+    if options.heat_map {
+        app.world_mut().resource_mut::<bevy_hosig::plugin::HosigDebugView>().heat_map = true;
+    }
     if options.screenshot_mode() {
         // Fixed 30 fps steps: the pictures do not depend on how slowly the machine renders (playback
         // waits for the sampler when it falls behind, so motion is never skipped).

@@ -15,7 +15,7 @@ use bevy::math::{Quat, Vec2, Vec3};
 use serde::{Deserialize, Serialize};
 
 use crate::corpus::windows::{CONTROL_DIM, MASK_PELVIS, controls_to_window_frame, hand_control, hand_mask};
-use crate::diffusion::contact::{FootLock, contact_flags, reach_hand_anchors};
+use crate::diffusion::contact::{FootLock, reach_hand_anchors};
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, Segment, SegmentRequest};
 use crate::motion::{
     ActionLabel, FEATURE_DIM, FPS, MotionClip, MotionFeatures, ROOT_ANG_VEL, RootState, decode_clip, encode_clip,
@@ -339,8 +339,7 @@ impl MotionGenerator {
             let p = self.model.config.prefix;
             let mut poses: Vec<Pose> =
                 features_to_poses(&segment.features, root, &self.skeleton).into_iter().skip(p).collect();
-            let contacts = contact_flags(&segment.features[p * FEATURE_DIM..]);
-            self.feet.apply(&self.skeleton, &mut poses, &contacts, self.plan.floor_y);
+            self.feet.apply(&self.skeleton, &mut poses, self.plan.floor_y);
             // Output frame of the segment's first new pose (the internal pose list starts with the prefix).
             let first_out = self.poses.len() - p;
             reach_hand_anchors(&self.skeleton, &mut poses, first_out, &self.plan.hands);

@@ -1,32 +1,35 @@
 //! Contact clean-up of generated motion, applied to every finished segment before it is played or
 //! used as the next segment's prefix:
 //!
-//! - **Planted feet.** A foot the model marks as in contact (its contact features) and that is near
-//!   the floor is locked where it touched down: the leg is re-solved by hinge IK so the ankle carries
-//!   the foot to the lock, the foot keeping its decoded orientation. When the body has moved so far that
-//!   the leg cannot reach the lock, the lock slides just enough to stay reachable. After lift-off the
-//!   remaining offset fades out over [`RELEASE_FRAMES`]. The state carries across segments, so a
-//!   contact that spans a segment boundary stays planted.
+//! - **Footsteps.** Each foot is either planted (its ball held at one world point) or swinging from
+//!   one plant to the next on an arc. A planted foot steps when the model's own foot has drifted more
+//!   than [`STEP_TRIGGER`] from the plant, or when the leg can no longer reach it, and only while the
+//!   other foot is planted; it lands, [`SWING_FRAMES`] later, where the model's foot is by then. The
+//!   leg is re-solved by hinge IK to carry the foot there, the foot keeping its decoded orientation;
+//!   a plant the leg cannot reach while the other foot swings slides just enough to stay reachable.
+//!   The state carries across segments, so steps continue over segment boundaries.
 //! - **Hands at anchors.** Around each hand anchor (grasp, release) the arm is re-solved so the wrist
 //!   reaches the anchor's position and rotation, blended in and out over [`REACH_FRAMES`] on each side.
 //!
-//! Why: the undertrained denoiser's guidance alone leaves feet sliding and wrists centimetres to
-//! decimetres off (docs/MODELS.md). A kinematic clean-up is what game animation does on top of any
-//! motion source (foot IK, hand IK); it is measured separately from the model (motion-eval reports
-//! both) and listed in docs/DEVIATIONS.md.
+//! Why: the undertrained denoiser moves the root well but shuffles its feet along the floor (the ball
+//! of the foot hardly lifts), and few-step guidance leaves wrists off their anchors (docs/MODELS.md).
+//! Procedural footsteps and hand IK on top of a motion source are what game animation does anyway; the
+//! effect is measured separately from the model (`hosig motion-eval` reports both) and listed in
+//! docs/DEVIATIONS.md.
 
 use bevy::math::{Quat, Vec3};
 
 use crate::diffusion::autoregress::HandAnchor;
-use crate::motion::{FEATURE_DIM, FOOT_CONTACT};
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_leg_hinge, solve_two_bone};
 use crate::skeleton::rotation::heading_of;
-use crate::skeleton::{Hand, LEFT_ANKLE, LEFT_FOOT, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT, Skeleton};
+use crate::skeleton::{BODY_JOINTS, Hand, LEFT_ANKLE, LEFT_FOOT, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT, Skeleton};
 
-/// A foot is planted only when its ball is at most this high above the floor (m).
-pub const PLANT_HEIGHT: f32 = 0.08;
-/// Frames over which a released foot's remaining offset fades out.
-pub const RELEASE_FRAMES: usize = 6;
+/// A planted foot steps when the model's foot is this far from the plant (m, horizontal).
+pub const STEP_TRIGGER: f32 = 0.08;
+/// Frames of one swing (0.27 s at 30 fps, a brisk walking swing phase).
+pub const SWING_FRAMES: usize = 8;
+/// Height of the swing arc of the ball of the foot (m).
+pub const STEP_LIFT: f32 = 0.09;
 /// Share of the leg's length the hip-to-ankle distance may use (a straight knee looks locked).
 const LEG_REACH: f32 = 0.985;
 /// Frames over which a hand blends towards an anchor before it, and away after it.
@@ -34,15 +37,16 @@ pub const REACH_FRAMES: usize = 20;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 enum FootState {
+    /// Before the first frame.
     #[default]
-    Free,
-    /// Planted: the ball of the foot is held at this world point.
-    Locked(Vec3),
-    /// Lifted: the ankle offset at lift-off, and the frames left of its linear fade.
-    Releasing(Vec3, usize),
+    Unset,
+    /// The ball of the foot is held at this world point.
+    Planted(Vec3),
+    /// On the way from one plant to the next; `done` frames of [`SWING_FRAMES`] are over.
+    Swinging { from: Vec3, to: Vec3, done: usize },
 }
 
-/// The foot-lock state carried from one segment to the next (per side, left then right).
+/// The footstep state carried from one segment to the next (per side, left then right).
 #[derive(Clone, Debug, Default)]
 pub struct FootLock {
     feet: [FootState; 2],
@@ -50,73 +54,111 @@ pub struct FootLock {
 
 const ANKLES: [usize; 2] = [LEFT_ANKLE, RIGHT_ANKLE];
 const BALLS: [usize; 2] = [LEFT_FOOT, RIGHT_FOOT];
+const SIDES: [Hand; 2] = [Hand::Left, Hand::Right];
+
+/// One foot of one decoded frame (world).
+#[derive(Clone, Copy)]
+struct DecodedFoot {
+    ball: Vec3,
+    ankle: Vec3,
+    ankle_rotation: Quat,
+    hip: Vec3,
+}
+
+fn smoothstep(t: f32) -> f32 {
+    let t = t.clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
 
 impl FootLock {
-    /// Plants the feet of `poses` (consecutive frames that follow the frames seen by earlier calls).
-    /// `contacts[f][side]` is the model's contact flag for frame `f`; `floor_y` the floor height.
-    pub fn apply(&mut self, skeleton: &Skeleton, poses: &mut [Pose], contacts: &[[bool; 2]], floor_y: f32) {
-        let sides = [Hand::Left, Hand::Right];
-        for (f, pose) in poses.iter_mut().enumerate() {
-            let world = skeleton.forward_kinematics(pose);
-            let heading = heading_of(pose.local_rotations[PELVIS]);
-            let mut targets: [Option<(Vec3, Quat)>; 2] = [None, None];
-            for (s, side) in sides.into_iter().enumerate() {
-                let ball = world.positions[BALLS[s]];
-                let ankle = world.positions[ANKLES[s]];
-                let planted = contacts.get(f).is_some_and(|c| c[s]) && ball.y - floor_y <= PLANT_HEIGHT;
-                let chain = TwoBoneChain::leg(side);
-                let hip = world.positions[chain.root];
-                let reach = LEG_REACH * (skeleton.offsets[chain.mid].length() + skeleton.offsets[chain.end].length());
-                let offset = match (self.feet[s], planted) {
-                    (FootState::Free, true) => {
-                        self.feet[s] = FootState::Locked(ball);
-                        Vec3::ZERO
+    /// Plants and steps the feet of `poses` (consecutive frames that follow the frames of earlier
+    /// calls). `floor_y` is the floor height; a foot is never planted below it.
+    pub fn apply(&mut self, skeleton: &Skeleton, poses: &mut [Pose], floor_y: f32) {
+        let n = poses.len();
+        let decoded: Vec<[DecodedFoot; 2]> = poses
+            .iter()
+            .map(|p| {
+                let w = skeleton.forward_kinematics(p);
+                [0, 1].map(|s| DecodedFoot {
+                    ball: w.positions[BALLS[s]],
+                    ankle: w.positions[ANKLES[s]],
+                    ankle_rotation: w.rotations[ANKLES[s]],
+                    hip: w.positions[TwoBoneChain::leg(SIDES[s]).root],
+                })
+            })
+            .collect();
+        let reach = [0, 1].map(|s| {
+            let chain = TwoBoneChain::leg(SIDES[s]);
+            LEG_REACH * (skeleton.offsets[chain.mid].length() + skeleton.offsets[chain.end].length())
+        });
+        let on_floor = |p: Vec3| p.with_y(p.y.max(floor_y));
+        for f in 0..n {
+            let d = decoded[f];
+            // Where the ball of each foot is shown this frame.
+            let mut shown = [Vec3::ZERO; 2];
+            for s in 0..2 {
+                shown[s] = match self.feet[s] {
+                    FootState::Unset => {
+                        let p = on_floor(d[s].ball);
+                        self.feet[s] = FootState::Planted(p);
+                        p
                     }
-                    (FootState::Releasing(d0, left), true) => {
-                        // Touching down while still fading: plant where the foot is shown now.
-                        let d = d0 * (left as f32 / RELEASE_FRAMES as f32);
-                        self.feet[s] = FootState::Locked(ball + d);
-                        d
+                    FootState::Planted(p) => p,
+                    FootState::Swinging { from, to, done } => {
+                        let done = done + 1;
+                        let u = done as f32 / SWING_FRAMES as f32;
+                        let lift = STEP_LIFT * (std::f32::consts::PI * u).sin();
+                        self.feet[s] = if done >= SWING_FRAMES {
+                            FootState::Planted(to)
+                        } else {
+                            FootState::Swinging { from, to, done }
+                        };
+                        from.lerp(to, smoothstep(u)) + Vec3::Y * lift
                     }
-                    (FootState::Locked(lock), true) => {
-                        let d = reachable_offset(hip, ankle, lock - ball, reach);
-                        self.feet[s] = FootState::Locked(ball + d);
-                        d
-                    }
-                    (FootState::Locked(lock), false) => {
-                        let d = reachable_offset(hip, ankle, lock - ball, reach);
-                        self.feet[s] = FootState::Releasing(d, RELEASE_FRAMES);
-                        d
-                    }
-                    (FootState::Releasing(d0, left), false) => {
-                        let left = left.saturating_sub(1);
-                        self.feet[s] = if left == 0 { FootState::Free } else { FootState::Releasing(d0, left) };
-                        d0 * (left as f32 / RELEASE_FRAMES as f32)
-                    }
-                    (FootState::Free, false) => Vec3::ZERO,
                 };
-                if offset.length_squared() > 1e-10 {
-                    targets[s] = Some((ankle + offset, world.rotations[ANKLES[s]]));
+            }
+            // A planted foot that has fallen behind steps (one foot at a time); one the leg cannot
+            // reach while the other swings slides along.
+            let needs = |s: usize, p: Vec3| {
+                let drift = (d[s].ball - p).with_y(0.0).length();
+                let ankle = d[s].ankle + (p - d[s].ball);
+                (drift > STEP_TRIGGER, ankle.distance(d[s].hip) > reach[s])
+            };
+            let mut order = [0usize, 1];
+            let drift_of = |s: usize| match self.feet[s] {
+                FootState::Planted(p) => (d[s].ball - p).with_y(0.0).length(),
+                _ => 0.0,
+            };
+            if drift_of(1) > drift_of(0) {
+                order = [1, 0];
+            }
+            for s in order {
+                let FootState::Planted(p) = self.feet[s] else { continue };
+                let other_planted = matches!(self.feet[1 - s], FootState::Planted(_));
+                let (drifted, unreachable) = needs(s, p);
+                if other_planted && (drifted || unreachable) {
+                    // Land where the model's foot will be when the swing ends.
+                    let to = on_floor(decoded[(f + SWING_FRAMES).min(n - 1)][s].ball);
+                    self.feet[s] = FootState::Swinging { from: p, to, done: 0 };
+                } else if unreachable {
+                    let q = d[s].ball + reachable_offset(d[s].hip, d[s].ankle, p - d[s].ball, reach[s]);
+                    self.feet[s] = FootState::Planted(q);
+                    shown[s] = q;
                 }
             }
-            if targets.iter().all(Option::is_none) {
-                continue;
-            }
-            for (s, side) in sides.into_iter().enumerate() {
-                let Some((target, _)) = targets[s] else { continue };
-                let chain = TwoBoneChain::leg(side);
-                let hip = world.positions[chain.root];
+            let pose = &mut poses[f];
+            let heading = heading_of(pose.local_rotations[PELVIS]);
+            let forward = Quat::from_rotation_y(heading) * Vec3::Z;
+            for s in 0..2 {
+                let target = d[s].ankle + (shown[s] - d[s].ball);
                 // The knee points forward, as the decoded knee does.
-                let forward = Quat::from_rotation_y(heading) * Vec3::Z;
-                let pole = (hip + target) * 0.5 + forward;
-                solve_leg_hinge(skeleton, pose, chain, target, pole);
+                let pole = (d[s].hip + target) * 0.5 + forward;
+                solve_leg_hinge(skeleton, pose, TwoBoneChain::leg(SIDES[s]), target, pole);
             }
             // The feet keep their decoded world orientation.
             let solved = skeleton.forward_kinematics(pose);
             for s in 0..2 {
-                if let Some((_, rotation)) = targets[s] {
-                    set_world_rotation(pose, &solved.rotations, ANKLES[s], rotation);
-                }
+                set_world_rotation(pose, &solved.rotations, ANKLES[s], d[s].ankle_rotation);
             }
         }
     }
@@ -143,18 +185,6 @@ fn reachable_offset(hip: Vec3, ankle: Vec3, offset: Vec3, reach: f32) -> Vec3 {
     offset * lo
 }
 
-/// The model's foot-contact flags of a segment's frames (`features` is frames x FEATURE_DIM): a foot is
-/// in contact when its ankle or ball flag is above one half.
-pub fn contact_flags(features: &[f32]) -> Vec<[bool; 2]> {
-    features
-        .chunks_exact(FEATURE_DIM)
-        .map(|x| {
-            let c = &x[FOOT_CONTACT];
-            [c[0] > 0.5 || c[1] > 0.5, c[2] > 0.5 || c[3] > 0.5]
-        })
-        .collect()
-}
-
 /// Smooth 0-1 weight of frame `f` for an anchor at `anchor_frame`: 1 at the anchor, 0 beyond
 /// [`REACH_FRAMES`] away.
 fn reach_weight(f: usize, anchor_frame: usize) -> f32 {
@@ -164,6 +194,33 @@ fn reach_weight(f: usize, anchor_frame: usize) -> f32 {
     }
     let t = 1.0 - d;
     t * t * (3.0 - 2.0 * t)
+}
+
+/// A whole-body key pose at a frame (world), e.g. the grasp pose the planner chose for a pick-up.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeyPose {
+    pub frame: usize,
+    pub pose: Pose,
+}
+
+/// Blends the body of `poses` (output frames `first..first + poses.len()`) towards the key poses: the
+/// body joints' rotations and the root, with the weight of [`reach_weight`] (1 at the key frame). The
+/// fingers are left alone (finger holds set them). Why: a grasp on a low shelf needs the crouch and
+/// the bend of the grasp pose; the arm alone cannot reach it from the model's upright posture.
+pub fn blend_key_poses(poses: &mut [Pose], first: usize, keys: &[KeyPose]) {
+    for (i, pose) in poses.iter_mut().enumerate() {
+        let f = first + i;
+        let best = keys
+            .iter()
+            .map(|k| (reach_weight(f, k.frame), k))
+            .filter(|(w, _)| *w > 0.0)
+            .max_by(|a, b| a.0.total_cmp(&b.0));
+        let Some((w, key)) = best else { continue };
+        pose.root_translation = pose.root_translation.lerp(key.pose.root_translation, w);
+        for j in 0..BODY_JOINTS {
+            pose.local_rotations[j] = pose.local_rotations[j].slerp(key.pose.local_rotations[j], w).normalize();
+        }
+    }
 }
 
 /// Bends the arms of `poses` (output frames `first..first + poses.len()`) towards the hand anchors:
@@ -223,46 +280,68 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn planted_feet_stop_skating_and_stay_on_the_leg() {
-        let sk = Skeleton::canonical();
-        let mut poses = gliding(&sk, 16);
-        let floor = sk.forward_kinematics(&poses[0]).positions[LEFT_FOOT].y - 0.03;
-        let before = foot_skating_ratio(&positions(&sk, &poses), 30.0, floor);
-        assert!(before > 0.9, "the glide skates: {before}");
-        let contacts = vec![[true, true]; poses.len()];
-        FootLock::default().apply(&sk, &mut poses, &contacts, floor);
-        let after = foot_skating_ratio(&positions(&sk, &poses), 30.0, floor);
-        assert!(after < before * 0.5, "skating {before} -> {after}");
-        // The lock slides only as much as the leg needs: the ankle never leaves the leg's reach.
-        for p in &poses {
-            let w = sk.forward_kinematics(p);
-            let chain = TwoBoneChain::leg(Hand::Left);
-            let reach = sk.offsets[chain.mid].length() + sk.offsets[chain.end].length();
-            assert!(w.positions[LEFT_ANKLE].distance(w.positions[chain.root]) <= reach + 1e-3);
-            assert!(p.local_rotations.iter().all(|q| q.is_finite()));
-        }
+    fn floor_of(sk: &Skeleton, poses: &[Pose]) -> f32 {
+        sk.forward_kinematics(&poses[0]).positions[LEFT_FOOT].y - 0.03
     }
 
     #[test]
-    fn locks_carry_across_calls_and_fade_after_lift_off() {
+    fn a_gliding_body_gets_alternating_footsteps_instead_of_skating() {
         let sk = Skeleton::canonical();
-        let mut poses = gliding(&sk, 16);
-        let floor = sk.forward_kinematics(&poses[0]).positions[LEFT_FOOT].y - 0.03;
-        let start_ball = sk.forward_kinematics(&poses[0]).positions[LEFT_FOOT];
+        let mut poses = gliding(&sk, 90);
+        let floor = floor_of(&sk, &poses);
+        let before = foot_skating_ratio(&positions(&sk, &poses), 30.0, floor);
+        assert!(before > 0.9, "the glide skates: {before}");
+        FootLock::default().apply(&sk, &mut poses, floor);
+        let after = foot_skating_ratio(&positions(&sk, &poses), 30.0, floor);
+        assert!(after < 0.2, "skating {before} -> {after}");
+        let mut lifted = [false; 2];
+        for p in &poses {
+            let w = sk.forward_kinematics(p);
+            for (s, side) in SIDES.into_iter().enumerate() {
+                let chain = TwoBoneChain::leg(side);
+                let reach = sk.offsets[chain.mid].length() + sk.offsets[chain.end].length();
+                assert!(w.positions[chain.end].distance(w.positions[chain.root]) <= reach + 1e-3);
+                lifted[s] |= w.positions[BALLS[s]].y > floor + 0.06;
+            }
+            // Never both feet in the air.
+            assert!(w.positions[LEFT_FOOT].y.min(w.positions[RIGHT_FOOT].y) < floor + 0.05);
+            assert!(p.local_rotations.iter().all(|q| q.is_finite()));
+        }
+        assert_eq!(lifted, [true, true], "both feet step");
+    }
+
+    #[test]
+    fn steps_continue_across_calls_without_jumps_and_standing_feet_stay() {
+        let sk = Skeleton::canonical();
+        let mut poses = gliding(&sk, 60);
+        let floor = floor_of(&sk, &poses);
         let mut lock = FootLock::default();
-        let (a, b) = poses.split_at_mut(4);
-        lock.apply(&sk, a, &vec![[true, false]; 4], floor);
-        // The second call continues the same plant.
-        lock.apply(&sk, &mut b[..2], &vec![[true, false]; 2], floor);
-        let ball = sk.forward_kinematics(&b[1]).positions[LEFT_FOOT];
-        assert!(ball.distance(start_ball) < 0.01, "planted across calls: moved {}", ball.distance(start_ball));
-        // Lifted: the offset fades out, then the decoded foot is back.
-        let original = gliding(&sk, 16);
-        lock.apply(&sk, &mut b[2..], &vec![[false, false]; 10], floor);
-        let last = sk.forward_kinematics(&b[11]).positions[LEFT_FOOT];
-        let decoded = sk.forward_kinematics(&original[15]).positions[LEFT_FOOT];
-        assert!(last.distance(decoded) < 1e-3);
+        for chunk in poses.chunks_mut(17) {
+            lock.apply(&sk, chunk, floor);
+        }
+        let balls: Vec<[Vec3; 2]> = poses
+            .iter()
+            .map(|p| {
+                let w = sk.forward_kinematics(p);
+                [w.positions[LEFT_FOOT], w.positions[RIGHT_FOOT]]
+            })
+            .collect();
+        for f in 1..balls.len() {
+            for s in 0..2 {
+                assert!(balls[f][s].distance(balls[f - 1][s]) < 0.08, "frame {f}: a jump");
+            }
+        }
+        // A body standing still with feet that shuffle a little keeps its feet where they are.
+        let mut standing: Vec<Pose> = gliding(&sk, 30);
+        let first = standing[0].root_translation;
+        for (f, p) in standing.iter_mut().enumerate() {
+            p.root_translation = first + Vec3::X * 0.03 * (f as f32 * 0.5).sin();
+        }
+        let start = sk.forward_kinematics(&standing[0]).positions[LEFT_FOOT];
+        FootLock::default().apply(&sk, &mut standing, floor);
+        for p in &standing {
+            assert!(sk.forward_kinematics(p).positions[LEFT_FOOT].distance(start) < 1e-3);
+        }
     }
 
     #[test]
@@ -323,9 +402,7 @@ mod diagnose {
         for f in 0..n {
             let w = sk.forward_kinematics(&walk.clip.pose(f));
             let balls = [w.positions[LEFT_FOOT], w.positions[RIGHT_FOOT]];
-            let speed = prev.map_or([0.0; 2], |p| {
-                [0, 1].map(|s| (balls[s] - p[s]).with_y(0.0).length() * 30.0)
-            });
+            let speed = prev.map_or([0.0; 2], |p| [0, 1].map(|s| (balls[s] - p[s]).with_y(0.0).length() * 30.0));
             println!(
                 "{f:4} L y={:.3} v={:.2}   R y={:.3} v={:.2}   pelvis y={:.3}",
                 balls[0].y, speed[0], balls[1].y, speed[1], w.positions[0].y

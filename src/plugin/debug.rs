@@ -102,6 +102,8 @@ pub struct HosigDebugView {
     /// What the last click did.
     pub status: String,
     log: VecDeque<String>,
+    /// The selection the panel last showed (its character sections follow a new selection).
+    shown_selection: Option<Entity>,
 }
 
 impl Default for HosigDebugView {
@@ -119,6 +121,7 @@ impl Default for HosigDebugView {
             replace: true,
             status: String::new(),
             log: VecDeque::new(),
+            shown_selection: None,
         }
     }
 }
@@ -713,11 +716,15 @@ fn debug_panel(
                     st.replans
                 ));
             }
-            egui::ScrollArea::vertical().max_height(360.0).show(ui, |ui| {
+            // A new selection opens its character's section and closes the others.
+            let reselected = view.shown_selection != view.selected;
+            view.shown_selection = view.selected;
+            egui::ScrollArea::vertical().max_height(300.0).show(ui, |ui| {
                 let mut list: Vec<_> = characters.iter().collect();
                 list.sort_by_key(|(e, ..)| *e);
                 for (e, queue, active, track) in list {
-                    egui::CollapsingHeader::new(name(e)).id_salt(e).default_open(list_open(view, e)).show(ui, |ui| {
+                    let open = reselected.then(|| view.selected == Some(e));
+                    egui::CollapsingHeader::new(name(e)).id_salt(e).open(open).show(ui, |ui| {
                         character_section(ui, queue, active, track, &names);
                     });
                 }
@@ -730,10 +737,6 @@ fn debug_panel(
             });
         },
     );
-}
-
-fn list_open(view: &HosigDebugView, e: Entity) -> bool {
-    view.selected.is_none_or(|s| s == e)
 }
 
 fn character_section(

@@ -11,6 +11,7 @@ use super::track::{RootCorrection, finger_hold_weight};
 use super::{Task, TaskFailure, TaskPhase};
 use crate::corpus::ObjectTrack;
 use crate::diffusion::autoregress::{MotionGenerator, SegmentTiming};
+use crate::diffusion::contact::{FootLock, KeyPose, blend_key_poses, reach_hand_anchors};
 use crate::diffusion::sampler::{SampleError, ScoMoGen};
 use crate::grasp::ObjectPose;
 use crate::motion::{ActionLabel, MotionClip};
@@ -45,6 +46,8 @@ pub struct TaskRunner {
     plan: Option<TaskPlan>,
     generator: Option<MotionGenerator>,
     correction: RootCorrection,
+    /// Footsteps re-planted on the corrected root (the correction moves the body under planted feet).
+    feet: FootLock,
     skeleton: Skeleton,
     frames: Vec<Pose>,
     objects: Vec<(Vec3, Quat)>,
@@ -60,6 +63,7 @@ impl TaskRunner {
             plan: None,
             generator: None,
             correction: RootCorrection::new(&[], false),
+            feet: FootLock::default(),
             skeleton: Skeleton::canonical(),
             frames: Vec::new(),
             objects: Vec::new(),
@@ -227,10 +231,36 @@ impl TaskRunner {
             generated.iter().map(|p| Vec2::new(p.root_translation.x, p.root_translation.z)).collect();
         self.correction.observe(&floor);
         let limit = self.correction.finalizable(generated.len(), done);
-        for f in self.frames.len()..limit {
-            let mut pose = generated[f].clone();
-            let o = self.correction.offset(f);
-            pose.root_translation += Vec3::new(o.x, 0.0, o.y);
+        let first = self.frames.len();
+        if limit <= first {
+            return Ok(());
+        }
+        // The corrected batch, with its contacts cleaned again: the correction shifts the body, so
+        // planted feet are re-planted and wrists re-solved onto their anchors from the corrected root.
+        let mut batch: Vec<Pose> = (first..limit)
+            .map(|f| {
+                let mut pose = generated[f].clone();
+                let o = self.correction.offset(f);
+                pose.root_translation += Vec3::new(o.x, 0.0, o.y);
+                pose
+            })
+            .collect();
+        // The planned grasp poses at pick-up and release: the body bends into them, the feet step
+        // and stay planted, the wrists meet their anchors.
+        let keys: Vec<KeyPose> = plan
+            .object
+            .as_ref()
+            .map(|rule| {
+                [(rule.grasp_frame, &plan.pick), (rule.release_frame, &plan.place)]
+                    .into_iter()
+                    .filter_map(|(frame, g)| g.as_ref().map(|g| KeyPose { frame, pose: g.pose.clone() }))
+                    .collect()
+            })
+            .unwrap_or_default();
+        blend_key_poses(&mut batch, first, &keys);
+        self.feet.apply(&self.skeleton, &mut batch, plan.motion.floor_y);
+        reach_hand_anchors(&self.skeleton, &mut batch, first, &plan.motion.hands);
+        for (f, mut pose) in (first..limit).zip(batch) {
             for hold in &plan.motion.finger_holds {
                 let w = finger_hold_weight(hold, f);
                 if w > 0.0 {

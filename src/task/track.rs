@@ -21,6 +21,11 @@ pub struct RootCorrection {
 }
 
 impl RootCorrection {
+    /// Whether the root is corrected at all.
+    pub fn enabled(&self) -> bool {
+        self.enabled
+    }
+
     pub fn new(anchors: &[PelvisAnchor], enabled: bool) -> Self {
         let mut a: Vec<(usize, Vec2)> =
             anchors.iter().map(|p| (p.frame, Vec2::new(p.position.x, p.position.z))).collect();
