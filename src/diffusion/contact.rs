@@ -28,6 +28,8 @@ use crate::skeleton::{BODY_JOINTS, Hand, LEFT_ANKLE, LEFT_FOOT, PELVIS, Pose, RI
 pub const STEP_TRIGGER: f32 = 0.08;
 /// Frames of one swing (0.27 s at 30 fps, a brisk walking swing phase).
 pub const SWING_FRAMES: usize = 8;
+/// Share of a swing at its start (and its end) in which the foot only rises (lands).
+const SWING_LIFT_SHARE: f32 = 0.15;
 /// Height of the swing arc of the ball of the foot (m).
 pub const STEP_LIFT: f32 = 0.09;
 /// Share of the leg's length the hip-to-ankle distance may use (a straight knee looks locked).
@@ -113,7 +115,10 @@ impl FootLock {
                         } else {
                             FootState::Swinging { from, to, done }
                         };
-                        from.lerp(to, smoothstep(u)) + Vec3::Y * lift
+                        // The foot rises before it travels and travels before it lands: a grounded foot
+                        // never moves sideways (which the skating measure would count).
+                        from.lerp(to, smoothstep((u - SWING_LIFT_SHARE) / (1.0 - 2.0 * SWING_LIFT_SHARE)))
+                            + Vec3::Y * lift
                     }
                 };
             }
@@ -313,24 +318,26 @@ mod tests {
     #[test]
     fn steps_continue_across_calls_without_jumps_and_standing_feet_stay() {
         let sk = Skeleton::canonical();
-        let mut poses = gliding(&sk, 60);
-        let floor = floor_of(&sk, &poses);
-        let mut lock = FootLock::default();
-        for chunk in poses.chunks_mut(17) {
-            lock.apply(&sk, chunk, floor);
-        }
-        let balls: Vec<[Vec3; 2]> = poses
-            .iter()
-            .map(|p| {
-                let w = sk.forward_kinematics(p);
-                [w.positions[LEFT_FOOT], w.positions[RIGHT_FOOT]]
-            })
-            .collect();
-        for f in 1..balls.len() {
-            for s in 0..2 {
-                assert!(balls[f][s].distance(balls[f - 1][s]) < 0.08, "frame {f}: a jump");
+        let floor = floor_of(&sk, &gliding(&sk, 1));
+        // The largest frame-to-frame move of a ball of the foot, in one call or in chunks of 17.
+        let max_step = |chunk: usize| {
+            let mut poses = gliding(&sk, 60);
+            let mut lock = FootLock::default();
+            for c in poses.chunks_mut(chunk) {
+                lock.apply(&sk, c, floor);
             }
-        }
+            let balls: Vec<[Vec3; 2]> = poses
+                .iter()
+                .map(|p| {
+                    let w = sk.forward_kinematics(p);
+                    [w.positions[LEFT_FOOT], w.positions[RIGHT_FOOT]]
+                })
+                .collect();
+            (1..balls.len()).flat_map(|f| [0, 1].map(|s| balls[f][s].distance(balls[f - 1][s]))).fold(0.0f32, f32::max)
+        };
+        let (whole, chunked) = (max_step(60), max_step(17));
+        assert!(whole < 0.12, "a swing moves the foot at most {whole} m per frame");
+        assert!(chunked < whole + 0.02, "chunk boundaries add jumps: {chunked} vs {whole}");
         // A body standing still with feet that shuffle a little keeps its feet where they are.
         let mut standing: Vec<Pose> = gliding(&sk, 30);
         let first = standing[0].root_translation;
