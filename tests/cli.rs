@@ -66,3 +66,47 @@ fn the_shipped_walk_clip_is_valid() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["mean_root_speed"].as_f64().unwrap() > 1.0);
 }
+
+/// `hosig grasp` on the shipped SGAP model: the JSON contract, a picture of the chosen pose, and a
+/// missing model file as a one-line error naming it (never a silent switch to the optimizer).
+#[test]
+fn grasp_prints_its_contract_writes_a_png_and_names_a_missing_model() {
+    let scene = temp("grasp_scene.glb");
+    let out = hosig().args(["make-scene", "--seed", "100003", "--json", "--out"]).arg(&scene).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let bottle = meta["objects"].as_array().unwrap().iter().find(|o| o["kind"] == "bottle").expect("a bottle");
+    let p: Vec<f64> = bottle["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let at = format!("{},{},{}", p[0], p[1], p[2]);
+    let yaw = bottle["yaw_deg"].as_f64().unwrap().to_string();
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/sgap.safetensors");
+    let png = temp("grasp.png");
+    let out = hosig()
+        .args(["grasp", "--object", "bottle", "--at", &at, "--yaw", &yaw, "--json", "--scene"])
+        .arg(&scene)
+        .arg("--model")
+        .arg(&model)
+        .arg("--png")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in ["anchors", "candidates", "chosen", "scene_penetration", "contact", "grasp_ms"] {
+        assert!(v.get(key).is_some(), "missing {key}: {v}");
+    }
+    assert_eq!(v["candidates"], 10);
+    assert_eq!(v["contact"], true);
+    let picture = image::open(&png).expect("a PNG");
+    assert!(picture.width() > 200 && picture.height() > 200);
+
+    let out = hosig()
+        .args(["grasp", "--object", "bottle", "--at", &at, "--scene"])
+        .arg(&scene)
+        .args(["--model", "no/such/sgap.safetensors"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no/such/sgap.safetensors") && err.trim().lines().count() == 1, "{err}");
+}
