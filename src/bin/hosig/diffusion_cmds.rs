@@ -1,9 +1,10 @@
 //! Subcommands of the motion diffusion model: `train scomogen` and `motion`.
 
+use crate::coords::parse_waypoints;
+use crate::single_threaded_candle;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use bevy::math::Vec2;
 use bevy_hosig::diffusion::ScoMoGenConfig;
 use bevy_hosig::diffusion::autoregress::{WalkOptions, walk_along};
 use bevy_hosig::diffusion::sampler::{GuidanceConfig, SCENE_WEIGHT, ScoMoGen};
@@ -119,35 +120,6 @@ pub struct MotionArgs {
     clip: Option<PathBuf>,
     #[arg(long)]
     json: bool,
-}
-
-fn parse_waypoints(s: &str) -> Result<Vec<Vec2>, String> {
-    let pts: Vec<Vec2> = s
-        .split(';')
-        .filter(|p| !p.trim().is_empty())
-        .map(|p| {
-            let (x, z) = p.split_once(',').ok_or_else(|| format!("waypoint '{p}' is not X,Z"))?;
-            let x: f32 = x.trim().parse().map_err(|_| format!("waypoint '{p}': X is not a number"))?;
-            let z: f32 = z.trim().parse().map_err(|_| format!("waypoint '{p}': Z is not a number"))?;
-            if !(x.is_finite() && z.is_finite()) {
-                return Err(format!("waypoint '{p}' is not finite"));
-            }
-            Ok(Vec2::new(x, z))
-        })
-        .collect::<Result<_, String>>()?;
-    if pts.len() < 2 {
-        return Err("--waypoints needs at least two points".into());
-    }
-    Ok(pts)
-}
-
-/// One sampler's matmuls are too small for candle's thread pool (measured: 222 ms vs 299 ms per
-/// segment on 2 cores); many characters parallelize across samplers instead.
-fn single_threaded_candle() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: called first thing in a command, before any thread is spawned.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
 }
 
 pub fn motion(a: MotionArgs) -> Result<(), String> {

@@ -1,6 +1,8 @@
 //! The whole pipeline as one command (`generate`) and the paper's evaluation on our benchmark
 //! (`eval`). The work is in `bevy_hosig::eval`; these only read arguments, load models and write files.
 
+use crate::coords::{parse_xyz, parse_xz};
+use crate::single_threaded_candle;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -23,39 +25,6 @@ use serde_json::json;
 
 const SGAP: &str = "assets/models/sgap.safetensors";
 const SGAP_NOSCENE: &str = "assets/models/sgap_noscene.safetensors";
-
-fn parse_xyz(s: &str) -> Result<Vec3, String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("'{s}' is not X,Y,Z"))?;
-    match v[..] {
-        [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => Ok(Vec3::new(x, y, z)),
-        _ => Err(format!("'{s}' is not three finite numbers X,Y,Z")),
-    }
-}
-
-fn parse_xz(s: &str) -> Result<Vec2, String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("'{s}' is not X,Z"))?;
-    match v[..] {
-        [x, z] if x.is_finite() && z.is_finite() => Ok(Vec2::new(x, z)),
-        _ => Err(format!("'{s}' is not two finite numbers X,Z")),
-    }
-}
-
-/// One sampler's matmuls are too small for candle's thread pool; cases run in parallel instead
-/// (see `hosig motion`).
-fn single_threaded_candle() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: called first thing in a command, before any thread is spawned.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
-}
 
 /// Which navigator plans the routes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

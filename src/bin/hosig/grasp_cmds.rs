@@ -1,5 +1,6 @@
 //! Subcommands for grasp poses: `grasp-dataset`, `train sgap` and `grasp`.
 
+use crate::coords::parse_xyz;
 use std::path::PathBuf;
 
 use bevy_hosig::grasp::dataset::{DatasetConfig, build_dataset};
@@ -124,18 +125,6 @@ pub fn train_sgap(args: TrainSgapArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn parse_xyz(s: &str) -> Result<bevy::math::Vec3, String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("'{s}' is not X,Y,Z"))?;
-    match v[..] {
-        [x, y, z] if x.is_finite() && y.is_finite() && z.is_finite() => Ok(bevy::math::Vec3::new(x, y, z)),
-        _ => Err(format!("'{s}' is not three finite numbers X,Y,Z")),
-    }
-}
-
 #[derive(Args)]
 pub struct GraspArgs {
     /// Scene file (glTF/GLB).
@@ -187,10 +176,7 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
     use bevy_hosig::skeleton::Hand;
 
     // Ten candidates are too small a batch for threaded matmuls (see benches/grasp.rs).
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: the command is still single-threaded here.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
+    crate::single_threaded_candle();
     let hand = match args.hand.as_deref() {
         None => None,
         Some("left") => Some(Hand::Left),

@@ -1,6 +1,7 @@
 //! `hosig`: the command-line front end of bevy_hosig. Every subcommand that reports something takes
 //! `--json` and then prints exactly one JSON object on stdout.
 
+mod coords;
 mod corpus_cmds;
 mod corpus_preview;
 mod diffusion_cmds;
@@ -93,5 +94,15 @@ fn main() {
     if let Err(message) = result {
         eprintln!("hosig: {message}");
         std::process::exit(1);
+    }
+}
+
+/// One sampler's (or ten grasp candidates') matmuls are too small for candle's thread pool
+/// (measured: 222 ms vs 299 ms per motion segment on 2 cores); commands parallelize across samplers
+/// or cases instead. Leaves an explicit `RAYON_NUM_THREADS` alone.
+fn single_threaded_candle() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: called first thing in a command, before any thread is spawned.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
     }
 }

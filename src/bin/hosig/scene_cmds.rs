@@ -1,5 +1,6 @@
 //! Subcommands for scenes and navigation: `make-scene` and `nav`.
 
+use crate::coords::parse_xz;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -35,16 +36,6 @@ pub struct MakeSceneArgs {
     /// Print the scene's metadata as JSON.
     #[arg(long)]
     json: bool,
-}
-
-fn parse_xz(s: &str) -> Result<Vec2, String> {
-    let (x, z) = s.split_once(',').ok_or_else(|| format!("'{s}' is not X,Z"))?;
-    let x: f32 = x.trim().parse().map_err(|_| format!("'{s}': X is not a number"))?;
-    let z: f32 = z.trim().parse().map_err(|_| format!("'{s}': Z is not a number"))?;
-    if !(x.is_finite() && z.is_finite()) {
-        return Err(format!("'{s}' is not finite"));
-    }
-    Ok(Vec2::new(x, z))
 }
 
 #[derive(Args)]
