@@ -52,20 +52,7 @@ impl ScoMoGen {
     /// both branches: a missing, extra or misshapen tensor is an error naming the file. Reads the
     /// files and hands them to [`ScoMoGen::from_bytes`].
     pub fn load(weights: &Path) -> Result<Self, SampleError> {
-        let read = |path: &Path| {
-            std::fs::read(path).map_err(|source| match source.kind() {
-                std::io::ErrorKind::NotFound => ModelFileError::Missing { path: path.to_path_buf() },
-                _ => ModelFileError::Io { path: path.to_path_buf(), source },
-            })
-        };
-        let config = read(&crate::learn::model_file::config_path_for(weights))?;
-        let bytes = read(weights)?;
-        let stats_path = crate::learn::model_file::extra_path_for(weights);
-        let stats = if stats_path.is_file() { Some(read(&stats_path)?) } else { None };
-        Self::from_bytes(
-            weights,
-            crate::learn::model_file::ModelFileBytes { weights: &bytes, config: &config, extra: stats.as_deref() },
-        )
+        Self::from_bytes(weights, crate::learn::model_file::ModelFileContents::read(weights)?.bytes())
     }
 
     /// A model from the contents of its three files (read by an asset loader, or by

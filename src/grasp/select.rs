@@ -47,20 +47,7 @@ impl SgapModel {
     /// Loads `sgap.safetensors` with its `sgap.json` config and `sgap.stats.json` statistics.
     /// Reads the files and hands them to [`SgapModel::from_bytes`].
     pub fn load(path: &std::path::Path) -> Result<Self, GraspError> {
-        let read = |p: &std::path::Path| {
-            std::fs::read(p).map_err(|source| match source.kind() {
-                std::io::ErrorKind::NotFound => crate::learn::ModelFileError::Missing { path: p.to_path_buf() },
-                _ => crate::learn::ModelFileError::Io { path: p.to_path_buf(), source },
-            })
-        };
-        let config = read(&crate::learn::model_file::config_path_for(path))?;
-        let bytes = read(path)?;
-        let stats_path = crate::learn::model_file::extra_path_for(path);
-        let stats = if stats_path.is_file() { Some(read(&stats_path)?) } else { None };
-        Self::from_bytes(
-            path,
-            crate::learn::model_file::ModelFileBytes { weights: &bytes, config: &config, extra: stats.as_deref() },
-        )
+        Self::from_bytes(path, crate::learn::model_file::ModelFileContents::read(path)?.bytes())
     }
 
     /// A model from the contents of its three files (read by an asset loader, or by

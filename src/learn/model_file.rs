@@ -90,17 +90,35 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>, ModelFileError> {
     })
 }
 
-impl<C: DeserializeOwned> ModelFile<C> {
-    /// Loads `weights` and its config (which must say `model`), and the extra JSON if present.
-    /// Reads the files and hands them to [`ModelFile::from_bytes`].
-    pub fn load(weights: &Path, model: &str, device: &Device) -> Result<Self, ModelFileError> {
+/// A model's files read from the file system (see [`ModelFileBytes`]).
+#[derive(Clone, Debug)]
+pub struct ModelFileContents {
+    pub weights: Vec<u8>,
+    pub config: Vec<u8>,
+    pub extra: Option<Vec<u8>>,
+}
+
+impl ModelFileContents {
+    /// Reads `weights`, its config and, if present, its extra JSON.
+    pub fn read(weights: &Path) -> Result<Self, ModelFileError> {
         // The config first: a missing config is the likelier mistake and names the file to fix.
         let config = read_bytes(&config_path_for(weights))?;
         let weight_bytes = read_bytes(weights)?;
         let extra_path = extra_path_for(weights);
         let extra = if extra_path.is_file() { Some(read_bytes(&extra_path)?) } else { None };
-        let bytes = ModelFileBytes { weights: &weight_bytes, config: &config, extra: extra.as_deref() };
-        Self::from_bytes(weights, bytes, model, device)
+        Ok(Self { weights: weight_bytes, config, extra })
+    }
+
+    pub fn bytes(&self) -> ModelFileBytes<'_> {
+        ModelFileBytes { weights: &self.weights, config: &self.config, extra: self.extra.as_deref() }
+    }
+}
+
+impl<C: DeserializeOwned> ModelFile<C> {
+    /// Loads `weights` and its config (which must say `model`), and the extra JSON if present.
+    /// Reads the files and hands them to [`ModelFile::from_bytes`].
+    pub fn load(weights: &Path, model: &str, device: &Device) -> Result<Self, ModelFileError> {
+        Self::from_bytes(weights, ModelFileContents::read(weights)?.bytes(), model, device)
     }
 
     /// A model file from its files' contents. `weights` is the weights file's path, used to name

@@ -20,7 +20,7 @@ use super::tasks::HosigSettings;
 use crate::diffusion::sampler::ScoMoGen;
 use crate::grasp::SgapModel;
 use crate::learn::ModelFileError;
-use crate::learn::model_file::{ModelFileBytes, config_path_for, extra_path_for};
+use crate::learn::model_file::{ModelFileBytes, ModelFileContents, config_path_for, extra_path_for};
 
 /// A SCoMoGen model loaded by the asset server (`models/scomogen.safetensors`).
 #[derive(Asset, TypePath, Clone)]
@@ -59,32 +59,34 @@ async fn read_sibling(ctx: &mut LoadContext<'_>, path: &Path) -> Result<Option<V
     }
 }
 
-/// The three files of a model: weights (from `reader`), config (required) and extra (optional).
-struct ModelFiles {
-    weights_path: PathBuf,
-    weights: Vec<u8>,
-    config: Vec<u8>,
-    extra: Option<Vec<u8>>,
+/// A model's three files read through the asset source: weights (from `reader`), config (required)
+/// and extra (optional, `None` when absent).
+async fn read_model_files(
+    reader: &mut dyn Reader,
+    ctx: &mut LoadContext<'_>,
+) -> Result<(PathBuf, ModelFileContents), ModelFileError> {
+    let weights_path = ctx.path().path().to_path_buf();
+    let mut weights = Vec::new();
+    reader
+        .read_to_end(&mut weights)
+        .await
+        .map_err(|source| ModelFileError::Io { path: weights_path.clone(), source })?;
+    let config_path = config_path_for(&weights_path);
+    let config = read_sibling(ctx, &config_path).await?.ok_or(ModelFileError::Missing { path: config_path.clone() })?;
+    let extra = read_sibling(ctx, &extra_path_for(&weights_path)).await?;
+    Ok((weights_path, ModelFileContents { weights, config, extra }))
 }
 
-impl ModelFiles {
-    async fn read(reader: &mut dyn Reader, ctx: &mut LoadContext<'_>) -> Result<Self, ModelFileError> {
-        let weights_path = ctx.path().path().to_path_buf();
-        let mut weights = Vec::new();
-        reader
-            .read_to_end(&mut weights)
-            .await
-            .map_err(|source| ModelFileError::Io { path: weights_path.clone(), source })?;
-        let config_path = config_path_for(&weights_path);
-        let config =
-            read_sibling(ctx, &config_path).await?.ok_or(ModelFileError::Missing { path: config_path.clone() })?;
-        let extra = read_sibling(ctx, &extra_path_for(&weights_path)).await?;
-        Ok(Self { weights_path, weights, config, extra })
-    }
-
-    fn bytes(&self) -> ModelFileBytes<'_> {
-        ModelFileBytes { weights: &self.weights, config: &self.config, extra: self.extra.as_deref() }
-    }
+/// Reads a model's files through the loader and builds it with `from_bytes` (the model's own
+/// constructor, which the path-based `load` also uses).
+async fn load_model<M, E: std::fmt::Display>(
+    reader: &mut dyn Reader,
+    ctx: &mut LoadContext<'_>,
+    from_bytes: impl FnOnce(&Path, ModelFileBytes<'_>) -> Result<M, E>,
+) -> Result<Arc<M>, ModelAssetError> {
+    let (path, files) = read_model_files(reader, ctx).await?;
+    let model = from_bytes(&path, files.bytes()).map_err(|e| ModelAssetError(e.to_string()))?;
+    Ok(Arc::new(model))
 }
 
 impl AssetLoader for ScoMoGenLoader {
@@ -98,10 +100,7 @@ impl AssetLoader for ScoMoGenLoader {
         _settings: &(),
         ctx: &mut LoadContext<'_>,
     ) -> Result<ScoMoGenAsset, ModelAssetError> {
-        let files = ModelFiles::read(reader, ctx).await?;
-        let model =
-            ScoMoGen::from_bytes(&files.weights_path, files.bytes()).map_err(|e| ModelAssetError(e.to_string()))?;
-        Ok(ScoMoGenAsset(Arc::new(model)))
+        load_model(reader, ctx, ScoMoGen::from_bytes).await.map(ScoMoGenAsset)
     }
 
     fn extensions(&self) -> &[&str] {
@@ -120,10 +119,7 @@ impl AssetLoader for SgapLoader {
         _settings: &(),
         ctx: &mut LoadContext<'_>,
     ) -> Result<SgapAsset, ModelAssetError> {
-        let files = ModelFiles::read(reader, ctx).await?;
-        let model =
-            SgapModel::from_bytes(&files.weights_path, files.bytes()).map_err(|e| ModelAssetError(e.to_string()))?;
-        Ok(SgapAsset(Arc::new(model)))
+        load_model(reader, ctx, SgapModel::from_bytes).await.map(SgapAsset)
     }
 
     fn extensions(&self) -> &[&str] {
