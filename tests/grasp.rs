@@ -88,16 +88,7 @@ fn a_trained_model_ships_loads_and_selects_by_its_rules() {
     let body = BodyModel::canonical();
     let case = scene_cases(100_000, &["bottle"]).expect("evaluation scene").remove(0);
     let object = GraspObject::new(&case.kind).unwrap();
-    let req = GraspRequest {
-        object: &object,
-        pose: case.pose,
-        scene: &case.env,
-        scene_points: &case.cloud,
-        floor: case.floor,
-        hand: None,
-        candidates: 10,
-        seed: 3,
-    };
+    let req = case.request(&object, 10, 3);
     match grasp_with_model(&model, body, &req) {
         Ok(outcome) => {
             assert_eq!(outcome.candidates, 10);
@@ -168,16 +159,7 @@ fn the_shipped_model_grasps_held_out_cases() {
         for case in scene_cases(seed, &["bottle", "cup", "mouse"]).expect("evaluation cases") {
             cases += 1;
             let object = GraspObject::new(&case.kind).unwrap();
-            let req = GraspRequest {
-                object: &object,
-                pose: case.pose,
-                scene: &case.env,
-                scene_points: &case.cloud,
-                floor: case.floor,
-                hand: None,
-                candidates: 10,
-                seed: 1,
-            };
+            let req = case.request(&object, 10, 1);
             match grasp_with_model(&model, body, &req) {
                 Ok(outcome) => {
                     assert!(outcome.contact && outcome.scene_penetration <= 0.01, "{}: {outcome:?}", case.kind);

@@ -27,6 +27,22 @@ pub struct GraspCase {
     pub cloud: Vec<Vec3>,
 }
 
+impl GraspCase {
+    /// The request for this case: either hand, `candidates` candidates, sampling seed `seed`.
+    pub fn request<'a>(&'a self, object: &'a GraspObject, candidates: usize, seed: u64) -> GraspRequest<'a> {
+        GraspRequest {
+            object,
+            pose: self.pose,
+            scene: &self.env,
+            scene_points: &self.cloud,
+            floor: self.floor,
+            hand: None,
+            candidates,
+            seed,
+        }
+    }
+}
+
 /// For each kind, the first object on a 0.4-1.3 m surface of the apartment `seed`; a kind the
 /// apartment lacks takes the place of another small object (the next one not used yet).
 pub fn scene_cases(seed: u64, kinds: &[&str]) -> Result<Vec<GraspCase>, GraspError> {
@@ -123,16 +139,7 @@ pub fn evaluate(model: Option<&SgapModel>, cases: &[GraspCase], candidates: usiz
     let mut ms = 0.0;
     for (k, case) in cases.iter().enumerate() {
         let object = GraspObject::new(&case.kind)?;
-        let req = GraspRequest {
-            object: &object,
-            pose: case.pose,
-            scene: &case.env,
-            scene_points: &case.cloud,
-            floor: case.floor,
-            hand: None,
-            candidates,
-            seed: 1000 + k as u64,
-        };
+        let req = case.request(&object, candidates, 1000 + k as u64);
         let outcome = match model {
             Some(m) => {
                 if let Ok(c) = evaluate_candidates(m, body, &req, crate::skeleton::Hand::Right) {
