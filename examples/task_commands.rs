@@ -48,14 +48,8 @@ fn main() {
               mut meshes: ResMut<Assets<Mesh>>,
               mut materials: ResMut<Assets<StandardMaterial>>,
               mut exit: MessageWriter<AppExit>| {
-            let level = match common::spawn_apartment(&mut commands, &mut meshes, &mut materials, seed, Some(1.1)) {
-                Ok(l) => l,
-                Err(e) => {
-                    error!("task_commands: {e}");
-                    exit.write(AppExit::error());
-                    return;
-                }
-            };
+            let level = common::spawn_apartment(&mut commands, &mut meshes, &mut materials, seed, Some(1.1));
+            let Some(level) = common::ok_or_exit(level, "task_commands", &mut exit) else { return };
             let meta = level.metadata.clone();
             let floor = meta.floor_height;
             // Start in the kitchen and the dining room, at the generator's free standing points.

@@ -368,6 +368,18 @@ fn finish_material(finish: Finish) -> StandardMaterial {
     }
 }
 
+/// The value, or (logging the error under the example's `name`) a request to exit with an error.
+pub fn ok_or_exit<T>(result: Result<T, String>, name: &str, exit: &mut MessageWriter<AppExit>) -> Option<T> {
+    match result {
+        Ok(v) => Some(v),
+        Err(e) => {
+            error!("{name}: {e}");
+            exit.write(AppExit::error());
+            None
+        }
+    }
+}
+
 /// Spawns apartment `seed`: meshes (walls cut at `wall_cut` metres for the camera), a
 /// [`HosigScene`] of its furniture and structure, and a [`HosigObject`] for every small object.
 pub fn spawn_apartment(
@@ -629,14 +641,7 @@ pub fn add_kitchen_scenario(app: &mut App, options: &Options, rig: String, name:
               mut exit: MessageWriter<AppExit>| {
             let result = spawn_apartment(&mut commands, &mut meshes, &mut materials, seed, Some(1.1))
                 .and_then(|level| kitchen_tasks(&level.metadata).map(|k| (level, k)));
-            let (level, k) = match result {
-                Ok(v) => v,
-                Err(e) => {
-                    error!("{name}: {e}");
-                    exit.write(AppExit::error());
-                    return;
-                }
-            };
+            let Some((level, k)) = ok_or_exit(result, name, &mut exit) else { return };
             info!("{name}: scenario {k:?}");
             let Some(&bottle) = level.objects.get(&k.bottle) else {
                 error!("{name}: the bottle {} was not spawned", k.bottle);
