@@ -13,7 +13,7 @@ use bevy_hosig::grasp::cvae::{SgapConfig, SgapStats, SgapTrainer};
 use bevy_hosig::grasp::eval::scene_cases;
 use bevy_hosig::grasp::features::{ENCODER_DIM, GraspCondition};
 use bevy_hosig::grasp::select::{GraspRequest, grasp_with_model, grasp_with_optimizer, select_candidates};
-use bevy_hosig::grasp::{BodyModel, GraspObject, OptimizerConfig, SgapModel};
+use bevy_hosig::grasp::{AnyFloor, BodyModel, GraspObject, OptimizerConfig, SgapModel};
 use bevy_hosig::scene::Aabb;
 use bevy_hosig::scene::sdf::SdfGrid;
 use bevy_hosig::skeleton::Hand;
@@ -59,6 +59,7 @@ fn bench_selection(c: &mut Criterion) {
             hand: None,
             candidates: 10,
             seed: 7,
+            standing: &AnyFloor,
         };
         // Warm the grid's bricks around every candidate and report what is chosen.
         match grasp_with_model(&model, body, &req) {

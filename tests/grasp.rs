@@ -5,14 +5,14 @@
 
 use std::path::PathBuf;
 
-use bevy::math::Vec3;
+use bevy::math::{Vec2, Vec3};
 use bevy_hosig::grasp::cvae::{SgapConfig, TrainOptions, train};
 use bevy_hosig::grasp::dataset::{DatasetConfig, GraspDataset, build_dataset};
 use bevy_hosig::grasp::eval::scene_cases;
 use bevy_hosig::grasp::features::RECORD_LEN;
 use bevy_hosig::grasp::optimizer::FnField;
 use bevy_hosig::grasp::select::{GraspMethod, GraspRequest, grasp_glb, grasp_pose, grasp_with_model, precheck};
-use bevy_hosig::grasp::{BodyModel, GraspError, GraspObject, ObjectPose, SgapModel};
+use bevy_hosig::grasp::{AnyFloor, BodyModel, GraspError, GraspObject, ObjectPose, SgapModel, StandingArea};
 use bevy_hosig::learn::ModelFileError;
 
 fn temp(name: &str) -> PathBuf {
@@ -135,6 +135,7 @@ fn infeasible_requests_are_typed_errors() {
         hand: None,
         candidates: 10,
         seed: 1,
+        standing: &AnyFloor,
     };
     let inside = ObjectPose::new(Vec3::new(0.0, 0.9, 0.0), 0.0);
     assert!(matches!(precheck(&req(inside, &glass)), Err(GraspError::Enclosed(_))));
@@ -173,4 +174,28 @@ fn the_shipped_model_grasps_held_out_cases() {
         }
     }
     assert!(held * 3 >= cases * 2, "the model alone held {held} of {cases} cases");
+}
+
+/// Nowhere to stand (a level whose map has no floor near the object): both the model and the
+/// optimizer answer NoStandingRoom instead of a grasp the character could never walk to.
+#[test]
+fn grasps_stand_only_where_the_standing_area_allows() {
+    struct Nowhere;
+    impl StandingArea for Nowhere {
+        fn can_stand(&self, _: Vec2) -> bool {
+            false
+        }
+    }
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models/sgap.safetensors");
+    let model = SgapModel::load(&path).expect("the shipped SGAP model loads");
+    let body = BodyModel::canonical();
+    let case = scene_cases(100_003, &["bottle"]).expect("evaluation cases").remove(0);
+    let object = GraspObject::new(&case.kind).unwrap();
+    let mut req = case.request(&object, 10, 1);
+    assert!(grasp_with_model(&model, body, &req).is_ok(), "the case is graspable where anyone may stand");
+    req.standing = &Nowhere;
+    let sgap = grasp_with_model(&model, body, &req).unwrap_err();
+    assert!(matches!(sgap, GraspError::NoStandingRoom(_)), "{sgap}");
+    let optimizer = grasp_pose(None, body, &req).unwrap_err();
+    assert!(matches!(optimizer, GraspError::NoStandingRoom(_)), "{optimizer}");
 }

@@ -26,7 +26,7 @@ use super::GraspError;
 use super::body::BodyModel;
 use super::features::{GraspCondition, RECORD_LEN, training_record};
 use super::object::{GraspObject, ObjectPose};
-use super::optimizer::{GraspSetup, OptimizerConfig, synthesize_grasp};
+use super::optimizer::{AnyFloor, GraspSetup, OptimizerConfig, synthesize_grasp};
 use crate::learn::Progress;
 use crate::scene::points::{PointCloudConfig, sample_object};
 use crate::scene::procedural::{ApartmentConfig, OBJECT_KINDS, generate_apartment};
@@ -177,7 +177,7 @@ fn scene_samples(
             let approach = free[rng.random_range(0..free.len())] + rng.random_range(-0.5..0.5) * sector;
             let yaw = placement.yaw_deg.to_radians() + rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
             let pose = ObjectPose::new(p, yaw);
-            let setup = GraspSetup { object, pose, scene: &env, floor };
+            let setup = GraspSetup { object, pose, scene: &env, floor, standing: &AnyFloor };
             result.tries += 1;
             match synthesize_grasp(body, &setup, hand, approach, &config.optimizer) {
                 Ok(solved) => {

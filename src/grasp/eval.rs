@@ -9,6 +9,7 @@ use super::GraspError;
 use super::body::BodyModel;
 use super::object::{GraspObject, ObjectPose};
 use super::optimizer::OptimizerConfig;
+use super::optimizer::AnyFloor;
 use super::select::{GraspRequest, SgapModel, evaluate_candidates, grasp_pose, grasp_with_model, grasp_with_optimizer};
 use crate::scene::TriangleScene;
 use crate::scene::points::{PointCloudConfig, sample_object};
@@ -39,6 +40,7 @@ impl GraspCase {
             hand: None,
             candidates,
             seed,
+            standing: &AnyFloor,
         }
     }
 }

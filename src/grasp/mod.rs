@@ -37,7 +37,7 @@ use bevy::math::Vec3;
 pub use body::BodyModel;
 pub use bps::{BPS_SIZE, BpsBasis, PointTree};
 pub use object::{GraspObject, ObjectPose};
-pub use optimizer::{OptimizerConfig, SceneField, SolvedGrasp, synthesize_grasp};
+pub use optimizer::{AnyFloor, OptimizerConfig, SceneField, SolvedGrasp, StandingArea, synthesize_grasp};
 pub use select::{GraspAnchors, GraspOutcome, GraspRequest, SgapModel, grasp_with_model, grasp_with_optimizer};
 
 /// Why no grasp came out.

@@ -15,7 +15,7 @@
 //!    wrist's residual after clamping, and balance; the best one gets its fingers closed
 //!    ([`super::hand::close_fingers`]).
 
-use bevy::math::{Quat, Vec3};
+use bevy::math::{Quat, Vec2, Vec3};
 
 use super::GraspError;
 use super::body::{BodyModel, penetration};
@@ -32,6 +32,21 @@ use crate::skeleton::{
 /// A signed distance field of the scene (negative inside).
 pub trait SceneField: Sync {
     fn signed_distance(&self, p: Vec3) -> f32;
+}
+
+/// Where a grasp's pelvis may stand, seen from above (x, z). The body check alone cannot see that
+/// a stance lies behind a thin outer wall, off the level: a navigation map can.
+pub trait StandingArea: Sync {
+    fn can_stand(&self, pelvis_xz: Vec2) -> bool;
+}
+
+/// Anywhere: the body check against the scene decides alone.
+pub struct AnyFloor;
+
+impl StandingArea for AnyFloor {
+    fn can_stand(&self, _: Vec2) -> bool {
+        true
+    }
 }
 
 impl SceneField for SceneSdf {
@@ -89,6 +104,7 @@ pub struct GraspSetup<'a> {
     /// The scene without the object.
     pub scene: &'a dyn SceneField,
     pub floor: f32,
+    pub standing: &'a dyn StandingArea,
 }
 
 /// A solved grasp.
@@ -135,9 +151,9 @@ pub fn hand_target(object: &GraspObject, pose: &ObjectPose, hand: Hand, approach
         }
         GraspStyle::Top => {
             // The palm rests on the back half, the fingers drape over the front: its centre goes
-            // behind the object's centre, as high as the highest surface point under the palm.
+            // behind the object's centre (TOP_PALM_BACK), as high as the highest surface point under the palm.
             let side = Vec3::Y.cross(forward);
-            let centre = pose.position - forward * 0.035;
+            let centre = pose.position - forward * TOP_PALM_BACK;
             let mut top = 0.0f32;
             // Under the palm and the straight fingers (which reach about 13 cm past the palm centre).
             for a in [-0.03, 0.0, 0.03, 0.06, 0.09, 0.12] {
@@ -153,6 +169,13 @@ pub fn hand_target(object: &GraspObject, pose: &ObjectPose, hand: Hand, approach
     let (_, _, palm_local) = rest_frame(hand);
     (contact - rotation * palm_local, rotation)
 }
+
+/// How far behind a top-grasped object's centre the palm centre goes (m). Flexing fingers on a low
+/// object (a 3.8 cm mouse) touch its far shoulder only when the knuckles stand well behind its far
+/// edge; further forward they overshoot and stop on the table. On an open table, mouse grasps
+/// from 24 approaches x 4 object turns hold in 22 of 96 at 3.5 cm, 38 at 4 cm, 60 at 4.5 cm, 58 at
+/// 5 cm and 36 at 5.5 cm (the rest of the 96 collide with the small test table's corners).
+const TOP_PALM_BACK: f32 = 0.045;
 
 /// Height of the object's highest surface point above local `(x, z)` (0 where nothing is there):
 /// a downward march in 3 mm steps, then bisection.
@@ -370,7 +393,9 @@ pub fn synthesize_grasp(
             let mut pose = stance(skeleton, heading, crouch, bend, pelvis_xz, setup.floor);
             // Cheap rejection: the torso must stand in free space.
             let torso = pose.root_translation + Vec3::Y * 0.25;
-            if setup.scene.signed_distance(torso) < 0.12 {
+            if setup.scene.signed_distance(torso) < 0.12
+                || !setup.standing.can_stand(Vec2::new(pose.root_translation.x, pose.root_translation.z))
+            {
                 continue;
             }
             standing_room = true;
@@ -453,6 +478,7 @@ mod tests {
             pose: ObjectPose::new(Vec3::new(0.1, 0.9, -0.2), 0.3),
             scene: &field,
             floor: 0.0,
+            standing: &AnyFloor,
         };
         for hand in Hand::BOTH {
             // Approach from -Z (standing on the -Z side of the table, facing +Z).
@@ -484,12 +510,37 @@ mod tests {
                     pose: ObjectPose::new(Vec3::new(0.0, top, -0.15), 0.4),
                     scene: &field,
                     floor: 0.0,
+                    standing: &AnyFloor,
                 };
                 let solved = synthesize_grasp(body, &setup, Hand::Right, 0.2, &OptimizerConfig::default());
                 let solved = solved.unwrap_or_else(|e| panic!("{kind} at {top}: {e}"));
                 assert!(solved.contact(), "{kind} at {top}");
             }
         }
+    }
+
+    #[test]
+    fn a_mouse_on_an_open_table_is_held_from_most_approaches() {
+        // Palm on top of a 3.8 cm dome: the fingers must reach its far shoulder, not the table.
+        let body = BodyModel::canonical();
+        let object = GraspObject::new("mouse").unwrap();
+        let top = 0.75f32;
+        // A round table top, 0.3 m radius and 4 cm thick, so that every approach sees the same edge.
+        let field = FnField(move |p: Vec3| {
+            let d = Vec2::new(Vec2::new(p.x, p.z).length() - 0.3, (p.y - (top - 0.02)).abs() - 0.02);
+            (d.max(Vec2::ZERO).length() + d.max_element().min(0.0)).min(p.y + 0.05)
+        });
+        let mut held = 0;
+        for turn in [0.0f32, std::f32::consts::FRAC_PI_2] {
+            let pose = ObjectPose::new(Vec3::new(0.0, top, 0.0), turn);
+            let setup = GraspSetup { object: &object, pose, scene: &field, floor: 0.0, standing: &AnyFloor };
+            for k in 0..8 {
+                let approach = k as f32 * std::f32::consts::FRAC_PI_2 * 0.5;
+                let solved = synthesize_grasp(body, &setup, Hand::Right, approach, &OptimizerConfig::default());
+                held += usize::from(solved.is_ok_and(|s| s.contact()));
+            }
+        }
+        assert!(held >= 12, "{held} of 16 approaches hold the mouse");
     }
 
     #[test]
@@ -502,6 +553,7 @@ mod tests {
             pose: ObjectPose::new(Vec3::new(0.0, 2.4, 0.0), 0.0),
             scene: &open,
             floor: 0.0,
+            standing: &AnyFloor,
         };
         assert!(matches!(
             synthesize_grasp(body, &high, Hand::Right, 0.0, &OptimizerConfig::default()),
@@ -517,6 +569,7 @@ mod tests {
             pose: ObjectPose::new(Vec3::new(0.0, 0.9, 0.0), 0.0),
             scene: &glass,
             floor: 0.0,
+            standing: &AnyFloor,
         };
         let err = synthesize_grasp(body, &behind, Hand::Right, 0.0, &OptimizerConfig::default()).unwrap_err();
         assert!(matches!(err, GraspError::Enclosed(_)), "{err}");

@@ -12,7 +12,7 @@
 
 use std::time::Instant;
 
-use bevy::math::{Quat, Vec3};
+use bevy::math::{Quat, Vec2, Vec3};
 use candle_core::{Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
@@ -22,7 +22,7 @@ use super::cvae::{MODEL_NAME, SgapConfig, SgapDecoder, SgapStats};
 use super::features::{CanonicalFrame, GraspCondition, pose_from_vector};
 use super::hand::{FingerReport, close_fingers, rest_frame};
 use super::object::{GraspObject, ObjectPose};
-use super::optimizer::{GraspSetup, OptimizerConfig, SceneField, hand_target, synthesize_grasp};
+use super::optimizer::{GraspSetup, OptimizerConfig, SceneField, StandingArea, hand_target, synthesize_grasp};
 use super::{GraspError, bps};
 use crate::learn::{ModelFile, NoiseRng};
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_two_bone};
@@ -102,6 +102,8 @@ pub struct GraspRequest<'a> {
     pub hand: Option<Hand>,
     pub candidates: usize,
     pub seed: u64,
+    /// Where the pelvis may stand ([`super::optimizer::AnyFloor`] leaves it to the body check).
+    pub standing: &'a dyn StandingArea,
 }
 
 /// What the motion generator needs of a grasp.
@@ -324,7 +326,12 @@ pub fn select_candidates(
         key(&candidates[a].1).partial_cmp(&key(&candidates[b].1)).unwrap_or(std::cmp::Ordering::Equal)
     });
     let mut gripped = 0;
-    for &i in &order {
+    // Refinement keeps the root, so a candidate's stance is known before any grip.
+    let stands = |i: usize| {
+        let root = raw[i].0.root_translation;
+        req.standing.can_stand(Vec2::new(root.x, root.z))
+    };
+    for &i in order.iter().filter(|&&i| stands(i)) {
         for (n, &approach) in raw[i].1.iter().enumerate() {
             if n > 0 {
                 candidates[i] = refined(i, approach);
@@ -356,7 +363,9 @@ pub fn select_candidates(
         }
     }
     let least = candidates.iter().map(|c| c.1.scene_penetration).fold(f32::INFINITY, f32::min);
-    Err(if gripped == 0 && least > MAX_PENETRATION {
+    Err(if !(0..raw.len()).any(stands) {
+        GraspError::NoStandingRoom(format!("none of {} candidates for the {hand:?} hand stands on the floor", raw.len()))
+    } else if gripped == 0 && least > MAX_PENETRATION {
         GraspError::Collides { penetration: least }
     } else if gripped == 0 {
         GraspError::OutOfReach(format!(
@@ -384,7 +393,13 @@ pub fn grasp_with_optimizer(
     for hand in hands {
         for k in 0..12 {
             let yaw = k as f32 * std::f32::consts::TAU / 12.0 - std::f32::consts::PI;
-            let setup = GraspSetup { object: req.object, pose: req.pose, scene: req.scene, floor: req.floor };
+            let setup = GraspSetup {
+                object: req.object,
+                pose: req.pose,
+                scene: req.scene,
+                floor: req.floor,
+                standing: req.standing,
+            };
             tried += 1;
             match synthesize_grasp(body, &setup, hand, yaw, config) {
                 Ok(s) => {

@@ -934,6 +934,36 @@ fn dt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
     }
 }
 
+/// Where a grasp may stand: free cells of the map, and when built [`StandingFloor::reachable_from`]
+/// a place, only those of that place's free region (a stance behind a wall, or in a pocket the
+/// character cannot walk into, is no stance).
+pub struct StandingFloor<'a> {
+    map: &'a ObstacleMap,
+    region: Option<u32>,
+}
+
+impl<'a> StandingFloor<'a> {
+    /// Any free cell of the map.
+    pub fn anywhere(map: &'a ObstacleMap) -> Self {
+        Self { map, region: None }
+    }
+
+    /// The free cells a character at `here` can walk to (`here` snapped to free floor first, as a
+    /// route's start is); any free cell when `here` has no free floor near it.
+    pub fn reachable_from(map: &'a ObstacleMap, here: Vec2) -> Self {
+        let region = astar::snap_to_free(map, here, 1.0, 0).ok().and_then(|(_, cell, _)| map.region_of(cell));
+        Self { map, region }
+    }
+}
+
+impl crate::grasp::StandingArea for StandingFloor<'_> {
+    fn can_stand(&self, pelvis_xz: Vec2) -> bool {
+        self.map
+            .cell_of(pelvis_xz)
+            .is_some_and(|c| self.map.is_free(c) && (self.region.is_none() || self.map.region_of(c) == self.region))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1073,6 +1103,29 @@ mod tests {
             }
         }
         assert!(distance_transform(&[false; 4], 2, 2).iter().all(|v| v.is_infinite()));
+    }
+
+    #[test]
+    fn a_grasp_stands_only_on_free_floor_the_character_can_walk_to() {
+        use crate::grasp::StandingArea;
+        // A wall along x = 1.5 splits a 3 m floor into two rooms.
+        let (mut p, _) = floor_points(3.0, 0.0);
+        for k in 0..60 {
+            p.extend(column(1.525, k as f32 * 0.05 + 0.025, 0.3, 1.5, 5));
+        }
+        let config = MapConfig {
+            floor: FloorHeight::At(0.0),
+            bounds: Some([Vec2::ZERO, Vec2::splat(2.99)]),
+            ..Default::default()
+        };
+        let map = ObstacleMap::from_points(&p, None, config).unwrap();
+        let here = StandingFloor::reachable_from(&map, Vec2::new(0.5, 1.0));
+        assert!(here.can_stand(Vec2::new(1.2, 2.0)), "same room");
+        assert!(!here.can_stand(Vec2::new(2.0, 2.0)), "behind the wall");
+        assert!(!here.can_stand(Vec2::new(1.52, 2.0)), "inside the wall");
+        assert!(!here.can_stand(Vec2::new(-0.3, 1.0)), "off the map");
+        let anywhere = StandingFloor::anywhere(&map);
+        assert!(anywhere.can_stand(Vec2::new(2.0, 2.0)) && !anywhere.can_stand(Vec2::new(1.52, 2.0)));
     }
 
     #[test]

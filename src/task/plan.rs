@@ -16,9 +16,9 @@ use crate::grasp::body::BodyModel;
 use crate::grasp::select::{
     GraspOutcome, GraspRequest, SgapModel, context_points, grasp_with_model, grasp_with_optimizer,
 };
-use crate::grasp::{GraspError, GraspObject, ObjectPose, OptimizerConfig};
+use crate::grasp::{GraspObject, ObjectPose, OptimizerConfig};
 use crate::motion::ActionLabel;
-use crate::nav::{KeyPoint, NavError, NavScene, ObstacleMap, PathConfig, PlannerConfig, Route};
+use crate::nav::{KeyPoint, NavError, NavScene, PathConfig, PlannerConfig, Route, StandingFloor};
 use crate::scene::sdf::SceneSdf;
 use crate::scene::{ObjectId, TriangleScene};
 use crate::skeleton::rotation::{heading_of, quat_from_6d};
@@ -329,10 +329,12 @@ impl TaskPlanner {
                     .filter(|(_, o)| **o != id.0)
                     .map(|(p, _)| *p)
                     .collect();
-                let p = self.grasp(&shape, from, &env, &cloud, floor, c.hand, c.seed, nav.map())?;
+                // Both stances where the character can walk from where it stands.
+                let standing = StandingFloor::reachable_from(nav.map(), here);
+                let p = self.grasp(&shape, from, &env, &cloud, floor, c.hand, c.seed, &standing)?;
                 // The object is put down by the hand that holds it.
                 let q =
-                    self.grasp(&shape, *target, &env, &cloud, floor, Some(p.hand), c.seed.wrapping_add(1), nav.map())?;
+                    self.grasp(&shape, *target, &env, &cloud, floor, Some(p.hand), c.seed.wrapping_add(1), &standing)?;
                 let stance = |g: &GraspOutcome| Vec2::new(g.anchors.pelvis[0], g.anchors.pelvis[2]);
                 key_points.push(KeyPoint { position: stance(&p), height: None });
                 key_points.push(KeyPoint { position: stance(&q), height: None });
@@ -615,7 +617,7 @@ impl TaskPlanner {
         floor: f32,
         hand: Option<Hand>,
         seed: u64,
-        map: &ObstacleMap,
+        standing: &StandingFloor,
     ) -> Result<GraspOutcome, TaskFailure> {
         let context = context_points(cloud, pose.position, floor);
         let req = GraspRequest {
@@ -627,30 +629,13 @@ impl TaskPlanner {
             hand,
             candidates: self.config.grasp_candidates,
             seed,
+            standing,
         };
         let body = BodyModel::canonical();
-        // A grasp is only usable where the character can stand: inside the walkable map (a candidate
-        // can stand behind a thin wall, which the body check alone does not see).
-        let standable = |g: &GraspOutcome| map.cell_of(Vec2::new(g.anchors.pelvis[0], g.anchors.pelvis[2])).is_some();
         let outcome = match &self.sgap {
-            Some(model) => grasp_with_model(model, body, &req)
-                .and_then(|g| {
-                    if standable(&g) {
-                        Ok(g)
-                    } else {
-                        Err(GraspError::Invalid("the grasp's stance lies outside the walkable map".into()))
-                    }
-                })
-                .or_else(|_| grasp_with_optimizer(body, &req, &self.config.optimizer)),
+            Some(model) => grasp_with_model(model, body, &req).or_else(|_| grasp_with_optimizer(body, &req, &self.config.optimizer)),
             None => grasp_with_optimizer(body, &req, &self.config.optimizer),
-        }
-        .and_then(|g| {
-            if standable(&g) {
-                Ok(g)
-            } else {
-                Err(GraspError::Invalid("no grasp found leaves a standing place inside the walkable map".into()))
-            }
-        });
+        };
         outcome.map_err(|e| TaskFailure::NoGrasp(e.to_string()))
     }
 }

@@ -168,7 +168,9 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
     use bevy::math::Vec3;
     use bevy_hosig::grasp::body::BodyModel;
     use bevy_hosig::grasp::select::{GraspRequest, SgapModel, grasp_glb, grasp_pose};
+    use bevy_hosig::eval::cases::nav_scene;
     use bevy_hosig::grasp::{GraspObject, ObjectPose};
+    use bevy_hosig::nav::StandingFloor;
     use bevy_hosig::scene::gltf_load::load_gltf;
     use bevy_hosig::scene::points::{PointCloudConfig, sample_object};
     use bevy_hosig::scene::sdf::{SceneSdf, SdfGrid};
@@ -184,26 +186,28 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
         Some(other) => return Err(format!("--hand {other}: expected left or right")),
     };
     let object = GraspObject::new(&args.object).map_err(|e| e.to_string())?;
-    let scene = load_gltf(&args.scene).map_err(|e| e.to_string())?;
+    // The navigation map says where a stance can stand (any free floor of the level).
+    let nav = nav_scene(load_gltf(&args.scene).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
+    let scene = nav.scene();
     let floor = scene.metadata.as_ref().map_or(scene.bounds().min.y, |m| m.floor_height);
     // The object itself, when the scene holds it.
     let target: Option<ObjectId> = scene.object_ids().find(|id| {
         scene.object(*id).is_ok_and(|o| o.movable && o.transform.translation.distance(args.at.into()) < 0.1)
     });
     let others: Vec<ObjectId> = scene.object_ids().filter(|id| Some(*id) != target).collect();
-    let env = SceneSdf::for_objects(&scene, &others).map_err(|e| e.to_string())?;
+    let env = SceneSdf::for_objects(scene, &others).map_err(|e| e.to_string())?;
     let context = Aabb::new(
         args.at - Vec3::new(1.3, args.at.y - floor, 1.3),
         args.at + Vec3::new(1.3, floor + 2.0 - args.at.y, 1.3),
     );
     let grid = SdfGrid::new(&env, context, 0.02, 0.3).map_err(|e| e.to_string())?;
-    let full = SceneSdf::new(&scene).map_err(|e| e.to_string())?;
+    let full = SceneSdf::new(scene).map_err(|e| e.to_string())?;
     let mut cloud = Vec::new();
     for id in &others {
         // Only pieces near the object reach into the context box.
         if scene.object_bounds(*id).is_ok_and(|b| !b.is_empty() && b.distance(args.at) < 1.2) {
             let points =
-                sample_object(&scene, Some(&full), *id, &PointCloudConfig::default()).map_err(|e| e.to_string())?;
+                sample_object(scene, Some(&full), *id, &PointCloudConfig::default()).map_err(|e| e.to_string())?;
             cloud.extend(points.positions);
         }
     }
@@ -217,6 +221,7 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
         hand,
         candidates: args.candidates,
         seed: args.seed,
+        standing: &StandingFloor::anywhere(nav.map()),
     };
     let body = BodyModel::canonical();
     let model = if args.optimizer {
