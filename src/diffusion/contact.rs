@@ -10,6 +10,10 @@
 //!   The state carries across segments, so steps continue over segment boundaries.
 //! - **Hands at anchors.** Around each hand anchor (grasp, release) the arm is re-solved so the wrist
 //!   reaches the anchor's position and rotation, blended in and out over [`REACH_FRAMES`] on each side.
+//! - **Hands out of the scene** ([`keep_hands_out_of_scene`], the task pipeline's scene guidance): a
+//!   hand whose palm or finger joints are inside the scene (a reach that sweeps through a table edge)
+//!   is moved out along the scene's distance gradient and the arm re-solved, fading to nothing at the
+//!   anchors themselves, which the grasp planner already checked.
 //!
 //! Why: the undertrained denoiser moves the root well but shuffles its feet along the floor (the ball
 //! of the foot hardly lifts), and few-step guidance leaves wrists off their anchors (docs/MODELS.md).
@@ -20,6 +24,8 @@
 use bevy::math::{Quat, Vec3};
 
 use crate::diffusion::autoregress::HandAnchor;
+use crate::grasp::SceneField;
+use crate::grasp::hand::rest_frame;
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_leg_hinge, solve_two_bone};
 use crate::skeleton::rotation::heading_of;
 use crate::skeleton::{BODY_JOINTS, Hand, LEFT_ANKLE, LEFT_FOOT, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT, Skeleton};
@@ -257,6 +263,105 @@ pub fn reach_hand_anchors(skeleton: &Skeleton, poses: &mut [Pose], first: usize,
     }
 }
 
+/// Finger joints and palm deeper than this inside the scene are pushed out (m): fingers closed on an
+/// object rest on its support, and a millimetre is the metric's own threshold.
+const HAND_SCENE_TOLERANCE: f32 = 0.002;
+/// Push-and-solve rounds per hand and frame (each clears the deepest point it sees).
+const HAND_SCENE_ITERATIONS: usize = 8;
+/// Radius of the wrist, as a probe (m).
+const WRIST_RADIUS: f32 = 0.025;
+/// Radius of a finger joint, as a probe (m).
+const FINGER_RADIUS: f32 = 0.008;
+
+/// How far the hand of `pose` is inside the scene (m, 0 when clear) and the deepest probe point.
+fn hand_depth(skeleton: &Skeleton, pose: &Pose, hand: Hand, scene: &dyn SceneField) -> (f32, Vec3) {
+    let world = skeleton.forward_kinematics(pose);
+    let (wrist, rotation) = (world.positions[hand.wrist()], world.rotations[hand.wrist()]);
+    let (_, _, palm) = rest_frame(hand);
+    // Along each finger: its three joints, the points between them and the tip (a thin shelf board
+    // can pass between two joints).
+    let joints: Vec<usize> = hand.fingers().collect();
+    let mut probes = vec![(wrist + rotation * palm, 0.0), (wrist, WRIST_RADIUS)];
+    for finger in joints.chunks_exact(3) {
+        let p: Vec<Vec3> = finger.iter().map(|&j| world.positions[j]).collect();
+        let tip = p[2] + (p[2] - p[1]) * 0.8;
+        for (a, b) in [(p[0], p[1]), (p[1], p[2]), (p[2], tip)] {
+            probes.push((a, FINGER_RADIUS));
+            probes.push((a.lerp(b, 0.5), FINGER_RADIUS));
+        }
+        probes.push((tip, FINGER_RADIUS));
+    }
+    probes.into_iter().fold((0.0, wrist), |(depth, at), (p, r)| {
+        let d = r - scene.signed_distance(p);
+        if d > depth { (d, p) } else { (depth, at) }
+    })
+}
+
+/// Unit gradient of the scene's distance at `p` (central differences), pointing out of the scene.
+fn outward(scene: &dyn SceneField, p: Vec3) -> Vec3 {
+    let h = 0.005;
+    let d = |o: Vec3| scene.signed_distance(p + o) - scene.signed_distance(p - o);
+    Vec3::new(d(Vec3::X * h), d(Vec3::Y * h), d(Vec3::Z * h)).normalize_or(Vec3::Y)
+}
+
+/// Scene guidance on the played pose: moves each hand of `poses` (output frames
+/// `first..first + poses.len()`) that is inside `scene` out of it, along the distance gradient at its
+/// deepest point, and re-solves the arm there (the wrist keeps its rotation). The push fades to zero
+/// at the hand's anchors (weight `1 - reach_weight`), where the planned grasp is exact and collision
+/// checked. Why here and not in the sampler: played bodies come from the rotation features, which
+/// the feature-space repulsion does not reach; there it can only move the root (docs/DEVIATIONS.md).
+pub fn keep_hands_out_of_scene(
+    skeleton: &Skeleton,
+    poses: &mut [Pose],
+    first: usize,
+    anchors: &[HandAnchor],
+    scene: &dyn SceneField,
+) {
+    for (i, pose) in poses.iter_mut().enumerate() {
+        let f = first + i;
+        for hand in Hand::BOTH {
+            let near = anchors.iter().filter(|a| a.hand == hand).map(|a| reach_weight(f, a.frame)).fold(0.0, f32::max);
+            let strength = 1.0 - near;
+            if strength <= 0.0 {
+                continue;
+            }
+            for _ in 0..HAND_SCENE_ITERATIONS {
+                let (depth, at) = hand_depth(skeleton, pose, hand, scene);
+                if depth <= HAND_SCENE_TOLERANCE {
+                    break;
+                }
+                // Out along the distance gradient; inside a thin board or at its edge that can point
+                // the wrong way, so up and the opposite way are tried too and the shallowest wins.
+                let g = outward(scene, at);
+                let best = [g, Vec3::Y, -g]
+                    .into_iter()
+                    .map(|out| {
+                        let mut trial = pose.clone();
+                        push_hand(skeleton, &mut trial, hand, out * (depth + 0.003) * strength);
+                        (hand_depth(skeleton, &trial, hand, scene).0, trial)
+                    })
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                match best {
+                    Some((d, trial)) if d < depth => *pose = trial,
+                    _ => break,
+                }
+            }
+        }
+    }
+}
+
+/// Moves the wrist of `hand` by `shift` (world), re-solving the arm; the wrist keeps its rotation.
+fn push_hand(skeleton: &Skeleton, pose: &mut Pose, hand: Hand, shift: Vec3) {
+    let world = skeleton.forward_kinematics(pose);
+    let chain = TwoBoneChain::arm(hand);
+    let rotation = world.rotations[hand.wrist()];
+    let heading = Quat::from_rotation_y(heading_of(pose.local_rotations[PELVIS]));
+    let pole = world.positions[chain.mid] + heading * Vec3::new(0.0, -0.001, -0.002);
+    solve_two_bone(skeleton, pose, chain, world.positions[hand.wrist()] + shift, pole);
+    let solved = skeleton.forward_kinematics(pose);
+    set_world_rotation(pose, &solved.rotations, hand.wrist(), rotation);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -373,6 +478,37 @@ mod tests {
         let mid = sk.forward_kinematics(&poses[20]).positions[Hand::Right.wrist()];
         let d0 = rest.positions[Hand::Right.wrist()].distance(target);
         assert!(mid.distance(target) < d0 && mid.distance(target) > 0.01);
+    }
+
+    #[test]
+    fn hands_inside_a_table_are_moved_out_except_at_their_anchor() {
+        use crate::grasp::optimizer::FnField;
+        let sk = Skeleton::canonical();
+        let rest = sk.forward_kinematics(&Pose::rest(&sk));
+        let wrist = rest.positions[Hand::Right.wrist()];
+        // A 4 cm table top through the hanging right wrist, reaching 10 cm past it on every side.
+        let (centre, half) = (wrist, Vec3::new(0.1, 0.02, 0.1));
+        let table = FnField(move |p: Vec3| {
+            let q = (p - centre).abs() - half;
+            q.max(Vec3::ZERO).length() + q.max_element().min(0.0)
+        });
+        let mut poses: Vec<Pose> = (0..60).map(|_| Pose::rest(&sk)).collect();
+        let anchor = HandAnchor {
+            frame: 50,
+            hand: Hand::Right,
+            wrist_position: wrist,
+            wrist_rotation: rest.rotations[Hand::Right.wrist()],
+        };
+        assert!(hand_depth(&sk, &poses[0], Hand::Right, &table).0 > 0.02, "the test hand starts inside");
+        keep_hands_out_of_scene(&sk, &mut poses, 0, &[anchor], &table);
+        for f in [0, 10, 25] {
+            let depth = hand_depth(&sk, &poses[f], Hand::Right, &table).0;
+            assert!(depth <= HAND_SCENE_TOLERANCE, "frame {f}: {depth}");
+        }
+        // At the anchor the planned grasp rules; the left hand was never inside.
+        let at = sk.forward_kinematics(&poses[50]);
+        assert!(at.positions[Hand::Right.wrist()].distance(wrist) < 1e-5);
+        assert_eq!(poses[10].local_rotations[crate::skeleton::LEFT_SHOULDER], Pose::rest(&sk).local_rotations[crate::skeleton::LEFT_SHOULDER]);
     }
 }
 

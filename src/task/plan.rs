@@ -55,7 +55,12 @@ pub struct TaskPlannerConfig {
     pub planner: PlannerConfig,
     pub path: PathConfig,
     pub optimizer: OptimizerConfig,
+    /// The sampler's guidance. Its scene term stays off in tasks: it can only move the root there
+    /// (the played body comes from rotation features), and the root already follows a clear route.
     pub guidance: GuidanceConfig,
+    /// Scene guidance on the played pose: hands inside the scene are moved out of it
+    /// ([`crate::diffusion::contact::keep_hands_out_of_scene`]).
+    pub scene_guidance: bool,
     /// `None`: right hand first, then left.
     pub hand: Option<Hand>,
     pub grasp_candidates: usize,
@@ -85,6 +90,7 @@ impl Default for TaskPlannerConfig {
             path: PathConfig::default(),
             optimizer: OptimizerConfig::default(),
             guidance: GuidanceConfig::default(),
+            scene_guidance: true,
             hand: None,
             grasp_candidates: 10,
             seed: 0,
@@ -127,6 +133,9 @@ pub struct TaskPlan {
     /// The last planned pelvis anchor (world), where the character ends.
     pub final_pelvis: Vec3,
     pub root_correction: bool,
+    /// The scene without the handled object, for the scene guidance of the played hands (`None`
+    /// when it is off or nothing is handled).
+    pub scene: Option<Arc<SceneSdf>>,
     pub planning_ms: f64,
 }
 
@@ -146,6 +155,16 @@ pub struct TaskPlanner {
     pub config: TaskPlannerConfig,
     /// The SGAP model; without it (or when it finds nothing) the grasp optimizer answers.
     pub sgap: Option<Arc<SgapModel>>,
+}
+
+/// The scene without object `id` (and without despawned objects): what the handled object's
+/// grasps and the played hands are checked against.
+fn scene_without(scene: &TriangleScene, id: ObjectId) -> Result<Arc<SceneSdf>, TaskFailure> {
+    let others: Vec<ObjectId> =
+        scene.object_ids().filter(|i| *i != id && scene.object(*i).is_ok_and(|o| o.alive)).collect();
+    SceneSdf::for_objects(scene, &others)
+        .map(Arc::new)
+        .map_err(|e| TaskFailure::NoScene(format!("scene without the object: {e}")))
 }
 
 /// The id of the object a task refers to, alive and movable.
@@ -302,10 +321,7 @@ impl TaskPlanner {
                 let shape = GraspObject::new(&o.label).map_err(|e| TaskFailure::NoGrasp(e.to_string()))?;
                 let (_, rotation, position) = o.transform.to_scale_rotation_translation();
                 let from = ObjectPose::new(position.into(), yaw_of(rotation));
-                let others: Vec<ObjectId> =
-                    scene.object_ids().filter(|i| *i != id && scene.object(*i).is_ok_and(|o| o.alive)).collect();
-                let env = SceneSdf::for_objects(scene, &others)
-                    .map_err(|e| TaskFailure::NoScene(format!("scene without the object: {e}")))?;
+                let env = scene_without(scene, id)?;
                 // The target: no part of the object may sit inside the scene.
                 let step = (shape.surface_points.len() / 400).max(1);
                 let deepest = shape
@@ -396,6 +412,7 @@ impl TaskPlanner {
                     object,
                     holds,
                     exclude,
+                    scene: Some(env),
                     final_pelvis,
                     started,
                 }));
@@ -458,6 +475,7 @@ impl TaskPlanner {
             object,
             holds: Vec::new(),
             exclude,
+            scene: None,
             final_pelvis,
             started,
         }))
@@ -545,6 +563,7 @@ impl TaskPlanner {
             object: Some(object),
             holds,
             exclude: Some(id),
+            scene: Some(scene_without(nav.scene(), id)?),
             final_pelvis,
             started,
         }))
@@ -604,6 +623,7 @@ impl TaskPlanner {
             object: a.object,
             final_pelvis: a.final_pelvis,
             root_correction: c.root_correction,
+            scene: a.scene.filter(|_| c.scene_guidance),
             planning_ms: a.started.elapsed().as_secs_f64() * 1e3,
         }
     }
@@ -652,6 +672,7 @@ struct FinishArgs<'a> {
     object: Option<ObjectTrackRule>,
     holds: Vec<FingerHold>,
     exclude: Option<ObjectId>,
+    scene: Option<Arc<SceneSdf>>,
     final_pelvis: Vec3,
     started: Instant,
 }

@@ -11,7 +11,7 @@ use super::track::{RootCorrection, finger_hold_weight};
 use super::{Task, TaskFailure, TaskPhase};
 use crate::corpus::ObjectTrack;
 use crate::diffusion::autoregress::{MotionGenerator, SegmentTiming};
-use crate::diffusion::contact::{FootLock, KeyPose, blend_key_poses, reach_hand_anchors};
+use crate::diffusion::contact::{FootLock, KeyPose, blend_key_poses, keep_hands_out_of_scene, reach_hand_anchors};
 use crate::diffusion::sampler::{SampleError, ScoMoGen};
 use crate::grasp::ObjectPose;
 use crate::motion::{ActionLabel, MotionClip};
@@ -260,6 +260,9 @@ impl TaskRunner {
         blend_key_poses(&mut batch, first, &keys);
         self.feet.apply(&self.skeleton, &mut batch, plan.motion.floor_y);
         reach_hand_anchors(&self.skeleton, &mut batch, first, &plan.motion.hands);
+        if let Some(scene) = &plan.scene {
+            keep_hands_out_of_scene(&self.skeleton, &mut batch, first, &plan.motion.hands, scene.as_ref());
+        }
         for (f, mut pose) in (first..limit).zip(batch) {
             for hold in &plan.motion.finger_holds {
                 let w = finger_hold_weight(hold, f);

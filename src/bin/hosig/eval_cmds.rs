@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use bevy::math::{Vec2, Vec3};
-use bevy_hosig::diffusion::sampler::{GuidanceConfig, SCENE_WEIGHT, ScoMoGen};
+use bevy_hosig::diffusion::sampler::ScoMoGen;
 use bevy_hosig::eval::cases::{BenchmarkOptions, FIRST_EVAL_SEED, markdown, nav_scene, run_benchmark, summarize};
 use bevy_hosig::eval::{CaseSpec, measure_case, run_case};
 use bevy_hosig::export::animated_glb;
@@ -47,7 +47,7 @@ pub struct PipelineArgs {
     /// Use the grasp optimizer even when an SGAP model exists.
     #[arg(long)]
     optimizer: bool,
-    /// Turn SCoMoGen's scene guidance off (ablation).
+    /// Turn the scene guidance off (ablation): hands inside the scene are left there.
     #[arg(long)]
     no_scene_guidance: bool,
     /// SGAP without scene awareness (ablation): loads assets/models/sgap_noscene.safetensors.
@@ -59,11 +59,8 @@ pub struct PipelineArgs {
 
 /// The planner and where its grasps come from (`sgap`, `sgap_noscene`, `optimizer`).
 fn planner_of(a: &PipelineArgs, seed: u64) -> Result<(TaskPlanner, &'static str), String> {
-    let mut config = TaskPlannerConfig { seed, ..TaskPlannerConfig::default() };
-    // The guidance's default leaves the scene term off (docs/MODELS.md); the paper's pipeline has
-    // it on, as `hosig motion` does, and the ablation turns it off.
-    config.guidance =
-        GuidanceConfig { scene_weight: if a.no_scene_guidance { 0.0 } else { SCENE_WEIGHT }, ..config.guidance };
+    // Scene guidance acts on the played hands (the planner's default); the ablation turns it off.
+    let mut config = TaskPlannerConfig { seed, scene_guidance: !a.no_scene_guidance, ..TaskPlannerConfig::default() };
     if a.navigator == Navigator::Plain {
         config.planner = PlannerConfig::plain();
     }
