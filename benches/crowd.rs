@@ -15,7 +15,10 @@
 //! - from [`HosigStats`]: the segment switches and how many had the next segment ready.
 //!
 //! `cargo bench --bench crowd` (release) runs 60 s of play; `cargo test --benches` runs 2 s.
-//! `CROWD_SECONDS=N` overrides the length.
+//! `CROWD_SECONDS=N` overrides the length; `CROWD_NICE=N` the plugin's `background_nice` (0: the
+//! background threads at the main thread's priority). Frames whose plugin span goes over 4 ms are
+//! listed with their wall time split into CPU time, time waiting for a core (the thread's run-queue
+//! delay) and the rest.
 
 use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
@@ -59,12 +62,22 @@ fn thread_cpu() -> Duration {
     if ok { Duration::new(t.sec as u64, t.nsec as u32) } else { Duration::ZERO }
 }
 
-/// The plugin's span of this frame (wall, thread CPU), summed over both schedules.
+/// Time the calling thread spent runnable but waiting for a core (Linux `schedstat`: the run
+/// queue's delay; zero where it cannot be read). Wall time that is neither CPU time nor this was
+/// spent blocked or with the virtual CPU itself descheduled by the hypervisor (steal).
+fn thread_run_delay() -> Duration {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
+    Duration::from_nanos(s.split_whitespace().nth(1).and_then(|d| d.parse().ok()).unwrap_or(0))
+}
+
+/// The plugin's span of this frame (wall, thread CPU, waiting for a core), summed over both
+/// schedules.
 #[derive(Resource, Default)]
 struct Probe {
-    started: Option<(Instant, Duration)>,
+    started: Option<(Instant, Duration, Duration)>,
     wall: Duration,
     cpu: Duration,
+    delay: Duration,
     /// Thread CPU time per set: Perceive, Plan, Sample, Apply, and the pose sets.
     sets: [Duration; 5],
     lap: Duration,
@@ -73,8 +86,9 @@ struct Probe {
 const SETS: [&str; 5] = ["Perceive", "Plan", "Sample", "Apply", "PoseSystems (PostUpdate)"];
 
 fn mark_start(mut p: ResMut<Probe>) {
+    let delay = thread_run_delay();
     let cpu = thread_cpu();
-    p.started = Some((Instant::now(), cpu));
+    p.started = Some((Instant::now(), cpu, delay));
     p.lap = cpu;
 }
 
@@ -88,9 +102,10 @@ fn lap(k: usize) -> impl FnMut(ResMut<Probe>) {
 }
 
 fn mark_end(mut p: ResMut<Probe>) {
-    if let Some((wall, cpu)) = p.started.take() {
+    if let Some((wall, cpu, delay)) = p.started.take() {
         p.wall += wall.elapsed();
         p.cpu += thread_cpu().saturating_sub(cpu);
+        p.delay += thread_run_delay().saturating_sub(delay);
     }
 }
 
@@ -295,12 +310,16 @@ fn main() {
         checked.elapsed().as_secs_f64()
     );
 
+    let nice = std::env::var("CROWD_NICE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(HosigPlugin::default().background_nice);
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
         AssetPlugin { file_path: assets.into(), ..Default::default() },
         TransformPlugin,
-        HosigPlugin::default(),
+        HosigPlugin { background_nice: nice, ..HosigPlugin::default() },
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / FPS)))
     .init_resource::<Probe>()
@@ -351,7 +370,8 @@ fn main() {
         w.spawn((HosigCharacter, Npc, Transform::from_xyz(p[0], metadata.floor_height, p[1])));
     }
     println!(
-        "crowd: {NPCS} NPCs, {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps",
+        "crowd: {NPCS} NPCs, {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps, \
+         background threads at nice {nice}",
         app.world().resource::<Driver>().at.len(),
         spots.len(),
         b.max[0] - b.min[0],
@@ -383,6 +403,8 @@ fn main() {
     let mut late = 0usize;
     let mut busy_sum = 0usize;
     let mut per_set: [Vec<f64>; 5] = Default::default();
+    // The plugin span of frames over SPIKE_MS: (frame, wall, CPU, waiting for a core) in ms.
+    let mut spikes: Vec<(usize, f64, f64, f64)> = Vec::new();
     let start = Instant::now();
     for k in 0..frames {
         *app.world_mut().resource_mut::<Probe>() = Probe::default();
@@ -395,6 +417,10 @@ fn main() {
         let p = app.world().resource::<Probe>();
         plugin_ms.push(p.wall.as_secs_f64() * 1e3);
         plugin_cpu_ms.push(p.cpu.as_secs_f64() * 1e3);
+        if p.wall.as_secs_f64() * 1e3 > SPIKE_MS {
+            let ms = |d: Duration| d.as_secs_f64() * 1e3;
+            spikes.push((k, ms(p.wall), ms(p.cpu), ms(p.delay)));
+        }
         for (k, d) in p.sets.iter().enumerate() {
             per_set[k].push(d.as_secs_f64() * 1e3);
         }
@@ -426,6 +452,13 @@ fn main() {
     report("app.update() (CPU)", &update_cpu_ms);
     for (k, ms) in per_set.iter().enumerate() {
         report(&format!("  CPU in {}", SETS[k]), ms);
+    }
+    for (k, wall, cpu, delay) in &spikes {
+        println!(
+            "    plugin span over {SPIKE_MS} ms at frame {k}: wall {wall:.3} ms = CPU {cpu:.3} + waiting for a core \
+             {delay:.3} + neither (blocked, or the virtual CPU descheduled) {:.3}",
+            (wall - cpu - delay).max(0.0)
+        );
     }
     println!(
         "  segment switches {switches}, next segment ready {ready_switches} ({:.1} %), stalled frames {}",

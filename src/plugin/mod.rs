@@ -20,6 +20,7 @@ use crate::skeleton::Pose;
 mod assets;
 #[cfg(feature = "viewer")]
 mod debug;
+mod priority;
 mod scene;
 mod tasks;
 
@@ -79,7 +80,8 @@ pub struct HosigRig {
 #[derive(Component, Clone, Debug, Default)]
 pub struct CurrentPose(pub Option<Pose>);
 
-/// A rig that has been bound: its joint entities (in [`RigSkeleton`] order) and its retargeter.
+/// A rig that has been bound: its joint entities (in [`RigSkeleton`] order) and its retargeter
+/// (driving the rig facing the character's +Z, [`Retargeter::face_forward`]).
 #[derive(Component)]
 pub struct BoundRig {
     pub joints: Vec<Entity>,
@@ -189,7 +191,9 @@ fn bind_one(
         }
     }
     let map = rig.map.clone().unwrap_or_else(|| RigMap::detect(&skeleton));
-    let retargeter = Retargeter::new(skeleton, &map).map_err(|e| e.to_string())?;
+    // The character's transform says where it faces: the rig faces its +Z whatever way the file
+    // turns it (a glTF armature node a quarter turn round, say), as our humanoid does.
+    let retargeter = Retargeter::new(skeleton, &map).map_err(|e| e.to_string())?.face_forward();
     Ok(BoundRig { joints, retargeter })
 }
 

@@ -112,7 +112,9 @@ pub(crate) fn start_scene_builds(
     excluded: Query<(), Or<(With<HosigObject>, With<HosigCharacter>)>>,
     objects: Query<(Entity, &HosigObject, &Transform, Option<&Carried>)>,
     assets: Option<Res<Assets<Mesh>>>,
+    settings: Option<Res<super::HosigSettings>>,
 ) {
+    let nice = settings.map_or(0, |s| s.background_nice);
     for (root, hs, nav, dirty) in &scenes {
         if nav.is_some() && !dirty {
             continue;
@@ -160,6 +162,7 @@ pub(crate) fn start_scene_builds(
             objects.iter().map(|(e, o, t, c)| (e, o.kind.clone(), c.map_or(*t, |c| c.resting))).collect();
         let (cloud, map) = (hs.cloud.clone(), hs.map.clone());
         let task = AsyncComputeTaskPool::get().spawn(async move {
+            super::priority::lower_current_thread(nice);
             let mut nav = NavScene::new(scene, cloud, map).map_err(|e| e.to_string())?;
             let mut ids = HashMap::new();
             for (e, kind, t) in objects {

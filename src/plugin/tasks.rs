@@ -26,20 +26,22 @@ use bevy::prelude::*;
 use bevy::tasks::futures::check_ready;
 use bevy::tasks::{AsyncComputeTaskPool, Task as BgTask};
 
+use super::priority::lower_current_thread;
 use super::assets::{HosigModels, ModelLoads, poll_model_loads, register_model_assets, start_model_loads};
 use super::scene::{
     Carried, HosigObject, SceneBuild, SceneNav, mark_changed_scenes, poll_scene_builds, start_scene_builds,
     sync_objects,
 };
-use super::{CurrentPose, HosigPosePlugin, HosigRig};
+use super::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig};
 use crate::diffusion::sampler::GuidanceConfig;
 use crate::grasp::ObjectPose;
 use crate::motion::FPS;
+use crate::rig::Retargeter;
 use crate::scene::ObjectId;
 use crate::skeleton::rotation::heading_of;
 use crate::skeleton::{PELVIS, Pose, Skeleton, standing_pose};
 use crate::task::{
-    ChairRef, FrameSpan, ObjectRef, RouteSample, Task, TaskFailure, TaskPhase, TaskPlan, TaskPlanner,
+    ChairRef, FrameSpan, ObjectRef, ObjectTrackRule, RouteSample, Task, TaskFailure, TaskPhase, TaskPlan, TaskPlanner,
     TaskPlannerConfig, TaskRunner, first_blocked, route_samples,
 };
 
@@ -72,6 +74,11 @@ pub struct HosigPlugin {
     pub sgap_model: Option<String>,
     pub guidance: GuidanceConfig,
     pub planner: TaskPlannerConfig,
+    /// The Unix nice value (0 to 19) the async compute threads running the plugin's background work
+    /// are lowered to, so that where cores are few they give way to the main thread whenever it
+    /// wakes for a frame instead of holding its core for milliseconds (Linux; 0 leaves them alone).
+    /// A lowered thread stays lowered for the pool's other work: raising it back needs privileges.
+    pub background_nice: i32,
 }
 
 impl Default for HosigPlugin {
@@ -83,6 +90,7 @@ impl Default for HosigPlugin {
             sgap_model: Some("models/sgap.safetensors".into()),
             guidance: GuidanceConfig::default(),
             planner: TaskPlannerConfig::default(),
+            background_nice: 10,
         }
     }
 }
@@ -99,6 +107,8 @@ pub struct HosigSettings {
     /// A re-plan takes over this many frames after the frame playing when a closure is found, so
     /// playback goes on while the new plan is made.
     pub replan_lead_frames: usize,
+    /// See [`HosigPlugin::background_nice`].
+    pub background_nice: i32,
 }
 
 /// Counters of the pipeline, for benchmarks and the debug view.
@@ -138,6 +148,7 @@ impl Plugin for HosigPlugin {
             motion_model: self.motion_model.clone(),
             sgap_model: self.sgap_model.clone(),
             replan_lead_frames: 10,
+            background_nice: self.background_nice,
         })
         .init_resource::<HosigModels>()
         .init_resource::<ModelLoads>()
@@ -605,7 +616,9 @@ fn start_tasks(
         let start = world_pose(transform, current);
         let nav = Arc::clone(&scene.nav);
         let planner = TaskPlanner { config: settings.planner.clone(), sgap: models.sgap.ready() };
+        let nice = settings.background_nice;
         let bg = AsyncComputeTaskPool::get().spawn(async move {
+            lower_current_thread(nice);
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
             let mut runner = TaskRunner::new(core, start);
             runner.plan(&planner, &nav, model)?;
@@ -689,7 +702,9 @@ fn check_routes(
         }
         if active.check.is_none() && active.checked_revision != Some(scene.revision) {
             let (nav, route) = (Arc::clone(&scene.nav), Arc::clone(&active.route));
+            let nice = settings.background_nice;
             let task = pool.spawn(async move {
+                lower_current_thread(nice);
                 let nav = nav.read().ok()?;
                 first_blocked(&route, nav.map(), now)
             });
@@ -735,7 +750,9 @@ fn check_routes(
         let nav = Arc::clone(&scene.nav);
         let planner = TaskPlanner { config: settings.planner.clone(), sgap: models.sgap.ready() };
         let core = old.task.clone();
+        let nice = settings.background_nice;
         let task = pool.spawn(async move {
+            lower_current_thread(nice);
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
             let plan = planner.replan(&nav, &start, &old, local, object_id, object_now)?;
             let route = route_samples(&plan, nav.map(), after + 1).into();
@@ -794,6 +811,7 @@ fn step_sampling(
     mut registry: ResMut<TaskRegistry>,
     settings: Res<HosigSettings>,
     mut tasks: Query<(Entity, &mut ActiveTask)>,
+    rigs: Query<(&BoundRig, &Transform), With<HosigCharacter>>,
     mut objects: Query<&mut Transform, (With<HosigObject>, Without<HosigCharacter>)>,
     mut completed: MessageWriter<TaskCompleted>,
     mut failed: MessageWriter<TaskFailed>,
@@ -821,7 +839,15 @@ fn step_sampling(
             }
             let have = active.object_poses.len().saturating_sub(active.plan_offset);
             if let Some(new) = runner.object_poses().get(have..) {
+                let first = active.object_poses.len();
                 active.object_poses.extend_from_slice(new);
+                // The track holds the object at the canonical wrist; a rig's hand is elsewhere.
+                if let (Ok((rig, transform)), Some(rule)) =
+                    (rigs.get(e), runner.plan_ref().and_then(|p| p.object.as_ref()))
+                {
+                    let held = RigHold { retargeter: &rig.retargeter, rule, y: transform.translation.y };
+                    held.apply(&active.frames, active.plan_offset, first, &mut active.object_poses);
+                }
             }
             match result {
                 Ok(done) => {
@@ -859,11 +885,51 @@ fn step_sampling(
     for &(_, e) in waiting.iter().take(free) {
         let Ok((_, mut active)) = tasks.get_mut(e) else { continue };
         if let Some(Slot::Ready(mut runner)) = active.slot.take() {
-            let budget = settings.sampling_budget;
+            let (budget, nice) = (settings.sampling_budget, settings.background_nice);
             active.slot = Some(Slot::Stepping(pool.spawn(async move {
+                lower_current_thread(nice);
                 let r = runner.step_for(budget);
                 (runner, r)
             })));
+        }
+    }
+}
+
+/// Puts the object, between grasp and release, in a rig's own hand: the track rule's offset (planned
+/// for the canonical wrist) placed on the rig's hand bone in the retargeted pose of each frame, the
+/// same pose and model the pose pipeline writes onto the joints. The rule's blends into and out of the
+/// hand are kept. For our humanoid the hand bone is the canonical wrist and nothing changes.
+struct RigHold<'a> {
+    retargeter: &'a Retargeter,
+    rule: &'a ObjectTrackRule,
+    /// The character's height (playback keeps it).
+    y: f32,
+}
+
+impl RigHold<'_> {
+    /// Re-places the object poses of task frames `from..` (`frames`: the world poses; the plan's frame
+    /// 0 is task frame `plan_offset`).
+    fn apply(&self, frames: &[Pose], plan_offset: usize, from: usize, objects: &mut [(Vec3, Quat)]) {
+        let rule = self.rule;
+        for (f, object) in objects.iter_mut().enumerate().skip(from) {
+            let Some(local) = f.checked_sub(plan_offset).filter(|l| (rule.grasp_frame..rule.release_frame).contains(l))
+            else {
+                continue;
+            };
+            let Some(pose) = frames.get(f) else { continue };
+            // The character's transform and model-space pose at this frame, as playback splits them.
+            let (root, model) = pose_to_transform(pose, self.y);
+            let rig_pose = self.retargeter.retarget(&model);
+            let Some(hand) = self.retargeter.joint_frame(&rig_pose, rule.hand.wrist()) else { continue };
+            let (grip, _) = hand.place(rule.offset_position, rule.offset_rotation);
+            let grip = root.transform_point(grip);
+            // The wrist at which the rule's offset lands on the rig's grip (the rule blends from it).
+            let wrist_rotation = (root.rotation * hand.rotation).normalize();
+            let wrist = grip - wrist_rotation * rule.offset_position;
+            let at = rule.at(local, (wrist, wrist_rotation));
+            if at.0.is_finite() && at.1.is_finite() {
+                *object = at;
+            }
         }
     }
 }

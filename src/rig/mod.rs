@@ -7,6 +7,12 @@
 //! whatever its own rest pose (A-pose, bent fingers), its bones then follow the canonical bones'
 //! directions, and its own bone rolls are kept. Unmapped target joints keep their rest rotation
 //! relative to their parent. Root motion is scaled by the ratio of leg lengths.
+//!
+//! The driven rig faces its file's forward (`facing`: canonical motion is expressed in the rig's
+//! model frame turned by it) or, after [`Retargeter::face_forward`], canonical +Z whatever way the
+//! file turns it (what the Bevy layer does: the character entity's transform says where it faces).
+//! [`Retargeter::joint_frame`] says where a canonical joint's frame is on the driven rig, for
+//! placing what is held in it (a grasped object in the wrist's) on the rig's own bone.
 
 pub mod gltf_rig;
 
@@ -202,6 +208,26 @@ pub struct RigPose {
     pub rotations: Vec<Quat>,
 }
 
+/// A canonical joint's frame on a driven rig, in the rig's model space ([`Retargeter::joint_frame`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointFrame {
+    /// The position of the rig joint the canonical joint drives.
+    pub position: Vec3,
+    /// The canonical joint's rotation as the rig shows it: the rig bone's rotation less its rest
+    /// alignment, so an offset in the canonical joint's frame keeps its place relative to the bone.
+    pub rotation: Quat,
+    /// The rig bone's length over the canonical one (towards the bone's child joint), to scale
+    /// offsets by: a larger hand holds its grip further from the wrist.
+    pub scale: f32,
+}
+
+impl JointFrame {
+    /// An offset given in the canonical joint's frame (position, rotation), placed on the rig.
+    pub fn place(&self, position: Vec3, rotation: Quat) -> (Vec3, Quat) {
+        (self.position + self.rotation * (position * self.scale), (self.rotation * rotation).normalize())
+    }
+}
+
 /// Precomputed retargeting from the canonical skeleton onto one rig.
 #[derive(Clone, Debug)]
 pub struct Retargeter {
@@ -211,6 +237,13 @@ pub struct Retargeter {
     /// Yaw from the canonical forward (+Z) to the rig's forward in its model space: canonical
     /// motion is expressed in this rotated frame, so a rig modelled facing +X walks towards +X.
     facing: Quat,
+    /// A yaw of the whole driven rig about its model-space origin: identity (it faces `facing`) or
+    /// `facing⁻¹` (it faces canonical +Z, [`Retargeter::face_forward`]).
+    turn: Quat,
+    /// For each canonical joint, the rig joint it drives.
+    resolved: Vec<Option<usize>>,
+    /// For each canonical joint, the rig's bone length over the canonical one ([`JointFrame::scale`]).
+    bone_ratio: Vec<f32>,
     root: usize,
     /// The rig's rest pelvis position in model space, raised so its feet stand on y = 0.
     root_rest_world: Vec3,
@@ -265,16 +298,89 @@ impl Retargeter {
             rest_pos[resolved[floor_joint].expect("checked")].y - canonical_rest[floor_joint].y * root_scale;
         let mut root_rest_world = rest_pos[root];
         root_rest_world.y -= rig_floor;
-        Ok(Self { root_rest_world, rig, drive, facing, root, root_scale, canonical })
+        let bone_ratio = (0..JOINT_COUNT)
+            .map(|j| {
+                let bone = crate::skeleton::bone_child(j).and_then(|c| Some((c, resolved[j]?, resolved[c]?)));
+                let ratio = bone.map(|(c, k, kc)| {
+                    (rest_pos[kc] - rest_pos[k]).length() / (canonical_rest[c] - canonical_rest[j]).length().max(1e-6)
+                });
+                ratio.filter(|r| r.is_finite() && *r > 1e-3).unwrap_or(root_scale)
+            })
+            .collect();
+        Ok(Self {
+            root_rest_world,
+            rig,
+            drive,
+            facing,
+            turn: Quat::IDENTITY,
+            resolved,
+            bone_ratio,
+            root,
+            root_scale,
+            canonical,
+        })
+    }
+
+    /// Drives the rig facing canonical +Z in its model space whatever way its file turns it (the
+    /// whole rig is turned by the inverse of [`Retargeter::facing`] about the model-space origin):
+    /// where the model space is a character's, whose transform carries the heading of the motion.
+    pub fn face_forward(mut self) -> Self {
+        self.turn = self.facing.inverse();
+        self
     }
 
     pub fn rig(&self) -> &RigSkeleton {
         &self.rig
     }
 
-    /// The yaw from canonical forward (+Z) to the rig's forward in its model space.
+    /// The yaw from canonical forward (+Z) to the rig's forward in its model space, as modelled.
     pub fn facing(&self) -> Quat {
         self.facing
+    }
+
+    /// The yaw from canonical forward (+Z) to where the driven rig faces in its model space:
+    /// [`Retargeter::facing`], or identity after [`Retargeter::face_forward`]. Canonical motion
+    /// appears on the rig turned by it.
+    pub fn driven_facing(&self) -> Quat {
+        (self.turn * self.facing).normalize()
+    }
+
+    /// The rig joint that canonical joint `j` drives.
+    pub fn rig_joint(&self, j: JointId) -> Option<usize> {
+        self.resolved.get(j).copied().flatten()
+    }
+
+    /// The model-space transform of rig joint `k` in `pose`: the root parent, then the joints' local
+    /// transforms with their rest scales, as the engine composes the joint transforms written from
+    /// the pose.
+    pub fn joint_model_transform(&self, pose: &RigPose, k: usize) -> Affine3A {
+        let mut m = Affine3A::IDENTITY;
+        let mut joint = Some(k);
+        while let Some(x) = joint {
+            let local =
+                Affine3A::from_scale_rotation_translation(self.rig.rest_local[x].2, pose.rotations[x], pose.translations[x]);
+            m = local * m;
+            joint = self.rig.parents[x];
+        }
+        self.rig.root_parent * m
+    }
+
+    /// Where canonical joint `j`'s frame is on the rig in `pose` (a [`Retargeter::retarget`] result),
+    /// in model space: on the rig joint it drives, from that joint's transform in the pose. `None`
+    /// when `j` drives no rig joint. An offset planned in the canonical joint's frame (a grasped
+    /// object in the wrist's) placed with [`JointFrame::place`] follows the rig's own bone.
+    pub fn joint_frame(&self, pose: &RigPose, j: JointId) -> Option<JointFrame> {
+        let k = self.rig_joint(j)?;
+        let (_, offset) = self.drive[k]?;
+        let m = self.joint_model_transform(pose, k);
+        let bone = Quat::from_mat3a(&orthonormal(m.matrix3)).normalize();
+        // The bone's rotation is `turn * facing * G_c * facing⁻¹ * offset`: the canonical joint's
+        // rotation as the rig shows it is `turn * facing * G_c`.
+        Some(JointFrame {
+            position: Vec3::from(m.translation),
+            rotation: (bone * offset.inverse() * self.facing).normalize(),
+            scale: self.bone_ratio[j],
+        })
     }
 
     /// How much the rig's legs are longer than the canonical ones.
@@ -290,22 +396,34 @@ impl Retargeter {
         let mut rotations = vec![Quat::IDENTITY; n];
         let mut translations: Vec<Vec3> = self.rig.rest_local.iter().map(|(t, _, _)| *t).collect();
         let (_, parent_rot, _) = self.rig.root_parent.to_scale_rotation_translation();
+        let frame = self.turn * self.facing;
         for k in 0..n {
-            let parent_world = self.rig.parents[k].map_or(parent_rot, |p| world[p]);
+            // Joints under the root parent are turned with the whole rig.
+            let parent_world = self.rig.parents[k].map_or(self.turn * parent_rot, |p| world[p]);
             world[k] = match self.drive[k] {
-                Some((j, offset)) => (self.facing * world_c.rotations[j] * self.facing.inverse() * offset).normalize(),
+                Some((j, offset)) => (frame * world_c.rotations[j] * self.facing.inverse() * offset).normalize(),
                 None => parent_world * self.rig.rest_local[k].1,
             };
-            rotations[k] = (parent_world.inverse() * world[k]).normalize();
+            let parent = self.rig.parents[k].map_or(parent_rot, |p| world[p]);
+            rotations[k] = (parent.inverse() * world[k]).normalize();
+        }
+        let turned = !self.turn.abs_diff_eq(Quat::IDENTITY, 1e-7);
+        if turned {
+            // Other joints under the root parent keep their rest offsets, turned with the rig.
+            let inv = self.rig.root_parent.inverse();
+            for k in (0..n).filter(|&k| self.rig.parents[k].is_none() && k != self.root) {
+                translations[k] = inv.transform_point3(self.turn * self.rig.root_parent.transform_point3(translations[k]));
+            }
         }
         // Root: planar motion scaled by leg length, height relative to the rig's own standing height.
         let c = self.facing * pose.root_translation;
         let rest_h = self.canonical.rest_pelvis_height();
-        let target = Vec3::new(
-            c.x * self.root_scale,
-            self.root_rest_world.y + (c.y - rest_h) * self.root_scale,
-            c.z * self.root_scale,
-        );
+        let target = self.turn
+            * Vec3::new(
+                c.x * self.root_scale,
+                self.root_rest_world.y + (c.y - rest_h) * self.root_scale,
+                c.z * self.root_scale,
+            );
         let to_parent = match self.rig.parents[self.root] {
             Some(_) => None, // a mapped pelvis below other joints: keep its rest offset
             None => Some(self.rig.root_parent.inverse()),
@@ -377,10 +495,10 @@ mod tests {
         assert!((out.translations[PELVIS] - pose.root_translation).length() < 1e-5);
     }
 
-    #[test]
-    fn a_foreign_rig_follows_bone_directions() {
-        // A rig with other names, longer bones, an A-pose (arms 40 degrees down), rolled bone frames
-        // and a scaled, rotated armature above it.
+    /// A rig with other names, longer bones (1.2), an A-pose (arms 40 degrees down), rolled bone
+    /// frames and a scaled, rotated armature above it; the armature compensated so the rig stands in
+    /// model space as ours does, or (`turned`) not: the rig then faces 1 rad from +Z.
+    fn foreign_rig(turned: bool) -> RigSkeleton {
         let sk = Skeleton::canonical();
         let map = RigMap::mixamo();
         let mut rest_local = Vec::new();
@@ -435,10 +553,18 @@ mod tests {
         let inv = armature.inverse();
         let (t0, r0, _) = rest_local[0];
         let root_model = Affine3A::from_rotation_translation(r0, t0);
-        let root_local = inv * root_model;
+        let turn = if turned { Affine3A::from_rotation_y(1.0) } else { Affine3A::IDENTITY };
+        let root_local = inv * turn * root_model;
         let (s, r, t) = root_local.to_scale_rotation_translation();
         rest_local[0] = (t, r, s);
-        let rig = RigSkeleton { names, parents: PARENTS.to_vec(), rest_local, root_parent: armature };
+        RigSkeleton { names, parents: PARENTS.to_vec(), rest_local, root_parent: armature }
+    }
+
+    #[test]
+    fn a_foreign_rig_follows_bone_directions() {
+        let sk = Skeleton::canonical();
+        let map = RigMap::mixamo();
+        let rig = foreign_rig(false);
         assert_eq!(RigMap::detect(&rig).name, "mixamo");
         let r = Retargeter::new(rig.clone(), &map).unwrap();
         assert!((r.root_scale() - 1.2).abs() < 1e-3);
@@ -454,6 +580,71 @@ mod tests {
         }
         // Planar root motion scaled by the leg ratio.
         assert!((got[PELVIS].x - 0.5 * 1.2).abs() < 1e-3 && (got[PELVIS].z - 1.2).abs() < 1e-3, "{}", got[PELVIS]);
+    }
+
+    /// The rig's joint positions against `frame.place` of the canonical joints' offsets in the
+    /// canonical wrist's frame: the hand's finger bases land where the rig's are.
+    fn assert_hand_follows(r: &Retargeter, rig: &RigSkeleton, out: &RigPose, hand: Hand, tolerance: f32) {
+        let sk = Skeleton::canonical();
+        let frame = r.joint_frame(out, hand.wrist()).unwrap();
+        let got = rig_world_positions(rig, out);
+        let rest = sk.rest_positions();
+        let k = |j: JointId| r.rig_joint(j).unwrap();
+        assert!((frame.position - got[k(hand.wrist())]).length() < 1e-4);
+        for finger in [0, 3, 6, 9, 12] {
+            let j = hand.fingers().start + finger;
+            let offset = rest[j] - rest[hand.wrist()];
+            let (p, _) = frame.place(offset, Quat::IDENTITY);
+            let d = (p - got[k(j)]).length();
+            assert!(d < tolerance, "{}: {d:.4} m from the rig's joint", JOINT_NAMES[j]);
+        }
+    }
+
+    #[test]
+    fn a_turned_rig_faces_forward_and_holds_in_its_own_hand() {
+        let sk = Skeleton::canonical();
+        let rig = foreign_rig(true);
+        let r = Retargeter::new(rig.clone(), &RigMap::mixamo()).unwrap();
+        assert!(r.facing().angle_between(Quat::from_rotation_y(1.0)) < 1e-3, "{:?}", r.facing());
+        let pose = bent_pose();
+        let want = sk.forward_kinematics(&pose);
+        let pairs = [(LEFT_ELBOW, LEFT_WRIST), (RIGHT_KNEE, RIGHT_ANKLE), (LEFT_HIP, RIGHT_HIP), (SPINE3, NECK)];
+        for (r, frame) in [(r.clone(), r.facing()), (r.face_forward(), Quat::IDENTITY)] {
+            assert!(r.driven_facing().angle_between(frame) < 1e-4);
+            let out = r.retarget(&pose);
+            let got = rig_world_positions(&rig, &out);
+            let k = |j: JointId| r.rig_joint(j).unwrap();
+            for (j, c) in pairs {
+                let a = (got[k(c)] - got[k(j)]).normalize();
+                let b = frame * (want.positions[c] - want.positions[j]).normalize();
+                assert!(a.angle_between(b) < 0.01, "{} -> {}: {a} vs {b}", JOINT_NAMES[j], JOINT_NAMES[c]);
+            }
+            let root = frame * Vec3::new(0.6, 0.0, 1.2);
+            assert!((got[k(PELVIS)] * Vec3::new(1.0, 0.0, 1.0) - root).length() < 1e-3, "{}", got[k(PELVIS)]);
+            // The wrist's frame on the rig is the canonical wrist's, turned like the rig.
+            for hand in Hand::BOTH {
+                let f = r.joint_frame(&out, hand.wrist()).unwrap();
+                assert!((f.scale - 1.2).abs() < 1e-3, "{}", f.scale);
+                let rot = frame * want.rotations[hand.wrist()];
+                assert!(f.rotation.angle_between(rot) < 1e-3, "{:?} vs {rot:?}", f.rotation);
+                assert_hand_follows(&r, &rig, &out, hand, 0.005);
+            }
+        }
+    }
+
+    #[test]
+    fn the_canonical_rig_holds_at_the_canonical_wrist() {
+        let r = Retargeter::new(RigSkeleton::canonical(), &RigMap::humanoid()).unwrap().face_forward();
+        let pose = bent_pose();
+        let want = Skeleton::canonical().forward_kinematics(&pose);
+        let out = r.retarget(&pose);
+        for hand in Hand::BOTH {
+            let f = r.joint_frame(&out, hand.wrist()).unwrap();
+            assert!((f.position - want.positions[hand.wrist()]).length() < 1e-5);
+            assert!(f.rotation.angle_between(want.rotations[hand.wrist()]) < 1e-4);
+            assert!((f.scale - 1.0).abs() < 1e-5);
+            assert_hand_follows(&r, &RigSkeleton::canonical(), &out, hand, 1e-4);
+        }
     }
 
     #[test]
