@@ -587,14 +587,20 @@ struct ReachPlan {
     bend: Bend,
     /// Waypoint the wrist passes through on its way to the target.
     via: Vec3,
-    /// Height of the surface under the target and the edge of its footprint (a half plane: points with
-    /// `(p - edge_point) . edge_normal > 0` are over the surface).
-    surface_y: f32,
+    /// The surface under the target.
+    surface: Surface,
+}
+
+/// A surface objects stand on: its height and the edge of its footprint (a half plane: points with
+/// `(p - edge_point) . edge_normal > 0` are over the surface).
+#[derive(Clone, Copy, Debug)]
+struct Surface {
+    y: f32,
     edge_point: Vec3,
     edge_normal: Vec3,
 }
 
-impl ReachPlan {
+impl Surface {
     /// Signed horizontal distance of `p` past the surface's edge (positive over the surface).
     fn past_edge(&self, p: Vec3) -> f32 {
         (p - self.edge_point).dot(self.edge_normal)
@@ -603,6 +609,24 @@ impl ReachPlan {
     /// `p` pulled back horizontally until it is `margin` outside the edge (unchanged when it already is).
     fn outside(&self, p: Vec3, margin: f32) -> Vec3 {
         p - self.edge_normal * (self.past_edge(p) + margin).max(0.0)
+    }
+
+    /// How much `p` is over the surface's footprint as the carry sees it: 1 inside, fading to 0 over
+    /// `fade` m before the edge and outside a bounded extent ([`CARRY_SURFACE_DEPTH`] deep,
+    /// [`CARRY_SURFACE_HALF_WIDTH`] to either side of the edge point).
+    fn carry_weight(&self, p: Vec3, fade: f32) -> f32 {
+        let d = self.past_edge(p);
+        let along = self.edge_normal.cross(Vec3::Y).normalize_or_zero();
+        let lateral = (p - self.edge_point).dot(along).abs();
+        window(d, -fade, 0.0)
+            * (1.0 - window(d, CARRY_SURFACE_DEPTH, CARRY_SURFACE_DEPTH + fade))
+            * (1.0 - window(lateral, CARRY_SURFACE_HALF_WIDTH, CARRY_SURFACE_HALF_WIDTH + fade))
+    }
+}
+
+impl ReachPlan {
+    fn outside(&self, p: Vec3, margin: f32) -> Vec3 {
+        self.surface.outside(p, margin)
     }
 
     /// The wrist's path to the target: from `start`, up or down to the surface's height outside its
@@ -677,9 +701,7 @@ fn plan_reach(
         wrist_local,
         bend,
         via: via_of(wrist),
-        surface_y: surface.0,
-        edge_point: surface.1,
-        edge_normal: surface.2,
+        surface: Surface { y: surface.0, edge_point: surface.1, edge_normal: surface.2 },
     };
     (plan, index)
 }
@@ -709,27 +731,84 @@ fn reach_pose(
     pose
 }
 
+/// How far before a surface's edge (m) the raise of [`keep_hand_above_surface`] fades in.
+const EDGE_FADE: f32 = 0.03;
+/// The same while carrying (only where the raise is needed: the carry spreads it out in time, see
+/// [`CARRY_RAISE_FRAMES`]).
+const CARRY_EDGE_FADE: f32 = 0.03;
+/// Frames over which the carry's raise of the hand over a surface eases in and out. The walking body
+/// sweeps the hand over a surface's edge several centimetres a frame, so a raise that faded in over
+/// the edge in space would rise tens of centimetres in a frame or two; eased over 0.8 s a raise of
+/// 0.35 m changes by at most 2.7 cm a frame.
+const CARRY_RAISE_FRAMES: usize = 24;
+/// Extent of a surface's footprint while carrying: up to this far past its edge (m) and this far to
+/// either side of its edge point (the objects stand within a few tens of centimetres of it), so that
+/// the hand is not raised over a table's line far from the table itself.
+const CARRY_SURFACE_DEPTH: f32 = 1.0;
+const CARRY_SURFACE_HALF_WIDTH: f32 = 0.9;
+
+/// The smallest curve at or above `values` whose every peak eases in and out over `frames` frames:
+/// each value holds at its frame and falls off with [`ease`] over `frames` frames either side, so the
+/// curve changes by at most `1.875 * max(values) / frames` from one frame to the next.
+fn eased_envelope(values: &[f32], frames: usize) -> Vec<f32> {
+    let n = values.len();
+    let frames = frames.max(1);
+    (0..n)
+        .map(|f| {
+            let lo = f.saturating_sub(frames);
+            let hi = (f + frames).min(n.saturating_sub(1));
+            (lo..=hi)
+                .map(|g| values[g] * (1.0 - ease(f.abs_diff(g) as f32 / frames as f32)))
+                .fold(0.0f32, f32::max)
+        })
+        .collect()
+}
+
 /// Places the hand, raising the wrist when a hand point over the surface's footprint would be below the
 /// surface. The raise fades in over the last centimetres before the edge,
 /// so that it stays continuous from frame to frame.
 fn keep_hand_above_surface(rig: &Rig, pose: &mut Pose, hand: Hand, target: Vec3, turn: WristTurn, plan: &ReachPlan) {
     let heading = pose_heading(pose);
-    let mut target = target;
-    let weight = |p: Vec3| window(plan.past_edge(p), -0.03, 0.0);
+    let pole = |w: &WorldPose| rig.arm_pole(w, hand, heading);
+    keep_hand_above_surfaces(rig, pose, hand, target, turn, &pole, &[plan.surface], EDGE_FADE, false);
+}
+
+/// [`keep_hand_above_surface`] over several surfaces, the raise fading in over `fade` m before each
+/// edge (and, with `footprint`, outside the carry's bounded footprint, see [`Surface::carry_weight`]),
+/// the elbow towards `pole` (of the pose's world joints). Returns how far the target was raised.
+#[allow(clippy::too_many_arguments)]
+fn keep_hand_above_surfaces(
+    rig: &Rig,
+    pose: &mut Pose,
+    hand: Hand,
+    target: Vec3,
+    turn: WristTurn,
+    pole: &dyn Fn(&WorldPose) -> Vec3,
+    surfaces: &[Surface],
+    fade: f32,
+    footprint: bool,
+) -> f32 {
+    let mut raised = target;
     for _ in 0..4 {
         let w = rig.fk(pose);
-        let pole = rig.arm_pole(&w, hand, heading);
-        rig.place_hand(pose, hand, target, turn, pole);
+        rig.place_hand(pose, hand, raised, turn, pole(&w));
         let w = rig.fk(pose);
-        let deficit = hand_contact_points(&rig.sk, &w.positions, &w.rotations, hand)
+        let points = hand_contact_points(&rig.sk, &w.positions, &w.rotations, hand);
+        let deficit = surfaces
             .iter()
-            .map(|p| weight(*p) * (plan.surface_y + SURFACE_CLEARANCE * 0.5 - p.y))
+            .flat_map(|s| {
+                points.iter().map(move |p| {
+                    let weight = if footprint { s.carry_weight(*p, fade) } else { window(s.past_edge(*p), -fade, 0.0) };
+                    weight * (s.y + SURFACE_CLEARANCE * 0.5 - p.y)
+                })
+            })
             .fold(0.0f32, f32::max);
         if deficit <= 1e-4 {
             break;
         }
-        target.y += deficit;
+        raised.y += deficit;
     }
+    raised.y - target.y
 }
 
 /// Parameters of one pick-and-place episode (all sampled by [`pick_place_episode`]).
@@ -883,11 +962,16 @@ pub fn pick_place_episode_with(
     let mut contact = reach_pose(&rig, &s0, &plants0, hand, start_wrist, start_local, &plan_a, 1.0, &relaxed);
     rig.clamp(&mut contact);
     let grasp_fingers = close_fingers(&rig, &contact, hand, kind, size, object_a, params.from_height);
-    for i in 1..=reach_frames {
+    let reach_at = |i: usize, reach_frames: usize| {
         let s = i as f32 / reach_frames as f32;
         let closing = (i + FINGER_CLOSE_FRAMES).saturating_sub(reach_frames) as f32 / FINGER_CLOSE_FRAMES as f32;
         let fingers = blend_fingers(&relaxed, &grasp_fingers, ease(closing));
-        let pose = reach_pose(&rig, &s0, &plants0, hand, start_wrist, start_local, &plan_a, s, &fingers);
+        reach_pose(&rig, &s0, &plants0, hand, start_wrist, start_local, &plan_a, s, &fingers)
+    };
+    let reach = paced(&rig, &s0, reach_frames, reach_at);
+    let reach_frames = reach.len();
+    for (k, pose) in reach.into_iter().enumerate() {
+        let i = k + 1;
         let label = if i + FINGER_CLOSE_FRAMES > reach_frames { ActionLabel::Grasp } else { ActionLabel::Reach };
         ep.push(pose, label);
     }
@@ -936,20 +1020,38 @@ pub fn pick_place_episode_with(
         }
         best.1
     };
-    let carry_pose = |f: usize| -> Pose {
+    // The hand in the carry hold, kept above both surfaces (as the lift and the put-down keep it): a
+    // hold low in front of the hip can be under a high surface's top while the body stands at it, and
+    // the lift ends and the put-down starts from this pose, so the hand rises over the edge here
+    // rather than jumping up in their first frame.
+    // The raise needed frame by frame changes as fast as the body sweeps the hand over an edge, so
+    // the carry raises the hand by an eased envelope of it (see [`CARRY_RAISE_FRAMES`]), topped up
+    // only where that still leaves a hand point under a surface.
+    let carry_pose = |f: usize, raise: f32, surfaces: &[Surface]| -> (Pose, f32) {
         let mut pose = walk2.pose(f);
         set_fingers(&mut pose, hand, &grasp_fingers);
         let target = carry_target(f, carry_yaw);
-        let w = rig.fk(&pose);
-        let pole = rig.arm_pole(&w, hand, body[f].1);
-        rig.place_hand(&mut pose, hand, target.translation, WristTurn::World(target.rotation), pole);
-        pose
+        let pole = |w: &WorldPose| rig.arm_pole(w, hand, body[f].1);
+        let turn = WristTurn::World(target.rotation);
+        let at = target.translation + Vec3::Y * raise;
+        let more = keep_hand_above_surfaces(&rig, &mut pose, hand, at, turn, &pole, surfaces, CARRY_EDGE_FADE, true);
+        (pose, raise + more)
     };
 
     // 5. Lift: up off the surface, then to the carry hold of the walk's first frame, unbending.
-    let carry0 = carry_pose(0);
-    let plants_carry0 = rig.foot_plants(&carry0);
     let lift_extra = rng.random_range(0.0..0.25);
+    // The second surface, where the walk ends, facing it.
+    let walk2_end = walk2.pose(walk2.frame_count() - 1);
+    let heading_b = pose_heading(&walk2_end);
+    let (rel_b, edge_b) = sample_placement(rng, hand, params.to_height);
+    let (fwd_b, left_b) = (yaw(heading_b) * Vec3::Z, yaw(heading_b) * Vec3::X);
+    let floor_b = Vec3::new(walk2_end.root_translation.x, params.to_height, walk2_end.root_translation.z);
+    let surfaces =
+        [plan_a.surface, Surface { y: params.to_height, edge_point: floor_b + fwd_b * edge_b, edge_normal: fwd_b }];
+    let needed: Vec<f32> = (0..walk2.frame_count()).map(|f| carry_pose(f, 0.0, &surfaces).1).collect();
+    let carry_raise = eased_envelope(&needed, CARRY_RAISE_FRAMES);
+    let carry0 = carry_pose(0, carry_raise[0], &surfaces).0;
+    let plants_carry0 = rig.foot_plants(&carry0);
     let carry0_wrist = rig.fk(&carry0).positions[wrist_joint];
     let held_local = held_pose.local_rotations[wrist_joint];
     let carry0_local = carry0.local_rotations[wrist_joint];
@@ -959,9 +1061,7 @@ pub fn pick_place_episode_with(
         wrist_local: held_local,
         bend: plan_a.bend,
         via: lift_via,
-        surface_y: plan_a.surface_y,
-        edge_point: plan_a.edge_point,
-        edge_normal: plan_a.edge_normal,
+        surface: plan_a.surface,
     };
     let lift_path = |s: f32| {
         // Up, back over the edge, down to the carry hold.
@@ -970,7 +1070,7 @@ pub fn pick_place_episode_with(
         path_through(&[hand_at_grasp.translation, lift_via, back, carry0_wrist], &[0.0, 0.3, 0.65, 1.0], s)
     };
     let lift_frames = movement_frames(path_length(lift_path), 0.8) + frames_of(lift_extra);
-    for i in 1..=lift_frames {
+    let lift_at = |i: usize, lift_frames: usize| {
         let s = i as f32 / lift_frames as f32;
         let e = ease(s);
         let mut pose = s0.interpolate(&carry0, e);
@@ -985,20 +1085,19 @@ pub fn pick_place_episode_with(
         let pole = rig.arm_pole(&w, hand, pole_heading);
         rig.place_hand(&mut pose, hand, target, WristTurn::Local(local), pole);
         keep_hand_above_surface(&rig, &mut pose, hand, target, WristTurn::Local(local), &lift_plan);
+        pose
+    };
+    for pose in paced(&rig, &held_pose, lift_frames, lift_at) {
         ep.push(pose, ActionLabel::Carry);
     }
     for f in 1..walk2.frame_count() {
-        ep.push(carry_pose(f), ActionLabel::Carry);
+        ep.push(carry_pose(f, carry_raise[f], &surfaces).0, ActionLabel::Carry);
     }
 
     // 6. Put down on the second surface, at the object turn that suits the wrist best.
     let s2 = ep.last().clone();
     let s2_free = walk2.pose(walk2.frame_count() - 1);
     let plants2 = rig.foot_plants(&s2);
-    let heading_b = pose_heading(&s2);
-    let (rel_b, edge_b) = sample_placement(rng, hand, params.to_height);
-    let (fwd_b, left_b) = (yaw(heading_b) * Vec3::Z, yaw(heading_b) * Vec3::X);
-    let floor_b = Vec3::new(s2.root_translation.x, params.to_height, s2.root_translation.z);
     let place_candidates: Vec<(Rigid, f32)> = placement_depths(rel_b.y, edge_b)
         .enumerate()
         .flat_map(|(depth, forward)| {
@@ -1024,9 +1123,11 @@ pub fn pick_place_episode_with(
     let start_wrist_b = w2.positions[wrist_joint];
     let start_local_b = s2.local_rotations[wrist_joint];
     let place_frames = movement_frames(path_length(|s| plan_b.path(start_wrist_b, s)), 0.9);
-    for i in 1..=place_frames {
+    let place_at = |i: usize, place_frames: usize| {
         let s = i as f32 / place_frames as f32;
-        let pose = reach_pose(&rig, &s2, &plants2, hand, start_wrist_b, start_local_b, &plan_b, s, &grasp_fingers);
+        reach_pose(&rig, &s2, &plants2, hand, start_wrist_b, start_local_b, &plan_b, s, &grasp_fingers)
+    };
+    for pose in paced(&rig, &s2, place_frames, place_at) {
         ep.push(pose, ActionLabel::Place);
     }
     let placed = ep.last().clone();
@@ -1048,10 +1149,37 @@ pub fn pick_place_episode_with(
     let released = ep.last().clone();
     let placed_wrist = rig.fk(&released).positions[wrist_joint];
     let released_local = released.local_rotations[wrist_joint];
-    let retract_frames = frames_of(rng.random_range(1.4..1.8));
+    let retract_seconds = rng.random_range(1.4..1.8);
     let retract_up = placed_wrist + Vec3::Y * 0.08;
-    let mut retract_to = plan_b.outside(retract_up, 0.08);
+    // Far enough out that the fingers, a hand's length ahead of the wrist, are outside too.
+    let mut retract_to = plan_b.outside(retract_up, 0.14);
     retract_to.y = retract_up.y;
+    let mut unbent = s2_free.clone();
+    rig.plant_legs(&mut unbent, &plants2);
+    let unbent_wrist = rig.fk(&unbent).positions[wrist_joint];
+    // The path's times by the lengths of its legs (each at least 15% of the way), so that the long way
+    // down from a high surface is not rushed.
+    let retract_times = {
+        let legs = [
+            placed_wrist.distance(retract_up),
+            retract_up.distance(retract_to),
+            retract_to.distance(unbent_wrist),
+        ];
+        let total: f32 = legs.iter().map(|l| l.max(0.01)).sum();
+        let mut w = legs.map(|l| (l.max(0.01) / total).max(0.15));
+        let sum: f32 = w.iter().sum();
+        w.iter_mut().for_each(|x| *x /= sum);
+        [0.0, w[0], w[0] + w[1], 1.0]
+    };
+    let retract_path = |free_wrist: Vec3, s: f32| {
+        path_through(&[placed_wrist, retract_up, retract_to, free_wrist], &retract_times, s)
+    };
+    // The hand's way down from a high surface is long: at least the usual pace of a hand movement over
+    // the part of the retract that moves the wrist.
+    let retract_frames = {
+        let length = path_length(|s| retract_path(unbent_wrist, s));
+        frames_of(retract_seconds).max((movement_frames(length, 0.0) as f32 / 0.85).ceil() as usize)
+    };
     let retract_plan = plan_b;
     let arm = TwoBoneChain::arm(hand);
     for i in 1..=retract_frames {
@@ -1060,11 +1188,18 @@ pub fn pick_place_episode_with(
         plan_b.bend.scaled(1.0 - window(s, 0.1, 1.0)).apply(&mut pose);
         rig.plant_legs(&mut pose, &plants2);
         set_fingers(&mut pose, hand, &relaxed);
-        // First lift the hand off and back by IK, then hand the arm over to the walk's free arm.
+        // Lift the hand off, back over the edge and down to the walk's free arm by IK, kept above the
+        // surface all the way, then hand the arm over to the free arm (by then only the elbow's swing
+        // differs). A blend of the joints alone from the raised arm would swing the hand forward and
+        // down through a high surface.
+        let free = rig.fk(&pose);
+        let free_wrist = free.positions[wrist_joint];
+        let free_local = pose.local_rotations[wrist_joint];
         let mut lifted = pose.clone();
-        let target = path_through(&[placed_wrist, retract_up, retract_to], &[0.0, 0.4, 1.0], window(s, 0.0, 0.6));
-        keep_hand_above_surface(&rig, &mut lifted, hand, target, WristTurn::Local(released_local), &retract_plan);
-        let k = window(s, 0.5, 1.0);
+        let target = retract_path(free_wrist, window(s, 0.0, 0.85));
+        let local = released_local.slerp(free_local, window(s, 0.3, 0.85)).normalize();
+        keep_hand_above_surface(&rig, &mut lifted, hand, target, WristTurn::Local(local), &retract_plan);
+        let k = window(s, 0.8, 1.0);
         for j in [arm.root, arm.mid, arm.end] {
             pose.local_rotations[j] = lifted.local_rotations[j].slerp(pose.local_rotations[j], k).normalize();
         }
@@ -1097,6 +1232,38 @@ pub fn pick_place_episode_with(
         return Err(InteractionError::NonFinite("pick-place"));
     }
     Ok(out)
+}
+
+/// Largest distance any joint moves from frame to frame along `first`, then `poses`.
+fn max_joint_step(rig: &Rig, first: &Pose, poses: &[Pose]) -> f32 {
+    let mut last = rig.fk(first).positions;
+    let mut worst = 0.0f32;
+    for p in poses {
+        let w = rig.fk(p).positions;
+        worst = last.iter().zip(&w).map(|(a, b)| a.distance(*b)).fold(worst, f32::max);
+        last = w;
+    }
+    worst
+}
+
+/// Largest joint step a hand movement may take (m a frame); [`paced`] slows movements down to it.
+const MAX_MOVEMENT_STEP: f32 = 0.08;
+
+/// The poses `pose_at(i, frames)` for `i` in `1..=frames` of a movement from `first`, with `frames`
+/// stretched (up to three times) until no joint moves more than [`MAX_MOVEMENT_STEP`] a frame: an arm
+/// passing close to its shoulder swings its elbow round fast, faster than the wrist's own pace.
+fn paced(rig: &Rig, first: &Pose, frames: usize, pose_at: impl Fn(usize, usize) -> Pose) -> Vec<Pose> {
+    let mut frames = frames.max(1);
+    let mut poses: Vec<Pose> = (1..=frames).map(|i| pose_at(i, frames)).collect();
+    for _ in 0..3 {
+        let step = max_joint_step(rig, first, &poses);
+        if step <= MAX_MOVEMENT_STEP {
+            break;
+        }
+        frames = ((frames as f32 * step / (0.95 * MAX_MOVEMENT_STEP)).ceil() as usize).min(4 * frames);
+        poses = (1..=frames).map(|i| pose_at(i, frames)).collect();
+    }
+    poses
 }
 
 fn lerp_plants(a: &[FootPlant; 2], b: &[FootPlant; 2], t: f32) -> [FootPlant; 2] {
@@ -1748,7 +1915,46 @@ pub(crate) mod tests {
                 to_height: [1.25, 0.45, 0.9][seed as usize % 3],
             };
             let clip = pick_place_episode_with(&TestWalker, &params, &mut rng).unwrap();
-            println!("{kind} {:?} {} frames", params.hand, clip.clip.frame_count());
+            let q = check_clip(&clip, &Rig::new().sk, None);
+            let at = q.max_joint_step_frame;
+            println!(
+                "{kind} {:?} {} frames, max step {:.3} at {at} {:?} {:?} joint {}",
+                params.hand,
+                clip.clip.frame_count(),
+                q.max_joint_step,
+                clip.clip.labels[at - 1],
+                clip.clip.labels[at],
+                q.max_joint_step_joint
+            );
+            check_pick_place(&clip);
+        }
+    }
+
+    /// High surfaces: the carry hold in front of the hip is below their top, and the hand must rise over
+    /// the edge while the body stands at either surface. The hand used to be raised by the lift and the
+    /// put-down only, so it dropped 0.2-0.35 m in the first carry frame and jumped up as much in the first
+    /// put-down frame.
+    #[test]
+    fn no_jump_between_lift_carry_and_put_down_at_high_surfaces() {
+        for seed in 0..6u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(40 + seed);
+            let params = PickPlaceParams {
+                hand: if seed % 2 == 0 { Hand::Left } else { Hand::Right },
+                kind: ["mouse", "bowl", "book"][seed as usize % 3].into(),
+                from_height: 1.22 + 0.015 * seed as f32,
+                to_height: 1.3 - 0.015 * seed as f32,
+            };
+            let clip = pick_place_episode_with(&TestWalker, &params, &mut rng).unwrap();
+            let q = check_clip(&clip, &Rig::new().sk, None);
+            println!(
+                "{} {:?}: max joint step {:.3} m at frame {} {:?} joint {}",
+                params.kind,
+                params.hand,
+                q.max_joint_step,
+                q.max_joint_step_frame,
+                clip.clip.labels[q.max_joint_step_frame],
+                q.max_joint_step_joint
+            );
             check_pick_place(&clip);
         }
     }

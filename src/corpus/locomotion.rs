@@ -33,7 +33,7 @@ use crate::corpus::CorpusClip;
 use crate::corpus::interaction::{InteractionError, Locomotion, WalkRequest};
 use crate::motion::runs::{close_gaps, drop_short_runs};
 use crate::motion::{ActionLabel, FPS, MotionClip};
-use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_leg_hinge};
+use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_leg_hinge_within_limits};
 use crate::skeleton::limits::joint_limits;
 use crate::skeleton::rotation::{heading_of, wrap_angle};
 use crate::skeleton::{
@@ -1203,7 +1203,10 @@ fn synthesize_with_profile(
             let hip = pose.root_translation + pose.local_rotations[PELVIS] * sk.offsets[chain.root];
             let fwd = (yaw(foot_yaw) * Vec3::Z + yaw(pelvis_heading) * Vec3::Z).normalize_or(Vec3::Z);
             let pole = (hip + target) * 0.5 + fwd;
-            solve_leg_hinge(sk, pose, chain, target, pole);
+            // Within the limits: in a sharp turn the body can swing round a foot still planted behind it
+            // until the leg would have to cross under the body; the foot then falls a little short of
+            // its plant rather than the hip leaving its range.
+            solve_leg_hinge_within_limits(sk, pose, chain, target, pole);
         }
         sk.forward_kinematics_into(pose, &mut world.positions, &mut world.rotations);
         for (s, ankle) in [LEFT_ANKLE, RIGHT_ANKLE].into_iter().enumerate() {

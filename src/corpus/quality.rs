@@ -7,20 +7,31 @@ use serde::{Deserialize, Serialize};
 
 use crate::corpus::{ClipSource, CorpusClip, ObjectTrack};
 use crate::motion::metrics::foot_skating_ratio;
-use crate::skeleton::{FINGERTIP_LENGTHS, Hand, JOINT_COUNT, Skeleton};
+use crate::skeleton::{FINGERTIP_LENGTHS, Hand, JOINT_COUNT, JOINT_NAMES, Skeleton};
 
 /// Measurements of one clip.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ClipQuality {
+    /// The clip's name, so that a summary can say where its worst values are.
+    #[serde(default)]
+    pub clip: String,
     pub frames: usize,
     pub foot_skating_ratio: f32,
     /// Largest distance any joint moves between two frames (m).
     pub max_joint_step: f32,
+    /// Where that step is: the joint and the frame it arrives at (the step is from the frame before).
+    #[serde(default)]
+    pub max_joint_step_joint: usize,
+    #[serde(default)]
+    pub max_joint_step_frame: usize,
     /// Largest (over grasp events) distance from the grasping hand to the object surface at the grasp
     /// frame (m); 0 when the clip has no grasp.
     pub max_grasp_distance: f32,
     /// Frames with at least one joint beyond its rotation limit by more than [`LIMIT_TOLERANCE`].
     pub limit_violation_frames: usize,
+    /// Largest excess of any joint over its limit in any frame (rad; 0 without limits).
+    #[serde(default)]
+    pub max_limit_excess: f32,
     pub finite: bool,
 }
 
@@ -94,10 +105,10 @@ pub fn check_clip(
         let range = f * JOINT_COUNT..(f + 1) * JOINT_COUNT;
         skeleton.forward_kinematics_into(&c.pose(f), &mut positions[range.clone()], &mut rotations[range]);
     }
-    let max_joint_step = (1..n)
+    let (max_joint_step, max_joint_step_frame, max_joint_step_joint) = (1..n)
         .flat_map(|f| (0..JOINT_COUNT).map(move |j| (f, j)))
-        .map(|(f, j)| positions[f * JOINT_COUNT + j].distance(positions[(f - 1) * JOINT_COUNT + j]))
-        .fold(0.0f32, f32::max);
+        .map(|(f, j)| (positions[f * JOINT_COUNT + j].distance(positions[(f - 1) * JOINT_COUNT + j]), f, j))
+        .fold((0.0f32, 0, 0), |best, x| if x.0 > best.0 { x } else { best });
     let mut max_grasp_distance = 0.0f32;
     if let Some(object) = &clip.object {
         for g in &clip.grasps {
@@ -117,14 +128,17 @@ pub fn check_clip(
             }
         }
     }
-    let limit_violation_frames =
-        limits.map_or(0, |worst| (0..n).filter(|&f| worst(&c.pose(f)) > LIMIT_TOLERANCE).count());
+    let excess: Vec<f32> = limits.map_or_else(Vec::new, |worst| (0..n).map(|f| worst(&c.pose(f))).collect());
     ClipQuality {
+        clip: c.name.clone(),
         frames: n,
         foot_skating_ratio: foot_skating_ratio(&positions, c.fps, 0.0),
         max_joint_step,
+        max_joint_step_joint,
+        max_joint_step_frame,
         max_grasp_distance,
-        limit_violation_frames,
+        limit_violation_frames: excess.iter().filter(|&&e| e > LIMIT_TOLERANCE).count(),
+        max_limit_excess: excess.iter().copied().fold(0.0f32, f32::max),
         finite,
     }
 }
@@ -137,22 +151,45 @@ pub struct QualitySummary {
     /// Frame-weighted mean foot skating ratio.
     pub foot_skating_ratio: f32,
     pub max_joint_step: f32,
+    /// Where the largest joint step is: clip (its name, which need not be unique, and its index in the
+    /// clips summarized, which is its file number in a saved corpus), joint name and frame.
+    pub max_joint_step_clip: String,
+    pub max_joint_step_clip_index: usize,
+    pub max_joint_step_joint: String,
+    pub max_joint_step_frame: usize,
     pub max_grasp_distance: f32,
+    /// Frames (summed over clips) with a joint beyond its limit by more than [`LIMIT_TOLERANCE`], the
+    /// clips they are in and the largest excess (rad).
     pub limit_violation_frames: usize,
+    pub limit_violation_clips: usize,
+    pub max_limit_excess: f32,
     pub nonfinite_clips: usize,
 }
 
 impl QualitySummary {
     pub fn of<'a>(items: impl IntoIterator<Item = &'a ClipQuality>) -> Self {
+        Self::of_indexed(items.into_iter().enumerate())
+    }
+
+    /// [`QualitySummary::of`] with each clip's index (reported with the largest joint step).
+    pub fn of_indexed<'a>(items: impl IntoIterator<Item = (usize, &'a ClipQuality)>) -> Self {
         let mut s = Self::default();
         let mut skating = 0.0f64;
-        for q in items {
+        for (index, q) in items {
             s.clips += 1;
             s.frames += q.frames;
             skating += q.foot_skating_ratio as f64 * q.frames as f64;
-            s.max_joint_step = s.max_joint_step.max(q.max_joint_step);
+            if q.max_joint_step > s.max_joint_step {
+                s.max_joint_step = q.max_joint_step;
+                s.max_joint_step_clip = q.clip.clone();
+                s.max_joint_step_clip_index = index;
+                s.max_joint_step_joint = JOINT_NAMES.get(q.max_joint_step_joint).copied().unwrap_or("?").to_string();
+                s.max_joint_step_frame = q.max_joint_step_frame;
+            }
             s.max_grasp_distance = s.max_grasp_distance.max(q.max_grasp_distance);
             s.limit_violation_frames += q.limit_violation_frames;
+            s.limit_violation_clips += (q.limit_violation_frames > 0) as usize;
+            s.max_limit_excess = s.max_limit_excess.max(q.max_limit_excess);
             s.nonfinite_clips += (!q.finite) as usize;
         }
         s.foot_skating_ratio = (skating / s.frames.max(1) as f64) as f32;
@@ -161,8 +198,11 @@ impl QualitySummary {
 
     /// Summaries of the real and the synthetic clips of a checked corpus.
     pub fn by_source(clips: &[CorpusClip], quality: &[ClipQuality]) -> (Self, Self) {
-        let pick =
-            |src: ClipSource| Self::of(clips.iter().zip(quality).filter(|(c, _)| c.source == src).map(|(_, q)| q));
+        let pick = |src: ClipSource| {
+            Self::of_indexed(
+                clips.iter().zip(quality).enumerate().filter(|(_, (c, _))| c.source == src).map(|(i, (_, q))| (i, q)),
+            )
+        };
         (pick(ClipSource::Real), pick(ClipSource::Synthetic))
     }
 }

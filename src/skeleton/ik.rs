@@ -168,6 +168,45 @@ pub fn solve_leg_hinge(sk: &Skeleton, pose: &mut Pose, chain: TwoBoneChain, targ
     solve_hinge(sk, pose, chain, h, 1.0, hip, parent, target, pole);
 }
 
+/// [`solve_leg_hinge`] whose result stays inside the joint limits: where the solve needs a hip rotation
+/// outside its limit (a planted foot that the body has turned or moved across, so the leg would have to
+/// cross under the body), the hip is clamped into its limit and the knee re-aimed, within its own
+/// limit, as close to `target` as the clamped thigh allows. The ankle then falls short of the target
+/// rather than the leg leaving its range of motion. Returns whether anything had to be clamped.
+pub fn solve_leg_hinge_within_limits(
+    sk: &Skeleton,
+    pose: &mut Pose,
+    chain: TwoBoneChain,
+    target: Vec3,
+    pole: Vec3,
+) -> bool {
+    solve_leg_hinge(sk, pose, chain, target, pole);
+    let limits = joint_limits();
+    let (hip, knee) = (pose.local_rotations[chain.root], pose.local_rotations[chain.mid]);
+    let hip_clamped = limits.clamp(chain.root, hip);
+    if hip_clamped == hip {
+        let knee_clamped = limits.clamp(chain.mid, knee);
+        pose.local_rotations[chain.mid] = knee_clamped;
+        return knee_clamped != knee;
+    }
+    pose.local_rotations[chain.root] = hip_clamped;
+    // The knee turns about its hinge axis (in the thigh's frame) by the angle that points the shin at
+    // the target as seen from the knee.
+    let mut knee_new = knee;
+    if let Some(h) = limits.flex_axis(chain.mid).and_then(|a| a.try_normalize()) {
+        let pelvis = pose.local_rotations[PELVIS];
+        let thigh = pelvis * hip_clamped;
+        let knee_position = pose.root_translation + pelvis * sk.offsets[chain.root] + thigh * sk.offsets[chain.mid];
+        let perp = |v: Vec3| v - h * v.dot(h);
+        let (shin, want) = (perp(sk.offsets[chain.end]), perp(thigh.inverse() * (target - knee_position)));
+        if shin.length_squared() > 1e-10 && want.length_squared() > 1e-10 {
+            knee_new = Quat::from_axis_angle(h, shin.cross(want).dot(h).atan2(shin.dot(want)));
+        }
+    }
+    pose.local_rotations[chain.mid] = limits.clamp(chain.mid, knee_new);
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -204,6 +243,37 @@ mod tests {
         let w = sk.forward_kinematics(&pose);
         let r = solve_two_bone(&sk, &mut pose, TwoBoneChain::arm(Hand::Right), w.positions[RIGHT_SHOULDER], Vec3::ZERO);
         assert!(pose.is_finite() && r.residual.is_finite());
+    }
+
+    #[test]
+    fn leg_ik_within_limits_keeps_a_crossed_foot_inside_the_hip_range() {
+        use crate::skeleton::limits::joint_limits;
+        let sk = Skeleton::canonical();
+        let mut pose = Pose::rest(&sk);
+        pose.root_translation.y -= 0.08;
+        let rest = sk.rest_positions();
+        let chain = TwoBoneChain::leg(Hand::Right);
+        // A right foot still planted far to the left, behind the left foot (what a sharp left turn about a
+        // planted right foot leads to): plain IK adducts the hip well past its limit.
+        let target = rest[RIGHT_ANKLE] + Vec3::new(0.6, 0.05, -0.15);
+        let pole = (rest[RIGHT_HIP] + target) * 0.5 + Vec3::Z;
+        let mut plain = pose.clone();
+        solve_leg_hinge(&sk, &mut plain, chain, target, pole);
+        let limits = joint_limits();
+        assert!(limits.excess(RIGHT_HIP, plain.local_rotations[RIGHT_HIP]) > 0.1);
+        assert!(solve_leg_hinge_within_limits(&sk, &mut pose, chain, target, pole));
+        for j in [chain.root, chain.mid] {
+            assert!(limits.excess(j, pose.local_rotations[j]) < 1e-3, "joint {j}");
+        }
+        // The ankle gets as near as the clamped hip lets it, not flung away.
+        let w = sk.forward_kinematics(&pose);
+        assert!(w.positions[RIGHT_ANKLE].distance(target) < 0.3, "{}", w.positions[RIGHT_ANKLE].distance(target));
+        // A reachable target inside the range is solved exactly as plain IK does.
+        let easy = rest[RIGHT_ANKLE] + Vec3::new(0.0, 0.05, 0.1);
+        let (mut a, mut b) = (Pose::rest(&sk), Pose::rest(&sk));
+        solve_leg_hinge(&sk, &mut a, chain, easy, pole);
+        assert!(!solve_leg_hinge_within_limits(&sk, &mut b, chain, easy, pole));
+        assert_eq!(a, b);
     }
 
     #[test]
