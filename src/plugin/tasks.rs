@@ -357,6 +357,25 @@ pub struct ActiveTask {
     waiting: bool,
 }
 
+/// A finished task's frames, runner and plan are freed on the async compute pool: thousands of
+/// pose allocations and the scene distance field of a relocation would otherwise be freed inside
+/// the frame that ends the task (measured: 4-6 ms spikes of main-thread CPU in the crowd benchmark).
+impl Drop for ActiveTask {
+    fn drop(&mut self) {
+        let heavy = (
+            std::mem::take(&mut self.frames),
+            std::mem::take(&mut self.object_poses),
+            self.slot.take(),
+            self.plan.take(),
+            self.replan.take(),
+        );
+        match AsyncComputeTaskPool::try_get() {
+            Some(pool) => pool.spawn(async move { drop(heavy) }).detach(),
+            None => drop(heavy),
+        }
+    }
+}
+
 impl ActiveTask {
     fn new(id: TaskId, task: HosigTask, object: Option<(Entity, ObjectId, ObjectPose)>, slot: Slot) -> Self {
         Self {
