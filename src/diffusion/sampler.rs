@@ -275,6 +275,10 @@ impl SceneRepulsion {
 /// The scene term's weight when it is switched on (`hosig motion --scene`, the evaluation).
 pub const SCENE_WEIGHT: f32 = 0.02;
 
+/// Guidance step of local joint positions (m per unit gradient; see `Sampler::guide`): with a
+/// term's weight 1 an iteration closes half of a wrist's error at its anchor.
+pub const LOCAL_STEP: f32 = 0.25;
+
 /// Relative guidance step of the root's heading rate (see `Sampler::guide`).
 pub const HEADING_STEP_SCALE: f32 = 0.05;
 
@@ -503,10 +507,20 @@ impl Sampler {
             previous = Some((energy, x.clone()));
             // The prefix is given: it never moves.
             for (i, (v, gr)) in x.iter_mut().zip(&grad).enumerate().skip(cfg.prefix * FEATURE_DIM) {
-                // A heading change swings every later displacement about it: its curvature is larger
-                // by the squared lever arm, so it takes a smaller step.
-                let scale = if i % FEATURE_DIM == crate::motion::ROOT_ANG_VEL { HEADING_STEP_SCALE } else { 1.0 };
-                *v -= tau * scale * gr;
+                // Per-group steps (a diagonal preconditioner). A heading change swings every later
+                // displacement about it: its curvature is larger by the squared lever arm, so it takes
+                // a smaller step. A frame's local joint positions and hand rotations enter only that
+                // frame's terms (curvature 2 w, 2 w ROTATION_WEIGHT): they take steps that close half
+                // of their error per iteration instead of the root's tiny, integrated-frame-capped one.
+                let step = match i % FEATURE_DIM {
+                    crate::motion::ROOT_ANG_VEL => tau * HEADING_STEP_SCALE,
+                    k if crate::motion::LOCAL_POS.contains(&k) => LOCAL_STEP,
+                    k if crate::motion::LEFT_HAND.contains(&k) || crate::motion::RIGHT_HAND.contains(&k) => {
+                        LOCAL_STEP / guidance::ROTATION_WEIGHT
+                    }
+                    _ => tau,
+                };
+                *v -= step * gr;
             }
         }
         for frame in x.chunks_exact_mut(FEATURE_DIM) {
@@ -585,6 +599,35 @@ mod tests {
         let off = err(GuidanceConfig::off());
         let on = err(GuidanceConfig { final_iterations: 200, ..GuidanceConfig::default() });
         assert!(on < 0.5 * off, "guided {on} vs unguided {off}");
+    }
+
+    #[test]
+    fn guidance_puts_a_wrist_on_its_anchor_within_two_centimetres() {
+        use crate::corpus::windows::{CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST, MASK_RIGHT};
+        use crate::skeleton::RIGHT_WRIST;
+        let model = tiny_model(true);
+        let mut req = request(&model, 5);
+        req.scene_points.clear();
+        let l = model.config.window();
+        let f = l - 10;
+        let target = Vec3::new(0.4, 1.0, 0.6);
+        req.mask[f] |= MASK_RIGHT;
+        let row = &mut req.controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
+        row[CONTROL_RIGHT_WRIST].copy_from_slice(&target.to_array());
+        row[CONTROL_RIGHT_ROT].copy_from_slice(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        // The pelvis anchor's many integrated frames cap the root's step; the wrist's own features
+        // take the local step and converge in the final iterations all the same.
+        let error = |g: GuidanceConfig| {
+            let mut r = req.clone();
+            r.guidance = g;
+            let seg = Sampler::new(model.clone(), r).unwrap().run_to_end().unwrap();
+            let x = Tensor::from_vec(seg.features, (1, seg.frames, FEATURE_DIM), &Device::Cpu).unwrap();
+            let j = decode_window(&x).unwrap().joints.squeeze(0).unwrap().to_vec3::<f32>().unwrap();
+            Vec3::from_slice(&j[f][RIGHT_WRIST]).distance(target)
+        };
+        let (off, on) = (error(GuidanceConfig::off()), error(GuidanceConfig::default()));
+        // The model issue's bar: 2 cm (1.4 cm here with the default 30 final iterations).
+        assert!(on < 0.02 && off > 0.5, "wrist {on} m from its anchor guided, {off} m unguided");
     }
 
     #[test]
