@@ -40,6 +40,8 @@ pub struct PathReport {
     pub frames: usize,
     pub mean_length_m: f32,
     pub max_turn_deg: f32,
+    /// Pelvis error at waypoint frames and foot skating of the model's frames (no clean-up), with
+    /// the default guidance (scene term off).
     pub waypoint_error_m: f32,
     pub foot_skating_ratio: f32,
     /// Share of frames with a body joint above 0.2 m inside the scene, with and without scene guidance.
@@ -115,7 +117,9 @@ pub fn evaluate_paths(model: Arc<ScoMoGen>, scenes: usize, paths: usize, seed: u
                 };
                 let w = walk_along(model.clone(), &pts, &opts)?;
                 inside.push(inside_rate(&w.clip, &sdf, &skeleton));
-                if guided {
+                // Quality is that of the default guidance, which leaves the scene term off
+                // (`GuidanceConfig::default`); the scene-guided run only gives its inside rate.
+                if !guided {
                     errors.push(w.waypoint_error_m);
                     skating.push(w.foot_skating_ratio * w.clip.frame_count() as f32);
                     frames += w.clip.frame_count();

@@ -79,6 +79,36 @@ pub fn decode(x: &[f32]) -> WindowDecode {
     WindowDecode { frames, cos, sin, world_vel, joints, wrist_columns }
 }
 
+/// A Gauss-Newton step for the root's horizontal velocities towards the pelvis anchors: changes to
+/// the root velocity features (`frames x 2`, each frame's heading frame) that move every pelvis
+/// anchor at or after frame `first` by `fraction` of its horizontal error, spread evenly over the
+/// frames since the anchor before it (the headings held). Why: the root position is a running sum
+/// of velocities, so plain gradient steps on them must be tiny to stay stable with many waypoints
+/// and then barely move; this step is exact for that running sum.
+pub fn pelvis_velocity_step(d: &WindowDecode, controls: &[f32], mask: &[u8], first: usize, fraction: f32) -> Vec<[f32; 2]> {
+    let n = d.frames;
+    let mut out = vec![[0.0f32; 2]; n];
+    let first = first.max(1);
+    let (mut last_frame, mut last_shift) = (first - 1, [0.0f32; 2]);
+    for f in first..n.min(mask.len()) {
+        if mask[f] & MASK_PELVIS == 0 {
+            continue;
+        }
+        let c = &controls[f * CONTROL_DIM + CONTROL_PELVIS.start..][..3];
+        let p = d.joints[f * BODY_JOINTS];
+        let shift = [fraction * (c[0] - p.x), fraction * (c[2] - p.z)];
+        let len = (f - last_frame) as f32;
+        let dw = [(shift[0] - last_shift[0]) / len, (shift[1] - last_shift[1]) / len];
+        for (k, o) in out.iter_mut().enumerate().take(f + 1).skip(last_frame + 1) {
+            // World displacement back into the frame's heading frame (the inverse of `decode`).
+            let (cs, sn) = (d.cos[k], d.sin[k]);
+            *o = [dw[0] * cs - dw[1] * sn, dw[0] * sn + dw[1] * cs];
+        }
+        (last_frame, last_shift) = (f, shift);
+    }
+    out
+}
+
 /// Gradient with respect to the features `x`, given gradients on the decoded joints and wrist
 /// columns (same layouts as [`WindowDecode`]).
 pub fn backward(x: &[f32], d: &WindowDecode, g_joints: &[Vec3], g_columns: &[Vec3]) -> Vec<f32> {
@@ -179,6 +209,34 @@ mod tests {
     use super::*;
     use crate::diffusion::decode::decode_window;
     use candle_core::{Device, Tensor, Var};
+
+    #[test]
+    fn one_full_root_step_puts_the_pelvis_on_every_anchor() {
+        // A turning window (random features), three pelvis anchors after a 5-frame prefix.
+        let frames = 40;
+        let mut x = random_window(frames);
+        let mut controls = vec![0.0f32; frames * CONTROL_DIM];
+        let mut mask = vec![0u8; frames];
+        let anchors = [(12usize, [0.5f32, 0.9, 0.2]), (25, [1.0, 0.9, -0.3]), (39, [1.2, 0.9, 0.8])];
+        for (f, a) in anchors {
+            mask[f] = MASK_PELVIS;
+            controls[f * CONTROL_DIM..][..3].copy_from_slice(&a);
+        }
+        let before = decode(&x);
+        let step = pelvis_velocity_step(&before, &controls, &mask, 5, 1.0);
+        assert!(step[..5].iter().all(|v| *v == [0.0, 0.0]), "the prefix (frames 0-4) keeps its velocities");
+        for (f, v) in step.iter().enumerate() {
+            x[f * FEATURE_DIM + ROOT_LIN_VEL.start] += v[0];
+            x[f * FEATURE_DIM + ROOT_LIN_VEL.start + 1] += v[1];
+        }
+        let after = decode(&x);
+        for (f, a) in anchors {
+            let p = after.joints[f * BODY_JOINTS];
+            assert!(Vec3::new(p.x - a[0], 0.0, p.z - a[2]).length() < 1e-4, "frame {f}: {p}");
+        }
+        // Frames of the prefix stay where they were.
+        assert!(after.joints[4 * BODY_JOINTS].distance(before.joints[4 * BODY_JOINTS]) < 1e-6);
+    }
 
     fn random_window(frames: usize) -> Vec<f32> {
         (0..frames * FEATURE_DIM)

@@ -18,7 +18,7 @@ use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, timestep_emb
 use crate::diffusion::schedule::NoiseSchedule;
 use crate::diffusion::train::{MODEL_NAME, hint_input, token_labels};
 use crate::learn::{ModelFile, ModelFileError, NoiseRng};
-use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats};
+use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats, ROOT_LIN_VEL};
 use crate::skeleton::BODY_JOINTS;
 
 /// Errors of loading or sampling the model.
@@ -279,6 +279,10 @@ pub const SCENE_WEIGHT: f32 = 0.02;
 /// term's weight 1 an iteration closes half of a wrist's error at its anchor.
 pub const LOCAL_STEP: f32 = 0.25;
 
+/// Share of the pelvis anchors' horizontal error that one guidance iteration's root step removes
+/// ([`guidance::pelvis_velocity_step`]).
+pub const ROOT_STEP_FRACTION: f32 = 0.5;
+
 /// Relative guidance step of the root's heading rate (see `Sampler::guide`).
 pub const HEADING_STEP_SCALE: f32 = 0.05;
 
@@ -505,6 +509,13 @@ impl Sampler {
             }
             let grad = guidance::backward(&x, &d, &g_joints, &g_columns);
             previous = Some((energy, x.clone()));
+            if use_hints && g.root_weight > 0.0 {
+                let root = guidance::pelvis_velocity_step(&d, &self.controls, &self.mask, cfg.prefix, ROOT_STEP_FRACTION);
+                for (f, dv) in root.iter().enumerate().skip(cfg.prefix) {
+                    x[f * FEATURE_DIM + ROOT_LIN_VEL.start] += dv[0];
+                    x[f * FEATURE_DIM + ROOT_LIN_VEL.start + 1] += dv[1];
+                }
+            }
             // The prefix is given: it never moves.
             for (i, (v, gr)) in x.iter_mut().zip(&grad).enumerate().skip(cfg.prefix * FEATURE_DIM) {
                 // Per-group steps (a diagonal preconditioner). A heading change swings every later
@@ -514,7 +525,7 @@ impl Sampler {
                 // of their error per iteration instead of the root's tiny, integrated-frame-capped one.
                 let step = match i % FEATURE_DIM {
                     crate::motion::ROOT_ANG_VEL => tau * HEADING_STEP_SCALE,
-                    k if crate::motion::LOCAL_POS.contains(&k) => LOCAL_STEP,
+                    k if crate::motion::LOCAL_POS.contains(&k) || k == crate::motion::ROOT_HEIGHT => LOCAL_STEP,
                     k if crate::motion::LEFT_HAND.contains(&k) || crate::motion::RIGHT_HAND.contains(&k) => {
                         LOCAL_STEP / guidance::ROTATION_WEIGHT
                     }
