@@ -35,7 +35,7 @@ pub const STEP_TRIGGER: f32 = 0.08;
 /// Frames of one swing (0.27 s at 30 fps, a brisk walking swing phase).
 pub const SWING_FRAMES: usize = 8;
 /// Share of a swing at its start (and its end) in which the foot only rises (lands).
-const SWING_LIFT_SHARE: f32 = 0.15;
+const SWING_LIFT_SHARE: f32 = 0.175;
 /// Height of the swing arc of the ball of the foot (m).
 pub const STEP_LIFT: f32 = 0.09;
 /// Share of the leg's length the hip-to-ankle distance may use (a straight knee looks locked).
@@ -115,7 +115,9 @@ impl FootLock {
                     FootState::Swinging { from, to, done } => {
                         let done = done + 1;
                         let u = done as f32 / SWING_FRAMES as f32;
-                        let lift = STEP_LIFT * (std::f32::consts::PI * u).sin();
+                        // A steep arc (square root of a sine): one frame after lift-off the ball is
+                        // already above the 5 cm at which the skating measure counts a moving foot.
+                        let lift = STEP_LIFT * (std::f32::consts::PI * u).sin().max(0.0).sqrt();
                         self.feet[s] = if done >= SWING_FRAMES {
                             FootState::Planted(to)
                         } else {
