@@ -21,7 +21,7 @@ use crate::motion::{
     ActionLabel, FEATURE_DIM, FPS, MotionClip, MotionFeatures, ROOT_ANG_VEL, RootState, decode_clip, encode_clip,
     hand_range,
 };
-use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_two_bone};
+use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_two_bone};
 use crate::skeleton::rotation::{heading_of, quat_from_6d, quat_to_6d};
 use crate::skeleton::{FINGER_JOINTS_PER_HAND, Hand, JOINT_COUNT, PELVIS, Pose, Skeleton};
 
@@ -138,6 +138,7 @@ pub fn features_to_poses(features: &[f32], root: RootState, skeleton: &Skeleton)
             let pole = w.positions[chain.mid] + h * Vec3::new(0.0, -0.001, -0.002);
             // Only where rotations and positions disagree: a solve of a straight arm would bend it a little.
             if w.positions[hand.wrist()].distance(target) > 0.005 {
+                lean_towards(skeleton, &mut pose, hand, target);
                 solve_two_bone(skeleton, &mut pose, chain, target, pole);
             }
             let w = skeleton.forward_kinematics(&pose);

@@ -26,7 +26,7 @@ use bevy::math::{Quat, Vec3};
 use crate::diffusion::autoregress::HandAnchor;
 use crate::grasp::SceneField;
 use crate::grasp::hand::rest_frame;
-use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_leg_hinge, solve_two_bone};
+use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_leg_hinge, solve_two_bone};
 use crate::skeleton::rotation::heading_of;
 use crate::skeleton::{BODY_JOINTS, Hand, LEFT_ANKLE, LEFT_FOOT, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT, Skeleton};
 
@@ -257,6 +257,7 @@ pub fn reach_hand_anchors(skeleton: &Skeleton, poses: &mut [Pose], first: usize,
             // Keep the decoded elbow's swivel; a nearly straight arm bends back and down.
             let heading = Quat::from_rotation_y(heading_of(pose.local_rotations[PELVIS]));
             let pole = world.positions[chain.mid] + heading * Vec3::new(0.0, -0.001, -0.002);
+            lean_towards(skeleton, pose, hand, target);
             solve_two_bone(skeleton, pose, chain, target, pole);
             let solved = skeleton.forward_kinematics(pose);
             let rotation = world.rotations[hand.wrist()].slerp(anchor.wrist_rotation, w).normalize();

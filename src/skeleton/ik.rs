@@ -8,7 +8,7 @@ use crate::skeleton::limits::joint_limits;
 use crate::skeleton::rotation::rotation_between;
 use crate::skeleton::{
     Hand, JointId, LEFT_ANKLE, LEFT_ELBOW, LEFT_HIP, LEFT_KNEE, LEFT_SHOULDER, LEFT_WRIST, PARENTS, PELVIS, Pose,
-    RIGHT_ANKLE, RIGHT_ELBOW, RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_WRIST, Skeleton,
+    RIGHT_ANKLE, RIGHT_ELBOW, RIGHT_HIP, RIGHT_KNEE, RIGHT_SHOULDER, RIGHT_WRIST, SPINE1, SPINE2, SPINE3, Skeleton,
 };
 
 /// A chain of three joints, each the parent of the next.
@@ -51,6 +51,33 @@ pub fn set_world_rotation(pose: &mut Pose, world_rotations: &[Quat], j: JointId,
 /// Rotates joint `j` in the world by `delta` (pre-multiplied), keeping its parent fixed.
 fn rotate_world(pose: &mut Pose, world_rotations: &[Quat], j: JointId, delta: Quat) {
     set_world_rotation(pose, world_rotations, j, delta * world_rotations[j]);
+}
+
+/// Largest bend of one spine joint when the torso leans towards an arm's target (radians).
+const SPINE_REACH_BEND: f32 = 0.35;
+
+/// Leans the torso (spine3, then spine2, then spine1, each by at most [`SPINE_REACH_BEND`]) so that
+/// `hand`'s shoulder comes within reach of `target` (97% of the arm's length), when it is not
+/// already. Call before the arm's [`solve_two_bone`]: an arm alone cannot get a wrist to a point
+/// further than its own length from a shoulder the decoded body holds upright.
+pub fn lean_towards(skeleton: &Skeleton, pose: &mut Pose, hand: Hand, target: Vec3) {
+    let chain = TwoBoneChain::arm(hand);
+    let reach = 0.97 * (skeleton.offsets[chain.mid].length() + skeleton.offsets[chain.end].length());
+    for j in [SPINE3, SPINE2, SPINE1] {
+        let w = skeleton.forward_kinematics(pose);
+        let shoulder = w.positions[chain.root];
+        let gap = target - shoulder;
+        if gap.length() <= reach {
+            return;
+        }
+        // Where the shoulder would have to be, seen from this spine joint.
+        let wanted = target - gap.normalize() * reach;
+        let (from, to) = (shoulder - w.positions[j], wanted - w.positions[j]);
+        let full = rotation_between(from, to);
+        let (axis, angle) = full.to_axis_angle();
+        let delta = Quat::from_axis_angle(axis, angle.min(SPINE_REACH_BEND));
+        rotate_world(pose, &w.rotations, j, delta);
+    }
 }
 
 /// Result of a two-bone solve.
