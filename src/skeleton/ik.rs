@@ -240,6 +240,32 @@ mod tests {
     use crate::skeleton::{LEFT_FOOT, PELVIS};
 
     #[test]
+    fn the_torso_leans_only_for_targets_beyond_the_arm() {
+        let sk = Skeleton::canonical();
+        let rest = Pose::rest(&sk);
+        let w = sk.forward_kinematics(&rest);
+        let shoulder = w.positions[RIGHT_SHOULDER];
+        let arm = sk.offsets[RIGHT_ELBOW].length() + sk.offsets[RIGHT_WRIST].length();
+        // Within reach: nothing moves.
+        let mut near = rest.clone();
+        lean_towards(&sk, &mut near, Hand::Right, shoulder + Vec3::new(0.0, -0.3, 0.2));
+        assert_eq!(near.local_rotations, rest.local_rotations);
+        // 25 cm beyond reach, low in front: the spine bends, each joint by at most the limit, and the
+        // shoulder comes within reach so that the arm solve lands the wrist on the target.
+        let target = shoulder + Vec3::new(0.0, -0.5, 1.0).normalize() * (arm + 0.25);
+        let mut far = rest.clone();
+        lean_towards(&sk, &mut far, Hand::Right, target);
+        for j in [SPINE1, SPINE2, SPINE3] {
+            let bend = far.local_rotations[j].angle_between(rest.local_rotations[j]);
+            assert!(bend <= SPINE_REACH_BEND + 1e-4, "joint {j} bends {bend}");
+        }
+        let pole = w.positions[RIGHT_ELBOW] + Vec3::new(0.0, -0.1, -0.1);
+        solve_two_bone(&sk, &mut far, TwoBoneChain::arm(Hand::Right), target, pole);
+        let wrist = sk.forward_kinematics(&far).positions[RIGHT_WRIST];
+        assert!(wrist.distance(target) < 0.01, "wrist {} m from the target", wrist.distance(target));
+    }
+
+    #[test]
     fn leg_reaches_reachable_targets_and_bends_forward() {
         let sk = Skeleton::canonical();
         let mut pose = Pose::rest(&sk);
