@@ -310,10 +310,8 @@ fn main() {
         checked.elapsed().as_secs_f64()
     );
 
-    let nice = std::env::var("CROWD_NICE")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(HosigPlugin::default().background_nice);
+    let nice =
+        std::env::var("CROWD_NICE").ok().and_then(|s| s.parse().ok()).unwrap_or(HosigPlugin::default().background_nice);
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,

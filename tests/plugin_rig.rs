@@ -89,7 +89,10 @@ fn test_rig(shape: RigShape) -> RigSkeleton {
         names: JOINT_NAMES.iter().map(|n| n.to_string()).collect(),
         parents: PARENTS.to_vec(),
         rest_local,
-        root_parent: Affine3A::from_rotation_translation(Quat::from_rotation_y(shape.armature_yaw), shape.armature_offset),
+        root_parent: Affine3A::from_rotation_translation(
+            Quat::from_rotation_y(shape.armature_yaw),
+            shape.armature_offset,
+        ),
     }
 }
 
@@ -197,7 +200,8 @@ fn carry_on(rig: &RigSkeleton) -> Carry {
         let wrist_rotation = character_t.rotation * fk.rotations[rule.hand.wrist()];
         let canonical_grip = canonical(rule.hand.wrist()) + wrist_rotation * rule.offset_position;
         let [wj, ij, mj, pj] = hand_joints(rule.hand);
-        let in_palm = palm(canonical(wj), canonical(ij), canonical(mj), canonical(pj)).inverse().transform_point3(canonical_grip);
+        let in_palm =
+            palm(canonical(wj), canonical(ij), canonical(mj), canonical(pj)).inverse().transform_point3(canonical_grip);
         let grip = palm(global(wj), global(ij), global(mj), global(pj)).transform_point3(in_palm);
         let object = world.get::<Transform>(bottle).unwrap().translation;
         let d = object.distance(grip);
@@ -222,7 +226,11 @@ fn check(name: &str, c: &Carry) {
         c.samples, c.max_m, c.mean_m, c.canonical_mean_m, c.facing_deg
     );
     assert!(c.samples > 10, "{name}: the bottle was carried ({} frames)", c.samples);
-    assert!(c.facing_deg < 3.0, "{name}: the rig faces the way the canonical skeleton does ({:.1} deg off)", c.facing_deg);
+    assert!(
+        c.facing_deg < 3.0,
+        "{name}: the rig faces the way the canonical skeleton does ({:.1} deg off)",
+        c.facing_deg
+    );
     assert!(c.max_m < 0.02, "{name}: the object is in the rig's hand ({:.3} m off)", c.max_m);
 }
 

@@ -757,9 +757,7 @@ fn eased_envelope(values: &[f32], frames: usize) -> Vec<f32> {
         .map(|f| {
             let lo = f.saturating_sub(frames);
             let hi = (f + frames).min(n.saturating_sub(1));
-            (lo..=hi)
-                .map(|g| values[g] * (1.0 - ease(f.abs_diff(g) as f32 / frames as f32)))
-                .fold(0.0f32, f32::max)
+            (lo..=hi).map(|g| values[g] * (1.0 - ease(f.abs_diff(g) as f32 / frames as f32))).fold(0.0f32, f32::max)
         })
         .collect()
 }
@@ -1160,20 +1158,16 @@ pub fn pick_place_episode_with(
     // The path's times by the lengths of its legs (each at least 15% of the way), so that the long way
     // down from a high surface is not rushed.
     let retract_times = {
-        let legs = [
-            placed_wrist.distance(retract_up),
-            retract_up.distance(retract_to),
-            retract_to.distance(unbent_wrist),
-        ];
+        let legs =
+            [placed_wrist.distance(retract_up), retract_up.distance(retract_to), retract_to.distance(unbent_wrist)];
         let total: f32 = legs.iter().map(|l| l.max(0.01)).sum();
         let mut w = legs.map(|l| (l.max(0.01) / total).max(0.15));
         let sum: f32 = w.iter().sum();
         w.iter_mut().for_each(|x| *x /= sum);
         [0.0, w[0], w[0] + w[1], 1.0]
     };
-    let retract_path = |free_wrist: Vec3, s: f32| {
-        path_through(&[placed_wrist, retract_up, retract_to, free_wrist], &retract_times, s)
-    };
+    let retract_path =
+        |free_wrist: Vec3, s: f32| path_through(&[placed_wrist, retract_up, retract_to, free_wrist], &retract_times, s);
     // The hand's way down from a high surface is long: at least the usual pace of a hand movement over
     // the part of the retract that moves the wrist.
     let retract_frames = {

@@ -511,7 +511,10 @@ mod tests {
         // At the anchor the planned grasp rules; the left hand was never inside.
         let at = sk.forward_kinematics(&poses[50]);
         assert!(at.positions[Hand::Right.wrist()].distance(wrist) < 1e-5);
-        assert_eq!(poses[10].local_rotations[crate::skeleton::LEFT_SHOULDER], Pose::rest(&sk).local_rotations[crate::skeleton::LEFT_SHOULDER]);
+        assert_eq!(
+            poses[10].local_rotations[crate::skeleton::LEFT_SHOULDER],
+            Pose::rest(&sk).local_rotations[crate::skeleton::LEFT_SHOULDER]
+        );
     }
 }
 

@@ -85,7 +85,13 @@ pub fn decode(x: &[f32]) -> WindowDecode {
 /// frames since the anchor before it (the headings held). Why: the root position is a running sum
 /// of velocities, so plain gradient steps on them must be tiny to stay stable with many waypoints
 /// and then barely move; this step is exact for that running sum.
-pub fn pelvis_velocity_step(d: &WindowDecode, controls: &[f32], mask: &[u8], first: usize, fraction: f32) -> Vec<[f32; 2]> {
+pub fn pelvis_velocity_step(
+    d: &WindowDecode,
+    controls: &[f32],
+    mask: &[u8],
+    first: usize,
+    fraction: f32,
+) -> Vec<[f32; 2]> {
     let n = d.frames;
     let mut out = vec![[0.0f32; 2]; n];
     let first = first.max(1);

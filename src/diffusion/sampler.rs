@@ -510,7 +510,8 @@ impl Sampler {
             let grad = guidance::backward(&x, &d, &g_joints, &g_columns);
             previous = Some((energy, x.clone()));
             if use_hints && g.root_weight > 0.0 {
-                let root = guidance::pelvis_velocity_step(&d, &self.controls, &self.mask, cfg.prefix, ROOT_STEP_FRACTION);
+                let root =
+                    guidance::pelvis_velocity_step(&d, &self.controls, &self.mask, cfg.prefix, ROOT_STEP_FRACTION);
                 for (f, dv) in root.iter().enumerate().skip(cfg.prefix) {
                     x[f * FEATURE_DIM + ROOT_LIN_VEL.start] += dv[0];
                     x[f * FEATURE_DIM + ROOT_LIN_VEL.start + 1] += dv[1];

@@ -331,7 +331,8 @@ pub fn select_candidates(
             }
             let wrist_error = refine(body, req, &mut pose, hand, approach);
             let (count, depth) = scene_penetration(body, req, &pose);
-            let score = CandidateScore { scene_penetration: depth, penetrating_vertices: count, contact: None, wrist_error };
+            let score =
+                CandidateScore { scene_penetration: depth, penetrating_vertices: count, contact: None, wrist_error };
             let free = depth < PENETRATION_FLOOR && wrist_error <= MAX_WRIST_ERROR;
             if best.as_ref().is_none_or(|(_, b)| depth < b.scene_penetration && wrist_error <= MAX_WRIST_ERROR) {
                 best = Some((pose, score));
@@ -390,7 +391,10 @@ pub fn select_candidates(
     }
     let least = candidates.iter().map(|c| c.1.scene_penetration).fold(f32::INFINITY, f32::min);
     Err(if !(0..raw.len()).any(stands) {
-        GraspError::NoStandingRoom(format!("none of {} candidates for the {hand:?} hand stands on the floor", raw.len()))
+        GraspError::NoStandingRoom(format!(
+            "none of {} candidates for the {hand:?} hand stands on the floor",
+            raw.len()
+        ))
     } else if gripped == 0 && least > MAX_PENETRATION {
         GraspError::Collides { penetration: least }
     } else if gripped == 0 {

@@ -26,8 +26,8 @@ use bevy::prelude::*;
 use bevy::tasks::futures::check_ready;
 use bevy::tasks::{AsyncComputeTaskPool, Task as BgTask};
 
-use super::priority::lower_current_thread;
 use super::assets::{HosigModels, ModelLoads, poll_model_loads, register_model_assets, start_model_loads};
+use super::priority::lower_current_thread;
 use super::scene::{
     Carried, HosigObject, SceneBuild, SceneNav, mark_changed_scenes, poll_scene_builds, start_scene_builds,
     sync_objects,

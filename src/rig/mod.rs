@@ -357,8 +357,11 @@ impl Retargeter {
         let mut m = Affine3A::IDENTITY;
         let mut joint = Some(k);
         while let Some(x) = joint {
-            let local =
-                Affine3A::from_scale_rotation_translation(self.rig.rest_local[x].2, pose.rotations[x], pose.translations[x]);
+            let local = Affine3A::from_scale_rotation_translation(
+                self.rig.rest_local[x].2,
+                pose.rotations[x],
+                pose.translations[x],
+            );
             m = local * m;
             joint = self.rig.parents[x];
         }
@@ -412,7 +415,8 @@ impl Retargeter {
             // Other joints under the root parent keep their rest offsets, turned with the rig.
             let inv = self.rig.root_parent.inverse();
             for k in (0..n).filter(|&k| self.rig.parents[k].is_none() && k != self.root) {
-                translations[k] = inv.transform_point3(self.turn * self.rig.root_parent.transform_point3(translations[k]));
+                translations[k] =
+                    inv.transform_point3(self.turn * self.rig.root_parent.transform_point3(translations[k]));
             }
         }
         // Root: planar motion scaled by leg length, height relative to the rig's own standing height.

@@ -653,7 +653,8 @@ impl TaskPlanner {
         };
         let body = BodyModel::canonical();
         let outcome = match &self.sgap {
-            Some(model) => grasp_with_model(model, body, &req).or_else(|_| grasp_with_optimizer(body, &req, &self.config.optimizer)),
+            Some(model) => grasp_with_model(model, body, &req)
+                .or_else(|_| grasp_with_optimizer(body, &req, &self.config.optimizer)),
             None => grasp_with_optimizer(body, &req, &self.config.optimizer),
         };
         outcome.map_err(|e| TaskFailure::NoGrasp(e.to_string()))

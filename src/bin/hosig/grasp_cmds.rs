@@ -166,9 +166,9 @@ pub struct GraspArgs {
 
 pub fn grasp(args: GraspArgs) -> Result<(), String> {
     use bevy::math::Vec3;
+    use bevy_hosig::eval::cases::nav_scene;
     use bevy_hosig::grasp::body::BodyModel;
     use bevy_hosig::grasp::select::{GraspRequest, SgapModel, grasp_glb, grasp_pose};
-    use bevy_hosig::eval::cases::nav_scene;
     use bevy_hosig::grasp::{GraspObject, ObjectPose};
     use bevy_hosig::nav::StandingFloor;
     use bevy_hosig::scene::gltf_load::load_gltf;
