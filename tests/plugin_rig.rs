@@ -7,34 +7,16 @@ use std::time::Duration;
 use bevy::math::Affine3A;
 use bevy::mesh::skinning::SkinnedMesh;
 use bevy::prelude::*;
-use bevy::time::TimeUpdateStrategy;
-use bevy_hosig::diffusion::sampler::GuidanceConfig;
 use bevy_hosig::grasp::ObjectPose;
+use bevy_hosig::plugin::testing::headless_app;
 use bevy_hosig::plugin::*;
 use bevy_hosig::rig::{RigMap, RigSkeleton};
 use bevy_hosig::skeleton::*;
+use bevy_hosig::task::TaskPhase;
 use bevy_hosig::task::testing::*;
-use bevy_hosig::task::{TaskPhase, TaskPlannerConfig};
 
 fn app() -> App {
-    let mut app = App::new();
-    app.add_plugins((
-        MinimalPlugins,
-        TransformPlugin,
-        HosigPlugin {
-            motion_model: None,
-            sgap_model: None,
-            sampling_budget_ms: 20.0,
-            guidance: GuidanceConfig::off(),
-            planner: TaskPlannerConfig::default(),
-            ..Default::default()
-        },
-    ))
-    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 30.0)))
-    .insert_resource(HosigModels::with_motion(tiny_random_model().unwrap()));
-    app.finish();
-    app.cleanup();
-    app
+    headless_app(20.0, 1.0 / 30.0)
 }
 
 /// How a test rig differs from our skeleton.

@@ -12,11 +12,12 @@ use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 use bevy_hosig::diffusion::sampler::GuidanceConfig;
 use bevy_hosig::grasp::ObjectPose;
+use bevy_hosig::plugin::testing::headless_app;
 use bevy_hosig::plugin::*;
 use bevy_hosig::scene::TriangleScene;
 use bevy_hosig::scene::shapes::cuboid;
 use bevy_hosig::task::testing::*;
-use bevy_hosig::task::{TaskFailure, TaskPhase, TaskPlannerConfig};
+use bevy_hosig::task::{TaskFailure, TaskPhase};
 
 #[derive(Resource, Default)]
 struct Log {
@@ -46,25 +47,8 @@ fn app() -> App {
 /// The headless test app: the tiny random model, `budget_ms` of sampling per frame, `frame_s` of time
 /// per update.
 fn app_with(budget_ms: f32, frame_s: f64) -> App {
-    let mut app = App::new();
-    app.add_plugins((
-        MinimalPlugins,
-        TransformPlugin,
-        HosigPlugin {
-            motion_model: None,
-            sgap_model: None,
-            sampling_budget_ms: budget_ms,
-            guidance: GuidanceConfig::off(),
-            planner: TaskPlannerConfig::default(),
-            ..Default::default()
-        },
-    ))
-    .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(frame_s)))
-    .insert_resource(HosigModels::with_motion(tiny_random_model().unwrap()))
-    .init_resource::<Log>()
-    .add_systems(Last, collect);
-    app.finish();
-    app.cleanup();
+    let mut app = headless_app(budget_ms, frame_s);
+    app.init_resource::<Log>().add_systems(Last, collect);
     app
 }
 

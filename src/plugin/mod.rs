@@ -24,6 +24,45 @@ mod priority;
 mod scene;
 mod tasks;
 
+/// The headless app of the plugin's behaviour tests (and of code built on the plugin).
+pub mod testing {
+    use std::time::Duration;
+
+    use bevy::prelude::*;
+    use bevy::time::TimeUpdateStrategy;
+
+    use super::{HosigModels, HosigPlugin};
+    use crate::diffusion::sampler::GuidanceConfig;
+    use crate::task::TaskPlannerConfig;
+    use crate::task::testing::tiny_random_model;
+
+    /// `MinimalPlugins` + transforms + [`HosigPlugin`] on the tiny random motion model (no SGAP: the
+    /// grasp optimizer answers), no guidance, `budget_ms` of sampling per frame and `frame_s` of time
+    /// per update; finished and cleaned up, ready for `update()`.
+    pub fn headless_app(budget_ms: f32, frame_s: f64) -> App {
+        let mut app = App::new();
+        app.add_plugins((
+            MinimalPlugins,
+            TransformPlugin,
+            HosigPlugin {
+                motion_model: None,
+                sgap_model: None,
+                sampling_budget_ms: budget_ms,
+                guidance: GuidanceConfig::off(),
+                planner: TaskPlannerConfig::default(),
+                ..Default::default()
+            },
+        ))
+        .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(frame_s)))
+        .insert_resource(HosigModels::with_motion(
+            tiny_random_model().expect("the tiny random model builds from fixed shapes"),
+        ));
+        app.finish();
+        app.cleanup();
+        app
+    }
+}
+
 pub use assets::{HosigModels, ModelAssetError, ModelSlot, ScoMoGenAsset, ScoMoGenLoader, SgapAsset, SgapLoader};
 #[cfg(feature = "viewer")]
 pub use debug::{ClickMode, HosigDebugPlugin, HosigDebugView};
