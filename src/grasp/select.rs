@@ -218,9 +218,8 @@ fn approaches_for(req: &GraspRequest, hand: Hand, forearm: f32) -> Vec<f32> {
     out
 }
 
-/// How far a candidate's stance is stepped back from the object when it touches the scene (m; the
-/// first is the stance as sampled).
-const STANCE_STEPS_BACK: [f32; 3] = [0.0, 0.04, 0.08];
+/// How far a candidate's stance is stepped back from the object when it touches the scene (m).
+const STANCE_STEPS_BACK: [f32; 2] = [0.04, 0.08];
 /// A refined candidate whose wrist misses its target by more than this is not gripped (m).
 const MAX_WRIST_ERROR: f32 = 0.03;
 
@@ -322,26 +321,31 @@ pub fn select_candidates(
         let object = req.pose.position;
         let root = raw[k].0.root_translation;
         let away = Vec3::new(root.x - object.x, 0.0, root.z - object.z).normalize_or(Vec3::Z);
-        let mut best: Option<(Pose, CandidateScore)> = None;
-        for step in STANCE_STEPS_BACK {
+        let at = |step: f32| {
             let mut pose = raw[k].0.clone();
             pose.root_translation += away * step;
-            if step > 0.0 && !req.standing.can_stand(Vec2::new(pose.root_translation.x, pose.root_translation.z)) {
-                break;
-            }
             let wrist_error = refine(body, req, &mut pose, hand, approach);
             let (count, depth) = scene_penetration(body, req, &pose);
-            let score =
-                CandidateScore { scene_penetration: depth, penetrating_vertices: count, contact: None, wrist_error };
-            let free = depth < PENETRATION_FLOOR && wrist_error <= MAX_WRIST_ERROR;
-            if best.as_ref().is_none_or(|(_, b)| depth < b.scene_penetration && wrist_error <= MAX_WRIST_ERROR) {
-                best = Some((pose, score));
-            }
-            if free {
+            (pose, CandidateScore { scene_penetration: depth, penetrating_vertices: count, contact: None, wrist_error })
+        };
+        let free = |s: &CandidateScore| s.scene_penetration < PENETRATION_FLOOR && s.wrist_error <= MAX_WRIST_ERROR;
+        let mut best = at(0.0);
+        for step in STANCE_STEPS_BACK {
+            if free(&best.1) {
                 break;
             }
+            let stepped = root + away * step;
+            if !req.standing.can_stand(Vec2::new(stepped.x, stepped.z)) {
+                break;
+            }
+            // A free stance wins; otherwise a shallower one whose arm still reaches.
+            let next = at(step);
+            let better = free(&next.1) || next.1.scene_penetration < best.1.scene_penetration;
+            if better && next.1.wrist_error <= MAX_WRIST_ERROR {
+                best = next;
+            }
         }
-        best.expect("STANCE_STEPS_BACK starts with 0")
+        best
     };
     let mut candidates: Vec<(Pose, CandidateScore)> = (0..raw.len()).map(|k| refined(k, raw[k].1[0])).collect();
     let mut order: Vec<usize> = (0..candidates.len()).collect();
