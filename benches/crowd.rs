@@ -15,8 +15,8 @@
 //! - from [`HosigStats`]: the segment switches and how many had the next segment ready.
 //!
 //! `cargo bench --bench crowd` (release) runs 60 s of play; `cargo test --benches` runs 2 s.
-//! `CROWD_SECONDS=N` overrides the length; `CROWD_NICE=N` the plugin's `background_nice` (0: the
-//! background threads at the main thread's priority). Frames whose plugin span goes over 4 ms are
+//! `CROWD_SECONDS=N` overrides the length; `CROWD_PRIORITY=idle|normal|nice:N` the plugin's
+//! `background_priority` (normal: the background threads at the main thread's priority). Frames whose plugin span goes over 4 ms are
 //! listed with their wall time split into CPU time, time waiting for a core (the thread's run-queue
 //! delay) and the rest.
 
@@ -96,6 +96,7 @@ fn lap(k: usize) -> impl FnMut(ResMut<Probe>) {
     move |mut p: ResMut<Probe>| {
         let cpu = thread_cpu();
         let d = cpu.saturating_sub(p.lap);
+
         p.sets[k] += d;
         p.lap = cpu;
     }
@@ -310,14 +311,21 @@ fn main() {
         checked.elapsed().as_secs_f64()
     );
 
-    let nice =
-        std::env::var("CROWD_NICE").ok().and_then(|s| s.parse().ok()).unwrap_or(HosigPlugin::default().background_nice);
+    let priority = match std::env::var("CROWD_PRIORITY").as_deref() {
+        Ok("normal") => BackgroundPriority::Normal,
+        Ok("idle") => BackgroundPriority::Idle,
+        Ok(s) if s.starts_with("nice:") => {
+            BackgroundPriority::Nice(s["nice:".len()..].parse().expect("CROWD_PRIORITY=nice:N with N in 0..=19"))
+        }
+        Ok(s) => panic!("CROWD_PRIORITY={s}: expected idle, normal or nice:N"),
+        Err(_) => HosigPlugin::default().background_priority,
+    };
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
         AssetPlugin { file_path: assets.into(), ..Default::default() },
         TransformPlugin,
-        HosigPlugin { background_nice: nice, ..HosigPlugin::default() },
+        HosigPlugin { background_priority: priority, ..HosigPlugin::default() },
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / FPS)))
     .init_resource::<Probe>()
@@ -369,7 +377,7 @@ fn main() {
     }
     println!(
         "crowd: {NPCS} NPCs, {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps, \
-         background threads at nice {nice}",
+         background threads at priority {priority:?}",
         app.world().resource::<Driver>().at.len(),
         spots.len(),
         b.max[0] - b.min[0],

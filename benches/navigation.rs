@@ -8,11 +8,11 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use bevy::math::{Vec2, Vec3};
+use bevy::math::{Affine3A, Vec2, Vec3};
 use bevy_hosig::humanoid::build_humanoid_mesh;
-use bevy_hosig::nav::{KeyPoint, MapConfig, ObstacleMap, PathConfig, PlannerConfig, plan_route};
+use bevy_hosig::nav::{FloorHeight, KeyPoint, MapConfig, NavScene, ObstacleMap, PathConfig, PlannerConfig, plan_route};
 use bevy_hosig::scene::points::{PointCloudConfig, sample_scene, sample_surface_count};
-use bevy_hosig::scene::procedural::{ApartmentConfig, generate_apartment};
+use bevy_hosig::scene::procedural::{ApartmentConfig, generate_apartment, object_mesh};
 use bevy_hosig::scene::sdf::{SceneSdf, SdfGrid};
 use bevy_hosig::skeleton::Skeleton;
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -275,5 +275,43 @@ fn sdf_queries(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, map_build, path_query, sdf_queries);
+/// Moving one object in a live level (what the plugin does on the main thread when game code moves
+/// an object or a task puts one down): the default apartment (the crowd benchmark's level), a
+/// bottle moved between two table spots.
+fn dynamic_scene(c: &mut Criterion) {
+    let apartment = generate_apartment(7, &ApartmentConfig::default()).expect("the default apartment");
+    let metadata = apartment.metadata.clone();
+    let b = &metadata.bounds;
+    let map = MapConfig {
+        floor: FloorHeight::At(metadata.floor_height),
+        bounds: Some([Vec2::new(b.min[0], b.min[2]), Vec2::new(b.max[0], b.max[2])]),
+        ..MapConfig::default()
+    };
+    let mut nav = NavScene::new(apartment.to_scene().unwrap(), PointCloudConfig::default(), map).unwrap();
+    let (meshes, _) = object_mesh("bottle").expect("the bottle mesh");
+    let (p, tri) = bevy_hosig::task::testing::merge(&meshes.iter().map(|(_, m)| m).collect::<Vec<_>>());
+    let s = &metadata.surfaces[0];
+    let at = |u: f32| Vec3::new(s.min[0] + (s.max[0] - s.min[0]) * u, s.height, (s.min[1] + s.max[1]) * 0.5);
+    let (a, bb) = (Affine3A::from_translation(at(0.3)), Affine3A::from_translation(at(0.7)));
+    let t = Instant::now();
+    let (id, _) = nav.add_object("object:bottle", &p, &tri, a).unwrap();
+    eprintln!(
+        "dynamic: {} scene points, {} triangles; adding a bottle took {:.2} ms",
+        nav.points().len(),
+        nav.scene().triangle_count(),
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    let mut group = c.benchmark_group("dynamic");
+    group.sample_size(50);
+    let mut flip = false;
+    group.bench_function("move_bottle_default_apartment", |bench| {
+        bench.iter(|| {
+            flip = !flip;
+            black_box(nav.move_object(id, if flip { bb } else { a }).unwrap())
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, map_build, path_query, sdf_queries, dynamic_scene);
 criterion_main!(benches);

@@ -26,11 +26,11 @@ pub mod task;
 /// The common imports for game code.
 pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};
-    pub use crate::plugin::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PosePlayback, PoseSystems};
     pub use crate::plugin::{
-        CancelTask, HosigCharacter, HosigModels, HosigObject, HosigPlugin, HosigScene, HosigSystems, HosigTask,
-        IssueTask, TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted,
+        BackgroundPriority, CancelTask, HosigCharacter, HosigModels, HosigObject, HosigPlugin, HosigScene,
+        HosigSystems, HosigTask, IssueTask, TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted,
     };
+    pub use crate::plugin::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PosePlayback, PoseSystems};
     #[cfg(feature = "viewer")]
     pub use crate::plugin::{HosigDebugPlugin, HosigDebugView};
     pub use crate::rig::RigMap;

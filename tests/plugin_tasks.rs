@@ -143,6 +143,67 @@ fn relocate_puts_the_object_on_its_target() {
     assert!(app.world().get::<Carried>(w.bottle).is_none());
 }
 
+/// Updates until the scene holds `object` with a transform and revision that pass `done`.
+fn wait_for_scene_object(app: &mut App, object: Entity, done: impl Fn(Affine3A, u64) -> bool) -> bool {
+    for _ in 0..500 {
+        app.update();
+        if scene_object(app, object).is_some_and(|(_, t, r)| done(t, r)) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    false
+}
+
+fn scene_object(app: &mut App, object: Entity) -> Option<(bevy_hosig::scene::ObjectId, Affine3A, u64)> {
+    let root = scene_entity(app);
+    let sn = app.world().get::<SceneNav>(root)?;
+    let id = *sn.objects.get(&object)?;
+    let transform = sn.nav.read().unwrap().scene().object(id).ok()?.transform;
+    Some((id, transform, sn.revision))
+}
+
+#[test]
+fn objects_spawned_moved_and_despawned_reach_the_scene_off_the_main_thread() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    assert!(wait_for_scene_object(&mut app, w.bottle, |_, _| true), "the scene is built");
+    // A cup spawned and sent off in the same frame: the task waits for the cup to be in the scene.
+    let cup_at = Vec3::new(1.0, 0.75, 0.3);
+    let cup = app.world_mut().spawn((HosigObject { kind: "cup".into() }, Transform::from_translation(cup_at))).id();
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: cup, target }));
+    assert!(run_until(&mut app, 3000, |a| finished(a, id)), "the task ends");
+    assert_eq!(failure(&app, id), None);
+    // The put-down reached the scene: the cup's triangles stand on the target.
+    let on_target = |t: Affine3A| t.translation.distance(TEST_PLACE.into()) < 0.05;
+    assert!(wait_for_scene_object(&mut app, cup, |t, _| on_target(t)), "{:?}", scene_object(&mut app, cup));
+
+    // Game code moves the bottle: the scene follows and its revision counts the change.
+    let (bottle_id, _, revision) = scene_object(&mut app, w.bottle).expect("the bottle is in the scene");
+    let moved_to = Vec3::new(1.0, 0.75, -0.3);
+    app.world_mut().get_mut::<Transform>(w.bottle).unwrap().translation = moved_to;
+    let followed = |t: Affine3A, r: u64| t.translation.distance(moved_to.into()) < 1e-5 && r > revision;
+    assert!(wait_for_scene_object(&mut app, w.bottle, followed), "the scene moved the bottle");
+
+    // Despawned, it leaves the scene.
+    app.world_mut().despawn(w.bottle);
+    let root = scene_entity(&mut app);
+    assert!(run_until(&mut app, 200, |a| a
+        .world()
+        .get::<SceneNav>(root)
+        .is_some_and(|s| !s.objects.contains_key(&w.bottle))));
+    let nav = app.world().get::<SceneNav>(root).unwrap().nav.clone();
+    assert!(nav.read().unwrap().scene().object(bottle_id).is_err(), "its triangles are gone");
+
+    // An object of an unknown kind never enters the scene: a task for it fails instead of waiting.
+    let teapot =
+        app.world_mut().spawn((HosigObject { kind: "teapot".into() }, Transform::from_translation(cup_at))).id();
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: teapot, target }));
+    assert!(run_until(&mut app, 200, |a| finished(a, id)));
+    assert!(matches!(failure(&app, id), Some(TaskFailure::ObjectMissing(_))), "{:?}", failure(&app, id));
+}
+
 #[test]
 fn unreachable_goals_and_targets_inside_furniture_fail_with_their_reasons() {
     let mut app = app();
@@ -393,6 +454,7 @@ fn asset_app(root: PathBuf, motion: Option<&str>, sgap: Option<&str>) -> App {
             motion_model: motion.map(String::from),
             sgap_model: sgap.map(String::from),
             guidance: GuidanceConfig::off(),
+            background_priority: BackgroundPriority::Normal,
             ..Default::default()
         },
     ))

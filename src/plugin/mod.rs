@@ -31,7 +31,7 @@ pub mod testing {
     use bevy::prelude::*;
     use bevy::time::TimeUpdateStrategy;
 
-    use super::{HosigModels, HosigPlugin};
+    use super::{BackgroundPriority, HosigModels, HosigPlugin};
     use crate::diffusion::sampler::GuidanceConfig;
     use crate::task::TaskPlannerConfig;
     use crate::task::testing::tiny_random_model;
@@ -39,6 +39,10 @@ pub mod testing {
     /// `MinimalPlugins` + transforms + [`HosigPlugin`] on the tiny random motion model (no SGAP: the
     /// grasp optimizer answers), no guidance, `budget_ms` of sampling per frame and `frame_s` of time
     /// per update; finished and cleaned up, ready for `update()`.
+    ///
+    /// The background threads keep their priority ([`BackgroundPriority::Normal`]): tests run in
+    /// parallel, and under `Idle` one test's planning and sampling would wait behind the other
+    /// tests' main threads for as long as they keep the cores busy.
     pub fn headless_app(budget_ms: f32, frame_s: f64) -> App {
         let mut app = App::new();
         app.add_plugins((
@@ -50,6 +54,7 @@ pub mod testing {
                 sampling_budget_ms: budget_ms,
                 guidance: GuidanceConfig::off(),
                 planner: TaskPlannerConfig::default(),
+                background_priority: BackgroundPriority::Normal,
                 ..Default::default()
             },
         ))
@@ -66,6 +71,7 @@ pub mod testing {
 pub use assets::{HosigModels, ModelAssetError, ModelSlot, ScoMoGenAsset, ScoMoGenLoader, SgapAsset, SgapLoader};
 #[cfg(feature = "viewer")]
 pub use debug::{ClickMode, HosigDebugPlugin, HosigDebugView};
+pub use priority::BackgroundPriority;
 pub use scene::{Carried, HosigObject, HosigScene, HosigSceneSource, SceneNav};
 pub use tasks::{
     ActiveTask, CancelTask, HosigCharacter, HosigPlugin, HosigSettings, HosigStats, HosigSystems, HosigTask, IssueTask,

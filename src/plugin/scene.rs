@@ -12,6 +12,7 @@ use bevy::prelude::*;
 use bevy::tasks::futures::check_ready;
 use bevy::tasks::{AsyncComputeTaskPool, Task};
 
+use super::priority::{BackgroundPriority, lower_current_thread};
 use super::tasks::HosigCharacter;
 use crate::nav::{MapConfig, NavScene};
 use crate::scene::points::PointCloudConfig;
@@ -114,7 +115,7 @@ pub(crate) fn start_scene_builds(
     assets: Option<Res<Assets<Mesh>>>,
     settings: Option<Res<super::HosigSettings>>,
 ) {
-    let nice = settings.map_or(0, |s| s.background_nice);
+    let nice = settings.map_or(BackgroundPriority::Normal, |s| s.background_priority);
     for (root, hs, nav, dirty) in &scenes {
         if nav.is_some() && !dirty {
             continue;
@@ -162,7 +163,7 @@ pub(crate) fn start_scene_builds(
             objects.iter().map(|(e, o, t, c)| (e, o.kind.clone(), c.map_or(*t, |c| c.resting))).collect();
         let (cloud, map) = (hs.cloud.clone(), hs.map.clone());
         let task = AsyncComputeTaskPool::get().spawn(async move {
-            super::priority::lower_current_thread(nice);
+            lower_current_thread(nice);
             let mut nav = NavScene::new(scene, cloud, map).map_err(|e| e.to_string())?;
             let mut ids = HashMap::new();
             for (e, kind, t) in objects {
@@ -185,9 +186,9 @@ pub(crate) fn start_scene_builds(
 
 pub(crate) fn poll_scene_builds(
     mut commands: Commands,
-    mut builds: Query<(Entity, &mut SceneBuild, Option<&SceneNav>)>,
+    mut builds: Query<(Entity, &mut SceneBuild, Option<&SceneNav>, Option<&mut SceneEdits>)>,
 ) {
-    for (e, mut build, old) in &mut builds {
+    for (e, mut build, old, edits) in &mut builds {
         let Some(result) = check_ready(&mut build.0) else { continue };
         let mut ec = commands.entity(e);
         ec.remove::<SceneBuild>();
@@ -196,6 +197,17 @@ pub(crate) fn poll_scene_builds(
                 let generation = old.map_or(0, |o| o.generation + 1);
                 let revision = old.map_or(0, |o| o.revision + 1);
                 ec.insert(SceneNav { nav: Arc::new(RwLock::new(nav)), objects, generation, revision });
+                // Changes queued during the build are applied to the new scene (those it already
+                // saw are no-ops); objects it could not add are tried once more.
+                match edits {
+                    Some(mut edits) => {
+                        edits.unaddable.clear();
+                        edits.running = None;
+                    }
+                    None => {
+                        ec.insert(SceneEdits::default());
+                    }
+                }
             }
             Err(err) => error!("bevy_hosig: the scene of {e} cannot be built: {err}"),
         }
@@ -234,74 +246,170 @@ pub(crate) fn mark_changed_scenes(
     }
 }
 
-/// Objects spawned, moved by game code, or despawned update the map incrementally (carried objects
-/// keep their resting place until their task ends).
+/// Object changes waiting to reach a scene's [`NavScene`], and the edit applying the last batch on
+/// the async compute pool (sampling an added object and updating the obstacle map cost up to a few
+/// milliseconds: too much for the main thread's frame).
+#[derive(Component, Default)]
+pub(crate) struct SceneEdits {
+    removed: HashSet<Entity>,
+    moved: HashSet<Entity>,
+    /// Objects whose kind has no shape or whose shape the scene refused (not retried until a rebuild).
+    unaddable: HashSet<Entity>,
+    running: Option<Task<EditOutcome>>,
+}
+
+impl SceneEdits {
+    /// Whether `object`, a [`HosigObject`] entity, is still on its way into the scene `nav`.
+    pub(crate) fn is_adding(&self, nav: &SceneNav, object: Entity) -> bool {
+        !nav.objects.contains_key(&object) && !self.unaddable.contains(&object)
+    }
+}
+
+/// One batch of object changes for a scene.
+#[derive(Default)]
+struct EditBatch {
+    /// The scene generation the batch was made for.
+    generation: u64,
+    remove: Vec<(Entity, ObjectId)>,
+    add: Vec<(Entity, String, Affine3A)>,
+    moves: Vec<(Entity, ObjectId, Affine3A)>,
+}
+
+impl EditBatch {
+    fn is_empty(&self) -> bool {
+        self.remove.is_empty() && self.add.is_empty() && self.moves.is_empty()
+    }
+}
+
+enum EditOutcome {
+    /// A planning task or route check was reading the scene: nothing was applied.
+    Busy(EditBatch),
+    Applied {
+        generation: u64,
+        removed: Vec<Entity>,
+        added: Vec<(Entity, ObjectId)>,
+        refused: Vec<Entity>,
+        changed: bool,
+    },
+}
+
+/// Applies a batch to the scene (on the async pool; never waits for the lock).
+fn apply_edits(nav: &RwLock<NavScene>, batch: EditBatch) -> EditOutcome {
+    let mut nav = match nav.try_write() {
+        Ok(nav) => nav,
+        Err(std::sync::TryLockError::WouldBlock) => return EditOutcome::Busy(batch),
+        Err(std::sync::TryLockError::Poisoned(p)) => p.into_inner(),
+    };
+    let mut changed = false;
+    let mut removed = Vec::new();
+    for (e, id) in batch.remove {
+        if let Err(err) = nav.remove_object(id) {
+            warn!("bevy_hosig: removing object {e}: {err}");
+        }
+        removed.push(e);
+        changed = true;
+    }
+    let (mut added, mut refused) = (Vec::new(), Vec::new());
+    for (e, kind, transform) in batch.add {
+        let Some((p, tri)) = object_geometry(&kind) else {
+            warn!("bevy_hosig: object {e}: unknown kind `{kind}`");
+            refused.push(e);
+            continue;
+        };
+        match nav.add_object(&format!("object:{kind}:{e}"), &p, &tri, transform) {
+            Ok((id, _)) => {
+                added.push((e, id));
+                changed = true;
+            }
+            Err(err) => {
+                warn!("bevy_hosig: object {e} not added: {err}");
+                refused.push(e);
+            }
+        }
+    }
+    for (e, id, transform) in batch.moves {
+        if nav.scene().object(id).is_ok_and(|o| o.transform.abs_diff_eq(transform, 1e-5)) {
+            continue;
+        }
+        match nav.move_object(id, transform) {
+            Ok(_) => changed = true,
+            Err(err) => warn!("bevy_hosig: moving object {e}: {err}"),
+        }
+    }
+    EditOutcome::Applied { generation: batch.generation, removed, added, refused, changed }
+}
+
+/// Objects spawned, moved by game code, or despawned update the scene incrementally, in batches
+/// applied on the async compute pool (carried objects keep their resting place until their task
+/// ends). A change waits while the scene is being rebuilt (the rebuild reads every object as it is
+/// when it starts) or while the previous batch is applied; none is lost (a change is seen on one
+/// frame only).
 #[allow(clippy::type_complexity)]
 pub(crate) fn sync_objects(
-    mut scenes: Query<&mut SceneNav>,
+    mut scenes: Query<(&mut SceneNav, &mut SceneEdits, Has<SceneBuild>)>,
     all: Query<(Entity, &HosigObject, &Transform, Has<Carried>)>,
     moved: Query<Entity, (With<HosigObject>, Changed<Transform>, Without<Carried>)>,
     mut removed: RemovedComponents<HosigObject>,
-    mut pending: Local<Vec<Entity>>,
-    mut pending_moves: Local<HashSet<Entity>>,
+    settings: Option<Res<super::HosigSettings>>,
 ) {
-    // Removals and moves wait while a planning task or a route check reads the scene; they are
-    // not lost (a change is seen on one frame only).
-    pending.extend(removed.read());
-    pending_moves.extend(moved.iter());
-    let mut all_applied = true;
-    for mut sn in &mut scenes {
-        let sn = &mut *sn;
-        let Ok(mut nav) = sn.nav.try_write() else {
-            all_applied = false;
+    let priority = settings.map_or(BackgroundPriority::Normal, |s| s.background_priority);
+    let removed: Vec<Entity> = removed.read().collect();
+    let moved: Vec<Entity> = moved.iter().collect();
+    for (mut sn, mut edits, building) in &mut scenes {
+        let (sn, edits) = (&mut *sn, &mut *edits);
+        edits.removed.extend(&removed);
+        edits.moved.extend(&moved);
+        if let Some(task) = edits.running.as_mut() {
+            let Some(outcome) = check_ready(task) else { continue };
+            edits.running = None;
+            match outcome {
+                EditOutcome::Busy(batch) => {
+                    edits.removed.extend(batch.remove.iter().map(|(e, _)| *e));
+                    edits.moved.extend(batch.moves.iter().map(|(e, _, _)| *e));
+                }
+                // A batch made for an older generation was overtaken by the rebuild that started
+                // after it (and read every object as it was then).
+                EditOutcome::Applied { generation, .. } if generation != sn.generation => {}
+                EditOutcome::Applied { removed, added, refused, changed, .. } => {
+                    for e in removed {
+                        sn.objects.remove(&e);
+                    }
+                    sn.objects.extend(added);
+                    edits.unaddable.extend(refused);
+                    if changed {
+                        sn.revision += 1;
+                    }
+                }
+            }
+        }
+        if building {
             continue;
-        };
-        let mut changed = false;
-        for e in pending.iter() {
-            if let Some(id) = sn.objects.remove(e) {
-                changed = true;
-                if let Err(err) = nav.remove_object(id) {
-                    warn!("bevy_hosig: removing object {e}: {err}");
-                }
+        }
+        let mut batch = EditBatch { generation: sn.generation, ..Default::default() };
+        for e in edits.removed.drain() {
+            edits.unaddable.remove(&e);
+            if let Some(id) = sn.objects.get(&e) {
+                batch.remove.push((e, *id));
             }
         }
-        // Every object not yet in the scene (also those spawned while it was being built).
         for (e, o, t, _) in &all {
-            if sn.objects.contains_key(&e) {
-                continue;
-            }
-            if let Some((p, tri)) = object_geometry(&o.kind) {
-                match nav.add_object(&format!("object:{}:{e}", o.kind), &p, &tri, t.compute_affine()) {
-                    Ok((id, _)) => {
-                        sn.objects.insert(e, id);
-                        changed = true;
-                    }
-                    Err(err) => warn!("bevy_hosig: object {e} not added: {err}"),
-                }
-            } else {
-                warn!("bevy_hosig: object {e}: unknown kind `{}`", o.kind);
+            if edits.is_adding(sn, e) {
+                batch.add.push((e, o.kind.clone(), t.compute_affine()));
             }
         }
-        for e in pending_moves.iter() {
+        for e in edits.moved.drain() {
             // A carried object keeps its resting place in the scene until its task ends.
-            let Ok((_, _, t, false)) = all.get(*e) else { continue };
-            if let Some(id) = sn.objects.get(e) {
-                let target = t.compute_affine();
-                let same = nav.scene().object(*id).is_ok_and(|o| o.transform.abs_diff_eq(target, 1e-5));
-                if !same {
-                    changed = true;
-                    if let Err(err) = nav.move_object(*id, target) {
-                        warn!("bevy_hosig: moving object {e}: {err}");
-                    }
-                }
+            if let (Ok((_, _, t, false)), Some(id)) = (all.get(e), sn.objects.get(&e)) {
+                batch.moves.push((e, *id, t.compute_affine()));
             }
         }
-        if changed {
-            sn.revision += 1;
+        if batch.is_empty() {
+            continue;
         }
-    }
-    if all_applied {
-        pending.clear();
-        pending_moves.clear();
+        let nav = Arc::clone(&sn.nav);
+        edits.running = Some(AsyncComputeTaskPool::get().spawn(async move {
+            lower_current_thread(priority);
+            apply_edits(&nav, batch)
+        }));
     }
 }

@@ -27,9 +27,9 @@ use bevy::tasks::futures::check_ready;
 use bevy::tasks::{AsyncComputeTaskPool, Task as BgTask};
 
 use super::assets::{HosigModels, ModelLoads, poll_model_loads, register_model_assets, start_model_loads};
-use super::priority::lower_current_thread;
+use super::priority::{BackgroundPriority, lower_current_thread};
 use super::scene::{
-    Carried, HosigObject, SceneBuild, SceneNav, mark_changed_scenes, poll_scene_builds, start_scene_builds,
+    Carried, HosigObject, SceneBuild, SceneEdits, SceneNav, mark_changed_scenes, poll_scene_builds, start_scene_builds,
     sync_objects,
 };
 use super::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig};
@@ -74,11 +74,10 @@ pub struct HosigPlugin {
     pub sgap_model: Option<String>,
     pub guidance: GuidanceConfig,
     pub planner: TaskPlannerConfig,
-    /// The Unix nice value (0 to 19) the async compute threads running the plugin's background work
-    /// are lowered to, so that where cores are few they give way to the main thread whenever it
-    /// wakes for a frame instead of holding its core for milliseconds (Linux; 0 leaves them alone).
-    /// A lowered thread stays lowered for the pool's other work: raising it back needs privileges.
-    pub background_nice: i32,
+    /// How far the async compute threads running the plugin's background work are lowered, so that
+    /// where cores are few they give way to the main thread whenever it wakes for a frame instead
+    /// of holding its core for milliseconds (Linux; [`BackgroundPriority::Idle`] by default).
+    pub background_priority: BackgroundPriority,
 }
 
 impl Default for HosigPlugin {
@@ -90,7 +89,7 @@ impl Default for HosigPlugin {
             sgap_model: Some("models/sgap.safetensors".into()),
             guidance: GuidanceConfig::default(),
             planner: TaskPlannerConfig::default(),
-            background_nice: 10,
+            background_priority: BackgroundPriority::default(),
         }
     }
 }
@@ -107,8 +106,8 @@ pub struct HosigSettings {
     /// A re-plan takes over this many frames after the frame playing when a closure is found, so
     /// playback goes on while the new plan is made.
     pub replan_lead_frames: usize,
-    /// See [`HosigPlugin::background_nice`].
-    pub background_nice: i32,
+    /// See [`HosigPlugin::background_priority`].
+    pub background_priority: BackgroundPriority,
 }
 
 /// Counters of the pipeline, for benchmarks and the debug view.
@@ -148,7 +147,7 @@ impl Plugin for HosigPlugin {
             motion_model: self.motion_model.clone(),
             sgap_model: self.sgap_model.clone(),
             replan_lead_frames: 10,
-            background_nice: self.background_nice,
+            background_priority: self.background_priority,
         })
         .init_resource::<HosigModels>()
         .init_resource::<ModelLoads>()
@@ -577,7 +576,7 @@ fn start_tasks(
     mut registry: ResMut<TaskRegistry>,
     settings: Res<HosigSettings>,
     models: Res<HosigModels>,
-    scenes: Query<&SceneNav>,
+    scenes: Query<(&SceneNav, &SceneEdits)>,
     building: Query<(), With<SceneBuild>>,
     mut characters: Query<
         (Entity, &mut TaskQueue, &Transform, &CurrentPose),
@@ -602,7 +601,7 @@ fn start_tasks(
                 continue;
             }
         };
-        let Some(scene) = scenes.iter().next() else {
+        let Some((scene, edits)) = scenes.iter().next() else {
             if building.is_empty() {
                 queue.tasks.pop_front();
                 let reason = TaskFailure::NoScene("no HosigScene has been built".into());
@@ -610,6 +609,13 @@ fn start_tasks(
             }
             continue;
         };
+        // An object spawned a moment ago is still being added to the scene: the task waits for it.
+        if let Some((_, HosigTask::Relocate { object, .. })) = queue.tasks.front()
+            && object_poses.contains(*object)
+            && edits.is_adding(scene, *object)
+        {
+            continue;
+        }
         let (id, task) = queue.tasks.pop_front().expect("front exists");
         let mut object = None;
         let core = match &task {
@@ -635,7 +641,7 @@ fn start_tasks(
         let start = world_pose(transform, current);
         let nav = Arc::clone(&scene.nav);
         let planner = TaskPlanner { config: settings.planner.clone(), sgap: models.sgap.ready() };
-        let nice = settings.background_nice;
+        let nice = settings.background_priority;
         let bg = AsyncComputeTaskPool::get().spawn(async move {
             lower_current_thread(nice);
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
@@ -721,7 +727,7 @@ fn check_routes(
         }
         if active.check.is_none() && active.checked_revision != Some(scene.revision) {
             let (nav, route) = (Arc::clone(&scene.nav), Arc::clone(&active.route));
-            let nice = settings.background_nice;
+            let nice = settings.background_priority;
             let task = pool.spawn(async move {
                 lower_current_thread(nice);
                 let nav = nav.read().ok()?;
@@ -769,7 +775,7 @@ fn check_routes(
         let nav = Arc::clone(&scene.nav);
         let planner = TaskPlanner { config: settings.planner.clone(), sgap: models.sgap.ready() };
         let core = old.task.clone();
-        let nice = settings.background_nice;
+        let nice = settings.background_priority;
         let task = pool.spawn(async move {
             lower_current_thread(nice);
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
@@ -904,7 +910,7 @@ fn step_sampling(
     for &(_, e) in waiting.iter().take(free) {
         let Ok((_, mut active)) = tasks.get_mut(e) else { continue };
         if let Some(Slot::Ready(mut runner)) = active.slot.take() {
-            let (budget, nice) = (settings.sampling_budget, settings.background_nice);
+            let (budget, nice) = (settings.sampling_budget, settings.background_priority);
             active.slot = Some(Slot::Stepping(pool.spawn(async move {
                 lower_current_thread(nice);
                 let r = runner.step_for(budget);
