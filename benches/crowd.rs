@@ -81,6 +81,19 @@ struct Probe {
     /// Thread CPU time per set: Perceive, Plan, Sample, Apply, and the pose sets.
     sets: [Duration; 5],
     lap: Duration,
+    /// Thread CPU time of the game code that issues tasks (`drive`, in `PreUpdate`), the plugin's
+    /// `IssueTask` observer that runs when its commands are applied included.
+    game_cpu: Duration,
+    game_started: Duration,
+}
+
+fn game_start(mut p: ResMut<Probe>) {
+    p.game_started = thread_cpu();
+}
+
+fn game_end(mut p: ResMut<Probe>) {
+    let spent = thread_cpu().saturating_sub(p.game_started);
+    p.game_cpu += spent;
 }
 
 const SETS: [&str; 5] = ["Perceive", "Plan", "Sample", "Apply", "PoseSystems (PostUpdate)"];
@@ -338,7 +351,7 @@ fn main() {
         failed: HashMap::new(),
         examples: Vec::new(),
     })
-    .add_systems(PreUpdate, drive)
+    .add_systems(PreUpdate, (game_start, drive, game_end).chain())
     .add_systems(
         Update,
         (
@@ -409,6 +422,9 @@ fn main() {
     let mut late = 0usize;
     let mut busy_sum = 0usize;
     let mut per_set: [Vec<f64>; 5] = Default::default();
+    let mut game_cpu_ms = Vec::new();
+    // Frames whose whole update took over SPIKE_MS of CPU: (frame, update, plugin, game code) in ms.
+    let mut update_spikes: Vec<(usize, f64, f64, f64)> = Vec::new();
     // The plugin span of frames over SPIKE_MS: (frame, wall, CPU, waiting for a core) in ms.
     let mut spikes: Vec<(usize, f64, f64, f64)> = Vec::new();
     let start = Instant::now();
@@ -429,6 +445,11 @@ fn main() {
         }
         for (k, d) in p.sets.iter().enumerate() {
             per_set[k].push(d.as_secs_f64() * 1e3);
+        }
+        game_cpu_ms.push(p.game_cpu.as_secs_f64() * 1e3);
+        let update_cpu = *update_cpu_ms.last().unwrap_or(&0.0);
+        if update_cpu > SPIKE_MS {
+            update_spikes.push((k, update_cpu, p.cpu.as_secs_f64() * 1e3, p.game_cpu.as_secs_f64() * 1e3));
         }
         let next = start + frame * (k as u32 + 1);
         match next.checked_duration_since(Instant::now()) {
@@ -458,6 +479,14 @@ fn main() {
     report("app.update() (CPU)", &update_cpu_ms);
     for (k, ms) in per_set.iter().enumerate() {
         report(&format!("  CPU in {}", SETS[k]), ms);
+    }
+    report("CPU in game code issuing tasks", &game_cpu_ms);
+    for (k, update, plugin, game) in &update_spikes {
+        println!(
+            "    app.update() over {SPIKE_MS} ms of CPU at frame {k}: {update:.3} ms = plugin span {plugin:.3} + game \
+             code {game:.3} + the rest of the app {:.3}",
+            (update - plugin - game).max(0.0)
+        );
     }
     for (k, wall, cpu, delay) in &spikes {
         println!(
