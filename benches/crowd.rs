@@ -245,11 +245,8 @@ fn main() {
     let quick = !std::env::args().any(|a| a == "--bench");
     let seconds: f64 =
         std::env::var("CROWD_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(if quick { 2.0 } else { 60.0 });
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // Candle's own threads would compete with the game's: each sampling task runs on one core,
-        // and the async compute pool runs several at once. SAFETY: no other thread exists yet.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
+    // SAFETY: no other thread exists yet.
+    unsafe { bevy_hosig::single_threaded_candle() };
     let assets = concat!(env!("CARGO_MANIFEST_DIR"), "/assets");
     if !std::path::Path::new(assets).join("models/scomogen.safetensors").is_file() {
         eprintln!("crowd: skipped, {assets}/models/scomogen.safetensors is missing");

@@ -37,10 +37,8 @@ fn model() -> SgapModel {
 fn bench_selection(c: &mut Criterion) {
     // A batch of 10 is too small to share among threads: on this 2-core machine candle's threaded
     // matmul spends more time synchronizing than computing (decoder 2.4 ms threaded, 0.8 ms not).
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: set before any other thread exists.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
+    // SAFETY: no other thread exists yet.
+    unsafe { bevy_hosig::single_threaded_candle() };
     let model = model();
     let body = BodyModel::canonical();
     let cases = scene_cases(100_001, &["bottle", "cup"]).expect("evaluation scene");

@@ -10,7 +10,9 @@
 //!     --debug --size 1280x720 --screenshot-at approaching=docs/images/task_commands.png --frames 2000
 //! ```
 //!
-//! With screenshots, scripted clicks (one per character, at frame 5) stand in for the mouse.
+//! With screenshots, scripted clicks (one per character, at frame 5) stand in for the mouse;
+//! `--no-script` leaves the input to a real mouse, e.g. `xdotool` under `xvfb-run`
+//! (`examples/real_clicks.sh` does that and checks where the characters were sent).
 
 mod common;
 
@@ -52,6 +54,18 @@ fn main() {
             let Some(level) = common::ok_or_exit(level, "task_commands", &mut exit) else { return };
             let meta = level.metadata.clone();
             let floor = meta.floor_height;
+            // For scripts that click them (`examples/real_clicks.sh`).
+            for o in &meta.objects {
+                let [x, y, z] = o.position;
+                info!("object {} at ({x:.3}, {y:.3}, {z:.3})", o.node);
+            }
+            for f in &meta.surfaces {
+                let ([x0, z0], [x1, z1]) = (f.min, f.max);
+                info!(
+                    "surface {} of {} at height {:.3}, x {x0:.3}..{x1:.3}, z {z0:.3}..{z1:.3}",
+                    f.id, f.furniture, f.height
+                );
+            }
             // Start in the kitchen and the dining room, at the generator's free standing points.
             let starts: Vec<Vec2> = meta.free_points.iter().map(|p| Vec2::from_array(*p)).take(6).step_by(2).collect();
             let mut list = Vec::new();
@@ -90,7 +104,7 @@ fn main() {
         },
     )
     .add_systems(Update, (select, click_to_send, keys_to_command, help_text, draw_markers).chain());
-    if options.screenshot_mode() {
+    if options.scripted_input() {
         app.add_systems(Update, scripted_clicks);
     }
     app.run();
@@ -157,6 +171,9 @@ fn click_to_send(
         return;
     }
     let Some(p) = floor_point(&windows, &cameras, npcs.floor) else { return };
+    if let Some(c) = windows.iter().next().and_then(|w| w.cursor_position()) {
+        info!("click at pixel ({:.0}, {:.0}), floor at {:.3}", c.x, c.y, npcs.floor);
+    }
     let queue = keys.pressed(KeyCode::ShiftLeft) || keys.pressed(KeyCode::ShiftRight);
     let i = npcs.selected;
     send(&mut commands, &mut npcs, i, p, queue);

@@ -23,6 +23,24 @@ pub mod scene;
 pub mod skeleton;
 pub mod task;
 
+/// Makes candle run every model call on the calling thread (`RAYON_NUM_THREADS=1`; an explicit
+/// value is left alone). One sampler's (or ten grasp candidates') matmuls are too small for candle's
+/// thread pool (measured: 222 ms vs 299 ms per motion segment on 2 cores), and the pool's threads
+/// would run at normal priority beside the game's, out of reach of
+/// [`plugin::BackgroundPriority`]; the plugin runs many samplers at once on the async compute pool
+/// instead. Games call it first thing in `main` ([`plugin::HosigPlugin`] warns when candle is
+/// threaded).
+///
+/// # Safety
+/// It sets an environment variable: no other thread may exist yet (one reading the environment
+/// concurrently is undefined behaviour).
+pub unsafe fn single_threaded_candle() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: the caller guarantees no other thread exists.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+}
+
 /// The common imports for game code.
 pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};

@@ -53,18 +53,27 @@ pub struct Options {
     /// Open it with the obstacle heat map shown.
     pub heat_map: bool,
     pub size: (u32, u32),
+    /// With screenshots, stand in for the player's input (`task_commands`: scripted clicks);
+    /// `--no-script` leaves the input to a real mouse and keyboard (e.g. `xdotool` under `xvfb-run`).
+    pub scripted: bool,
 }
 
 impl Options {
     pub fn screenshot_mode(&self) -> bool {
         !self.shots.is_empty()
     }
+
+    /// Whether scripted input stands in for the player's.
+    pub fn scripted_input(&self) -> bool {
+        self.screenshot_mode() && self.scripted
+    }
 }
 
 pub const USAGE: &str = "options: --screenshot PATH --frames N (a PNG at frame N, then exit); \
      --screenshot-at PHASE=PATH (PHASE: approaching, grasping, carrying, placing, sitting, done; \
      repeatable; --frames N is then the last frame); --rig PATH; --seed N; --npcs N; --debug \
-     (open the debug panel); --heat-map (open it with the obstacle heat map); --size WxH";
+     (open the debug panel); --heat-map (open it with the obstacle heat map); --size WxH; --no-script \
+     (with screenshots, no scripted input: drive the example with a real mouse and keyboard)";
 
 fn phase_trigger(name: &str) -> Result<ShotTrigger, String> {
     Ok(match name {
@@ -98,6 +107,7 @@ pub fn parse_options(defaults: Options) -> Result<Options, String> {
             "--seed" => o.seed = value()?.parse().map_err(|_| "--seed needs a number".to_string())?,
             "--npcs" => o.npcs = value()?.parse().map_err(|_| "--npcs needs a number".to_string())?,
             "--debug" => o.debug = true,
+            "--no-script" => o.scripted = false,
             "--heat-map" => {
                 o.debug = true;
                 o.heat_map = true;
@@ -118,7 +128,17 @@ pub fn parse_options(defaults: Options) -> Result<Options, String> {
 }
 
 pub fn defaults(seed: u64, npcs: usize) -> Options {
-    Options { shots: Vec::new(), frames: None, rig: None, seed, npcs, debug: false, heat_map: false, size: (960, 540) }
+    Options {
+        shots: Vec::new(),
+        frames: None,
+        rig: None,
+        seed,
+        npcs,
+        debug: false,
+        heat_map: false,
+        size: (960, 540),
+        scripted: true,
+    }
 }
 
 /// Options or a clear message and exit code 2.
@@ -135,6 +155,8 @@ pub fn options_or_exit(name: &str, defaults: Options) -> Options {
 /// The app: default plugins, the HOSIG pipeline with the shipped models, the debug view, lights'
 /// ambient, and (with screenshots) fixed 30 fps steps and the screenshot driver.
 pub fn base_app(title: &str, options: &Options) -> App {
+    // SAFETY: called from `main` before the app exists, so before any other thread.
+    unsafe { bevy_hosig::single_threaded_candle() };
     let mut app = App::new();
     app.add_plugins(
         DefaultPlugins
@@ -184,6 +206,7 @@ pub fn base_app(title: &str, options: &Options) -> App {
             ended_tasks: 0,
             idle_frames: 0,
             failed: false,
+            always_render: !options.scripted,
         })
         .add_systems(Update, drive_screenshots.after(HosigSystems::Apply));
     }
@@ -206,7 +229,8 @@ fn print_task_messages(
         info!("{}: task {} {:?}", who(m.character), m.task.0, m.phase);
     }
     for m in completed.read() {
-        info!("{}: task {} completed", who(m.character), m.task.0);
+        let p = m.planned_pelvis;
+        info!("{}: task {} completed, pelvis at ({:.2}, {:.2})", who(m.character), m.task.0, p.x, p.z);
         if let Some(s) = shots.as_mut() {
             s.ended_tasks += 1;
         }
@@ -233,6 +257,8 @@ pub struct Shots {
     ended_tasks: usize,
     idle_frames: u32,
     failed: bool,
+    /// Render every frame (real input drives the example: its clicks need an active camera).
+    always_render: bool,
 }
 
 fn phase_reached(active: &ActiveTask, phase: TaskPhase, fraction: f32) -> bool {
@@ -281,10 +307,12 @@ fn drive_screenshots(
     shots.idle_frames = if idle && shots.ended_tasks > 0 { shots.idle_frames + 1 } else { 0 };
     let last = frame >= shots.last_frame;
     // Software renderers take most of a second per frame: the cameras render only while warming up
-    // and around the shots (the simulation runs every frame either way).
+    // and around the shots (the simulation runs every frame either way), unless real input drives
+    // the example (a click is cast from the active camera).
     let states: Vec<(Option<&ActiveTask>, bool)> = characters.iter().map(|(a, q)| (a, !q.tasks.is_empty())).collect();
     let recent = shots.list.iter().filter_map(|s| s.taken_at).any(|t| frame <= t + 3);
-    let render = frame <= WARM_UP
+    let render = shots.always_render
+        || frame <= WARM_UP
         || recent
         || frame as usize + RENDER_AHEAD >= shots.last_frame as usize
         || shots.list.iter().any(|s| s.taken_at.is_none() && shot_soon(s.trigger, frame, &states));

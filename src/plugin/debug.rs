@@ -528,6 +528,7 @@ fn handle_clicks(
         .max_by_key(|(c, _)| c.order)
         .and_then(|(c, gt)| c.viewport_to_world(gt, cursor).ok())
     else {
+        view.status = "no active camera to cast the click from".into();
         return;
     };
     let (origin, dir) = (ray.origin, *ray.direction);

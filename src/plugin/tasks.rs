@@ -136,6 +136,14 @@ impl HosigStats {
 
 impl Plugin for HosigPlugin {
     fn build(&self, app: &mut App) {
+        let candle_threads = candle_core::utils::get_num_threads();
+        if candle_threads > 1 {
+            warn!(
+                "bevy_hosig: candle runs each model call on {candle_threads} threads at normal priority beside the \
+                 game's (slower per call, and the main thread waits for them); call \
+                 `bevy_hosig::single_threaded_candle()` first thing in main, or set RAYON_NUM_THREADS=1"
+            );
+        }
         if !app.is_plugin_added::<HosigPosePlugin>() {
             app.add_plugins(HosigPosePlugin);
         }

@@ -97,12 +97,9 @@ fn main() {
     }
 }
 
-/// One sampler's (or ten grasp candidates') matmuls are too small for candle's thread pool
-/// (measured: 222 ms vs 299 ms per motion segment on 2 cores); commands parallelize across samplers
-/// or cases instead. Leaves an explicit `RAYON_NUM_THREADS` alone.
+/// Candle single-threaded ([`bevy_hosig::single_threaded_candle`]): commands parallelize across
+/// samplers or cases instead.
 fn single_threaded_candle() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: called first thing in a command, before any thread is spawned.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
+    // SAFETY: called first thing in a command, before any thread is spawned.
+    unsafe { bevy_hosig::single_threaded_candle() }
 }
