@@ -43,6 +43,8 @@ const NPCS: usize = 16;
 const FPS: f64 = 60.0;
 const SEED: u64 = 7;
 const SPIKE_MS: f64 = 4.0;
+/// The plugin's main-thread budget per frame.
+const BUDGET_MS: f64 = 1.0;
 
 #[repr(C)]
 struct Timespec {
@@ -226,6 +228,8 @@ struct Summary {
     median: f64,
     p99: f64,
     max: f64,
+    /// Frames over the main-thread budget (1 ms) and over the spike limit (4 ms).
+    over_budget: usize,
     spikes: usize,
 }
 
@@ -236,6 +240,7 @@ fn summarize(ms: &[f64]) -> Summary {
         median: percentile(&s, 0.5),
         p99: percentile(&s, 0.99),
         max: s.last().copied().unwrap_or(0.0),
+        over_budget: s.iter().filter(|m| **m > BUDGET_MS).count(),
         spikes: s.iter().filter(|m| **m > SPIKE_MS).count(),
     }
 }
@@ -462,8 +467,8 @@ fn main() {
     let report = |name: &str, ms: &[f64]| {
         let s = summarize(ms);
         println!(
-            "  {name:<28} median {:>6.3} ms  p99 {:>6.3} ms  max {:>7.3} ms  frames > {SPIKE_MS} ms: {}",
-            s.median, s.p99, s.max, s.spikes
+            "  {name:<28} median {:>6.3} ms  p99 {:>6.3} ms  max {:>7.3} ms  frames > {BUDGET_MS} ms: {:>4}  > {SPIKE_MS} ms: {}",
+            s.median, s.p99, s.max, s.over_budget, s.spikes
         );
     };
     println!(
