@@ -420,7 +420,7 @@ impl ActiveTask {
 
     /// The frame being played.
     pub fn current_frame(&self) -> usize {
-        ((self.time_s * FPS) as usize).min(self.frames.len().saturating_sub(1))
+        playback_position(self.time_s, self.frames.len()).0
     }
 
     /// Takes over a plan whose frame 0 is task frame `offset`.
@@ -441,6 +441,17 @@ impl ActiveTask {
         self.generation_done = false;
         self.slot = Some(Slot::Ready(planned.runner));
     }
+}
+
+/// The frame playing `time_s` into `frames` frames and the blend weight towards the next one.
+/// Times within a thousandth of a frame of a frame's own time are that frame: playback clamped to
+/// the last frame's time, `(n - 1) / FPS`, must play frame `n - 1` (in `f32` that time times `FPS`
+/// can come out just below `n - 1`, and the task would never end).
+fn playback_position(time_s: f32, frames: usize) -> (usize, f32) {
+    let x = time_s * FPS;
+    let x = if (x - x.round()).abs() < 1e-3 { x.round() } else { x };
+    let i = (x.max(0.0).floor() as usize).min(frames.saturating_sub(1));
+    (i, (x - i as f32).clamp(0.0, 1.0))
 }
 
 /// What each running task would need to clean up if its character vanished.
@@ -1003,7 +1014,8 @@ fn play_tasks(
             t = last;
         }
         active.time_s = t;
-        let x = t * FPS;
+        let (i, w) = playback_position(t, n);
+        let x = i as f32 + w;
         // Playback moved onto frames appended after it started: a segment switch.
         while let Some(&(b, waited)) = active.boundaries.front()
             && x > (b - 1) as f32
@@ -1012,9 +1024,7 @@ fn play_tasks(
             stats.segment_switches += 1;
             stats.segment_switches_ready += u64::from(!waited);
         }
-        let i = (x.floor() as usize).min(n - 1);
         let j = (i + 1).min(n - 1);
-        let w = (x - i as f32).clamp(0.0, 1.0);
         let pose = active.frames[i].interpolate(&active.frames[j], w);
         let (root, local) = pose_to_transform(&pose, transform.translation.y);
         transform.translation = root.translation;
@@ -1035,5 +1045,24 @@ fn play_tasks(
         if active.generation_done && active.replan.is_none() && i + 1 >= n && n >= active.total_frames {
             end_task(&mut commands, &mut registry, e, active, Ok(()), &mut objects, &mut completed, &mut failed);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn playback_clamped_to_the_last_frame_plays_the_last_frame() {
+        // Playback waiting at the end clamps its time to the last frame's: every length must then
+        // reach its last frame (in f32, 254 / 30 * 30 is 253.99998: a task of 255 frames hung).
+        for n in 1..3000 {
+            let last = (n - 1) as f32 / FPS;
+            assert_eq!(playback_position(last, n), (n - 1, 0.0), "{n} frames");
+        }
+        let (i, w) = playback_position(10.5 / FPS, 100);
+        assert_eq!(i, 10);
+        assert!((w - 0.5).abs() < 1e-4);
+        assert_eq!(playback_position(5.0, 20).0, 19, "beyond the ready frames: the last one");
     }
 }
