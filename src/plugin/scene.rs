@@ -82,9 +82,18 @@ pub(crate) struct SceneBuild(Task<BuildResult>);
 #[derive(Component)]
 pub(crate) struct SceneDirty;
 
-fn object_geometry(kind: &str) -> Option<(Vec<Vec3>, Vec<[u32; 3]>)> {
-    let (meshes, _) = object_mesh(kind)?;
-    Some(crate::task::testing::merge(&meshes.iter().map(|(_, m)| m).collect::<Vec<_>>()))
+/// Adds the object entity `e` of kind `kind` to the scene (`None`, with a warning: an unknown kind,
+/// or a shape the scene refused).
+fn add_scene_object(nav: &mut NavScene, e: Entity, kind: &str, transform: Affine3A) -> Option<ObjectId> {
+    let Some((meshes, _)) = object_mesh(kind) else {
+        warn!("bevy_hosig: object {e}: unknown kind `{kind}`");
+        return None;
+    };
+    let (p, tri) = crate::task::testing::merge(&meshes.iter().map(|(_, m)| m).collect::<Vec<_>>());
+    nav.add_object(&format!("object:{kind}:{e}"), &p, &tri, transform)
+        .map(|(id, _)| id)
+        .map_err(|err| warn!("bevy_hosig: object {e} not added to the scene: {err}"))
+        .ok()
 }
 
 /// Triangles of a mesh in world space (`None`: not a readable triangle list).
@@ -167,15 +176,8 @@ pub(crate) fn start_scene_builds(
             let mut nav = NavScene::new(scene, cloud, map).map_err(|e| e.to_string())?;
             let mut ids = HashMap::new();
             for (e, kind, t) in objects {
-                match object_geometry(&kind) {
-                    Some((p, tri)) => match nav.add_object(&format!("object:{kind}:{e}"), &p, &tri, t.compute_affine())
-                    {
-                        Ok((id, _)) => {
-                            ids.insert(e, id);
-                        }
-                        Err(err) => warn!("bevy_hosig: object {e} not added to the scene: {err}"),
-                    },
-                    None => warn!("bevy_hosig: object {e}: unknown kind `{kind}`"),
+                if let Some(id) = add_scene_object(&mut nav, e, &kind, t.compute_affine()) {
+                    ids.insert(e, id);
                 }
             }
             Ok((nav, ids))
@@ -311,20 +313,12 @@ fn apply_edits(nav: &RwLock<NavScene>, batch: EditBatch) -> EditOutcome {
     }
     let (mut added, mut refused) = (Vec::new(), Vec::new());
     for (e, kind, transform) in batch.add {
-        let Some((p, tri)) = object_geometry(&kind) else {
-            warn!("bevy_hosig: object {e}: unknown kind `{kind}`");
-            refused.push(e);
-            continue;
-        };
-        match nav.add_object(&format!("object:{kind}:{e}"), &p, &tri, transform) {
-            Ok((id, _)) => {
+        match add_scene_object(&mut nav, e, &kind, transform) {
+            Some(id) => {
                 added.push((e, id));
                 changed = true;
             }
-            Err(err) => {
-                warn!("bevy_hosig: object {e} not added: {err}");
-                refused.push(e);
-            }
+            None => refused.push(e),
         }
     }
     for (e, id, transform) in batch.moves {
