@@ -8,7 +8,7 @@ use bevy::math::Affine3A;
 use bevy::mesh::skinning::SkinnedMesh;
 use bevy::prelude::*;
 use bevy_hosig::grasp::ObjectPose;
-use bevy_hosig::plugin::testing::headless_app;
+use bevy_hosig::plugin::testing::{TestLevel, headless_app, spawn_test_level};
 use bevy_hosig::plugin::*;
 use bevy_hosig::rig::{RigMap, RigSkeleton};
 use bevy_hosig::skeleton::*;
@@ -143,11 +143,7 @@ struct Carry {
 fn carry_on(rig: &RigSkeleton) -> Carry {
     let mut app = app();
     let w = app.world_mut();
-    let mut scene = HosigScene::from_triangles(test_scene(false).unwrap());
-    scene.map = test_map_config();
-    w.spawn(scene);
-    let bottle = w.spawn((HosigObject { kind: "bottle".into() }, Transform::from_translation(TEST_BOTTLE))).id();
-    let character = w.spawn((HosigCharacter, Transform::from_xyz(0.0, 0.0, -1.5))).id();
+    let TestLevel { bottle, character, .. } = spawn_test_level(w);
     let joints = spawn_rig(w, character, rig);
     let target = ObjectPose::new(TEST_PLACE, 0.3);
     app.world_mut().commands().trigger(IssueTask::new(character, HosigTask::Relocate { object: bottle, target }));

@@ -12,7 +12,7 @@ use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 use bevy_hosig::diffusion::sampler::GuidanceConfig;
 use bevy_hosig::grasp::ObjectPose;
-use bevy_hosig::plugin::testing::headless_app;
+use bevy_hosig::plugin::testing::{TestLevel, headless_app, spawn_test_level};
 use bevy_hosig::plugin::*;
 use bevy_hosig::scene::TriangleScene;
 use bevy_hosig::scene::shapes::cuboid;
@@ -52,19 +52,8 @@ fn app_with(budget_ms: f32, frame_s: f64) -> App {
     app
 }
 
-struct World3 {
-    bottle: Entity,
-    character: Entity,
-}
-
-fn spawn(app: &mut App) -> World3 {
-    let w = app.world_mut();
-    let mut scene = HosigScene::from_triangles(test_scene(false).unwrap());
-    scene.map = test_map_config();
-    w.spawn(scene);
-    let bottle = w.spawn((HosigObject { kind: "bottle".into() }, Transform::from_translation(TEST_BOTTLE))).id();
-    let character = w.spawn((HosigCharacter, Transform::from_xyz(0.0, 0.0, -1.5))).id();
-    World3 { bottle, character }
+fn spawn(app: &mut App) -> TestLevel {
+    spawn_test_level(app.world_mut())
 }
 
 /// Updates until `done` holds (false after `max` updates).
@@ -348,6 +337,14 @@ fn phase_playing(app: &App, character: Entity, phase: TaskPhase) -> bool {
     app.world().get::<ActiveTask>(character).is_some_and(|a| a.phase == phase && a.time_s > 0.2)
 }
 
+/// Playback is half-way through the first span of `phase`.
+fn half_way_through(app: &App, character: Entity, phase: TaskPhase) -> bool {
+    app.world().get::<ActiveTask>(character).is_some_and(|a| {
+        let played = (a.time_s * bevy_hosig::motion::FPS) as usize;
+        a.spans.iter().find(|s| s.phase == phase).is_some_and(|s| played >= (s.start + s.end) / 2 && played < s.end)
+    })
+}
+
 #[test]
 fn a_goal_closed_off_mid_walk_fails_as_unreachable() {
     let mut app = app();
@@ -425,7 +422,8 @@ fn cancelling_mid_carry_leaves_the_object_resting_where_it_was() {
     let w = spawn(&mut app);
     let target = ObjectPose::new(TEST_PLACE, 0.0);
     let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
-    assert!(run_until(&mut app, 3000, |a| phase_playing(a, w.character, TaskPhase::Carrying)));
+    // Half-way through the carry (its first frames still lift the bottle off the table).
+    assert!(run_until(&mut app, 3000, |a| half_way_through(a, w.character, TaskPhase::Carrying)));
     let held = app.world().get::<Transform>(w.bottle).unwrap().translation;
     assert!(held.distance(TEST_BOTTLE) > 0.05, "the bottle is in the hand: {held}");
     app.world_mut().commands().trigger(CancelTask { character: w.character });

@@ -31,10 +31,10 @@ pub mod testing {
     use bevy::prelude::*;
     use bevy::time::TimeUpdateStrategy;
 
-    use super::{BackgroundPriority, HosigModels, HosigPlugin};
+    use super::{BackgroundPriority, HosigCharacter, HosigModels, HosigObject, HosigPlugin, HosigScene};
     use crate::diffusion::sampler::GuidanceConfig;
     use crate::task::TaskPlannerConfig;
-    use crate::task::testing::tiny_random_model;
+    use crate::task::testing::{TEST_BOTTLE, test_map_config, test_scene, tiny_random_model};
 
     /// `MinimalPlugins` + transforms + [`HosigPlugin`] on the tiny random motion model (no SGAP: the
     /// grasp optimizer answers), no guidance, `budget_ms` of sampling per frame and `frame_s` of time
@@ -65,6 +65,25 @@ pub mod testing {
         app.finish();
         app.cleanup();
         app
+    }
+
+    /// What [`spawn_test_level`] spawned.
+    pub struct TestLevel {
+        pub scene: Entity,
+        pub bottle: Entity,
+        pub character: Entity,
+    }
+
+    /// The task tests' level ([`crate::task::testing::test_scene`], two tables), a bottle on one
+    /// table at [`TEST_BOTTLE`] and a character 1.5 m south of the middle.
+    pub fn spawn_test_level(world: &mut World) -> TestLevel {
+        let mut scene = HosigScene::from_triangles(test_scene(false).expect("the test scene builds"));
+        scene.map = test_map_config();
+        let scene = world.spawn(scene).id();
+        let bottle =
+            world.spawn((HosigObject { kind: "bottle".into() }, Transform::from_translation(TEST_BOTTLE))).id();
+        let character = world.spawn((HosigCharacter, Transform::from_xyz(0.0, 0.0, -1.5))).id();
+        TestLevel { scene, bottle, character }
     }
 }
 
