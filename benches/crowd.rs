@@ -30,9 +30,9 @@ use bevy::time::TimeUpdateStrategy;
 use bevy_hosig::grasp::ObjectPose;
 use bevy_hosig::nav::{FloorHeight, MapConfig, NavScene};
 use bevy_hosig::plugin::*;
+use bevy_hosig::procedural::{Apartment, ApartmentConfig, generate_apartment};
 use bevy_hosig::scene::metadata::SceneMetadata;
 use bevy_hosig::scene::points::PointCloudConfig;
-use bevy_hosig::scene::procedural::{Apartment, ApartmentConfig, generate_apartment};
 use bevy_hosig::skeleton::{Skeleton, standing_pose};
 use bevy_hosig::task::TaskFailure;
 use bevy_hosig::task::{ObjectRef, Task, TaskPlanner, TaskPlannerConfig};
@@ -333,14 +333,16 @@ fn main() {
             BackgroundPriority::Nice(s["nice:".len()..].parse().expect("CROWD_PRIORITY=nice:N with N in 0..=19"))
         }
         Ok(s) => panic!("CROWD_PRIORITY={s}: expected idle, normal or nice:N"),
-        Err(_) => HosigPlugin::default().background_priority,
+        Err(_) => HosigTasksPlugin::default().background_priority,
     };
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
         AssetPlugin { file_path: assets.into(), ..Default::default() },
         TransformPlugin,
-        HosigPlugin { background_priority: priority, ..HosigPlugin::default() },
+        HosigPlugins::default()
+            .build()
+            .set(HosigTasksPlugin { background_priority: priority, ..HosigTasksPlugin::default() }),
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / FPS)))
     .init_resource::<Probe>()
@@ -437,7 +439,7 @@ fn main() {
         update_ms.push(t.elapsed().as_secs_f64() * 1e3);
         update_cpu_ms.push(thread_cpu().saturating_sub(c).as_secs_f64() * 1e3);
         let w = app.world_mut();
-        busy_sum += w.query::<&ActiveTask>().iter(w).filter(|a| !a.frames.is_empty()).count();
+        busy_sum += w.query::<&ActiveTask>().iter(w).filter(|a| !a.timeline.frames.is_empty()).count();
         let p = app.world().resource::<Probe>();
         plugin_ms.push(p.wall.as_secs_f64() * 1e3);
         plugin_cpu_ms.push(p.cpu.as_secs_f64() * 1e3);

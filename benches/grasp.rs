@@ -9,11 +9,14 @@ use std::hint::black_box;
 use std::path::Path;
 
 use bevy::math::Vec3;
-use bevy_hosig::grasp::cvae::{SgapConfig, SgapStats, SgapTrainer};
 use bevy_hosig::grasp::eval::scene_cases;
 use bevy_hosig::grasp::features::{ENCODER_DIM, GraspCondition};
 use bevy_hosig::grasp::select::{GraspRequest, grasp_with_model, grasp_with_optimizer, select_candidates};
 use bevy_hosig::grasp::{AnyFloor, BodyModel, GraspObject, OptimizerConfig, SgapModel};
+use bevy_hosig::grasp::{
+    cvae::{SgapConfig, SgapStats},
+    train::SgapTrainer,
+};
 use bevy_hosig::scene::Aabb;
 use bevy_hosig::scene::sdf::SdfGrid;
 use bevy_hosig::skeleton::Hand;

@@ -11,8 +11,9 @@ use std::time::Instant;
 use bevy::math::{Affine3A, Vec2, Vec3};
 use bevy_hosig::humanoid::build_humanoid_mesh;
 use bevy_hosig::nav::{FloorHeight, KeyPoint, MapConfig, NavScene, ObstacleMap, PathConfig, PlannerConfig, plan_route};
+use bevy_hosig::procedural::{ApartmentConfig, generate_apartment};
+use bevy_hosig::scene::objects::object_mesh;
 use bevy_hosig::scene::points::{PointCloudConfig, sample_scene, sample_surface_count};
-use bevy_hosig::scene::procedural::{ApartmentConfig, generate_apartment, object_mesh};
 use bevy_hosig::scene::sdf::{SceneSdf, SdfGrid};
 use bevy_hosig::skeleton::Skeleton;
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -21,7 +22,7 @@ use rand_chacha::ChaCha8Rng;
 
 const SEED: u64 = 100_042;
 
-fn level() -> (bevy_hosig::scene::procedural::Apartment, bevy_hosig::scene::TriangleScene) {
+fn level() -> (bevy_hosig::procedural::Apartment, bevy_hosig::scene::TriangleScene) {
     let config = ApartmentConfig { width: Some(20.0), depth: Some(20.0), rooms: Some(9), ..Default::default() };
     let apartment = generate_apartment(SEED, &config).expect("a 20 x 20 m apartment");
     let scene = apartment.to_scene().expect("its triangles");

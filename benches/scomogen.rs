@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use bevy::math::Vec3;
-use bevy_hosig::corpus::windows::{CONTROL_DIM, MASK_PELVIS, MASK_RIGHT};
+use bevy_hosig::diffusion::layout::{CONTROL_DIM, MASK_PELVIS, MASK_RIGHT};
 use bevy_hosig::diffusion::model::{DTYPE, timestep_embedding};
 use bevy_hosig::diffusion::sampler::{GuidanceConfig, Sampler, ScoMoGen, SegmentRequest};
 use bevy_hosig::diffusion::{Denoiser, DenoiserInput, Mode, ScoMoGenConfig};

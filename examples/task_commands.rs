@@ -1,7 +1,7 @@
 //! Task commands from game code: three characters in the apartment; click the floor to send the
 //! selected one there (1, 2, 3 or Tab select; Shift-click queues instead of replacing; S sits the
 //! selected character on the nearest chair, U stands it up, C cancels its task). Each click is one
-//! `commands.trigger(IssueTask::new(character, HosigTask::GoTo(point)))`; progress arrives as
+//! `commands.trigger(IssueTask::new(character, HosigTask::GoTo { target: point }))`; progress arrives as
 //! `TaskStarted` / `TaskProgress` / `TaskCompleted` / `TaskFailed` messages. F3 opens the debug view.
 //!
 //! ```sh
@@ -140,7 +140,7 @@ fn floor_point(
 
 fn send(commands: &mut Commands, npcs: &mut Npcs, index: usize, point: Vec3, queue: bool) {
     let Some(&npc) = npcs.list.get(index) else { return };
-    let mut ev = IssueTask::new(npc, HosigTask::GoTo(Vec2::new(point.x, point.z)));
+    let mut ev = IssueTask::new(npc, HosigTask::GoTo { target: Vec2::new(point.x, point.z) });
     if !queue {
         ev = ev.replacing();
     }
@@ -194,7 +194,7 @@ fn keys_to_command(
             d(a).total_cmp(&d(b))
         })
     {
-        commands.trigger(IssueTask::new(npc, HosigTask::SitOn(ChairRef::Id(chair.id.clone()))).replacing());
+        commands.trigger(IssueTask::new(npc, HosigTask::SitOn { chair: ChairRef::Id(chair.id.clone()) }).replacing());
     }
     if keys.just_pressed(KeyCode::KeyU) {
         commands.trigger(IssueTask::new(npc, HosigTask::StandUp).replacing());

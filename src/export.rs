@@ -3,12 +3,12 @@
 
 use bevy::math::{Quat, Vec3};
 
-use crate::corpus::ObjectTrack;
 use crate::gltf_write::{AnimationChannel, GlbBuilder, GlbError, Material, Node, Primitive};
 use crate::humanoid::humanoid_glb_builder;
 use crate::motion::MotionClip;
+use crate::motion::ObjectTrack;
 use crate::scene::TriangleScene;
-use crate::scene::procedural::object_mesh;
+use crate::scene::objects::object_mesh;
 use crate::skeleton::{JOINT_COUNT, PELVIS, Skeleton};
 
 fn add_mesh_node(

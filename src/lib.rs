@@ -7,17 +7,24 @@
 //! tested and benchmarked alone; [`plugin`] only moves data between the ECS and them.
 
 pub mod bvh;
+#[cfg(feature = "training")]
 pub mod corpus;
 pub mod diffusion;
+#[cfg(feature = "training")]
 pub mod eval;
+#[cfg(feature = "training")]
 pub mod export;
 pub mod gltf_write;
 pub mod grasp;
 pub mod humanoid;
+#[cfg(feature = "training")]
 pub mod learn;
 pub mod motion;
 pub mod nav;
+pub mod nn;
 pub mod plugin;
+pub mod procedural;
+pub mod raster;
 pub mod rig;
 pub mod scene;
 pub mod skeleton;
@@ -28,7 +35,7 @@ pub mod task;
 /// thread pool (measured: 222 ms vs 299 ms per motion segment on 2 cores), and the pool's threads
 /// would run at normal priority beside the game's, out of reach of
 /// [`plugin::BackgroundPriority`]; the plugin runs many samplers at once on the async compute pool
-/// instead. Games call it first thing in `main` ([`plugin::HosigPlugin`] warns when candle is
+/// instead. Games call it first thing in `main` ([`plugin::HosigTasksPlugin`] warns when candle is
 /// threaded).
 ///
 /// # Safety
@@ -45,8 +52,9 @@ pub unsafe fn single_threaded_candle() {
 pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};
     pub use crate::plugin::{
-        BackgroundPriority, CancelTask, HosigCharacter, HosigModels, HosigObject, HosigPlugin, HosigScene,
-        HosigSystems, HosigTask, IssueTask, TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted,
+        BackgroundPriority, CancelTask, HosigCharacter, HosigModels, HosigModelsPlugin, HosigObject, HosigPlugins,
+        HosigScene, HosigScenePlugin, HosigSystems, HosigTask, HosigTasksPlugin, IssueTask, TaskCompleted, TaskFailed,
+        TaskId, TaskProgress, TaskQueue, TaskStarted,
     };
     pub use crate::plugin::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PosePlayback, PoseSystems};
     #[cfg(feature = "viewer")]

@@ -6,14 +6,17 @@
 use std::path::PathBuf;
 
 use bevy::math::{Vec2, Vec3};
-use bevy_hosig::grasp::cvae::{SgapConfig, TrainOptions, train};
 use bevy_hosig::grasp::dataset::{DatasetConfig, GraspDataset, build_dataset};
 use bevy_hosig::grasp::eval::scene_cases;
 use bevy_hosig::grasp::features::RECORD_LEN;
 use bevy_hosig::grasp::optimizer::FnField;
 use bevy_hosig::grasp::select::{GraspMethod, GraspRequest, grasp_glb, grasp_pose, grasp_with_model, precheck};
 use bevy_hosig::grasp::{AnyFloor, BodyModel, GraspError, GraspObject, ObjectPose, SgapModel, StandingArea};
-use bevy_hosig::learn::ModelFileError;
+use bevy_hosig::grasp::{
+    cvae::SgapConfig,
+    train::{TrainOptions, train},
+};
+use bevy_hosig::nn::ModelFileError;
 
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("hosig_grasp_it_{name}_{}", std::process::id()));

@@ -11,9 +11,9 @@ use bevy_hosig::nav::{
     Cell, FloorHeight, KeyPoint, MapConfig, NavError, NavScene, Neighbours, ObstacleMap, PathConfig, PlannerConfig,
     Route, plan_route, segment_box_distance,
 };
+use bevy_hosig::procedural::{Apartment, ApartmentConfig, generate_apartment};
 use bevy_hosig::scene::gltf_load::load_gltf;
 use bevy_hosig::scene::points::{PointCloudConfig, ScenePoints, sample_scene};
-use bevy_hosig::scene::procedural::{Apartment, ApartmentConfig, generate_apartment};
 use bevy_hosig::scene::sdf::SceneSdf;
 use bevy_hosig::scene::shapes::cuboid;
 use bevy_hosig::scene::{TriangleScene, is_evaluation_seed};

@@ -163,8 +163,8 @@ fn carry_on(rig: &RigSkeleton) -> Carry {
             continue;
         };
         started = true;
-        let Some(rule) = active.plan.as_ref().and_then(|p| p.object.clone()) else { continue };
-        let frame = active.current_frame().saturating_sub(active.plan_offset);
+        let Some(rule) = active.timeline.plan.as_ref().and_then(|p| p.object.clone()) else { continue };
+        let frame = active.current_frame().saturating_sub(active.timeline.plan_offset);
         let held = frame > rule.grasp_frame + rule.blend_frames && frame + rule.blend_frames + 1 < rule.release_frame;
         if active.phase != TaskPhase::Carrying || !held {
             continue;

@@ -89,7 +89,7 @@ fn reached(app: &App, id: TaskId, phase: TaskPhase) -> bool {
 }
 
 fn playing(app: &App, character: Entity) -> bool {
-    app.world().get::<ActiveTask>(character).is_some_and(|a| a.time_s > 0.1)
+    app.world().get::<ActiveTask>(character).is_some_and(|a| a.timeline.time_s > 0.1)
 }
 
 #[test]
@@ -97,7 +97,7 @@ fn go_to_completes_at_the_planned_pelvis_anchor() {
     let mut app = app();
     let w = spawn(&mut app);
     let goal = Vec2::new(2.5, 2.0);
-    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(goal)));
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
     assert!(run_until(&mut app, 2000, |a| finished(a, id)), "the task ends");
     assert_eq!(failure(&app, id), None);
     let log = app.world().resource::<Log>();
@@ -197,7 +197,7 @@ fn objects_spawned_moved_and_despawned_reach_the_scene_off_the_main_thread() {
 fn unreachable_goals_and_targets_inside_furniture_fail_with_their_reasons() {
     let mut app = app();
     let w = spawn(&mut app);
-    let a = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(TEST_CLOSED)));
+    let a = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: TEST_CLOSED }));
     let inside = ObjectPose::new(TEST_TABLE_CENTRE, 0.0);
     let b = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target: inside }));
     assert!(run_until(&mut app, 600, |x| finished(x, a) && finished(x, b)));
@@ -220,7 +220,7 @@ fn despawning_the_object_mid_task_fails_cleanly() {
     assert!(app.world().get::<ActiveTask>(w.character).is_none());
     // The character keeps its last played pose, and can take the next task.
     assert!(app.world().get::<CurrentPose>(w.character).unwrap().0.is_some());
-    let next = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(Vec2::new(-2.0, -2.0))));
+    let next = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(-2.0, -2.0) }));
     assert!(run_until(&mut app, 2000, |a| finished(a, next)));
     assert_eq!(failure(&app, next), None);
 }
@@ -244,7 +244,7 @@ fn despawning_the_character_mid_task_leaves_the_object_resting() {
 fn cancelled_and_replaced_tasks_report_cancelled() {
     let mut app = app();
     let w = spawn(&mut app);
-    let a = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(Vec2::new(2.5, 2.0))));
+    let a = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
     assert!(run_until(&mut app, 1000, |x| playing(x, w.character)));
     app.world_mut().commands().trigger(CancelTask { character: w.character });
     assert!(run_until(&mut app, 10, |x| finished(x, a)));
@@ -253,7 +253,7 @@ fn cancelled_and_replaced_tasks_report_cancelled() {
     let target = ObjectPose::new(TEST_PLACE, 0.0);
     let b = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
     assert!(run_until(&mut app, 1000, |x| playing(x, w.character)));
-    let c = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(Vec2::new(-2.0, -2.0))).replacing());
+    let c = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(-2.0, -2.0) }).replacing());
     assert!(run_until(&mut app, 2000, |x| finished(x, c)));
     assert_eq!(failure(&app, b), Some(TaskFailure::Cancelled));
     assert_eq!(failure(&app, c), None);
@@ -268,7 +268,7 @@ fn segment_switches_that_playback_waits_for_are_counted() {
     // playback, which runs out of frames at every segment.
     let mut app = app_with(0.1, 0.5);
     let w = spawn(&mut app);
-    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(Vec2::new(2.5, 2.0))));
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
     assert!(run_until(&mut app, 3000, |a| finished(a, id)));
     assert_eq!(failure(&app, id), None);
     let stats = app.world().resource::<HosigStats>().clone();
@@ -334,14 +334,18 @@ fn close_route_and_wait(app: &mut App, id: TaskId, walls: &[(Vec3, Vec3)]) {
 }
 
 fn phase_playing(app: &App, character: Entity, phase: TaskPhase) -> bool {
-    app.world().get::<ActiveTask>(character).is_some_and(|a| a.phase == phase && a.time_s > 0.2)
+    app.world().get::<ActiveTask>(character).is_some_and(|a| a.phase == phase && a.timeline.time_s > 0.2)
 }
 
 /// Playback is half-way through the first span of `phase`.
 fn half_way_through(app: &App, character: Entity, phase: TaskPhase) -> bool {
     app.world().get::<ActiveTask>(character).is_some_and(|a| {
-        let played = (a.time_s * bevy_hosig::motion::FPS) as usize;
-        a.spans.iter().find(|s| s.phase == phase).is_some_and(|s| played >= (s.start + s.end) / 2 && played < s.end)
+        let played = (a.timeline.time_s * bevy_hosig::motion::FPS) as usize;
+        a.timeline
+            .spans
+            .iter()
+            .find(|s| s.phase == phase)
+            .is_some_and(|s| played >= (s.start + s.end) / 2 && played < s.end)
     })
 }
 
@@ -350,7 +354,7 @@ fn a_goal_closed_off_mid_walk_fails_as_unreachable() {
     let mut app = app();
     let w = spawn(&mut app);
     let goal = Vec2::new(0.0, 2.5);
-    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(goal)));
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
     assert!(run_until(&mut app, 1000, |a| phase_playing(a, w.character, TaskPhase::Approaching)));
     assert!(!finished(&app, id));
     close_route_and_wait(&mut app, id, &closed_box(goal, 0.6));
@@ -365,7 +369,7 @@ fn a_route_blocked_mid_walk_is_replanned_and_completes() {
     let mut app = app();
     let w = spawn(&mut app);
     let goal = Vec2::new(0.0, 2.5);
-    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo(goal)));
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
     assert!(run_until(&mut app, 1000, |a| phase_playing(a, w.character, TaskPhase::Approaching)));
     // A wall across the gap between the tables: the way around them stays open.
     close_route_and_wait(&mut app, id, &[(Vec3::new(-1.0, 0.0, -0.05), Vec3::new(1.0, 1.0, 0.05))]);
@@ -448,13 +452,18 @@ fn asset_app(root: PathBuf, motion: Option<&str>, sgap: Option<&str>) -> App {
         MinimalPlugins,
         AssetPlugin { file_path: root.to_string_lossy().into_owned(), ..Default::default() },
         TransformPlugin,
-        HosigPlugin {
-            motion_model: motion.map(String::from),
-            sgap_model: sgap.map(String::from),
-            guidance: GuidanceConfig::off(),
-            background_priority: BackgroundPriority::Normal,
-            ..Default::default()
-        },
+        HosigPlugins::default()
+            .build()
+            .set(HosigModelsPlugin {
+                motion_model: motion.map(String::from),
+                sgap_model: sgap.map(String::from),
+                ..Default::default()
+            })
+            .set(HosigTasksPlugin {
+                guidance: GuidanceConfig::off(),
+                background_priority: BackgroundPriority::Normal,
+                ..Default::default()
+            }),
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 30.0)))
     .init_resource::<Log>()
@@ -474,7 +483,7 @@ fn temp_assets(name: &str) -> PathBuf {
 /// A task on an app whose motion model cannot load fails with a model error; returns its message.
 fn model_error_of_a_task(app: &mut App) -> String {
     let w = spawn(app);
-    let id = issue(app, IssueTask::new(w.character, HosigTask::GoTo(Vec2::new(2.5, 2.0))));
+    let id = issue(app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
     assert!(run_until(app, 3000, |a| finished(a, id)), "the task ends");
     match failure(app, id) {
         Some(TaskFailure::ModelError(m)) => m,
@@ -507,7 +516,7 @@ fn a_mismatched_model_config_fails_tasks_naming_the_config() {
 #[test]
 fn without_an_asset_plugin_configured_models_fail_with_a_message() {
     let mut app = App::new();
-    app.add_plugins((MinimalPlugins, TransformPlugin, HosigPlugin::default()))
+    app.add_plugins((MinimalPlugins, TransformPlugin, HosigPlugins::default()))
         .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / 30.0)))
         .init_resource::<Log>()
         .add_systems(Last, collect);

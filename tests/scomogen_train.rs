@@ -4,8 +4,9 @@
 use std::sync::Arc;
 
 use bevy_hosig::corpus::real::{default_cmu_root, load_real_clips};
-use bevy_hosig::corpus::windows::{CONTROL_DIM, CorpusData, MASK_PELVIS, WindowSpec, save_corpus};
+use bevy_hosig::corpus::windows::{CorpusData, WindowSpec, save_corpus};
 use bevy_hosig::diffusion::ScoMoGenConfig;
+use bevy_hosig::diffusion::layout::{CONTROL_DIM, MASK_PELVIS};
 use bevy_hosig::diffusion::sampler::{GuidanceConfig, Sampler, ScoMoGen, SegmentRequest};
 use bevy_hosig::diffusion::train::{RunPaths, Stage, TrainConfig, TrainError, train};
 use bevy_hosig::motion::{ActionLabel, FEATURE_DIM};

@@ -19,8 +19,9 @@ use bevy::world_serialization::WorldAssetRoot;
 use bevy_hosig::motion::FPS;
 use bevy_hosig::plugin::{ActiveTask, CurrentPose, HosigDebugPlugin};
 use bevy_hosig::prelude::*;
+use bevy_hosig::procedural::{Apartment, ApartmentConfig, generate_apartment};
 use bevy_hosig::scene::SceneMetadata;
-use bevy_hosig::scene::procedural::{Apartment, ApartmentConfig, Finish, generate_apartment};
+use bevy_hosig::scene::objects::Finish;
 use bevy_hosig::scene::shapes::MeshData;
 use bevy_hosig::skeleton::standing_pose;
 
@@ -172,7 +173,7 @@ pub fn base_app(title: &str, options: &Options) -> App {
             }),
     )
     // The shipped models, loaded as assets from the assets folder above.
-    .add_plugins(HosigPlugin::default())
+    .add_plugins(HosigPlugins::default())
     .add_plugins(HosigDebugPlugin { open: options.debug, ..default() })
     .insert_resource(GlobalAmbientLight { brightness: 500.0, ..default() })
     .insert_resource(ClearColor(Color::srgb(0.78, 0.84, 0.9)))
@@ -262,10 +263,10 @@ pub struct Shots {
 }
 
 fn phase_reached(active: &ActiveTask, phase: TaskPhase, fraction: f32) -> bool {
-    let played = (active.time_s * FPS) as usize;
-    active.spans.iter().find(|s| s.phase == phase).is_some_and(|s| {
+    let played = (active.timeline.time_s * FPS) as usize;
+    active.timeline.spans.iter().find(|s| s.phase == phase).is_some_and(|s| {
         let at = s.start + ((s.end - s.start) as f32 * fraction) as usize;
-        played >= at && played < s.end + 30 && active.frames.len() > at
+        played >= at && played < s.end + 30 && active.timeline.frames.len() > at
     })
 }
 
@@ -280,15 +281,19 @@ fn shot_soon(trigger: ShotTrigger, frame: u32, characters: &[(Option<&ActiveTask
         ShotTrigger::Frame(n) => frame as usize + RENDER_AHEAD >= n as usize,
         ShotTrigger::Phase(p, f) => characters.iter().any(|(a, _)| {
             a.is_some_and(|a| {
-                let played = (a.time_s * FPS) as usize;
-                a.spans.iter().find(|s| s.phase == p).is_some_and(|s| {
+                let played = (a.timeline.time_s * FPS) as usize;
+                a.timeline.spans.iter().find(|s| s.phase == p).is_some_and(|s| {
                     let at = s.start + ((s.end - s.start) as f32 * f) as usize;
                     played + RENDER_AHEAD >= at && played < s.end + 30
                 })
             })
         }),
         ShotTrigger::Done => characters.iter().all(|(a, queued)| {
-            !queued && a.is_none_or(|a| a.generation_done && (a.time_s * FPS) as usize + RENDER_AHEAD >= a.total_frames)
+            !queued
+                && a.is_none_or(|a| {
+                    a.timeline.generation_done
+                        && (a.timeline.time_s * FPS) as usize + RENDER_AHEAD >= a.timeline.total_frames
+                })
         }),
     }
 }
@@ -484,7 +489,7 @@ pub fn spawn_object(
     position: Vec3,
     yaw: f32,
 ) -> Option<Entity> {
-    let (parts, _) = bevy_hosig::scene::procedural::object_mesh(kind)?;
+    let (parts, _) = bevy_hosig::scene::objects::object_mesh(kind)?;
     let e = commands
         .spawn((
             Name::new(name.to_string()),
@@ -694,7 +699,7 @@ pub fn add_kitchen_scenario(app: &mut App, options: &Options, rig: String, name:
                 object: cup,
                 target: bevy_hosig::grasp::ObjectPose::new(k.cup_target, 0.4),
             });
-            queue.push(HosigTask::SitOn(ChairRef::Id(k.chair.clone())));
+            queue.push(HosigTask::SitOn { chair: ChairRef::Id(k.chair.clone()) });
             commands.entity(npc).insert(queue);
             let offset = Vec3::new(-2.3, 1.9, -2.0);
             commands.spawn((

@@ -17,9 +17,10 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::corpus::locomotion::LocomotionLibrary;
 use crate::corpus::quality::{hand_contact_points, object_surface_distance};
-use crate::corpus::{CorpusClip, GraspEvent, ObjectTrack};
+use crate::corpus::{CorpusClip, GraspEvent};
+use crate::motion::ObjectTrack;
 use crate::motion::{ActionLabel, FPS, MotionClip};
-use crate::scene::procedural::{OBJECT_KINDS, object_mesh};
+use crate::scene::objects::{OBJECT_KINDS, object_mesh};
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_hinge};
 use crate::skeleton::limits::{JointLimits, joint_limits};
 use crate::skeleton::rotation::{heading_of, wrap_angle};

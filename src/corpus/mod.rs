@@ -9,7 +9,7 @@
 //! - [`quality`]: the checks every clip must pass (skating, limits, grasp distance, finiteness).
 //! - [`preview`]: contact sheets for looking at clips.
 
-use bevy::math::{Quat, Vec3};
+use crate::motion::ObjectTrack;
 use serde::{Deserialize, Serialize};
 
 use crate::motion::MotionClip;
@@ -23,18 +23,6 @@ pub enum ClipSource {
     Real,
     /// Made by our kinematic synthesizer on top of real motion.
     Synthetic,
-}
-
-/// The trajectory of a handled object, one entry per clip frame: the centre of its base (the point
-/// resting on a surface) and its rotation.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ObjectTrack {
-    /// bottle, cup, mouse, book, bowl, can (see `scene::procedural::OBJECT_KINDS`).
-    pub kind: String,
-    /// Bounding size in its own frame (x, y, z), metres.
-    pub size: Vec3,
-    pub positions: Vec<Vec3>,
-    pub rotations: Vec<Quat>,
 }
 
 /// One hand holding the object from `grasp_frame` (first frame of contact) to `release_frame` (first

@@ -5,7 +5,8 @@
 use bevy::math::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::corpus::{ClipSource, CorpusClip, ObjectTrack};
+use crate::corpus::{ClipSource, CorpusClip};
+use crate::motion::ObjectTrack;
 use crate::motion::metrics::foot_skating_ratio;
 use crate::skeleton::{FINGERTIP_LENGTHS, Hand, JOINT_COUNT, JOINT_NAMES, Skeleton};
 

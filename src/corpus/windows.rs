@@ -2,17 +2,8 @@
 //!
 //! A window is `prefix + frames` consecutive frames of one clip. The first `prefix` frames come from
 //! the "previous segment" and are held fixed (in-painted) by the sampler; the model generates the rest.
-//! Each window carries the control hints the control branch learns to follow, in the window's own
-//! frame (origin at the pelvis' floor projection in the window's first frame, heading 0 = +Z):
-//!
-//! | range | what |
-//! |---|---|
-//! | `CONTROL_PELVIS` 0..3 | pelvis position |
-//! | `CONTROL_LEFT_WRIST` 3..6 | left wrist position |
-//! | `CONTROL_LEFT_ROT` 6..12 | left wrist rotation, 6D, relative to the window frame |
-//! | `CONTROL_RIGHT_WRIST` 12..15 | right wrist position |
-//! | `CONTROL_RIGHT_ROT` 15..21 | right wrist rotation, 6D |
-//!
+//! Each window carries the control hints the control branch learns to follow, in the layout of
+//! [`crate::diffusion::layout`]
 //! and a mask per frame with one bit per group ([`MASK_PELVIS`], [`MASK_LEFT`], [`MASK_RIGHT`]):
 //! pelvis waypoints every `interval` frames (drawn per window, so the model meets every walking
 //! speed), wrist anchors at grasp and release frames. Fingers are not hinted: the sampler holds them at
@@ -24,41 +15,17 @@
 
 use std::path::{Path, PathBuf};
 
-use bevy::math::{Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::corpus::{ClipSource, CorpusClip, GraspEvent, ObjectTrack};
+use crate::corpus::{ClipSource, CorpusClip, GraspEvent};
+use crate::diffusion::layout::{
+    CONTROL_DIM, MASK_PELVIS, clip_controls, controls_to_window_frame, hand_mask, root_state_at,
+};
+use crate::motion::ObjectTrack;
 use crate::motion::{FEATURE_DIM, FeatureStats, MotionClip, MotionFeatures, RootState, encode_clip};
-use crate::skeleton::rotation::{heading_of, quat_to_6d};
-use crate::skeleton::{Hand, JOINT_COUNT, PELVIS, Skeleton};
-
-pub const CONTROL_DIM: usize = 21;
-pub const CONTROL_PELVIS: std::ops::Range<usize> = 0..3;
-pub const CONTROL_LEFT_WRIST: std::ops::Range<usize> = 3..6;
-pub const CONTROL_LEFT_ROT: std::ops::Range<usize> = 6..12;
-pub const CONTROL_RIGHT_WRIST: std::ops::Range<usize> = 12..15;
-pub const CONTROL_RIGHT_ROT: std::ops::Range<usize> = 15..21;
-pub const MASK_PELVIS: u8 = 1;
-pub const MASK_LEFT: u8 = 2;
-pub const MASK_RIGHT: u8 = 4;
-
-/// The mask bit of a hand.
-pub fn hand_mask(hand: Hand) -> u8 {
-    match hand {
-        Hand::Left => MASK_LEFT,
-        Hand::Right => MASK_RIGHT,
-    }
-}
-
-/// The control columns (wrist position, wrist rotation) of a hand.
-pub fn hand_control(hand: Hand) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
-    match hand {
-        Hand::Left => (CONTROL_LEFT_WRIST, CONTROL_LEFT_ROT),
-        Hand::Right => (CONTROL_RIGHT_WRIST, CONTROL_RIGHT_ROT),
-    }
-}
+use crate::skeleton::Skeleton;
 
 /// How clips are cut into windows.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -113,50 +80,6 @@ pub enum CorpusError {
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CorpusError + '_ {
     move |source| CorpusError::Io { path: path.to_path_buf(), source }
-}
-
-/// World-frame controls of every frame of a clip (`frames x CONTROL_DIM`).
-pub fn clip_controls(clip: &MotionClip, skeleton: &Skeleton) -> Vec<f32> {
-    let n = clip.frame_count();
-    let mut out = Vec::with_capacity(n * CONTROL_DIM);
-    let mut pos = vec![Vec3::ZERO; JOINT_COUNT];
-    let mut rot = vec![Quat::IDENTITY; JOINT_COUNT];
-    for f in 0..n {
-        skeleton.forward_kinematics_into(&clip.pose(f), &mut pos, &mut rot);
-        out.extend_from_slice(&pos[PELVIS].to_array());
-        for hand in Hand::BOTH {
-            out.extend_from_slice(&pos[hand.wrist()].to_array());
-            out.extend_from_slice(&quat_to_6d(rot[hand.wrist()]));
-        }
-    }
-    out
-}
-
-/// The root state (pelvis floor position and heading) of a clip frame.
-pub fn root_state_at(clip: &MotionClip, f: usize) -> RootState {
-    let t = clip.root_translations[f];
-    RootState { position: [t.x, t.z], heading: heading_of(clip.rotations(f)[PELVIS]) }
-}
-
-/// Moves world-frame controls into the frame of `root` (in place, any number of frames).
-pub fn controls_to_window_frame(controls: &mut [f32], root: RootState) {
-    let inv = Quat::from_rotation_y(-root.heading);
-    let origin = Vec3::new(root.position[0], 0.0, root.position[1]);
-    for c in controls.chunks_exact_mut(CONTROL_DIM) {
-        for range in [CONTROL_PELVIS, CONTROL_LEFT_WRIST, CONTROL_RIGHT_WRIST] {
-            let p = inv * (Vec3::from_slice(&c[range.clone()]) - origin);
-            c[range].copy_from_slice(&p.to_array());
-        }
-        for range in [CONTROL_LEFT_ROT, CONTROL_RIGHT_ROT] {
-            let q = inv * crate::skeleton::rotation::quat_from_6d(&c[range.clone()]);
-            c[range].copy_from_slice(&quat_to_6d(q));
-        }
-    }
-}
-
-/// Moves window-frame positions/rotations back to the world (the inverse of [`controls_to_window_frame`]).
-pub fn window_to_world(root: RootState) -> (Quat, Vec3) {
-    (Quat::from_rotation_y(root.heading), Vec3::new(root.position[0], 0.0, root.position[1]))
 }
 
 /// The hint mask of a window: pelvis every `interval` generated frames (and at the last frame), each
@@ -408,8 +331,11 @@ impl CorpusData {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diffusion::layout::{CONTROL_LEFT_WRIST, MASK_LEFT, MASK_RIGHT};
     use crate::motion::ActionLabel;
     use crate::skeleton::Pose;
+    use crate::skeleton::{Hand, PELVIS};
+    use bevy::math::{Quat, Vec3};
 
     fn walking_clip(frames: usize, heading: f32) -> MotionClip {
         let sk = Skeleton::canonical();

@@ -12,97 +12,18 @@
 use std::sync::Arc;
 
 use bevy::math::{Quat, Vec2, Vec3};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-use crate::corpus::windows::{CONTROL_DIM, MASK_PELVIS, controls_to_window_frame, hand_control, hand_mask};
 use crate::diffusion::contact::{FootLock, reach_hand_anchors};
+use crate::diffusion::layout::{CONTROL_DIM, MASK_PELVIS, controls_to_window_frame, hand_control, hand_mask};
+use crate::diffusion::plan::{FINGER_HOLD_MARGIN, FingerHold, MotionPlan, PelvisAnchor, walk_anchors};
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, Segment, SegmentRequest};
 use crate::motion::{
-    ActionLabel, FEATURE_DIM, FPS, MotionClip, MotionFeatures, ROOT_ANG_VEL, RootState, decode_clip, encode_clip,
-    hand_range,
+    ActionLabel, FEATURE_DIM, MotionClip, MotionFeatures, ROOT_ANG_VEL, RootState, decode_clip, encode_clip, hand_range,
 };
 use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_two_bone};
 use crate::skeleton::rotation::{heading_of, quat_from_6d, quat_to_6d};
-use crate::skeleton::{FINGER_JOINTS_PER_HAND, Hand, JOINT_COUNT, PELVIS, Pose, Skeleton};
-
-/// A pelvis position the motion must pass at a frame (world; y is the pelvis height).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct PelvisAnchor {
-    pub frame: usize,
-    pub position: Vec3,
-}
-
-/// A wrist placement at a frame (world), for grasping and releasing.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct HandAnchor {
-    pub frame: usize,
-    pub hand: Hand,
-    pub wrist_position: Vec3,
-    pub wrist_rotation: Quat,
-}
-
-/// Fingers held in a grasp from `grasp_frame - 5` to `release_frame + 5`, blended in and out.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct FingerHold {
-    pub hand: Hand,
-    pub grasp_frame: usize,
-    pub release_frame: usize,
-    pub fingers: [Quat; FINGER_JOINTS_PER_HAND],
-}
-
-/// Frames blended around a finger hold, on each side.
-pub const FINGER_HOLD_MARGIN: usize = 5;
-
-/// Everything a generation needs. Frame 0 is the first generated frame; `start` is the pose before it.
-#[derive(Clone, Debug)]
-pub struct MotionPlan {
-    pub start: Pose,
-    /// Action label per output frame; its length is the number of frames generated.
-    pub labels: Vec<ActionLabel>,
-    pub pelvis: Vec<PelvisAnchor>,
-    pub hands: Vec<HandAnchor>,
-    pub finger_holds: Vec<FingerHold>,
-    /// Scene points (world); cropped per segment to 0.2-1.8 m height and the segment's corridor.
-    pub scene_points: Vec<Vec3>,
-    /// Height of the floor the feet are planted on (world y).
-    pub floor_y: f32,
-    pub seed: u64,
-    pub guidance: GuidanceConfig,
-}
-
-/// A route walked at `speed`: pelvis anchors every `spacing` metres (arc length), ending with
-/// `idle_frames` standing at the goal. Returns the anchors and the frame count.
-pub fn walk_anchors(
-    points: &[Vec2],
-    speed: f32,
-    spacing: f32,
-    pelvis_height: f32,
-    idle_frames: usize,
-) -> (Vec<PelvisAnchor>, usize) {
-    let mut anchors = Vec::new();
-    let mut travelled = 0.0f32;
-    let speed = speed.max(0.1);
-    let mut next = spacing;
-    let to3 = |p: Vec2| Vec3::new(p.x, pelvis_height, p.y);
-    for w in points.windows(2) {
-        let len = w[0].distance(w[1]);
-        while next <= travelled + len && len > 1e-6 {
-            let p = w[0].lerp(w[1], (next - travelled) / len);
-            anchors.push(PelvisAnchor { frame: (next / speed * FPS).round() as usize, position: to3(p) });
-            next += spacing;
-        }
-        travelled += len;
-    }
-    let arrive = (travelled / speed * FPS).round() as usize;
-    if let Some(last) = points.last() {
-        if anchors.last().is_none_or(|a| a.frame < arrive) {
-            anchors.push(PelvisAnchor { frame: arrive, position: to3(*last) });
-        }
-        // Standing at the goal: the pelvis stays put.
-        anchors.push(PelvisAnchor { frame: arrive + idle_frames, position: to3(*last) });
-    }
-    (anchors, arrive + idle_frames + 1)
-}
+use crate::skeleton::{Hand, JOINT_COUNT, PELVIS, Pose, Skeleton};
 
 /// Features of a run of poses (the first pose only provides velocities for the second).
 fn features_of(poses: &[Pose], skeleton: &Skeleton) -> MotionFeatures {

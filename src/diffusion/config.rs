@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::corpus::windows::CONTROL_DIM;
+use crate::diffusion::layout::CONTROL_DIM;
 use crate::motion::{ActionLabel, FEATURE_DIM};
 
 /// Hint groups with one mask bit each: pelvis, left hand, right hand.

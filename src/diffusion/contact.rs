@@ -23,7 +23,7 @@
 
 use bevy::math::{Quat, Vec3};
 
-use crate::diffusion::autoregress::HandAnchor;
+use crate::diffusion::plan::HandAnchor;
 use crate::grasp::SceneField;
 use crate::grasp::hand::rest_frame;
 use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_leg_hinge, solve_two_bone};

@@ -70,7 +70,7 @@ pub fn decode_window(x: &Tensor) -> Result<DecodedWindow> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::corpus::windows::{CONTROL_DIM, clip_controls, controls_to_window_frame, root_state_at};
+    use crate::diffusion::layout::{CONTROL_DIM, clip_controls, controls_to_window_frame, root_state_at};
     use crate::motion::{ActionLabel, FEATURE_DIM, MotionClip, encode_clip};
     use crate::skeleton::{PELVIS, Pose, Skeleton};
     use bevy::math::{Quat, Vec3};

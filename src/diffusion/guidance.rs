@@ -6,7 +6,7 @@
 
 use bevy::math::Vec3;
 
-use crate::corpus::windows::{
+use crate::diffusion::layout::{
     CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
     MASK_LEFT, MASK_PELVIS, MASK_RIGHT,
 };

@@ -11,14 +11,14 @@ use bevy::math::Vec3;
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::corpus::windows::CONTROL_DIM;
 use crate::diffusion::config::ScoMoGenConfig;
 use crate::diffusion::guidance;
+use crate::diffusion::layout::CONTROL_DIM;
+use crate::diffusion::layout::{MODEL_NAME, hint_input, token_labels};
 use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, timestep_embedding};
 use crate::diffusion::schedule::NoiseSchedule;
-use crate::diffusion::train::{MODEL_NAME, hint_input, token_labels};
-use crate::learn::{ModelFile, ModelFileError, NoiseRng};
 use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats, ROOT_LIN_VEL};
+use crate::nn::{ModelFile, ModelFileError, NoiseRng};
 use crate::skeleton::BODY_JOINTS;
 
 /// Errors of loading or sampling the model.
@@ -52,22 +52,19 @@ impl ScoMoGen {
     /// both branches: a missing, extra or misshapen tensor is an error naming the file. Reads the
     /// files and hands them to [`ScoMoGen::from_bytes`].
     pub fn load(weights: &Path) -> Result<Self, SampleError> {
-        Self::from_bytes(weights, crate::learn::model_file::ModelFileContents::read(weights)?.bytes())
+        Self::from_bytes(weights, crate::nn::model_file::ModelFileContents::read(weights)?.bytes())
     }
 
     /// A model from the contents of its three files (read by an asset loader, or by
     /// [`ScoMoGen::load`]). `weights` names the weights file in errors; the config and statistics
     /// files are named after it (`NAME.json`, `NAME.stats.json`).
-    pub fn from_bytes(
-        weights: &Path,
-        bytes: crate::learn::model_file::ModelFileBytes<'_>,
-    ) -> Result<Self, SampleError> {
+    pub fn from_bytes(weights: &Path, bytes: crate::nn::model_file::ModelFileBytes<'_>) -> Result<Self, SampleError> {
         let device = Device::Cpu;
         let file = ModelFile::<ScoMoGenConfig>::from_bytes(weights, bytes, MODEL_NAME, &device)?;
         file.config.validate().map_err(|e| file.config_mismatch(e))?;
         let stats: FeatureStats = file
             .extra_as()?
-            .ok_or_else(|| ModelFileError::Missing { path: crate::learn::model_file::extra_path_for(weights) })?;
+            .ok_or_else(|| ModelFileError::Missing { path: crate::nn::model_file::extra_path_for(weights) })?;
         if stats.mean.len() != FEATURE_DIM || stats.std.len() != FEATURE_DIM {
             return Err(file.config_mismatch(format!("statistics have {} values", stats.mean.len())).into());
         }
@@ -465,8 +462,8 @@ impl Sampler {
             .enumerate()
             .filter(|(_, m)| **m != 0)
             .map(|(f, m)| {
-                let w = if m & crate::corpus::windows::MASK_PELVIS != 0 { g.root_weight } else { 0.0 }
-                    + if m & (crate::corpus::windows::MASK_LEFT | crate::corpus::windows::MASK_RIGHT) != 0 {
+                let w = if m & crate::diffusion::layout::MASK_PELVIS != 0 { g.root_weight } else { 0.0 }
+                    + if m & (crate::diffusion::layout::MASK_LEFT | crate::diffusion::layout::MASK_RIGHT) != 0 {
                         g.hand_weight
                     } else {
                         0.0
@@ -553,8 +550,8 @@ impl Sampler {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::corpus::windows::{CONTROL_DIM, MASK_PELVIS};
     use crate::diffusion::decode::decode_window;
+    use crate::diffusion::layout::{CONTROL_DIM, MASK_PELVIS};
 
     fn tiny_model(control: bool) -> Arc<ScoMoGen> {
         Arc::new(ScoMoGen::tiny_random(control).unwrap())
@@ -615,7 +612,7 @@ mod tests {
 
     #[test]
     fn guidance_puts_a_wrist_on_its_anchor_within_two_centimetres() {
-        use crate::corpus::windows::{CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST, MASK_RIGHT};
+        use crate::diffusion::layout::{CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST, MASK_RIGHT};
         use crate::skeleton::RIGHT_WRIST;
         let model = tiny_model(true);
         let mut req = request(&model, 5);

@@ -10,23 +10,21 @@ use candle_core::{D, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
-use crate::corpus::windows::{
-    CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
-    CorpusData, CorpusError, MASK_LEFT, MASK_PELVIS, MASK_RIGHT, Window,
-};
-use crate::diffusion::config::{HINT_GROUPS, ScoMoGenConfig};
+use crate::corpus::windows::{CorpusData, CorpusError, Window};
+use crate::diffusion::config::ScoMoGenConfig;
 use crate::diffusion::decode::decode_window;
+use crate::diffusion::layout::{
+    CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
+    MASK_LEFT, MASK_PELVIS, MASK_RIGHT, MODEL_NAME, hint_input, token_labels,
+};
 use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, control_copy_name, timestep_embedding};
 use crate::diffusion::schedule::NoiseSchedule;
 use crate::learn::{
-    AdamW, AdamWParams, CheckpointMeta, LearnError, LossLog, ModelFile, ModelFileError, NoiseRng, Progress,
-    resume_or_start, save_checkpoint, save_model_file,
+    AdamW, AdamWParams, CheckpointMeta, LearnError, LossLog, Progress, resume_or_start, save_checkpoint,
 };
 use crate::motion::{FEATURE_DIM, FOOT_CONTACT, FeatureStats, JOINT_VEL};
+use crate::nn::{ModelFile, ModelFileError, NoiseRng, save_model_file};
 use crate::skeleton::{LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT};
-
-/// The model name recorded in the shipped file.
-pub const MODEL_NAME: &str = "scomogen";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
@@ -131,38 +129,6 @@ pub struct Batch {
     pub target_mask: Tensor,
     /// `[b, window, 4]` ground-truth foot contacts (left ankle, left foot, right ankle, right foot).
     pub contacts: Tensor,
-}
-
-/// Turns window controls and masks into the hint encoder's input: masked groups only, positions scaled.
-pub fn hint_input(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f32> {
-    let mut out = Vec::with_capacity(mask.len() * cfg.hint_input());
-    for (f, m) in mask.iter().enumerate() {
-        let c = &controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
-        let mut row = [0.0f32; CONTROL_DIM + HINT_GROUPS];
-        let groups = [
-            (MASK_PELVIS, CONTROL_PELVIS, None),
-            (MASK_LEFT, CONTROL_LEFT_WRIST, Some(CONTROL_LEFT_ROT)),
-            (MASK_RIGHT, CONTROL_RIGHT_WRIST, Some(CONTROL_RIGHT_ROT)),
-        ];
-        for (g, (bit, pos, rot)) in groups.into_iter().enumerate() {
-            if m & bit != 0 {
-                for i in pos {
-                    row[i] = c[i] / cfg.hint_position_scale;
-                }
-                if let Some(rot) = rot {
-                    row[rot.clone()].copy_from_slice(&c[rot]);
-                }
-                row[CONTROL_DIM + g] = 1.0;
-            }
-        }
-        out.extend_from_slice(&row);
-    }
-    out
-}
-
-/// Per-token labels: the label of each token's middle frame.
-pub fn token_labels(cfg: &ScoMoGenConfig, frame_labels: &[u8]) -> Vec<u32> {
-    (0..cfg.tokens()).map(|t| frame_labels[t * cfg.frames_per_token + cfg.frames_per_token / 2] as u32).collect()
 }
 
 struct BatchMaker<'a> {

@@ -21,7 +21,8 @@
 use bevy::math::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
 
-use crate::diffusion::autoregress::{PelvisAnchor, pelvis_anchor_error};
+use crate::diffusion::autoregress::pelvis_anchor_error;
+use crate::diffusion::plan::PelvisAnchor;
 use crate::grasp::GraspObject;
 use crate::humanoid::{HumanoidMesh, posed_vertices};
 use crate::motion::MotionClip;

@@ -17,14 +17,14 @@ use std::time::Instant;
 
 use bevy::math::{Affine3A, Quat, Vec2, Vec3};
 
-use crate::corpus::ObjectTrack;
 use crate::diffusion::autoregress::start_pose_facing;
 use crate::diffusion::sampler::ScoMoGen;
 use crate::grasp::{GraspObject, ObjectPose};
 use crate::humanoid::HumanoidMesh;
 use crate::motion::MotionClip;
+use crate::motion::ObjectTrack;
 use crate::nav::NavScene;
-use crate::scene::procedural::{OBJECT_KINDS, object_mesh};
+use crate::scene::objects::{OBJECT_KINDS, object_mesh};
 use crate::scene::sdf::SceneSdf;
 use crate::scene::{ObjectId, TriangleScene};
 use crate::skeleton::rotation::heading_of;

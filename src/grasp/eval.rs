@@ -11,9 +11,9 @@ use super::object::{GraspObject, ObjectPose};
 use super::optimizer::AnyFloor;
 use super::optimizer::OptimizerConfig;
 use super::select::{GraspRequest, SgapModel, evaluate_candidates, grasp_pose, grasp_with_model, grasp_with_optimizer};
+use crate::procedural::{ApartmentConfig, generate_apartment};
 use crate::scene::TriangleScene;
 use crate::scene::points::{PointCloudConfig, sample_object};
-use crate::scene::procedural::{ApartmentConfig, generate_apartment};
 use crate::scene::sdf::SceneSdf;
 
 /// One grasp problem taken from a generated apartment.

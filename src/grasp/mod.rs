@@ -10,7 +10,8 @@
 //!   candidate stances scored by the scene's signed distance, arm IK, joint limits, balance.
 //! - [`features`]: the cVAE's input and output vectors, in the object's canonical frame.
 //! - [`dataset`]: building the training set over training-seed procedural apartments.
-//! - [`cvae`]: the conditional VAE (candle), its losses and training loop.
+//! - [`cvae`]: the conditional VAE (candle): config, normalization statistics, encoder, decoder.
+//! - [`train`]: its losses and training loop.
 //! - [`eval`]: held-out evaluation on evaluation-seed apartments (penetration, contact).
 //! - [`select`]: inference: 10 candidates, a short refinement, automatic collision-aware
 //!   selection, anchors.
@@ -22,13 +23,17 @@
 pub mod body;
 pub mod bps;
 pub mod cvae;
+#[cfg(feature = "training")]
 pub mod dataset;
+#[cfg(feature = "training")]
 pub mod eval;
 pub mod features;
 pub mod hand;
 pub mod object;
 pub mod optimizer;
 pub mod select;
+#[cfg(feature = "training")]
+pub mod train;
 
 use std::path::PathBuf;
 
@@ -60,9 +65,10 @@ pub enum GraspError {
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
     #[error(transparent)]
-    Model(#[from] crate::learn::ModelFileError),
-    #[error(transparent)]
-    Learn(#[from] crate::learn::LearnError),
+    Model(#[from] crate::nn::ModelFileError),
+    /// A training step failed (its file and reason, from the trainer).
+    #[error("training: {0}")]
+    Training(String),
     #[error("model evaluation failed: {0}")]
     Tensor(#[from] candle_core::Error),
     #[error("{path}: {reason}")]

@@ -6,8 +6,8 @@ use bevy::math::{Affine3A, Quat, Vec3};
 use super::GraspError;
 use super::bps::{BpsBasis, PointTree};
 use crate::scene::TriangleScene;
+use crate::scene::objects::object_mesh;
 use crate::scene::points::{PointCloudConfig, sample_object};
-use crate::scene::procedural::object_mesh;
 use crate::scene::sdf::SceneSdf;
 
 /// How the hand takes an object.

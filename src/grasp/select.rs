@@ -24,7 +24,7 @@ use super::hand::{FingerReport, close_fingers, rest_frame};
 use super::object::{GraspObject, ObjectPose};
 use super::optimizer::{GraspSetup, OptimizerConfig, SceneField, StandingArea, hand_target, synthesize_grasp};
 use super::{GraspError, bps};
-use crate::learn::{ModelFile, NoiseRng};
+use crate::nn::{ModelFile, NoiseRng};
 use crate::skeleton::ik::{TwoBoneChain, set_world_rotation, solve_two_bone};
 use crate::skeleton::limits::clamp_pose;
 use crate::skeleton::rotation::{heading_of, quat_to_6d, wrap_angle};
@@ -47,7 +47,7 @@ impl SgapModel {
     /// Loads `sgap.safetensors` with its `sgap.json` config and `sgap.stats.json` statistics.
     /// Reads the files and hands them to [`SgapModel::from_bytes`].
     pub fn load(path: &std::path::Path) -> Result<Self, GraspError> {
-        Self::from_bytes(path, crate::learn::model_file::ModelFileContents::read(path)?.bytes())
+        Self::from_bytes(path, crate::nn::model_file::ModelFileContents::read(path)?.bytes())
     }
 
     /// A model from the contents of its three files (read by an asset loader, or by
@@ -55,13 +55,13 @@ impl SgapModel {
     /// files are named after it.
     pub fn from_bytes(
         path: &std::path::Path,
-        bytes: crate::learn::model_file::ModelFileBytes<'_>,
+        bytes: crate::nn::model_file::ModelFileBytes<'_>,
     ) -> Result<Self, GraspError> {
         let device = Device::Cpu;
         let file = ModelFile::<SgapConfig>::from_bytes(path, bytes, MODEL_NAME, &device)?;
-        let stats: SgapStats = file.extra_as()?.ok_or_else(|| crate::learn::ModelFileError::Missing {
-            path: crate::learn::model_file::extra_path_for(path),
-        })?;
+        let stats: SgapStats = file
+            .extra_as()?
+            .ok_or_else(|| crate::nn::ModelFileError::Missing { path: crate::nn::model_file::extra_path_for(path) })?;
         if stats.input_mean.len() != super::features::ENCODER_DIM || stats.input_std.len() != stats.input_mean.len() {
             return Err(file.config_mismatch(format!("statistics of {} columns", stats.input_mean.len())).into());
         }

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 use image::{Rgb, RgbImage};
 
 use super::LearnError;
-use super::font::{draw_text, text_width};
+use crate::raster::{Canvas, Color, Rect, text_width};
+use bevy::math::Vec2;
 
 /// A CSV of loss values: a header `step,name1,name2,...` then one row per logged step.
 ///
@@ -140,9 +141,16 @@ impl LossLog {
         let width = width.max(160);
         let height = height.max(120);
         let mut image = RgbImage::from_pixel(width, height, Rgb([255, 255, 255]));
+        let mut canvas = Canvas::new(&mut image);
         let (left, right, top, bottom) = (58i64, width as i64 - 12, 12i64, height as i64 - 26);
-        let axis = Rgb([40, 40, 40]);
-        let grid = Rgb([225, 225, 225]);
+        let axis: Color = [40, 40, 40];
+        let grid: Color = [225, 225, 225];
+        let hline = |c: &mut Canvas, x0: i64, x1: i64, y: i64, color: Color| {
+            c.fill(Rect { x: x0, y, w: x1 - x0 + 1, h: 1 }, color)
+        };
+        let vline = |c: &mut Canvas, x: i64, y0: i64, y1: i64, color: Color| {
+            c.fill(Rect { x, y: y0, w: 1, h: y1 - y0 + 1 }, color)
+        };
 
         let positive = self.rows.iter().flat_map(|(_, v)| v.iter().copied()).filter(|v| v.is_finite() && *v > 0.0);
         let (lo, hi) = positive.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
@@ -164,48 +172,45 @@ impl LossLog {
         for d in 0..=decades {
             let exponent = log_lo as i64 + d;
             let y = to_y(10f64.powi(exponent as i32));
-            draw_hline(&mut image, left, right, y, grid);
+            hline(&mut canvas, left, right, y, grid);
             if d % every == 0 {
                 let label = format!("1E{exponent}");
-                draw_text(&mut image, left - 6 - text_width(&label, 2) as i64, y - 5, &label, 2, axis);
+                canvas.text(left - 6 - text_width(&label, 2), y - 7, &label, axis, 2);
             }
         }
         for i in 0..=4 {
             let step = first_step + step_span * i as f64 / 4.0;
             let x = to_x(step);
-            draw_vline(&mut image, x, top, bottom, grid);
+            vline(&mut canvas, x, top, bottom, grid);
             let label = format!("{}", step.round() as u64);
-            let w = text_width(&label, 2) as i64;
-            draw_text(&mut image, (x - w / 2).clamp(0, width as i64 - w), bottom + 8, &label, 2, axis);
+            let w = text_width(&label, 2);
+            canvas.text((x - w / 2).clamp(0, width as i64 - w), bottom + 8, &label, axis, 2);
         }
-        draw_hline(&mut image, left, right, bottom, axis);
-        draw_vline(&mut image, left, top, bottom, axis);
+        hline(&mut canvas, left, right, bottom, axis);
+        vline(&mut canvas, left, top, bottom, axis);
 
         for (c, name) in self.columns.iter().enumerate() {
             let color = PALETTE[c % PALETTE.len()];
-            let mut previous: Option<(i64, i64)> = None;
+            let mut previous: Option<Vec2> = None;
             for (step, values) in &self.rows {
                 let v = values[c];
                 if !(v.is_finite() && v > 0.0) {
                     previous = None;
                     continue;
                 }
-                let point = (to_x(*step as f64), to_y(v));
+                let (x, y) = (to_x(*step as f64), to_y(v));
                 // A small marker too, so that sparse columns (a validation loss) show up.
-                for (dx, dy) in [(-1, -1), (0, -1), (1, -1), (-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1), (0, 0)] {
-                    put(&mut image, point.0 + dx, point.1 + dy, color);
-                }
+                canvas.fill(Rect { x: x - 1, y: y - 1, w: 3, h: 3 }, color);
+                let point = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
                 if let Some(p) = previous {
-                    draw_line(&mut image, p, point, color);
+                    canvas.line(p, point, color, 2.0);
                 }
                 previous = Some(point);
             }
-            let legend_y = top + 4 + c as i64 * 14;
-            let legend_x = right - 6 - text_width(name, 2) as i64;
-            for dy in 0..4 {
-                draw_hline(&mut image, legend_x - 22, legend_x - 6, legend_y + 3 + dy / 2, color);
-            }
-            draw_text(&mut image, legend_x, legend_y, name, 2, color);
+            let legend_y = top + 4 + c as i64 * 18;
+            let legend_x = right - 6 - text_width(name, 2);
+            canvas.fill(Rect { x: legend_x - 22, y: legend_y + 5, w: 17, h: 3 }, color);
+            canvas.text(legend_x, legend_y, name, color, 2);
         }
         image
     }
@@ -218,15 +223,15 @@ impl LossLog {
     }
 }
 
-const PALETTE: [Rgb<u8>; 8] = [
-    Rgb([31, 119, 180]),
-    Rgb([214, 39, 40]),
-    Rgb([44, 160, 44]),
-    Rgb([255, 127, 14]),
-    Rgb([148, 103, 189]),
-    Rgb([140, 86, 75]),
-    Rgb([227, 119, 194]),
-    Rgb([23, 190, 207]),
+const PALETTE: [Color; 8] = [
+    [31, 119, 180],
+    [214, 39, 40],
+    [44, 160, 44],
+    [255, 127, 14],
+    [148, 103, 189],
+    [140, 86, 75],
+    [227, 119, 194],
+    [23, 190, 207],
 ];
 
 fn row_text(step: u64, values: &[f64]) -> String {
@@ -237,47 +242,6 @@ fn row_text(step: u64, values: &[f64]) -> String {
     }
     text.push('\n');
     text
-}
-
-fn put(image: &mut RgbImage, x: i64, y: i64, color: Rgb<u8>) {
-    if x >= 0 && y >= 0 && (x as u32) < image.width() && (y as u32) < image.height() {
-        image.put_pixel(x as u32, y as u32, color);
-    }
-}
-
-fn draw_hline(image: &mut RgbImage, x0: i64, x1: i64, y: i64, color: Rgb<u8>) {
-    for x in x0..=x1 {
-        put(image, x, y, color);
-    }
-}
-
-fn draw_vline(image: &mut RgbImage, x: i64, y0: i64, y1: i64, color: Rgb<u8>) {
-    for y in y0..=y1 {
-        put(image, x, y, color);
-    }
-}
-
-/// Bresenham's line, two pixels thick.
-fn draw_line(image: &mut RgbImage, (x0, y0): (i64, i64), (x1, y1): (i64, i64), color: Rgb<u8>) {
-    let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-    let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-    let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-    loop {
-        put(image, x, y, color);
-        put(image, x, y + 1, color);
-        if x == x1 && y == y1 {
-            break;
-        }
-        let e2 = 2 * err;
-        if e2 >= dy {
-            err += dy;
-            x += sx;
-        }
-        if e2 <= dx {
-            err += dx;
-            y += sy;
-        }
-    }
 }
 
 #[cfg(test)]
@@ -339,8 +303,8 @@ mod tests {
         }
         let image = log.plot(400, 300);
         let count = |c: Rgb<u8>| image.pixels().filter(|p| **p == c).count();
-        assert!(count(PALETTE[0]) > 200, "loss curve");
-        assert!(count(PALETTE[1]) > 200, "kl curve");
+        assert!(count(Rgb(PALETTE[0])) > 200, "loss curve");
+        assert!(count(Rgb(PALETTE[1])) > 200, "kl curve");
         let png = dir.join("loss.png");
         log.plot_png(&png).unwrap();
         assert!(std::fs::metadata(&png).unwrap().len() > 1000);

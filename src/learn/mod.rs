@@ -14,10 +14,7 @@
 //! - [`AdamW`]: AdamW whose moment state can be saved (candle's keeps it private).
 
 pub mod checkpoint;
-mod font;
 pub mod loss_log;
-pub mod model_file;
-pub mod noise;
 pub mod optim;
 pub mod progress;
 
@@ -25,8 +22,6 @@ use std::path::PathBuf;
 
 pub use checkpoint::{CheckpointMeta, CheckpointPaths, load_checkpoint, resume_or_start, save_checkpoint};
 pub use loss_log::LossLog;
-pub use model_file::{MODEL_FORMAT_VERSION, ModelFile, ModelFileError, save_model_file};
-pub use noise::{NoiseRng, reinit_varmap};
 pub use optim::{AdamW, AdamWParams};
 pub use progress::Progress;
 

@@ -328,6 +328,18 @@ impl ByteReader<'_> {
     }
 }
 
+/// The trajectory of a handled object, one entry per clip frame: the centre of its base (the point
+/// resting on a surface) and its rotation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectTrack {
+    /// bottle, cup, mouse, book, bowl, can (see `scene::objects::OBJECT_KINDS`).
+    pub kind: String,
+    /// Bounding size in its own frame (x, y, z), metres.
+    pub size: Vec3,
+    pub positions: Vec<Vec3>,
+    pub rotations: Vec<Quat>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

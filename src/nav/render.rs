@@ -8,9 +8,10 @@
 use std::path::Path;
 
 use bevy::math::Vec2;
-use image::{Rgb, RgbImage};
+use image::RgbImage;
 
 use super::ObstacleMap;
+use crate::raster::{Canvas, Rect};
 
 /// What to draw besides the map.
 #[derive(Clone, Debug, Default)]
@@ -48,6 +49,7 @@ pub fn render(map: &ObstacleMap, overlay: &Overlay, scale: u32) -> RgbImage {
     let (w, h) = map.size();
     let (iw, ih) = (w as u32 * scale, h as u32 * scale);
     let mut img = RgbImage::new(iw.max(1), ih.max(1));
+    let mut canvas = Canvas::new(&mut img);
     // Heat scale: the 99th percentile of the free cells' smoothed values.
     let mut values: Vec<f32> = (0..w * h)
         .filter(|&i| map.raw_values()[i] < map.config().min_points)
@@ -56,6 +58,7 @@ pub fn render(map: &ObstacleMap, overlay: &Overlay, scale: u32) -> RgbImage {
         .collect();
     values.sort_by(f32::total_cmp);
     let max = values.get(values.len().saturating_sub(1) * 99 / 100).copied().unwrap_or(1.0);
+    let k = scale as i64;
     for z in 0..h {
         for x in 0..w {
             let i = x + z * w;
@@ -64,89 +67,42 @@ pub fn render(map: &ObstacleMap, overlay: &Overlay, scale: u32) -> RgbImage {
             } else {
                 heat(map.smoothed_values()[i], max)
             };
-            for py in 0..scale {
-                for px in 0..scale {
-                    img.put_pixel(x as u32 * scale + px, z as u32 * scale + py, Rgb(color));
-                }
-            }
+            canvas.fill(Rect { x: x as i64 * k, y: z as i64 * k, w: k, h: k }, color);
         }
     }
     // Metre grid.
     let cs = map.cell_size();
     let to_px = |p: Vec2| (p - map.origin()) / cs * scale as f32;
     let [min, max_e] = map.extent();
-    let blend = |img: &mut RgbImage, x: u32, y: u32, c: [u8; 3], a: f32| {
-        if x < img.width() && y < img.height() {
-            let p = img.get_pixel_mut(x, y);
-            for k in 0..3 {
-                p.0[k] = (p.0[k] as f32 * (1.0 - a) + c[k] as f32 * a) as u8;
-            }
-        }
-    };
-    let first = min.x.ceil() as i32;
-    for m in first..=max_e.x.floor() as i32 {
-        let px = to_px(Vec2::new(m as f32, 0.0)).x.round() as u32;
+    for m in min.x.ceil() as i32..=max_e.x.floor() as i32 {
+        let px = to_px(Vec2::new(m as f32, 0.0)).x.round() as i64;
         let a = if m % 5 == 0 { 0.45 } else { 0.2 };
-        for y in 0..ih {
-            blend(&mut img, px, y, [60, 60, 60], a);
+        for y in 0..ih as i64 {
+            canvas.blend(px, y, [60, 60, 60], a);
         }
     }
     for m in min.y.ceil() as i32..=max_e.y.floor() as i32 {
-        let py = to_px(Vec2::new(0.0, m as f32)).y.round() as u32;
+        let py = to_px(Vec2::new(0.0, m as f32)).y.round() as i64;
         let a = if m % 5 == 0 { 0.45 } else { 0.2 };
-        for x in 0..iw {
-            blend(&mut img, x, py, [60, 60, 60], a);
+        for x in 0..iw as i64 {
+            canvas.blend(x, py, [60, 60, 60], a);
         }
     }
-    let dot = |img: &mut RgbImage, c: Vec2, r: f32, color: [u8; 3]| {
-        let (x0, x1) = ((c.x - r).floor() as i64, (c.x + r).ceil() as i64);
-        let (y0, y1) = ((c.y - r).floor() as i64, (c.y + r).ceil() as i64);
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                let d = Vec2::new(x as f32 + 0.5, y as f32 + 0.5) - c;
-                if d.length() <= r && x >= 0 && y >= 0 {
-                    blend(img, x as u32, y as u32, color, 1.0);
-                }
-            }
-        }
-    };
-    let ring = |img: &mut RgbImage, c: Vec2, r: f32, t: f32, color: [u8; 3]| {
-        let (x0, x1) = ((c.x - r - t).floor() as i64, (c.x + r + t).ceil() as i64);
-        let (y0, y1) = ((c.y - r - t).floor() as i64, (c.y + r + t).ceil() as i64);
-        for y in y0..=y1 {
-            for x in x0..=x1 {
-                let d = (Vec2::new(x as f32 + 0.5, y as f32 + 0.5) - c).length();
-                if (d - r).abs() <= t && x >= 0 && y >= 0 {
-                    blend(img, x as u32, y as u32, color, 1.0);
-                }
-            }
-        }
-    };
     let width = (scale as f32 * 0.35).max(1.0);
     for (k, path) in overlay.paths.iter().enumerate() {
         let color = PATH_COLORS[k % PATH_COLORS.len()];
         for seg in path.windows(2) {
-            let (a, b) = (to_px(seg[0]), to_px(seg[1]));
-            let steps = ((b - a).length().ceil() as usize).max(1);
-            for s in 0..=steps {
-                dot(&mut img, a + (b - a) * (s as f32 / steps as f32), width, color);
-            }
+            canvas.line(to_px(seg[0]), to_px(seg[1]), color, 2.0 * width);
         }
         for p in path {
-            dot(&mut img, to_px(*p), width * 2.2, color);
-            dot(&mut img, to_px(*p), width * 1.0, [255, 255, 255]);
+            canvas.disc(to_px(*p), width * 2.2, color);
+            canvas.disc(to_px(*p), width * 1.0, [255, 255, 255]);
         }
     }
     for m in &overlay.marks {
-        let c = to_px(*m);
-        let r = scale as f32;
-        for s in -(r as i64)..=(r as i64) {
-            for (x, y) in [(c.x + s as f32, c.y + s as f32), (c.x + s as f32, c.y - s as f32)] {
-                if x >= 0.0 && y >= 0.0 {
-                    blend(&mut img, x as u32, y as u32, [90, 90, 90], 1.0);
-                }
-            }
-        }
+        let (c, r) = (to_px(*m), scale as f32);
+        canvas.line(c - Vec2::splat(r), c + Vec2::splat(r), [90, 90, 90], 1.0);
+        canvas.line(c + Vec2::new(-r, r), c + Vec2::new(r, -r), [90, 90, 90], 1.0);
     }
     let n = overlay.key_points.len();
     for (k, p) in overlay.key_points.iter().enumerate() {
@@ -158,8 +114,8 @@ pub fn render(map: &ObstacleMap, overlay: &Overlay, scale: u32) -> RgbImage {
             [240, 140, 0]
         };
         let c = to_px(*p);
-        ring(&mut img, c, scale as f32 * 2.2, scale as f32 * 0.45, color);
-        dot(&mut img, c, scale as f32 * 0.9, color);
+        canvas.ring(c, scale as f32 * 2.2, scale as f32 * 0.9, color);
+        canvas.disc(c, scale as f32 * 0.9, color);
     }
     img
 }

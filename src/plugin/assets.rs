@@ -16,11 +16,12 @@ use bevy::prelude::*;
 use bevy::tasks::futures::check_ready;
 use bevy::tasks::{IoTaskPool, Task};
 
-use super::tasks::HosigSettings;
+use super::{HosigSystems, configure_hosig_sets};
 use crate::diffusion::sampler::ScoMoGen;
 use crate::grasp::SgapModel;
-use crate::learn::ModelFileError;
-use crate::learn::model_file::{ModelFileBytes, ModelFileContents, config_path_for, extra_path_for};
+use crate::nn::ModelFileError;
+use crate::nn::model_file::{ModelFileBytes, ModelFileContents, config_path_for, extra_path_for};
+use bevy::ecs::schedule::{InternedScheduleLabel, ScheduleLabel};
 
 /// A SCoMoGen model loaded by the asset server (`models/scomogen.safetensors`).
 #[derive(Asset, TypePath, Clone)]
@@ -127,10 +128,58 @@ impl AssetLoader for SgapLoader {
     }
 }
 
+/// The shipped models as assets ([`HosigModels`]): with an `AssetPlugin` (e.g. from `DefaultPlugins`)
+/// the SCoMoGen weights at `motion_model` (an asset path, `models/scomogen.safetensors` under
+/// `assets/` by default) are loaded with their `.json` and `.stats.json`, and the optional SGAP
+/// weights at `sgap_model` when that file exists (the grasp optimizer answers otherwise). `None`
+/// loads nothing (insert [`HosigModels`] yourself).
+pub struct HosigModelsPlugin {
+    pub schedule: InternedScheduleLabel,
+    /// SCoMoGen weights, an asset path (`None`: insert [`HosigModels`] yourself).
+    pub motion_model: Option<String>,
+    /// SGAP weights, an asset path, used when the file exists.
+    pub sgap_model: Option<String>,
+}
+
+impl Default for HosigModelsPlugin {
+    fn default() -> Self {
+        Self {
+            schedule: Update.intern(),
+            motion_model: Some("models/scomogen.safetensors".into()),
+            sgap_model: Some("models/sgap.safetensors".into()),
+        }
+    }
+}
+
+/// The model asset paths being (or to be) loaded (from [`HosigModelsPlugin`]).
+#[derive(Resource, Clone, Debug, Default)]
+pub struct ModelPaths {
+    pub motion_model: Option<String>,
+    pub sgap_model: Option<String>,
+}
+
+impl Plugin for HosigModelsPlugin {
+    fn build(&self, app: &mut App) {
+        app.insert_resource(ModelPaths {
+            motion_model: self.motion_model.clone(),
+            sgap_model: self.sgap_model.clone(),
+        })
+        .init_resource::<HosigModels>()
+        .init_resource::<ModelLoads>();
+        configure_hosig_sets(app, self.schedule);
+        app.add_systems(self.schedule, (start_model_loads, poll_model_loads).chain().in_set(HosigSystems::Perceive));
+    }
+
+    fn finish(&self, app: &mut App) {
+        // After every plugin's build, so an AssetPlugin added after this one is found too.
+        register_model_assets(app);
+    }
+}
+
 /// Registers the asset types and loaders when the app has an `AssetServer` (called from
-/// `HosigPlugin::finish`, when every plugin has been built). Without one, configured model paths
+/// `HosigModelsPlugin::finish`, when every plugin has been built). Without one, configured model paths
 /// fail with a message saying so.
-pub(crate) fn register_model_assets(app: &mut App) {
+fn register_model_assets(app: &mut App) {
     if app.world().contains_resource::<AssetServer>() {
         app.init_asset::<ScoMoGenAsset>()
             .init_asset::<SgapAsset>()
@@ -199,7 +248,7 @@ enum SgapLoad {
 
 /// The asset handles being loaded (kept so the assets stay alive while loading).
 #[derive(Resource)]
-pub(crate) struct ModelLoads {
+struct ModelLoads {
     motion: Option<Handle<ScoMoGenAsset>>,
     sgap: SgapLoad,
 }
@@ -211,7 +260,7 @@ impl Default for ModelLoads {
 }
 
 const NO_ASSETS: &str =
-    "no AssetServer with the HosigPlugin model loaders (add AssetPlugin, e.g. through DefaultPlugins)";
+    "no AssetServer with the bevy_hosig model loaders (add AssetPlugin, e.g. through DefaultPlugins)";
 
 async fn asset_exists(server: AssetServer, path: AssetPath<'static>) -> Result<bool, String> {
     let source = server.get_source(path.source()).map_err(|e| format!("{path}: {e}"))?;
@@ -222,8 +271,8 @@ async fn asset_exists(server: AssetServer, path: AssetPath<'static>) -> Result<b
     }
 }
 
-pub(crate) fn start_model_loads(
-    settings: Res<HosigSettings>,
+fn start_model_loads(
+    settings: Res<ModelPaths>,
     mut models: ResMut<HosigModels>,
     mut loads: ResMut<ModelLoads>,
     server: Option<Res<AssetServer>>,
@@ -287,7 +336,7 @@ fn poll_handle<A: Asset, T>(
     }
 }
 
-pub(crate) fn poll_model_loads(
+fn poll_model_loads(
     mut models: ResMut<HosigModels>,
     mut loads: ResMut<ModelLoads>,
     server: Option<Res<AssetServer>>,

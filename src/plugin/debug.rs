@@ -7,12 +7,13 @@
 //! [`SceneNav`], [`HosigStats`], the task messages) and issues tasks through the same observer
 //! events as game code; it changes nothing else.
 //!
-//! Add it next to [`HosigPlugin`](super::HosigPlugin); F3 (by default) shows and hides the panel.
+//! Add it next to [`HosigPlugins`](super::HosigPlugins); F3 (by default) shows and hides the panel.
 
 use std::collections::VecDeque;
 use std::fmt::Write as _;
 
 use bevy::asset::RenderAssetUsages;
+use bevy::ecs::system::SystemParam;
 use bevy::image::{Image, ImageSampler};
 use bevy::mesh::{Indices, PrimitiveTopology};
 use bevy::prelude::*;
@@ -212,10 +213,10 @@ fn track_tasks(
         if track.task != Some(active.id) {
             *track = DebugTrack { task: Some(active.id), started_real: now, ..default() };
         }
-        let n = active.frames.len();
+        let n = active.timeline.frames.len();
         if n > track.frames_seen {
             let first = track.frames_seen;
-            let lead = first as f32 / FPS - active.time_s;
+            let lead = first as f32 / FPS - active.timeline.time_s;
             let ready_at = now - track.started_real;
             track.segments.push(SegmentInfo { first, end: n, ready_at, lead });
             track.frames_seen = n;
@@ -256,18 +257,24 @@ fn floor_quad(size: Vec2) -> Mesh {
 
 /// Keeps the heat map overlay in step with the first scene's obstacle map (checked twice a second;
 /// a mesh quad with the map as its texture, far cheaper than one gizmo per cell).
-#[allow(clippy::too_many_arguments)]
+/// The render assets the heat map overlay is made of (absent in apps that do not render).
+#[derive(SystemParam)]
+struct OverlayAssets<'w> {
+    images: Option<ResMut<'w, Assets<Image>>>,
+    meshes: Option<ResMut<'w, Assets<Mesh>>>,
+    materials: Option<ResMut<'w, Assets<StandardMaterial>>>,
+}
+
 fn update_heat_map(
     mut commands: Commands,
     time: Res<Time<Real>>,
     view: Res<HosigDebugView>,
     scenes: Query<&SceneNav>,
     heat: Option<ResMut<HeatMap>>,
-    mut images: Option<ResMut<Assets<Image>>>,
-    mut meshes: Option<ResMut<Assets<Mesh>>>,
-    mut materials: Option<ResMut<Assets<StandardMaterial>>>,
+    assets: OverlayAssets,
     mut visibility: Query<&mut Visibility>,
 ) {
+    let OverlayAssets { mut images, mut meshes, mut materials } = assets;
     if let Some(h) = heat.as_ref()
         && let Ok(mut v) = visibility.get_mut(h.entity)
     {
@@ -388,15 +395,15 @@ fn draw_overlays(
             floor_circle(&mut gizmos, transform.translation + lift, 0.45, Color::srgb(0.2, 0.9, 1.0));
         }
         let Some(active) = active else { continue };
-        if view.sampled_path && active.frames.len() > 1 {
-            let step = (active.frames.len() / 200).max(1);
-            let pts = active.frames.iter().step_by(step).map(|f| {
+        if view.sampled_path && active.timeline.frames.len() > 1 {
+            let step = (active.timeline.frames.len() / 200).max(1);
+            let pts = active.timeline.frames.iter().step_by(step).map(|f| {
                 let p = f.root_translation;
                 Vec3::new(p.x, transform.translation.y + 0.05, p.z)
             });
             gizmos.linestrip(pts, Color::srgb(0.3, 0.5, 1.0));
         }
-        if let Some(target) = active.target {
+        if let Some(target) = active.timeline.target {
             floor_circle(&mut gizmos, target.position + Vec3::Y * 0.005, 0.06, Color::srgb(1.0, 0.3, 1.0));
         }
         if let Some((obj, _, _)) = active.object
@@ -404,7 +411,7 @@ fn draw_overlays(
         {
             gizmos.sphere(t.translation + Vec3::Y * 0.1, 0.03, Color::srgb(1.0, 0.6, 0.0));
         }
-        let Some(plan) = active.plan.as_deref() else { continue };
+        let Some(plan) = active.timeline.plan.as_deref() else { continue };
         if view.route
             && let Some(route) = &plan.route
         {
@@ -482,33 +489,39 @@ fn ray_distance(origin: Vec3, dir: Vec3, p: Vec3) -> f32 {
 
 fn describe(task: &HosigTask, names: &Query<&Name>) -> String {
     match task {
-        HosigTask::GoTo(p) => format!("go to ({:.2}, {:.2})", p.x, p.y),
+        HosigTask::GoTo { target: p } => format!("go to ({:.2}, {:.2})", p.x, p.y),
         HosigTask::Relocate { object, target } => {
             let n = names.get(*object).map_or_else(|_| format!("{object}"), |n| n.as_str().to_string());
             let p = target.position;
             format!("relocate {n} to ({:.2}, {:.2}, {:.2})", p.x, p.y, p.z)
         }
-        HosigTask::SitOn(ChairRef::Id(id)) => format!("sit on {id}"),
-        HosigTask::SitOn(ChairRef::Seat { position, .. }) => {
+        HosigTask::SitOn { chair: ChairRef::Id(id) } => format!("sit on {id}"),
+        HosigTask::SitOn { chair: ChairRef::Seat { position, .. } } => {
             format!("sit at ({:.2}, {:.2}, {:.2})", position.x, position.y, position.z)
         }
         HosigTask::StandUp => "stand up".into(),
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Where a click landed: the mouse, whether egui took it, the window and the cameras to cast from.
+#[derive(SystemParam)]
+struct ClickInput<'w, 's> {
+    buttons: Res<'w, ButtonInput<MouseButton>>,
+    egui_input: Option<Res<'w, EguiWantsInput>>,
+    windows: Query<'w, 's, &'static Window, With<PrimaryWindow>>,
+    cameras: Query<'w, 's, (&'static Camera, &'static GlobalTransform)>,
+}
+
 fn handle_clicks(
     mut commands: Commands,
     mut view: ResMut<HosigDebugView>,
-    buttons: Res<ButtonInput<MouseButton>>,
-    egui_input: Option<Res<EguiWantsInput>>,
-    windows: Query<&Window, With<PrimaryWindow>>,
-    cameras: Query<(&Camera, &GlobalTransform)>,
+    input: ClickInput,
     scenes: Query<&SceneNav>,
     characters: Query<(Entity, &Transform), With<HosigCharacter>>,
     objects: Query<(Entity, &Transform), With<HosigObject>>,
     names: Query<&Name>,
 ) {
+    let ClickInput { buttons, egui_input, windows, cameras } = input;
     if view.selected.is_some_and(|s| !characters.contains(s)) {
         view.selected = None;
     }
@@ -548,7 +561,7 @@ fn handle_clicks(
     let task = match view.click {
         ClickMode::Off => return,
         ClickMode::GoTo => match hit {
-            Some((p, _)) => Some(HosigTask::GoTo(Vec2::new(p.x, p.z))),
+            Some((p, _)) => Some(HosigTask::GoTo { target: Vec2::new(p.x, p.z) }),
             None => {
                 view.status = "no floor under the cursor".into();
                 None
@@ -592,13 +605,13 @@ fn handle_clicks(
                     .map(|(c, _)| c.id.clone())
             });
             match (chair, hit) {
-                (Some(id), _) => Some(HosigTask::SitOn(ChairRef::Id(id))),
+                (Some(id), _) => Some(HosigTask::SitOn { chair: ChairRef::Id(id) }),
                 // No chair metadata: sit on the clicked seat, facing the character's side.
                 (None, Some((p, n))) if n.y > 0.7 => {
                     let from = characters.get(character).map_or(p, |(_, t)| t.translation);
                     let d = Vec2::new(from.x - p.x, from.z - p.z);
                     let facing_deg = d.x.atan2(d.y).to_degrees();
-                    Some(HosigTask::SitOn(ChairRef::Seat { position: p, facing_deg }))
+                    Some(HosigTask::SitOn { chair: ChairRef::Seat { position: p, facing_deg } })
                 }
                 _ => {
                     view.status = "no chair under the cursor".into();
@@ -632,12 +645,13 @@ fn phase_colour(phase: TaskPhase) -> egui::Color32 {
     }
 }
 
-#[allow(clippy::type_complexity)]
+type PanelCharacter<'a> = (Entity, &'a TaskQueue, Option<&'a ActiveTask>, Option<&'a DebugTrack>);
+
 fn debug_panel(
     mut contexts: EguiContexts,
     mut commands: Commands,
     mut view: ResMut<HosigDebugView>,
-    characters: Query<(Entity, &TaskQueue, Option<&ActiveTask>, Option<&DebugTrack>), With<HosigCharacter>>,
+    characters: Query<PanelCharacter, With<HosigCharacter>>,
     objects: Query<Entity, With<HosigObject>>,
     names: Query<&Name>,
     stats: Option<Res<HosigStats>>,
@@ -757,29 +771,29 @@ fn character_section(
                 ui.label("phase");
                 ui.colored_label(phase_colour(a.phase), format!("{:?}", a.phase));
             });
-            let played = a.time_s * FPS;
-            let total = a.total_frames.max(1) as f32;
+            let played = a.timeline.time_s * FPS;
+            let total = a.timeline.total_frames.max(1) as f32;
             ui.add(
                 egui::ProgressBar::new((played / total).clamp(0.0, 1.0))
-                    .text(format!("{:.0} / {} frames", played, a.total_frames)),
+                    .text(format!("{:.0} / {} frames", played, a.timeline.total_frames)),
             );
-            let ahead = (a.frames.len() as f32 - 1.0 - played).max(0.0) / FPS;
+            let ahead = (a.timeline.frames.len() as f32 - 1.0 - played).max(0.0) / FPS;
             ui.small(format!(
                 "sampled {} / {} frames, {:.1} s ahead of playback{}, {} stalled frames",
-                a.frames.len(),
-                a.total_frames,
+                a.timeline.frames.len(),
+                a.timeline.total_frames,
                 ahead,
-                if a.generation_done { " (done)" } else { "" },
-                a.stalls
+                if a.timeline.generation_done { " (done)" } else { "" },
+                a.timeline.stalls
             ));
-            if !a.spans.is_empty() {
+            if !a.timeline.spans.is_empty() {
                 let mut s = String::new();
-                for span in &a.spans {
+                for span in &a.timeline.spans {
                     let _ = write!(s, "{:?} {}-{}  ", span.phase, span.start, span.end);
                 }
                 ui.small(s);
             }
-            if let Some(p) = a.plan.as_deref() {
+            if let Some(p) = a.timeline.plan.as_deref() {
                 let len = p.route.as_ref().map_or(0.0, |r| r.length);
                 let replans = if a.replans > 0 { format!(", {} re-plans", a.replans) } else { String::new() };
                 ui.small(format!("plan: {:.0} ms, route {:.1} m{replans}", p.planning_ms, len));

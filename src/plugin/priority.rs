@@ -8,11 +8,13 @@
 //! any weight that wakes up takes the core. A thread under `SCHED_IDLE` is the exception: any
 //! normal thread that wakes takes its core at once.
 
-/// How far the plugin lowers the async compute pool threads that run its background work.
+/// How far the plugin lowers the async compute pool threads that run its background work (a resource,
+/// set by [`super::HosigTasksPlugin::background_priority`]; the scene plugin's work leaves the threads
+/// alone without it).
 ///
 /// A lowered thread stays lowered for the pool's other work: raising a priority back needs
 /// privileges. Linux only; elsewhere every choice leaves the threads alone.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(bevy::prelude::Resource, Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum BackgroundPriority {
     /// Leave the pool's threads as they are.
     Normal,

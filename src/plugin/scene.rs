@@ -13,13 +13,42 @@ use bevy::tasks::futures::check_ready;
 use bevy::tasks::{AsyncComputeTaskPool, Task};
 
 use super::priority::{BackgroundPriority, lower_current_thread};
-use super::tasks::HosigCharacter;
+use super::{HosigRig, HosigSystems, configure_hosig_sets};
 use crate::nav::{MapConfig, NavScene};
+use crate::scene::objects::object_mesh;
 use crate::scene::points::PointCloudConfig;
-use crate::scene::procedural::object_mesh;
 use crate::scene::{ObjectId, TriangleScene};
+use bevy::ecs::schedule::{InternedScheduleLabel, ScheduleLabel};
 
 /// Where a scene's geometry comes from.
+/// Scene perception ([`HosigScene`] levels and [`HosigObject`]s into navigation scenes): builds on the
+/// async compute pool, rebuilds when meshes change, object edits in batches off the main thread. The
+/// level's meshes and the objects' entities are excluded from each other, and characters (entities
+/// with a [`HosigRig`]) from both.
+pub struct HosigScenePlugin {
+    pub schedule: InternedScheduleLabel,
+}
+
+impl Default for HosigScenePlugin {
+    fn default() -> Self {
+        Self { schedule: Update.intern() }
+    }
+}
+
+impl Plugin for HosigScenePlugin {
+    fn build(&self, app: &mut App) {
+        configure_hosig_sets(app, self.schedule);
+        app.add_systems(
+            self.schedule,
+            (poll_scene_builds, start_scene_builds, mark_changed_scenes, sync_objects)
+                .chain()
+                .in_set(HosigSystems::Perceive),
+        );
+    }
+}
+
+type SceneWithEdits<'a> = (&'a mut SceneNav, &'a mut SceneEdits, Has<SceneBuild>);
+
 #[derive(Clone, Debug)]
 pub enum HosigSceneSource {
     /// The `Mesh3d`s below the entity, at any depth (objects and characters excluded).
@@ -113,18 +142,20 @@ fn world_triangles(mesh: &Mesh, world: &GlobalTransform) -> Option<(Vec<Vec3>, V
     Some((positions, idx.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect()))
 }
 
-#[allow(clippy::type_complexity)]
-pub(crate) fn start_scene_builds(
+type SceneToBuild<'a> = (Entity, &'a HosigScene, Option<&'a SceneNav>, Has<SceneDirty>);
+type ChangedMesh = (With<Mesh3d>, Or<(Changed<Mesh3d>, Changed<GlobalTransform>)>);
+
+fn start_scene_builds(
     mut commands: Commands,
-    scenes: Query<(Entity, &HosigScene, Option<&SceneNav>, Has<SceneDirty>), Without<SceneBuild>>,
+    scenes: Query<SceneToBuild, Without<SceneBuild>>,
     children: Query<&Children>,
     meshes: Query<(&Mesh3d, &GlobalTransform, Option<&Name>)>,
-    excluded: Query<(), Or<(With<HosigObject>, With<HosigCharacter>)>>,
+    excluded: Query<(), Or<(With<HosigObject>, With<HosigRig>)>>,
     objects: Query<(Entity, &HosigObject, &Transform, Option<&Carried>)>,
     assets: Option<Res<Assets<Mesh>>>,
-    settings: Option<Res<super::HosigSettings>>,
+    priority: Option<Res<BackgroundPriority>>,
 ) {
-    let nice = settings.map_or(BackgroundPriority::Normal, |s| s.background_priority);
+    let nice = priority.map_or(BackgroundPriority::Normal, |p| *p);
     for (root, hs, nav, dirty) in &scenes {
         if nav.is_some() && !dirty {
             continue;
@@ -186,7 +217,7 @@ pub(crate) fn start_scene_builds(
     }
 }
 
-pub(crate) fn poll_scene_builds(
+fn poll_scene_builds(
     mut commands: Commands,
     mut builds: Query<(Entity, &mut SceneBuild, Option<&SceneNav>, Option<&mut SceneEdits>)>,
 ) {
@@ -218,14 +249,13 @@ pub(crate) fn poll_scene_builds(
 
 /// Meshes that changed below a scene root, or a changed [`HosigScene`] (new triangles, settings),
 /// mark it for a rebuild.
-#[allow(clippy::type_complexity)]
-pub(crate) fn mark_changed_scenes(
+fn mark_changed_scenes(
     mut commands: Commands,
     changed_roots: Query<Entity, (Changed<HosigScene>, With<SceneNav>)>,
-    changed: Query<Entity, (With<Mesh3d>, Or<(Changed<Mesh3d>, Changed<GlobalTransform>)>)>,
+    changed: Query<Entity, ChangedMesh>,
     parents: Query<&ChildOf>,
     scenes: Query<(), (With<HosigScene>, With<SceneNav>)>,
-    excluded: Query<(), Or<(With<HosigObject>, With<HosigCharacter>)>>,
+    excluded: Query<(), Or<(With<HosigObject>, With<HosigRig>)>>,
 ) {
     for root in &changed_roots {
         commands.entity(root).insert(SceneDirty);
@@ -338,15 +368,14 @@ fn apply_edits(nav: &RwLock<NavScene>, batch: EditBatch) -> EditOutcome {
 /// ends). A change waits while the scene is being rebuilt (the rebuild reads every object as it is
 /// when it starts) or while the previous batch is applied; none is lost (a change is seen on one
 /// frame only).
-#[allow(clippy::type_complexity)]
-pub(crate) fn sync_objects(
-    mut scenes: Query<(&mut SceneNav, &mut SceneEdits, Has<SceneBuild>)>,
+fn sync_objects(
+    mut scenes: Query<SceneWithEdits>,
     all: Query<(Entity, &HosigObject, &Transform, Has<Carried>)>,
     moved: Query<Entity, (With<HosigObject>, Changed<Transform>, Without<Carried>)>,
     mut removed: RemovedComponents<HosigObject>,
-    settings: Option<Res<super::HosigSettings>>,
+    priority: Option<Res<BackgroundPriority>>,
 ) {
-    let priority = settings.map_or(BackgroundPriority::Normal, |s| s.background_priority);
+    let priority = priority.map_or(BackgroundPriority::Normal, |p| *p);
     let removed: Vec<Entity> = removed.read().collect();
     let moved: Vec<Entity> = moved.iter().collect();
     for (mut sn, mut edits, building) in &mut scenes {

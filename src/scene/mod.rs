@@ -11,15 +11,15 @@
 //!
 //! Scenes come from any glTF file ([`gltf_load`]), from triangles handed over at run time
 //! ([`TriangleScene::from_triangles`], [`TriangleScene::add_object`]), or from the seeded apartment
-//! generator ([`procedural`]), whose metadata (rooms, surfaces, chairs, objects, free standing
+//! generator ([`crate::procedural`]), whose metadata (rooms, surfaces, chairs, objects, free standing
 //! points) travels inside the GLB it writes ([`metadata`]).
 //!
 //! Metres, Y up; the floor is the XZ plane.
 
 pub mod gltf_load;
 pub mod metadata;
+pub mod objects;
 pub mod points;
-pub mod procedural;
 pub mod sdf;
 
 use std::collections::HashMap;

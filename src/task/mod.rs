@@ -18,11 +18,13 @@
 mod plan;
 mod route_check;
 mod runner;
+mod timeline;
 mod track;
 
 pub use plan::{FrameSpan, TaskPlan, TaskPlanner, TaskPlannerConfig, WalkLeg, resolve_object};
 pub use route_check::{ROUTE_MIN_CLEARANCE, RouteSample, first_blocked, route_samples};
 pub use runner::{RunnerState, TaskRunner};
+pub use timeline::{HeldObject, PlaybackFrame, TaskTimeline, earliest_deadline_first, playback_position};
 pub use track::{ObjectTrackRule, RootCorrection, finger_hold_weight};
 
 use bevy::math::{Vec2, Vec3};
@@ -52,22 +54,35 @@ pub enum ChairRef {
     Seat { position: Vec3, facing_deg: f32 },
 }
 
-/// What a character is asked to do.
+/// What a character is asked to do. `O` names the object a relocation moves: an [`ObjectRef`] into
+/// the scene here, an entity in the Bevy layer ([`crate::plugin::HosigTask`]).
 #[derive(Clone, Debug, PartialEq)]
-pub enum Task {
+pub enum Task<O = ObjectRef> {
     /// Walk to a floor position (world x, z).
     GoTo {
         target: Vec2,
     },
     /// Take an object and put it down at `target` (its base centre and yaw).
     Relocate {
-        object: ObjectRef,
+        object: O,
         target: ObjectPose,
     },
     SitOn {
         chair: ChairRef,
     },
     StandUp,
+}
+
+impl<O> Task<O> {
+    /// The same task with its object named another way (`f` may fail: the object is unknown).
+    pub fn try_map_object<P, E>(self, f: impl FnOnce(O) -> Result<P, E>) -> Result<Task<P>, E> {
+        Ok(match self {
+            Task::GoTo { target } => Task::GoTo { target },
+            Task::Relocate { object, target } => Task::Relocate { object: f(object)?, target },
+            Task::SitOn { chair } => Task::SitOn { chair },
+            Task::StandUp => Task::StandUp,
+        })
+    }
 }
 
 /// Where a task is; reported as progress.
@@ -120,8 +135,8 @@ pub mod testing {
 
     use crate::diffusion::sampler::ScoMoGen;
     use crate::nav::{FloorHeight, MapConfig, NavScene};
+    use crate::scene::objects::object_mesh;
     use crate::scene::points::PointCloudConfig;
-    use crate::scene::procedural::object_mesh;
     use crate::scene::shapes::cuboid;
     use crate::scene::{SceneError, TriangleScene};
 

@@ -7,10 +7,8 @@ use bevy::math::{Quat, Vec2, Vec3};
 
 use super::track::ObjectTrackRule;
 use super::{ChairRef, ObjectRef, Task, TaskFailure, TaskPhase};
-use crate::diffusion::autoregress::{
-    ARRIVAL_IDLE_FRAMES, FingerHold, HandAnchor, MotionPlan, PelvisAnchor, WALK_PELVIS_HEIGHT, WAYPOINT_SPACING,
-    walk_anchors,
-};
+use crate::diffusion::autoregress::{ARRIVAL_IDLE_FRAMES, WALK_PELVIS_HEIGHT, WAYPOINT_SPACING};
+use crate::diffusion::plan::{FingerHold, HandAnchor, MotionPlan, PelvisAnchor, walk_anchors};
 use crate::diffusion::sampler::GuidanceConfig;
 use crate::grasp::body::BodyModel;
 use crate::grasp::select::{
@@ -285,187 +283,133 @@ impl TaskPlanner {
         if !start.is_finite() {
             return Err(TaskFailure::NonFinite("the character's current pose".into()));
         }
-        let c = &self.config;
         let floor = nav.map().floor();
-        let walk_height = floor + WALK_PELVIS_HEIGHT;
         let here = Vec2::new(start.root_translation.x, start.root_translation.z);
-        let mut t = Timeline::default();
-        let mut route = None;
-        let mut key_points = vec![KeyPoint { position: here, height: None }];
-        let (mut pick, mut place, mut object) = (None, None, None);
-        let mut exclude: Option<ObjectId> = None;
-        let final_pelvis;
+        let draft = Draft { task, start, nav, started, here, floor, walk_height: floor + WALK_PELVIS_HEIGHT };
         match task {
-            Task::GoTo { target } => {
-                if !target.is_finite() {
-                    return Err(TaskFailure::NonFinite("the goal".into()));
-                }
-                key_points.push(KeyPoint { position: *target, height: None });
-                let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
-                let pts = r.floor_points();
-                t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
-                let end = pts.last().copied().unwrap_or(here);
-                final_pelvis = Vec3::new(end.x, walk_height, end.y);
-                let (_, e) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Approaching);
-                t.anchor(e.saturating_sub(1), final_pelvis);
-                route = Some(r);
-            }
-            Task::Relocate { object: which, target } => {
-                if !target.position.is_finite() || !target.yaw.is_finite() {
-                    return Err(TaskFailure::NonFinite("the target pose".into()));
-                }
-                let scene = nav.scene();
-                let id = resolve_object(scene, which)?;
-                exclude = Some(id);
-                let o = scene.object(id).map_err(|e| TaskFailure::ObjectMissing(e.to_string()))?;
-                let shape = GraspObject::new(&o.label).map_err(|e| TaskFailure::NoGrasp(e.to_string()))?;
-                let (_, rotation, position) = o.transform.to_scale_rotation_translation();
-                let from = ObjectPose::new(position.into(), yaw_of(rotation));
-                let env = scene_without(scene, id)?;
-                // The target: no part of the object may sit inside the scene.
-                let step = (shape.surface_points.len() / 400).max(1);
-                let deepest = shape
-                    .surface_points
-                    .iter()
-                    .step_by(step)
-                    .map(|p| env.signed_distance(target.to_world(*p)))
-                    .fold(f32::INFINITY, f32::min)
-                    .min(env.signed_distance(target.to_world(shape.local_center())));
-                if deepest < -c.inside_tolerance {
-                    return Err(TaskFailure::TargetInsideFurniture(format!(
-                        "the {} at ({:.2}, {:.2}, {:.2}) would be {:.3} m inside the scene",
-                        shape.kind, target.position.x, target.position.y, target.position.z, -deepest
-                    )));
-                }
-                let cloud: Vec<Vec3> = nav
-                    .points()
-                    .positions
-                    .iter()
-                    .zip(&nav.points().objects)
-                    .filter(|(_, o)| **o != id.0)
-                    .map(|(p, _)| *p)
-                    .collect();
-                // Both stances where the character can walk from where it stands.
-                let standing = StandingFloor::reachable_from(nav.map(), here);
-                let p = self.grasp(&shape, from, &env, &cloud, floor, c.hand, c.seed, &standing)?;
-                // The object is put down by the hand that holds it.
-                let q =
-                    self.grasp(&shape, *target, &env, &cloud, floor, Some(p.hand), c.seed.wrapping_add(1), &standing)?;
-                let stance = |g: &GraspOutcome| Vec2::new(g.anchors.pelvis[0], g.anchors.pelvis[2]);
-                key_points.push(KeyPoint { position: stance(&p), height: None });
-                key_points.push(KeyPoint { position: stance(&q), height: None });
-                let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
-
-                let leg1 = leg_points(&r, 0, 1);
-                t.walk(&leg1, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
-                let (_, reach_end) = t.push(c.reach_frames, ActionLabel::Reach, TaskPhase::Grasping);
-                let pick_pelvis = Vec3::from_array(p.anchors.pelvis);
-                t.anchor(reach_end, pick_pelvis);
-                let grasp_frame = reach_end;
-                let (_, grasp_end) = t.push(c.grasp_frames, ActionLabel::Grasp, TaskPhase::Grasping);
-                t.anchor(grasp_end, Vec3::new(pick_pelvis.x, walk_height, pick_pelvis.z));
-                let (pw, pr) = wrist_of(&p);
-                for frame in [grasp_frame, grasp_end.saturating_sub(1)] {
-                    t.hands.push(HandAnchor { frame, hand: p.hand, wrist_position: pw, wrist_rotation: pr });
-                }
-                let mut leg2 = leg_points(&r, 1, 2);
-                if let Some(first) = leg2.first_mut() {
-                    *first = Vec2::new(pick_pelvis.x, pick_pelvis.z);
-                }
-                t.walk(&leg2, c.carry_speed, walk_height, ActionLabel::Carry, TaskPhase::Carrying);
-                let (_, place_end) = t.push(c.place_frames, ActionLabel::Place, TaskPhase::Placing);
-                let place_pelvis = Vec3::from_array(q.anchors.pelvis);
-                t.anchor(place_end, place_pelvis);
-                let release_frame = place_end;
-                let (qw, qr) = wrist_of(&q);
-                t.hands.push(HandAnchor { frame: release_frame, hand: q.hand, wrist_position: qw, wrist_rotation: qr });
-                let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Placing);
-                final_pelvis = Vec3::new(place_pelvis.x, walk_height, place_pelvis.z);
-                t.anchor(end.saturating_sub(1), final_pelvis);
-                let rot = Quat::from_rotation_y(from.yaw);
-                object = Some(ObjectTrackRule {
-                    id,
-                    kind: shape.kind.clone(),
-                    size: shape.size,
-                    start: from,
-                    target: *target,
-                    hand: p.hand,
-                    grasp_frame,
-                    release_frame,
-                    blend_frames: c.attach_blend_frames,
-                    offset_position: pr.inverse() * (from.position - pw),
-                    offset_rotation: (pr.inverse() * rot).normalize(),
-                });
-                let holds = vec![FingerHold { hand: p.hand, grasp_frame, release_frame, fingers: fingers_of(&p) }];
-                pick = Some(p);
-                place = Some(q);
-                route = Some(r);
-                return Ok(self.finish(FinishArgs {
-                    task,
-                    start,
-                    nav,
-                    t,
-                    route,
-                    key_points,
-                    pick,
-                    place,
-                    object,
-                    holds,
-                    exclude,
-                    scene: Some(env),
-                    final_pelvis,
-                    started,
-                }));
-            }
-            Task::SitOn { chair } => {
-                let (seat, facing_deg) = match chair {
-                    ChairRef::Seat { position, facing_deg } => (*position, *facing_deg),
-                    ChairRef::Id(id) => {
-                        let meta = nav.scene().metadata.as_ref().ok_or_else(|| {
-                            TaskFailure::ChairMissing(format!("chair `{id}`: the scene has no metadata"))
-                        })?;
-                        let ch = meta
-                            .chairs
-                            .iter()
-                            .find(|c| c.id == *id)
-                            .ok_or_else(|| TaskFailure::ChairMissing(format!("no chair `{id}` in the scene")))?;
-                        (Vec3::from_array(ch.position), ch.facing_deg)
-                    }
-                };
-                if !seat.is_finite() || !facing_deg.is_finite() {
-                    return Err(TaskFailure::NonFinite("the seat".into()));
-                }
-                let yaw = facing_deg.to_radians();
-                let facing = Vec2::new(yaw.sin(), yaw.cos());
-                let front = Vec2::new(seat.x, seat.z) + facing * c.chair_front;
-                key_points.push(KeyPoint { position: front, height: None });
-                let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
-                let pts = r.floor_points();
-                t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
-                let (_, sat) = t.push(c.sit_down_frames, ActionLabel::SitDown, TaskPhase::Sitting);
-                let seated = Vec3::new(seat.x, seat.y + c.seated_pelvis_above_seat, seat.z)
-                    + 0.05 * Vec3::new(facing.x, 0.0, facing.y);
-                t.anchor(sat, seated);
-                let (_, end) = t.push(c.sit_frames, ActionLabel::Sit, TaskPhase::Sitting);
-                t.anchor(end.saturating_sub(1), seated);
-                final_pelvis = seated;
-                route = Some(r);
-            }
-            Task::StandUp => {
-                let heading = heading_of(start.local_rotations[PELVIS]);
-                let forward = Vec2::new(heading.sin(), heading.cos());
-                let to = here + forward * c.stand_up_step;
-                let (_, up) = t.push(c.stand_up_frames, ActionLabel::StandUp, TaskPhase::StandingUp);
-                final_pelvis = Vec3::new(to.x, walk_height, to.y);
-                t.anchor(up, final_pelvis);
-                let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::StandingUp);
-                t.anchor(end.saturating_sub(1), final_pelvis);
-                key_points.push(KeyPoint { position: to, height: None });
-            }
+            Task::GoTo { target } => self.plan_go_to(draft, target),
+            Task::Relocate { object, target } => self.plan_relocate(draft, object, target),
+            Task::SitOn { chair } => self.plan_sit_on(draft, chair),
+            Task::StandUp => self.plan_stand_up(draft),
         }
+    }
+
+    /// Walk the route to `target`, then stand.
+    fn plan_go_to(&self, d: Draft, target: &Vec2) -> Result<TaskPlan, TaskFailure> {
+        let (c, here, walk_height) = (&self.config, d.here, d.walk_height);
+        let (nav, mut t, mut key_points) = (d.nav, Timeline::default(), d.key_points());
+        let (route, final_pelvis);
+        if !target.is_finite() {
+            return Err(TaskFailure::NonFinite("the goal".into()));
+        }
+        key_points.push(KeyPoint { position: *target, height: None });
+        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+        let pts = r.floor_points();
+        t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
+        let end = pts.last().copied().unwrap_or(here);
+        final_pelvis = Vec3::new(end.x, walk_height, end.y);
+        let (_, e) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Approaching);
+        t.anchor(e.saturating_sub(1), final_pelvis);
+        route = Some(r);
+        Ok(self.finish(d.args(t, route, key_points, final_pelvis)))
+    }
+
+    /// Walk to the pick-up stance, reach, grasp, carry to the place stance, put down, let go, stand.
+    fn plan_relocate(&self, d: Draft, which: &ObjectRef, target: &ObjectPose) -> Result<TaskPlan, TaskFailure> {
+        let (c, here, floor, walk_height) = (&self.config, d.here, d.floor, d.walk_height);
+        let (nav, mut t, mut key_points) = (d.nav, Timeline::default(), d.key_points());
+        let (route, pick, place, object, exclude, final_pelvis);
+        if !target.position.is_finite() || !target.yaw.is_finite() {
+            return Err(TaskFailure::NonFinite("the target pose".into()));
+        }
+        let scene = nav.scene();
+        let id = resolve_object(scene, which)?;
+        exclude = Some(id);
+        let o = scene.object(id).map_err(|e| TaskFailure::ObjectMissing(e.to_string()))?;
+        let shape = GraspObject::new(&o.label).map_err(|e| TaskFailure::NoGrasp(e.to_string()))?;
+        let (_, rotation, position) = o.transform.to_scale_rotation_translation();
+        let from = ObjectPose::new(position.into(), yaw_of(rotation));
+        let env = scene_without(scene, id)?;
+        // The target: no part of the object may sit inside the scene.
+        let step = (shape.surface_points.len() / 400).max(1);
+        let deepest = shape
+            .surface_points
+            .iter()
+            .step_by(step)
+            .map(|p| env.signed_distance(target.to_world(*p)))
+            .fold(f32::INFINITY, f32::min)
+            .min(env.signed_distance(target.to_world(shape.local_center())));
+        if deepest < -c.inside_tolerance {
+            return Err(TaskFailure::TargetInsideFurniture(format!(
+                "the {} at ({:.2}, {:.2}, {:.2}) would be {:.3} m inside the scene",
+                shape.kind, target.position.x, target.position.y, target.position.z, -deepest
+            )));
+        }
+        let cloud: Vec<Vec3> = nav
+            .points()
+            .positions
+            .iter()
+            .zip(&nav.points().objects)
+            .filter(|(_, o)| **o != id.0)
+            .map(|(p, _)| *p)
+            .collect();
+        // Both stances where the character can walk from where it stands.
+        let standing = StandingFloor::reachable_from(nav.map(), here);
+        let p = self.grasp(&shape, from, &env, &cloud, floor, c.hand, c.seed, &standing)?;
+        // The object is put down by the hand that holds it.
+        let q = self.grasp(&shape, *target, &env, &cloud, floor, Some(p.hand), c.seed.wrapping_add(1), &standing)?;
+        let stance = |g: &GraspOutcome| Vec2::new(g.anchors.pelvis[0], g.anchors.pelvis[2]);
+        key_points.push(KeyPoint { position: stance(&p), height: None });
+        key_points.push(KeyPoint { position: stance(&q), height: None });
+        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+
+        let leg1 = leg_points(&r, 0, 1);
+        t.walk(&leg1, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
+        let (_, reach_end) = t.push(c.reach_frames, ActionLabel::Reach, TaskPhase::Grasping);
+        let pick_pelvis = Vec3::from_array(p.anchors.pelvis);
+        t.anchor(reach_end, pick_pelvis);
+        let grasp_frame = reach_end;
+        let (_, grasp_end) = t.push(c.grasp_frames, ActionLabel::Grasp, TaskPhase::Grasping);
+        t.anchor(grasp_end, Vec3::new(pick_pelvis.x, walk_height, pick_pelvis.z));
+        let (pw, pr) = wrist_of(&p);
+        for frame in [grasp_frame, grasp_end.saturating_sub(1)] {
+            t.hands.push(HandAnchor { frame, hand: p.hand, wrist_position: pw, wrist_rotation: pr });
+        }
+        let mut leg2 = leg_points(&r, 1, 2);
+        if let Some(first) = leg2.first_mut() {
+            *first = Vec2::new(pick_pelvis.x, pick_pelvis.z);
+        }
+        t.walk(&leg2, c.carry_speed, walk_height, ActionLabel::Carry, TaskPhase::Carrying);
+        let (_, place_end) = t.push(c.place_frames, ActionLabel::Place, TaskPhase::Placing);
+        let place_pelvis = Vec3::from_array(q.anchors.pelvis);
+        t.anchor(place_end, place_pelvis);
+        let release_frame = place_end;
+        let (qw, qr) = wrist_of(&q);
+        t.hands.push(HandAnchor { frame: release_frame, hand: q.hand, wrist_position: qw, wrist_rotation: qr });
+        let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Placing);
+        final_pelvis = Vec3::new(place_pelvis.x, walk_height, place_pelvis.z);
+        t.anchor(end.saturating_sub(1), final_pelvis);
+        let rot = Quat::from_rotation_y(from.yaw);
+        object = Some(ObjectTrackRule {
+            id,
+            kind: shape.kind.clone(),
+            size: shape.size,
+            start: from,
+            target: *target,
+            hand: p.hand,
+            grasp_frame,
+            release_frame,
+            blend_frames: c.attach_blend_frames,
+            offset_position: pr.inverse() * (from.position - pw),
+            offset_rotation: (pr.inverse() * rot).normalize(),
+        });
+        let holds = vec![FingerHold { hand: p.hand, grasp_frame, release_frame, fingers: fingers_of(&p) }];
+        pick = Some(p);
+        place = Some(q);
+        route = Some(r);
         Ok(self.finish(FinishArgs {
-            task,
-            start,
+            task: d.task,
+            start: d.start,
             nav,
             t,
             route,
@@ -473,12 +417,71 @@ impl TaskPlanner {
             pick,
             place,
             object,
-            holds: Vec::new(),
+            holds,
             exclude,
-            scene: None,
+            scene: Some(env),
             final_pelvis,
-            started,
+            started: d.started,
         }))
+    }
+
+    /// Walk to the chair's front, sit down, sit.
+    fn plan_sit_on(&self, d: Draft, chair: &ChairRef) -> Result<TaskPlan, TaskFailure> {
+        let (c, walk_height) = (&self.config, d.walk_height);
+        let (nav, mut t, mut key_points) = (d.nav, Timeline::default(), d.key_points());
+        let (route, final_pelvis);
+        let (seat, facing_deg) = match chair {
+            ChairRef::Seat { position, facing_deg } => (*position, *facing_deg),
+            ChairRef::Id(id) => {
+                let meta = nav
+                    .scene()
+                    .metadata
+                    .as_ref()
+                    .ok_or_else(|| TaskFailure::ChairMissing(format!("chair `{id}`: the scene has no metadata")))?;
+                let ch = meta
+                    .chairs
+                    .iter()
+                    .find(|c| c.id == *id)
+                    .ok_or_else(|| TaskFailure::ChairMissing(format!("no chair `{id}` in the scene")))?;
+                (Vec3::from_array(ch.position), ch.facing_deg)
+            }
+        };
+        if !seat.is_finite() || !facing_deg.is_finite() {
+            return Err(TaskFailure::NonFinite("the seat".into()));
+        }
+        let yaw = facing_deg.to_radians();
+        let facing = Vec2::new(yaw.sin(), yaw.cos());
+        let front = Vec2::new(seat.x, seat.z) + facing * c.chair_front;
+        key_points.push(KeyPoint { position: front, height: None });
+        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+        let pts = r.floor_points();
+        t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
+        let (_, sat) = t.push(c.sit_down_frames, ActionLabel::SitDown, TaskPhase::Sitting);
+        let seated =
+            Vec3::new(seat.x, seat.y + c.seated_pelvis_above_seat, seat.z) + 0.05 * Vec3::new(facing.x, 0.0, facing.y);
+        t.anchor(sat, seated);
+        let (_, end) = t.push(c.sit_frames, ActionLabel::Sit, TaskPhase::Sitting);
+        t.anchor(end.saturating_sub(1), seated);
+        final_pelvis = seated;
+        route = Some(r);
+        Ok(self.finish(d.args(t, route, key_points, final_pelvis)))
+    }
+
+    /// Stand up with a step forward, then stand.
+    fn plan_stand_up(&self, d: Draft) -> Result<TaskPlan, TaskFailure> {
+        let (c, here, walk_height) = (&self.config, d.here, d.walk_height);
+        let (mut t, mut key_points) = (Timeline::default(), d.key_points());
+        let final_pelvis;
+        let heading = heading_of(d.start.local_rotations[PELVIS]);
+        let forward = Vec2::new(heading.sin(), heading.cos());
+        let to = here + forward * c.stand_up_step;
+        let (_, up) = t.push(c.stand_up_frames, ActionLabel::StandUp, TaskPhase::StandingUp);
+        final_pelvis = Vec3::new(to.x, walk_height, to.y);
+        t.anchor(up, final_pelvis);
+        let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::StandingUp);
+        t.anchor(end.saturating_sub(1), final_pelvis);
+        key_points.push(KeyPoint { position: to, height: None });
+        Ok(self.finish(d.args(t, None, key_points, final_pelvis)))
     }
 
     /// Re-plans what remains of `old` for a character standing in `start` (its world pose where the
@@ -658,6 +661,46 @@ impl TaskPlanner {
             None => grasp_with_optimizer(body, &req, &self.config.optimizer),
         };
         outcome.map_err(|e| TaskFailure::NoGrasp(e.to_string()))
+    }
+}
+
+/// What every task kind's plan starts from.
+#[derive(Clone, Copy)]
+struct Draft<'a> {
+    task: &'a Task,
+    start: &'a Pose,
+    nav: &'a NavScene,
+    started: Instant,
+    /// The character's floor position, the floor height and the walking pelvis height.
+    here: Vec2,
+    floor: f32,
+    walk_height: f32,
+}
+
+impl<'a> Draft<'a> {
+    /// The route's key points so far: where the character stands.
+    fn key_points(&self) -> Vec<KeyPoint> {
+        vec![KeyPoint { position: self.here, height: None }]
+    }
+
+    /// A plan without an object: no grasps, no holds, no scene field.
+    fn args(self, t: Timeline, route: Option<Route>, key_points: Vec<KeyPoint>, final_pelvis: Vec3) -> FinishArgs<'a> {
+        FinishArgs {
+            task: self.task,
+            start: self.start,
+            nav: self.nav,
+            t,
+            route,
+            key_points,
+            pick: None,
+            place: None,
+            object: None,
+            holds: Vec::new(),
+            exclude: None,
+            scene: None,
+            final_pelvis,
+            started: self.started,
+        }
     }
 }
 

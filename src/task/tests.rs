@@ -2,7 +2,8 @@ use bevy::math::{Quat, Vec2, Vec3};
 
 use super::testing::*;
 use super::*;
-use crate::diffusion::autoregress::{FingerHold, PelvisAnchor, start_pose_facing};
+use crate::diffusion::autoregress::start_pose_facing;
+use crate::diffusion::plan::{FingerHold, PelvisAnchor};
 use crate::diffusion::sampler::GuidanceConfig;
 use crate::skeleton::{Hand, Pose, Skeleton};
 

@@ -3,7 +3,7 @@
 
 use bevy::math::{Quat, Vec2, Vec3};
 
-use crate::diffusion::autoregress::{FINGER_HOLD_MARGIN, FingerHold, PelvisAnchor};
+use crate::diffusion::plan::{FINGER_HOLD_MARGIN, FingerHold, PelvisAnchor};
 use crate::grasp::ObjectPose;
 use crate::scene::ObjectId;
 use crate::skeleton::Hand;

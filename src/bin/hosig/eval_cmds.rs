@@ -265,7 +265,7 @@ pub fn eval(a: EvalArgs) -> Result<(), String> {
         return Err("--objects: no object kinds".into());
     }
     for k in &kinds {
-        if !bevy_hosig::scene::procedural::OBJECT_KINDS.contains(&k.as_str()) {
+        if !bevy_hosig::scene::objects::OBJECT_KINDS.contains(&k.as_str()) {
             return Err(format!("--objects: unknown object `{k}` (known: bottle, cup, mouse, book, bowl, can)"));
         }
     }

@@ -88,7 +88,10 @@ pub struct TrainSgapArgs {
 }
 
 pub fn train_sgap(args: TrainSgapArgs) -> Result<(), String> {
-    use bevy_hosig::grasp::cvae::{SgapConfig, TrainOptions, train};
+    use bevy_hosig::grasp::{
+        cvae::SgapConfig,
+        train::{TrainOptions, train},
+    };
     let config = SgapConfig {
         scene_aware: !args.no_scene,
         learning_rate: args.lr,
@@ -322,7 +325,8 @@ fn write_grasp_png(
 ) -> Result<(), String> {
     use bevy::math::Quat;
     use bevy_hosig::corpus::preview::{SheetOptions, render_contact_sheet};
-    use bevy_hosig::corpus::{CorpusClip, GraspEvent, ObjectTrack};
+    use bevy_hosig::corpus::{CorpusClip, GraspEvent};
+    use bevy_hosig::motion::ObjectTrack;
     use bevy_hosig::motion::{ActionLabel, MotionClip};
 
     let mut clip =

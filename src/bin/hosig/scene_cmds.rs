@@ -7,9 +7,9 @@ use std::time::Instant;
 use bevy::math::Vec2;
 use bevy_hosig::nav::render::{DEFAULT_SCALE, Overlay, write_png};
 use bevy_hosig::nav::{KeyPoint, MapConfig, Neighbours, ObstacleMap, PathConfig, PlannerConfig, plan_route};
+use bevy_hosig::procedural::{ApartmentConfig, generate_apartment};
 use bevy_hosig::scene::gltf_load::load_gltf;
 use bevy_hosig::scene::points::{PointCloudConfig, sample_scene};
-use bevy_hosig::scene::procedural::{ApartmentConfig, generate_apartment};
 use clap::Args;
 use serde_json::json;
 

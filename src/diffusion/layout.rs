@@ -1,0 +1,128 @@
+//! The model-input layout SCoMoGen was trained with, shared by the sampler (runtime) and the trainer:
+//! the control hints' columns and mask bits, their window frame, the hint encoder's input and the
+//! per-token labels. Changing anything here changes what the shipped weights mean.
+//!
+//! Each window frame carries the control hints the control branch learns to follow, in the window's
+//! own frame (origin at the pelvis' floor projection in the window's first frame, heading 0 = +Z):
+//!
+//! | range | what |
+//! |---|---|
+//! | `CONTROL_PELVIS` 0..3 | pelvis position |
+//! | `CONTROL_LEFT_WRIST` 3..6 | left wrist position |
+//! | `CONTROL_LEFT_ROT` 6..12 | left wrist rotation, 6D, relative to the window frame |
+//! | `CONTROL_RIGHT_WRIST` 12..15 | right wrist position |
+//! | `CONTROL_RIGHT_ROT` 15..21 | right wrist rotation, 6D |
+//!
+//! and a mask per frame with one bit per group ([`MASK_PELVIS`], [`MASK_LEFT`], [`MASK_RIGHT`]).
+
+use bevy::math::{Quat, Vec3};
+
+use crate::diffusion::config::{HINT_GROUPS, ScoMoGenConfig};
+use crate::motion::{MotionClip, RootState};
+use crate::skeleton::rotation::{heading_of, quat_to_6d};
+use crate::skeleton::{Hand, JOINT_COUNT, PELVIS, Skeleton};
+
+/// The model name recorded in the shipped file.
+pub const MODEL_NAME: &str = "scomogen";
+
+pub const CONTROL_DIM: usize = 21;
+pub const CONTROL_PELVIS: std::ops::Range<usize> = 0..3;
+pub const CONTROL_LEFT_WRIST: std::ops::Range<usize> = 3..6;
+pub const CONTROL_LEFT_ROT: std::ops::Range<usize> = 6..12;
+pub const CONTROL_RIGHT_WRIST: std::ops::Range<usize> = 12..15;
+pub const CONTROL_RIGHT_ROT: std::ops::Range<usize> = 15..21;
+pub const MASK_PELVIS: u8 = 1;
+pub const MASK_LEFT: u8 = 2;
+pub const MASK_RIGHT: u8 = 4;
+
+/// The mask bit of a hand.
+pub fn hand_mask(hand: Hand) -> u8 {
+    match hand {
+        Hand::Left => MASK_LEFT,
+        Hand::Right => MASK_RIGHT,
+    }
+}
+
+/// The control columns (wrist position, wrist rotation) of a hand.
+pub fn hand_control(hand: Hand) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
+    match hand {
+        Hand::Left => (CONTROL_LEFT_WRIST, CONTROL_LEFT_ROT),
+        Hand::Right => (CONTROL_RIGHT_WRIST, CONTROL_RIGHT_ROT),
+    }
+}
+
+/// World-frame controls of every frame of a clip (`frames x CONTROL_DIM`).
+pub fn clip_controls(clip: &MotionClip, skeleton: &Skeleton) -> Vec<f32> {
+    let n = clip.frame_count();
+    let mut out = Vec::with_capacity(n * CONTROL_DIM);
+    let mut pos = vec![Vec3::ZERO; JOINT_COUNT];
+    let mut rot = vec![Quat::IDENTITY; JOINT_COUNT];
+    for f in 0..n {
+        skeleton.forward_kinematics_into(&clip.pose(f), &mut pos, &mut rot);
+        out.extend_from_slice(&pos[PELVIS].to_array());
+        for hand in Hand::BOTH {
+            out.extend_from_slice(&pos[hand.wrist()].to_array());
+            out.extend_from_slice(&quat_to_6d(rot[hand.wrist()]));
+        }
+    }
+    out
+}
+
+/// The root state (pelvis floor position and heading) of a clip frame.
+pub fn root_state_at(clip: &MotionClip, f: usize) -> RootState {
+    let t = clip.root_translations[f];
+    RootState { position: [t.x, t.z], heading: heading_of(clip.rotations(f)[PELVIS]) }
+}
+
+/// Moves world-frame controls into the frame of `root` (in place, any number of frames).
+pub fn controls_to_window_frame(controls: &mut [f32], root: RootState) {
+    let inv = Quat::from_rotation_y(-root.heading);
+    let origin = Vec3::new(root.position[0], 0.0, root.position[1]);
+    for c in controls.chunks_exact_mut(CONTROL_DIM) {
+        for range in [CONTROL_PELVIS, CONTROL_LEFT_WRIST, CONTROL_RIGHT_WRIST] {
+            let p = inv * (Vec3::from_slice(&c[range.clone()]) - origin);
+            c[range].copy_from_slice(&p.to_array());
+        }
+        for range in [CONTROL_LEFT_ROT, CONTROL_RIGHT_ROT] {
+            let q = inv * crate::skeleton::rotation::quat_from_6d(&c[range.clone()]);
+            c[range].copy_from_slice(&quat_to_6d(q));
+        }
+    }
+}
+
+/// Moves window-frame positions/rotations back to the world (the inverse of [`controls_to_window_frame`]).
+pub fn window_to_world(root: RootState) -> (Quat, Vec3) {
+    (Quat::from_rotation_y(root.heading), Vec3::new(root.position[0], 0.0, root.position[1]))
+}
+
+/// Turns window controls and masks into the hint encoder's input: masked groups only, positions scaled.
+pub fn hint_input(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(mask.len() * cfg.hint_input());
+    for (f, m) in mask.iter().enumerate() {
+        let c = &controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
+        let mut row = [0.0f32; CONTROL_DIM + HINT_GROUPS];
+        let groups = [
+            (MASK_PELVIS, CONTROL_PELVIS, None),
+            (MASK_LEFT, CONTROL_LEFT_WRIST, Some(CONTROL_LEFT_ROT)),
+            (MASK_RIGHT, CONTROL_RIGHT_WRIST, Some(CONTROL_RIGHT_ROT)),
+        ];
+        for (g, (bit, pos, rot)) in groups.into_iter().enumerate() {
+            if m & bit != 0 {
+                for i in pos {
+                    row[i] = c[i] / cfg.hint_position_scale;
+                }
+                if let Some(rot) = rot {
+                    row[rot.clone()].copy_from_slice(&c[rot]);
+                }
+                row[CONTROL_DIM + g] = 1.0;
+            }
+        }
+        out.extend_from_slice(&row);
+    }
+    out
+}
+
+/// Per-token labels: the label of each token's middle frame.
+pub fn token_labels(cfg: &ScoMoGenConfig, frame_labels: &[u8]) -> Vec<u32> {
+    (0..cfg.tokens()).map(|t| frame_labels[t * cfg.frames_per_token + cfg.frames_per_token / 2] as u32).collect()
+}

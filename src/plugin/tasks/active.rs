@@ -1,0 +1,151 @@
+//! The state of a running task on its character, and how a task ends.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use bevy::ecs::system::SystemParam;
+use bevy::prelude::*;
+use bevy::tasks::{AsyncComputeTaskPool, Task as BgTask};
+
+use super::api::{HosigCharacter, HosigTask, TaskCompleted, TaskFailed, TaskId};
+use crate::grasp::ObjectPose;
+use crate::plugin::scene::{Carried, HosigObject};
+use crate::scene::ObjectId;
+use crate::task::{RouteSample, TaskFailure, TaskPhase, TaskPlan, TaskRunner, TaskTimeline};
+
+/// A plan ready to run, made on the async compute pool: the runner, a copy of its plan (for debug
+/// views and re-plans) and the samples of its route (for closure checks).
+pub(super) struct Planned {
+    pub runner: Box<TaskRunner>,
+    pub plan: Arc<TaskPlan>,
+    pub route: Arc<[RouteSample]>,
+}
+
+pub(super) type PlanTask = BgTask<Result<Planned, TaskFailure>>;
+
+/// Where the task's runner is: being planned, ready to step, or stepping on the pool.
+pub(super) enum Slot {
+    Planning(PlanTask),
+    Ready(Box<TaskRunner>),
+    Stepping(BgTask<(Box<TaskRunner>, Result<bool, TaskFailure>)>),
+}
+
+/// A re-plan in flight: its frames continue after task frame `after`.
+pub(super) struct Replan {
+    pub after: usize,
+    pub revision: u64,
+    pub task: PlanTask,
+}
+
+/// The task a character is running, for playback and debug views.
+#[derive(Component)]
+pub struct ActiveTask {
+    pub id: TaskId,
+    pub task: HosigTask,
+    pub phase: TaskPhase,
+    /// The object moved (entity, scene id, where it stood when the task started).
+    pub object: Option<(Entity, ObjectId, ObjectPose)>,
+    /// The frames, phases and playback time (engine-free; see [`TaskTimeline`]).
+    pub timeline: TaskTimeline,
+    /// Re-plans after route closures.
+    pub replans: usize,
+    pub(super) slot: Option<Slot>,
+    pub(super) route: Arc<[RouteSample]>,
+    /// The scene revision the route was last checked against.
+    pub(super) checked_revision: Option<u64>,
+    pub(super) check: Option<(u64, BgTask<Option<RouteSample>>)>,
+    pub(super) replan: Option<Replan>,
+}
+
+/// A finished task's frames, runner and plan are freed on the async compute pool: thousands of
+/// pose allocations and the scene distance field of a relocation would otherwise be freed inside
+/// the frame that ends the task (measured: 4-6 ms spikes of main-thread CPU in the crowd benchmark).
+impl Drop for ActiveTask {
+    fn drop(&mut self) {
+        let heavy = (std::mem::take(&mut self.timeline), self.slot.take(), self.replan.take());
+        match AsyncComputeTaskPool::try_get() {
+            Some(pool) => pool.spawn(async move { drop(heavy) }).detach(),
+            None => drop(heavy),
+        }
+    }
+}
+
+impl ActiveTask {
+    pub(super) fn new(id: TaskId, task: HosigTask, object: Option<(Entity, ObjectId, ObjectPose)>, slot: Slot) -> Self {
+        Self {
+            id,
+            task,
+            phase: TaskPhase::Planning,
+            object,
+            timeline: TaskTimeline::default(),
+            replans: 0,
+            slot: Some(slot),
+            route: Arc::from(Vec::new()),
+            checked_revision: None,
+            check: None,
+            replan: None,
+        }
+    }
+
+    /// Whether a re-plan is being made (playback holds at its switch frame until it is ready).
+    pub fn is_replanning(&self) -> bool {
+        self.replan.is_some()
+    }
+
+    /// The frame being played.
+    pub fn current_frame(&self) -> usize {
+        self.timeline.current_frame()
+    }
+
+    /// Takes over a plan whose frame 0 is task frame `offset`.
+    pub(super) fn adopt(&mut self, planned: Planned, offset: usize) {
+        self.timeline.adopt(planned.plan, offset);
+        self.route = planned.route;
+        self.slot = Some(Slot::Ready(planned.runner));
+    }
+}
+
+/// Marks a character whose task is to be cancelled this frame.
+#[derive(Component)]
+pub(super) struct CancelRequested;
+
+/// What each running task would need to clean up if its character vanished.
+#[derive(Resource, Default)]
+pub(crate) struct TaskRegistry {
+    pub running: HashMap<Entity, (TaskId, Option<(Entity, ObjectPose)>)>,
+}
+
+/// Everything ending a task touches: the object comes to rest at a valid place, the message is
+/// sent, the task component (and with it the background work) is dropped.
+#[derive(SystemParam)]
+pub(super) struct TaskEnds<'w, 's> {
+    pub commands: Commands<'w, 's>,
+    pub registry: ResMut<'w, TaskRegistry>,
+    pub objects: Query<'w, 's, &'static mut Transform, (With<HosigObject>, Without<HosigCharacter>)>,
+    pub completed: MessageWriter<'w, TaskCompleted>,
+    pub failed: MessageWriter<'w, TaskFailed>,
+}
+
+impl TaskEnds<'_, '_> {
+    pub fn end(&mut self, character: Entity, active: &ActiveTask, result: Result<(), TaskFailure>) {
+        self.registry.running.remove(&character);
+        if let Some((e, _, start)) = active.object {
+            let rest = active.timeline.resting_object(result.is_ok(), start);
+            if let Ok(mut tr) = self.objects.get_mut(e) {
+                tr.translation = rest.position;
+                tr.rotation = Quat::from_rotation_y(rest.yaw);
+                self.commands.entity(e).remove::<Carried>();
+            }
+        }
+        self.commands.entity(character).remove::<(ActiveTask, CancelRequested)>();
+        match result {
+            Ok(()) => {
+                let planned_pelvis = active.timeline.planned_pelvis;
+                self.completed.write(TaskCompleted { character, task: active.id, planned_pelvis });
+            }
+            Err(reason) => {
+                self.failed.write(TaskFailed { character, task: active.id, reason });
+            }
+        }
+    }
+}

@@ -1,0 +1,195 @@
+//! Commands in, tasks started and planned on the async pool, despawned characters noticed.
+
+use std::sync::Arc;
+
+use bevy::ecs::system::SystemParam;
+use bevy::prelude::*;
+use bevy::tasks::AsyncComputeTaskPool;
+use bevy::tasks::futures::check_ready;
+
+use super::active::{ActiveTask, CancelRequested, Planned, Slot, TaskEnds, TaskRegistry};
+use super::api::{CancelTask, HosigCharacter, IssueTask, TaskFailed, TaskProgress, TaskQueue, TaskStarted};
+use super::playback::world_pose;
+use super::{HosigStats, TaskSettings};
+use crate::grasp::ObjectPose;
+use crate::plugin::priority::{BackgroundPriority, lower_current_thread};
+use crate::plugin::scene::{Carried, HosigObject, SceneBuild, SceneEdits, SceneNav};
+use crate::plugin::{CurrentPose, HosigModels};
+use crate::skeleton::rotation::heading_of;
+use crate::task::{ObjectRef, Task, TaskFailure, TaskPhase, TaskPlanner, TaskRunner, route_samples};
+
+pub(super) fn on_issue_task(
+    ev: On<IssueTask>,
+    mut commands: Commands,
+    mut queues: Query<&mut TaskQueue>,
+    active: Query<(), With<ActiveTask>>,
+) {
+    let Ok(mut q) = queues.get_mut(ev.character) else {
+        warn!("bevy_hosig: task for {} which is not a HosigCharacter", ev.character);
+        return;
+    };
+    if ev.replace {
+        q.tasks.clear();
+        if active.contains(ev.character) {
+            commands.entity(ev.character).insert(CancelRequested);
+        }
+    }
+    q.tasks.push_back((ev.id, ev.task.clone()));
+}
+
+pub(super) fn on_cancel_task(ev: On<CancelTask>, mut commands: Commands, active: Query<(), With<ActiveTask>>) {
+    if active.contains(ev.character) {
+        commands.entity(ev.character).insert(CancelRequested);
+    }
+}
+
+/// A character despawned (or its task removed) mid-task: the task fails and its object rests where
+/// it stood.
+pub(super) fn detect_despawned(
+    mut registry: ResMut<TaskRegistry>,
+    characters: Query<(), With<ActiveTask>>,
+    mut objects: Query<&mut Transform, With<HosigObject>>,
+    mut failed: MessageWriter<TaskFailed>,
+    mut commands: Commands,
+) {
+    let gone: Vec<Entity> = registry.running.keys().copied().filter(|e| !characters.contains(*e)).collect();
+    for character in gone {
+        let Some((task, object)) = registry.running.remove(&character) else { continue };
+        if let Some((e, rest)) = object
+            && let Ok(mut t) = objects.get_mut(e)
+        {
+            t.translation = rest.position;
+            t.rotation = Quat::from_rotation_y(rest.yaw);
+            commands.entity(e).remove::<Carried>();
+        }
+        failed.write(TaskFailed {
+            character,
+            task,
+            reason: TaskFailure::CharacterMissing(format!("character {character} was despawned (or its task removed)")),
+        });
+    }
+}
+
+pub(super) fn cancel_requested(mut ends: TaskEnds, cancelled: Query<(Entity, &ActiveTask), With<CancelRequested>>) {
+    for (e, active) in &cancelled {
+        ends.end(e, active, Err(TaskFailure::Cancelled));
+    }
+}
+
+/// What planning a task reads: settings, models and the scene.
+#[derive(SystemParam)]
+pub(super) struct PlanningInputs<'w, 's> {
+    pub settings: Res<'w, TaskSettings>,
+    pub priority: Res<'w, BackgroundPriority>,
+    pub models: Res<'w, HosigModels>,
+    pub scenes: Query<'w, 's, (&'static SceneNav, &'static SceneEdits)>,
+    pub building: Query<'w, 's, (), With<SceneBuild>>,
+    pub object_poses: Query<'w, 's, &'static Transform, (With<HosigObject>, Without<HosigCharacter>)>,
+}
+
+/// The messages a task's start sends.
+#[derive(SystemParam)]
+pub(super) struct StartMessages<'w> {
+    pub started: MessageWriter<'w, TaskStarted>,
+    pub progress: MessageWriter<'w, TaskProgress>,
+    pub failed: MessageWriter<'w, TaskFailed>,
+}
+
+type IdleCharacters<'a> = (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose);
+
+/// Starts the next queued task of each idle character: the model and the scene must be there (a task
+/// fails with a typed reason when they never will be), then planning runs on the async pool.
+pub(super) fn start_tasks(
+    mut commands: Commands,
+    mut registry: ResMut<TaskRegistry>,
+    mut stats: ResMut<HosigStats>,
+    inputs: PlanningInputs,
+    mut characters: Query<IdleCharacters, (With<HosigCharacter>, Without<ActiveTask>)>,
+    mut messages: StartMessages,
+) {
+    for (character, mut queue, transform, current) in &mut characters {
+        let Some((id, _)) = queue.tasks.front() else { continue };
+        let id = *id;
+        let model = match inputs.models.motion.ready() {
+            Some(m) => m,
+            None if inputs.models.motion.is_loading() => continue,
+            None => {
+                queue.tasks.pop_front();
+                let reason = inputs.models.motion.problem().unwrap_or_default();
+                messages.failed.write(TaskFailed { character, task: id, reason: TaskFailure::ModelError(reason) });
+                continue;
+            }
+        };
+        let Some((scene, edits)) = inputs.scenes.iter().next() else {
+            if inputs.building.is_empty() {
+                queue.tasks.pop_front();
+                let reason = TaskFailure::NoScene("no HosigScene has been built".into());
+                messages.failed.write(TaskFailed { character, task: id, reason });
+            }
+            continue;
+        };
+        // An object spawned a moment ago is still being added to the scene: the task waits for it.
+        if let Some((_, Task::Relocate { object, .. })) = queue.tasks.front()
+            && inputs.object_poses.contains(*object)
+            && edits.is_adding(scene, *object)
+        {
+            continue;
+        }
+        let (id, task) = queue.tasks.pop_front().expect("front exists");
+        let mut object = None;
+        let core = task.clone().try_map_object(|e| match (scene.objects.get(&e), inputs.object_poses.get(e)) {
+            (Some(oid), Ok(t)) => {
+                object = Some((e, *oid, ObjectPose::new(t.translation, heading_of(t.rotation))));
+                Ok(ObjectRef::Id(*oid))
+            }
+            _ => Err(TaskFailure::ObjectMissing(format!("entity {e} is not an object of the scene"))),
+        });
+        messages.started.write(TaskStarted { character, task: id });
+        let core = match core {
+            Ok(c) => c,
+            Err(reason) => {
+                messages.failed.write(TaskFailed { character, task: id, reason });
+                continue;
+            }
+        };
+        let start = world_pose(transform, current);
+        let nav = Arc::clone(&scene.nav);
+        let planner = TaskPlanner { config: inputs.settings.planner.clone(), sgap: inputs.models.sgap.ready() };
+        let nice = *inputs.priority;
+        let bg = AsyncComputeTaskPool::get().spawn(async move {
+            lower_current_thread(nice);
+            let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
+            let mut runner = TaskRunner::new(core, start);
+            runner.plan(&planner, &nav, model)?;
+            let plan = runner.plan_ref().cloned().ok_or_else(|| TaskFailure::ModelError("no plan".into()))?;
+            let route = route_samples(&plan, nav.map(), 0).into();
+            Ok(Planned { runner: Box::new(runner), plan: Arc::new(plan), route })
+        });
+        messages.progress.write(TaskProgress { character, task: id, phase: TaskPhase::Planning });
+        stats.tasks_started += 1;
+        registry.running.insert(character, (id, object.map(|(e, _, p)| (e, p))));
+        if let Some((e, _, p)) = object {
+            let resting = Transform::from_translation(p.position).with_rotation(Quat::from_rotation_y(p.yaw));
+            commands.entity(e).insert(Carried { resting });
+        }
+        let mut active = ActiveTask::new(id, task, object, Slot::Planning(bg));
+        // The plan reads the scene as it is now; later changes are checked against its route.
+        active.checked_revision = Some(scene.revision);
+        commands.entity(character).insert(active);
+    }
+}
+
+/// Adopts finished plans; a plan that failed ends its task with the typed reason.
+pub(super) fn poll_planning(mut ends: TaskEnds, mut tasks: Query<(Entity, &mut ActiveTask)>) {
+    for (e, mut active) in &mut tasks {
+        let Some(Slot::Planning(bg)) = active.slot.as_mut() else { continue };
+        let Some(result) = check_ready(bg) else { continue };
+        match result {
+            Ok(planned) => active.adopt(planned, 0),
+            Err(reason) => {
+                active.slot = None;
+                ends.end(e, &active, Err(reason));
+            }
+        }
+    }
+}
