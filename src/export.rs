@@ -47,8 +47,7 @@ pub fn animated_glb(
         let values: Vec<Quat> = (0..n).map(|f| clip.rotations(f)[j]).collect();
         channels.push(AnimationChannel::rotation(j, times.clone(), values));
     }
-    // The builder's last node is the humanoid's root.
-    let mut roots = vec![glb.node_count() - 1];
+    let mut roots = Vec::new();
     for (i, object) in objects.iter().enumerate() {
         let name = format!("object:{}:{i}", object.kind);
         let parts = object_mesh(&object.kind).map(|(parts, _)| parts).unwrap_or_default();
@@ -81,7 +80,9 @@ pub fn animated_glb(
         roots.push(node);
     }
     glb.add_animation(if clip.name.is_empty() { "motion".to_string() } else { clip.name.clone() }, channels);
-    glb.set_scene_roots(roots);
+    for root in roots {
+        glb.add_scene_root(root);
+    }
     glb.to_bytes()
 }
 

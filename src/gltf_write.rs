@@ -2,7 +2,7 @@
 //!
 //! [`GlbBuilder`] collects binary data (each accessor gets its own buffer view in the single BIN
 //! chunk), meshes, PBR materials, a node hierarchy, skins and keyframe animations, and serializes them
-//! with `serde_json`. Adding things never fails; everything is checked once in
+//! as `gltf::json` (the gltf crate's own document types) in the crate's GLB framing. Adding things never fails; everything is checked once in
 //! [`GlbBuilder::to_bytes`], which refuses to produce a file that glTF loaders would reject (dangling
 //! indices, non-finite numbers, cyclic hierarchies, unsorted keyframe times, ...).
 //!
@@ -13,24 +13,16 @@ use std::io;
 use std::path::Path;
 
 use bevy::math::{Mat4, Quat, Vec3, Vec4};
-use serde::Serialize;
+use gltf::json;
+use gltf::json::validation::{Checked, USize64};
 
-/// `"glTF"` read as a little-endian `u32`.
-const GLB_MAGIC: u32 = 0x4654_6C67;
-const GLB_VERSION: u32 = 2;
-const CHUNK_TYPE_JSON: u32 = 0x4E4F_534A;
-const CHUNK_TYPE_BIN: u32 = 0x004E_4942;
-/// GLB header (magic, version, length) plus one chunk header (length, type).
-const GLB_HEADER_BYTES: usize = 12;
-const CHUNK_HEADER_BYTES: usize = 8;
+/// GLB header (magic, version, length) plus the two chunk headers (length, type).
+const GLB_OVERHEAD_BYTES: usize = 12 + 8 + 8;
 
 const COMPONENT_U8: u32 = 5121;
 const COMPONENT_U16: u32 = 5123;
 const COMPONENT_U32: u32 = 5125;
 const COMPONENT_F32: u32 = 5126;
-
-const TARGET_ARRAY_BUFFER: u32 = 34962;
-const TARGET_ELEMENT_ARRAY_BUFFER: u32 = 34963;
 
 /// Why a glTF file could not be produced.
 #[derive(Debug, thiserror::Error)]
@@ -51,6 +43,9 @@ pub enum GlbError {
     /// The JSON document could not be encoded.
     #[error("cannot encode the glTF JSON: {0}")]
     Json(#[from] serde_json::Error),
+    /// The GLB framing failed.
+    #[error("cannot frame the GLB: {0}")]
+    Framing(String),
     /// Writing the file failed.
     #[error(transparent)]
     Io(#[from] io::Error),
@@ -163,6 +158,8 @@ pub struct Node {
     pub mesh: Option<usize>,
     /// Skin index; only meaningful together with `mesh`.
     pub skin: Option<usize>,
+    /// Application data (glTF `extras`), e.g. a scene's metadata on its root.
+    pub extras: Option<serde_json::Value>,
 }
 
 impl Node {
@@ -206,6 +203,12 @@ impl Node {
         self.skin = Some(skin);
         self
     }
+
+    /// Attaches application data (written as the node's `extras`).
+    pub fn with_extras(mut self, extras: serde_json::Value) -> Self {
+        self.extras = Some(extras);
+        self
+    }
 }
 
 /// A skin: the joint nodes a skinned mesh's `JOINTS_0` indices refer to.
@@ -229,10 +232,10 @@ pub enum Interpolation {
 }
 
 impl Interpolation {
-    fn as_gltf(self) -> &'static str {
+    fn as_gltf(self) -> json::animation::Interpolation {
         match self {
-            Interpolation::Linear => "LINEAR",
-            Interpolation::Step => "STEP",
+            Interpolation::Linear => json::animation::Interpolation::Linear,
+            Interpolation::Step => json::animation::Interpolation::Step,
         }
     }
 }
@@ -253,11 +256,11 @@ impl ChannelValues {
         }
     }
 
-    fn target_path(&self) -> &'static str {
+    fn target_path(&self) -> json::animation::Property {
         match self {
-            ChannelValues::Translation(_) => "translation",
-            ChannelValues::Rotation(_) => "rotation",
-            ChannelValues::Scale(_) => "scale",
+            ChannelValues::Translation(_) => json::animation::Property::Translation,
+            ChannelValues::Rotation(_) => json::animation::Property::Rotation,
+            ChannelValues::Scale(_) => json::animation::Property::Scale,
         }
     }
 }
@@ -304,12 +307,12 @@ enum AccessorShape {
 }
 
 impl AccessorShape {
-    fn as_gltf(self) -> &'static str {
+    fn as_gltf(self) -> json::accessor::Type {
         match self {
-            AccessorShape::Scalar => "SCALAR",
-            AccessorShape::Vec3 => "VEC3",
-            AccessorShape::Vec4 => "VEC4",
-            AccessorShape::Mat4 => "MAT4",
+            AccessorShape::Scalar => json::accessor::Type::Scalar,
+            AccessorShape::Vec3 => json::accessor::Type::Vec3,
+            AccessorShape::Vec4 => json::accessor::Type::Vec4,
+            AccessorShape::Mat4 => json::accessor::Type::Mat4,
         }
     }
 
@@ -355,7 +358,7 @@ struct SkinRecord {
 #[derive(Clone, Debug)]
 struct ChannelRecord {
     node: usize,
-    path: &'static str,
+    path: json::animation::Property,
     input: usize,
     output: usize,
     interpolation: Interpolation,
@@ -615,6 +618,11 @@ impl GlbBuilder {
         self.scene_roots = Some(roots);
     }
 
+    /// Adds a root node to the scene roots already set (the humanoid's, say).
+    pub fn add_scene_root(&mut self, root: usize) {
+        self.scene_roots.get_or_insert_with(Vec::new).push(root);
+    }
+
     // ---- output ---------------------------------------------------------------------------------
 
     /// Validates everything added and serializes it as a GLB file.
@@ -624,34 +632,17 @@ impl GlbBuilder {
             Some(roots) => roots.clone(),
             None => (0..self.nodes.len()).filter(|n| parents[*n].is_none()).collect(),
         };
-        let json = serde_json::to_vec(&self.json_document(roots))?;
-
-        let json_padded = json.len().next_multiple_of(4);
-        let bin_padded = self.bin.len().next_multiple_of(4);
-        let mut total = GLB_HEADER_BYTES + CHUNK_HEADER_BYTES + json_padded;
-        if !self.bin.is_empty() {
-            total += CHUNK_HEADER_BYTES + bin_padded;
+        let json = json::serialize::to_vec(&self.json_document(roots)?)?;
+        let total = GLB_OVERHEAD_BYTES + json.len().next_multiple_of(4) + self.bin.len().next_multiple_of(4);
+        if u32::try_from(total).is_err() {
+            return Err(GlbError::TooLarge(total));
         }
-        let total_u32 = u32::try_from(total).map_err(|_| GlbError::TooLarge(total))?;
-
-        let mut out = Vec::with_capacity(total);
-        out.extend_from_slice(&GLB_MAGIC.to_le_bytes());
-        out.extend_from_slice(&GLB_VERSION.to_le_bytes());
-        out.extend_from_slice(&total_u32.to_le_bytes());
-        // Both lengths fit: each is smaller than `total`, which fits in a u32.
-        out.extend_from_slice(&(json_padded as u32).to_le_bytes());
-        out.extend_from_slice(&CHUNK_TYPE_JSON.to_le_bytes());
-        out.extend_from_slice(&json);
-        // The spec pads the JSON chunk with spaces so it stays valid JSON, the BIN chunk with zeros.
-        pad_to_four(&mut out, b' ');
-        if !self.bin.is_empty() {
-            out.extend_from_slice(&(bin_padded as u32).to_le_bytes());
-            out.extend_from_slice(&CHUNK_TYPE_BIN.to_le_bytes());
-            out.extend_from_slice(&self.bin);
-            pad_to_four(&mut out, 0);
-        }
-        debug_assert_eq!(out.len(), total);
-        Ok(out)
+        let glb = gltf::binary::Glb {
+            header: gltf::binary::Header { magic: *b"glTF", version: 2, length: total as u32 },
+            json: json.into(),
+            bin: (!self.bin.is_empty()).then(|| self.bin.as_slice().into()),
+        };
+        glb.to_vec().map_err(|e| GlbError::Framing(e.to_string()))
     }
 
     /// Validates, serializes and writes the file.
@@ -835,131 +826,191 @@ impl GlbBuilder {
         Ok(parents)
     }
 
-    fn json_document(&self, scene_roots: Vec<usize>) -> JsonDocument<'_> {
+    /// The document as the gltf crate's JSON types: one buffer (the BIN chunk), one buffer view
+    /// per accessor, one scene.
+    fn json_document(&self, scene_roots: Vec<usize>) -> Result<json::Root, GlbError> {
+        fn index<T>(i: usize) -> json::Index<T> {
+            json::Index::new(i as u32)
+        }
         // A buffer view's target is a hint for GPU uploads; derive it from how meshes use it.
-        let mut targets: Vec<Option<u32>> = vec![None; self.accessors.len()];
+        let mut targets: Vec<Option<json::buffer::Target>> = vec![None; self.accessors.len()];
         for primitive in self.meshes.iter().flat_map(|m| &m.primitives) {
             let attributes = [primitive.normals, primitive.joints, primitive.weights];
             for a in std::iter::once(primitive.positions).chain(attributes.into_iter().flatten()) {
-                targets[a] = Some(TARGET_ARRAY_BUFFER);
+                targets[a] = Some(json::buffer::Target::ArrayBuffer);
             }
             if let Some(i) = primitive.indices {
-                targets[i] = Some(TARGET_ELEMENT_ARRAY_BUFFER);
+                targets[i] = Some(json::buffer::Target::ElementArrayBuffer);
             }
         }
-        let buffer_views = self
-            .accessors
-            .iter()
-            .zip(&targets)
-            .map(|(a, target)| JsonBufferView {
-                buffer: 0,
-                byte_offset: a.byte_offset,
-                byte_length: a.byte_length,
-                target: *target,
-            })
-            .collect();
-        let accessors = self
-            .accessors
-            .iter()
-            .enumerate()
-            .map(|(i, a)| JsonAccessor {
-                buffer_view: i,
-                component_type: a.component_type,
-                count: a.count,
-                kind: a.shape.as_gltf(),
-                min: a.bounds.as_ref().map(|b| b.0.clone()),
-                max: a.bounds.as_ref().map(|b| b.1.clone()),
-            })
-            .collect();
-        let materials = self
-            .materials
-            .iter()
-            .map(|m| JsonMaterial {
-                name: &m.name,
-                pbr_metallic_roughness: JsonPbr {
-                    base_color_factor: m.base_color,
-                    metallic_factor: m.metallic,
-                    roughness_factor: m.roughness,
+        let mut root = json::Root {
+            asset: json::Asset {
+                generator: Some(concat!("bevy_hosig ", env!("CARGO_PKG_VERSION")).into()),
+                ..Default::default()
+            },
+            scene: Some(index(0)),
+            ..Default::default()
+        };
+        if !self.bin.is_empty() {
+            root.buffers.push(json::Buffer {
+                byte_length: USize64(self.bin.len() as u64),
+                name: None,
+                uri: None,
+                extensions: None,
+                extras: Default::default(),
+            });
+        }
+        for (i, (a, target)) in self.accessors.iter().zip(&targets).enumerate() {
+            root.buffer_views.push(json::buffer::View {
+                buffer: index(0),
+                byte_length: USize64(a.byte_length as u64),
+                byte_offset: Some(USize64(a.byte_offset as u64)),
+                byte_stride: None,
+                name: None,
+                target: target.map(Checked::Valid),
+                extensions: None,
+                extras: Default::default(),
+            });
+            let component = match a.component_type {
+                COMPONENT_U8 => json::accessor::ComponentType::U8,
+                COMPONENT_U16 => json::accessor::ComponentType::U16,
+                COMPONENT_U32 => json::accessor::ComponentType::U32,
+                _ => json::accessor::ComponentType::F32,
+            };
+            root.accessors.push(json::Accessor {
+                buffer_view: Some(index(i)),
+                byte_offset: None,
+                count: USize64(a.count as u64),
+                component_type: Checked::Valid(json::accessor::GenericComponentType(component)),
+                extensions: None,
+                extras: Default::default(),
+                type_: Checked::Valid(a.shape.as_gltf()),
+                min: a.bounds.as_ref().map(|b| serde_json::json!(b.0)),
+                max: a.bounds.as_ref().map(|b| serde_json::json!(b.1)),
+                name: None,
+                normalized: false,
+                sparse: None,
+            });
+        }
+        for m in &self.materials {
+            root.materials.push(json::Material {
+                name: Some(m.name.clone()),
+                pbr_metallic_roughness: json::material::PbrMetallicRoughness {
+                    base_color_factor: json::material::PbrBaseColorFactor(m.base_color),
+                    metallic_factor: json::material::StrengthFactor(m.metallic),
+                    roughness_factor: json::material::StrengthFactor(m.roughness),
+                    ..Default::default()
                 },
                 double_sided: m.double_sided,
-            })
-            .collect();
-        let meshes = self
-            .meshes
-            .iter()
-            .map(|m| JsonMesh {
-                name: &m.name,
-                primitives: m
-                    .primitives
-                    .iter()
-                    .map(|p| JsonPrimitive {
-                        attributes: JsonAttributes {
-                            position: p.positions,
-                            normal: p.normals,
-                            joints_0: p.joints,
-                            weights_0: p.weights,
-                        },
-                        indices: p.indices,
-                        material: p.material,
-                    })
-                    .collect(),
-            })
-            .collect();
-        let nodes = self
-            .nodes
-            .iter()
-            .map(|n| JsonNode {
-                name: n.name.as_deref(),
-                translation: n.translation.map(|t| t.to_array()),
-                rotation: n.rotation.map(|r| r.to_array()),
-                scale: n.scale.map(|s| s.to_array()),
-                children: &n.children,
-                mesh: n.mesh,
-                skin: n.skin,
-            })
-            .collect();
-        let skins = self
-            .skins
-            .iter()
-            .map(|s| JsonSkin {
-                name: s.name.as_deref(),
-                joints: &s.joints,
-                inverse_bind_matrices: s.inverse_bind_matrices,
-                skeleton: s.skeleton,
-            })
-            .collect();
-        let animations = self
-            .animations
-            .iter()
-            .map(|a| JsonAnimation {
-                name: &a.name,
-                channels: a
-                    .channels
-                    .iter()
-                    .enumerate()
-                    .map(|(i, c)| JsonChannel { sampler: i, target: JsonChannelTarget { node: c.node, path: c.path } })
-                    .collect(),
-                samplers: a
-                    .channels
-                    .iter()
-                    .map(|c| JsonSampler { input: c.input, output: c.output, interpolation: c.interpolation.as_gltf() })
-                    .collect(),
-            })
-            .collect();
-        let buffers = if self.bin.is_empty() { Vec::new() } else { vec![JsonBuffer { byte_length: self.bin.len() }] };
-        JsonDocument {
-            asset: JsonAsset { version: "2.0", generator: concat!("bevy_hosig ", env!("CARGO_PKG_VERSION")) },
-            scene: 0,
-            scenes: vec![JsonScene { nodes: scene_roots }],
-            nodes,
-            meshes,
-            materials,
-            skins,
-            animations,
-            accessors,
-            buffer_views,
-            buffers,
+                ..Default::default()
+            });
         }
+        for m in &self.meshes {
+            let primitives = m
+                .primitives
+                .iter()
+                .map(|p| {
+                    use json::mesh::Semantic;
+                    let mut attributes = std::collections::BTreeMap::new();
+                    attributes.insert(Checked::Valid(Semantic::Positions), index(p.positions));
+                    for (semantic, a) in [
+                        (Semantic::Normals, p.normals),
+                        (Semantic::Joints(0), p.joints),
+                        (Semantic::Weights(0), p.weights),
+                    ] {
+                        if let Some(a) = a {
+                            attributes.insert(Checked::Valid(semantic), index(a));
+                        }
+                    }
+                    json::mesh::Primitive {
+                        attributes,
+                        extensions: None,
+                        extras: Default::default(),
+                        indices: p.indices.map(index),
+                        material: p.material.map(index),
+                        mode: Checked::Valid(json::mesh::Mode::Triangles),
+                        targets: None,
+                    }
+                })
+                .collect();
+            root.meshes.push(json::Mesh {
+                extensions: None,
+                extras: Default::default(),
+                name: Some(m.name.clone()),
+                primitives,
+                weights: None,
+            });
+        }
+        for n in &self.nodes {
+            let extras = match &n.extras {
+                Some(v) => Some(serde_json::value::to_raw_value(v)?),
+                None => None,
+            };
+            root.nodes.push(json::Node {
+                children: (!n.children.is_empty()).then(|| n.children.iter().copied().map(index).collect()),
+                extras,
+                mesh: n.mesh.map(index),
+                name: n.name.clone(),
+                rotation: n.rotation.map(|r| json::scene::UnitQuaternion(r.to_array())),
+                scale: n.scale.map(|s| s.to_array()),
+                translation: n.translation.map(|t| t.to_array()),
+                skin: n.skin.map(index),
+                ..Default::default()
+            });
+        }
+        for s in &self.skins {
+            root.skins.push(json::Skin {
+                extensions: None,
+                extras: Default::default(),
+                inverse_bind_matrices: s.inverse_bind_matrices.map(index),
+                joints: s.joints.iter().copied().map(index).collect(),
+                name: s.name.clone(),
+                skeleton: s.skeleton.map(index),
+            });
+        }
+        for a in &self.animations {
+            let channels = a
+                .channels
+                .iter()
+                .enumerate()
+                .map(|(i, c)| json::animation::Channel {
+                    sampler: index(i),
+                    target: json::animation::Target {
+                        extensions: None,
+                        extras: Default::default(),
+                        node: index(c.node),
+                        path: Checked::Valid(c.path),
+                    },
+                    extensions: None,
+                    extras: Default::default(),
+                })
+                .collect();
+            let samplers = a
+                .channels
+                .iter()
+                .map(|c| json::animation::Sampler {
+                    extensions: None,
+                    extras: Default::default(),
+                    input: index(c.input),
+                    interpolation: Checked::Valid(c.interpolation.as_gltf()),
+                    output: index(c.output),
+                })
+                .collect();
+            root.animations.push(json::Animation {
+                extensions: None,
+                extras: Default::default(),
+                channels,
+                name: Some(a.name.clone()),
+                samplers,
+            });
+        }
+        root.scenes.push(json::Scene {
+            extensions: None,
+            extras: Default::default(),
+            name: None,
+            nodes: scene_roots.into_iter().map(index).collect(),
+        });
+        Ok(root)
     }
 }
 
@@ -987,178 +1038,6 @@ impl From<DeferredError> for GlbError {
 fn pad_to_four(bytes: &mut Vec<u8>, fill: u8) {
     let padded = bytes.len().next_multiple_of(4);
     bytes.resize(padded, fill);
-}
-
-// ---- JSON schema (only what this writer produces) -------------------------------------------------
-
-fn is_false(value: &bool) -> bool {
-    !*value
-}
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
-struct JsonDocument<'a> {
-    asset: JsonAsset,
-    scene: usize,
-    scenes: Vec<JsonScene>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    nodes: Vec<JsonNode<'a>>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    meshes: Vec<JsonMesh<'a>>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    materials: Vec<JsonMaterial<'a>>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    skins: Vec<JsonSkin<'a>>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    animations: Vec<JsonAnimation<'a>>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    accessors: Vec<JsonAccessor>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    buffer_views: Vec<JsonBufferView>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    buffers: Vec<JsonBuffer>,
-}
-
-#[derive(Serialize)]
-struct JsonAsset {
-    version: &'static str,
-    generator: &'static str,
-}
-
-#[derive(Serialize)]
-struct JsonScene {
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    nodes: Vec<usize>,
-}
-
-#[derive(Serialize)]
-struct JsonNode<'a> {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    name: Option<&'a str>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    translation: Option<[f32; 3]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    rotation: Option<[f32; 4]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    scale: Option<[f32; 3]>,
-    #[serde(skip_serializing_if = "<[usize]>::is_empty")]
-    children: &'a [usize],
-    #[serde(skip_serializing_if = "Option::is_none")]
-    mesh: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    skin: Option<usize>,
-}
-
-#[derive(Serialize)]
-struct JsonMesh<'a> {
-    name: &'a str,
-    primitives: Vec<JsonPrimitive>,
-}
-
-#[derive(Serialize)]
-struct JsonPrimitive {
-    attributes: JsonAttributes,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    indices: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    material: Option<usize>,
-}
-
-#[derive(Serialize)]
-struct JsonAttributes {
-    #[serde(rename = "POSITION")]
-    position: usize,
-    #[serde(rename = "NORMAL", skip_serializing_if = "Option::is_none")]
-    normal: Option<usize>,
-    #[serde(rename = "JOINTS_0", skip_serializing_if = "Option::is_none")]
-    joints_0: Option<usize>,
-    #[serde(rename = "WEIGHTS_0", skip_serializing_if = "Option::is_none")]
-    weights_0: Option<usize>,
-}
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
-struct JsonMaterial<'a> {
-    name: &'a str,
-    pbr_metallic_roughness: JsonPbr,
-    #[serde(skip_serializing_if = "is_false")]
-    double_sided: bool,
-}
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
-struct JsonPbr {
-    base_color_factor: [f32; 4],
-    metallic_factor: f32,
-    roughness_factor: f32,
-}
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
-struct JsonSkin<'a> {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    name: Option<&'a str>,
-    joints: &'a [usize],
-    #[serde(skip_serializing_if = "Option::is_none")]
-    inverse_bind_matrices: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    skeleton: Option<usize>,
-}
-
-#[derive(Serialize)]
-struct JsonAnimation<'a> {
-    name: &'a str,
-    channels: Vec<JsonChannel>,
-    samplers: Vec<JsonSampler>,
-}
-
-#[derive(Serialize)]
-struct JsonChannel {
-    sampler: usize,
-    target: JsonChannelTarget,
-}
-
-#[derive(Serialize)]
-struct JsonChannelTarget {
-    node: usize,
-    path: &'static str,
-}
-
-#[derive(Serialize)]
-struct JsonSampler {
-    input: usize,
-    output: usize,
-    interpolation: &'static str,
-}
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
-struct JsonAccessor {
-    buffer_view: usize,
-    component_type: u32,
-    count: usize,
-    #[serde(rename = "type")]
-    kind: &'static str,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    min: Option<Vec<f32>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    max: Option<Vec<f32>>,
-}
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
-struct JsonBufferView {
-    buffer: usize,
-    byte_offset: usize,
-    byte_length: usize,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    target: Option<u32>,
-}
-
-#[derive(Serialize)]
-#[serde(rename_all = "camelCase")]
-struct JsonBuffer {
-    byte_length: usize,
 }
 
 #[cfg(test)]

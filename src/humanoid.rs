@@ -12,7 +12,8 @@
 //!
 //! Glb layout: joint `j` is node `j` (named [`JOINT_NAMES`]`[j]`, hierarchy [`PARENTS`], translation
 //! = skeleton offset, identity rotation), the mesh node [`HUMANOID_MESH_NODE`] carries the skin, and
-//! the single scene root [`HUMANOID_ROOT_NODE`] holds the mesh node and the pelvis.
+//! the scene has two roots: [`HUMANOID_ROOT_NODE`], which holds the pelvis, and the mesh node (a
+//! skinned mesh node is a scene root, as the glTF validator asks).
 
 use std::io;
 use std::ops::Range;
@@ -153,9 +154,12 @@ pub fn humanoid_glb_builder(skeleton: &Skeleton) -> GlbBuilder {
         inverse_bind_matrices: rest.iter().map(|p| Mat4::from_translation(-*p)).collect(),
         skeleton: Some(PELVIS),
     });
+    // The skinned mesh node is a scene root beside the skeleton's: glTF ignores a skinned mesh
+    // node's own transform (the joints place every vertex), and the Khronos validator warns
+    // (NODE_SKINNED_MESH_NON_ROOT) when it has a parent whose transform would look as if it applied.
+    let root = glb.add_node(Node::named(HUMANOID_ROOT_NODE).with_children(vec![PELVIS]));
     let mesh_node = glb.add_node(Node::named(HUMANOID_MESH_NODE).with_mesh(mesh_index).with_skin(skin));
-    let root = glb.add_node(Node::named(HUMANOID_ROOT_NODE).with_children(vec![mesh_node, PELVIS]));
-    glb.set_scene_roots(vec![root]);
+    glb.set_scene_roots(vec![root, mesh_node]);
     glb
 }
 
@@ -972,10 +976,11 @@ mod tests {
 
         let scene = document.default_scene().unwrap();
         let roots: Vec<_> = scene.nodes().collect();
-        assert_eq!(roots.len(), 1);
+        assert_eq!(roots.len(), 2);
         assert_eq!(roots[0].name(), Some(HUMANOID_ROOT_NODE));
+        assert_eq!(roots[1].name(), Some(HUMANOID_MESH_NODE), "the skinned mesh node is a scene root");
         let children: Vec<_> = roots[0].children().map(|c| c.name().unwrap().to_string()).collect();
-        assert_eq!(children, [HUMANOID_MESH_NODE, "pelvis"]);
+        assert_eq!(children, ["pelvis"]);
 
         assert_eq!(document.skins().count(), 1);
         let skin = document.skins().next().unwrap();

@@ -1523,14 +1523,14 @@ impl Apartment {
             children
                 .push(b.add_node(Node::named(format!("surface:{}", s.id)).with_translation(Vec3::new(c.x, y, c.y))));
         }
+        let extras = serde_json::json!({ metadata::EXTRAS_KEY: self.metadata.to_json() });
         let root_node = Node::named("hosig_apartment")
             .with_translation(Vec3::new(0.0, self.metadata.floor_height, 0.0))
-            .with_children(children);
+            .with_children(children)
+            .with_extras(extras);
         let root = b.add_node(root_node);
         b.set_scene_roots(vec![root]);
-        let bytes = b.to_bytes()?;
-        let extras = serde_json::json!({ metadata::EXTRAS_KEY: self.metadata.to_json() });
-        with_node_extras(&bytes, root, extras)
+        Ok(b.to_bytes()?)
     }
 
     /// Writes [`Apartment::to_glb`] to a file.
@@ -1538,42 +1538,4 @@ impl Apartment {
         let bytes = self.to_glb()?;
         std::fs::write(path, bytes).map_err(|source| SceneError::Io { path: path.display().to_string(), source })
     }
-}
-
-/// Rewrites a GLB's JSON chunk so that node `node` carries `extras`.
-fn with_node_extras(glb: &[u8], node: usize, extras: serde_json::Value) -> Result<Vec<u8>, SceneError> {
-    let bad = |m: &str| SceneError::Metadata(format!("cannot add extras to the GLB: {m}"));
-    let u32_at = |o: usize| -> Result<usize, SceneError> {
-        glb.get(o..o + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize).ok_or_else(|| bad("truncated"))
-    };
-    if glb.len() < 20 || u32_at(0)? != 0x4654_6C67 {
-        return Err(bad("not a GLB"));
-    }
-    let json_len = u32_at(12)?;
-    if u32_at(16)? != 0x4E4F_534A {
-        return Err(bad("the first chunk is not JSON"));
-    }
-    let json_bytes = glb.get(20..20 + json_len).ok_or_else(|| bad("truncated JSON chunk"))?;
-    let mut doc: serde_json::Value =
-        serde_json::from_slice(json_bytes).map_err(|e| SceneError::Metadata(format!("GLB JSON: {e}")))?;
-    let target = doc
-        .get_mut("nodes")
-        .and_then(|n| n.get_mut(node))
-        .and_then(|n| n.as_object_mut())
-        .ok_or_else(|| bad("no such node"))?;
-    target.insert("extras".into(), extras);
-    let mut json = serde_json::to_vec(&doc).map_err(|e| SceneError::Metadata(e.to_string()))?;
-    while json.len() % 4 != 0 {
-        json.push(b' ');
-    }
-    let rest = &glb[20 + json_len..];
-    let total = 12 + 8 + json.len() + rest.len();
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(&glb[0..8]);
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-    out.extend_from_slice(&0x4E4F_534Au32.to_le_bytes());
-    out.extend_from_slice(&json);
-    out.extend_from_slice(rest);
-    Ok(out)
 }

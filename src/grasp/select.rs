@@ -475,7 +475,6 @@ pub fn grasp_glb(
     use crate::gltf_write::{AnimationChannel, Material, Node, Primitive};
     let skeleton = &BodyModel::canonical().skeleton;
     let mut glb = crate::humanoid::humanoid_glb_builder(skeleton);
-    let root = glb.node_count() - 1;
     let mut channels =
         vec![AnimationChannel::translation(crate::skeleton::PELVIS, vec![0.0], vec![pose.root_translation])];
     for (j, q) in pose.local_rotations.iter().enumerate() {
@@ -497,7 +496,7 @@ pub fn grasp_glb(
             .with_translation(object_pose.position)
             .with_rotation(Quat::from_rotation_y(object_pose.yaw)),
     );
-    glb.set_scene_roots(vec![root, node]);
+    glb.add_scene_root(node);
     glb.to_bytes()
 }
 
