@@ -100,9 +100,12 @@ impl PosePlayback {
     }
 }
 
+/// Rigs not bound yet (and not failed).
+type Unbound = (Without<BoundRig>, Without<RigBindError>);
+
 fn bind_rigs(
     mut commands: Commands,
-    rigs: Query<(Entity, &HosigRig), (Without<BoundRig>, Without<RigBindError>)>,
+    rigs: Query<(Entity, &HosigRig), Unbound>,
     children: Query<&Children>,
     skinned: Query<&SkinnedMesh>,
     parents: Query<&ChildOf>,

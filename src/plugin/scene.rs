@@ -6,6 +6,7 @@ use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, RwLock};
 
 use bevy::ecs::relationship::Relationship;
+use bevy::ecs::system::SystemParam;
 use bevy::math::Affine3A;
 use bevy::mesh::{Mesh3d, VertexAttributeValues};
 use bevy::prelude::*;
@@ -47,6 +48,7 @@ impl Plugin for HosigScenePlugin {
     }
 }
 
+type MovedObject = (With<HosigObject>, Changed<Transform>, Without<Carried>);
 type SceneWithEdits<'a> = (&'a mut SceneNav, &'a mut SceneEdits, Has<SceneBuild>);
 
 #[derive(Clone, Debug)]
@@ -144,17 +146,27 @@ fn world_triangles(mesh: &Mesh, world: &GlobalTransform) -> Option<(Vec<Vec3>, V
 
 type SceneToBuild<'a> = (Entity, &'a HosigScene, Option<&'a SceneNav>, Has<SceneDirty>);
 type ChangedMesh = (With<Mesh3d>, Or<(Changed<Mesh3d>, Changed<GlobalTransform>)>);
+/// Entities that are never level geometry: objects and characters.
+type NotLevel = Or<(With<HosigObject>, With<HosigRig>)>;
+type ObjectState<'a> = (Entity, &'a HosigObject, &'a Transform, Option<&'a Carried>);
+
+/// The geometry a scene build reads: the meshes below a root and the objects to add.
+#[derive(SystemParam)]
+struct LevelGeometry<'w, 's> {
+    children: Query<'w, 's, &'static Children>,
+    meshes: Query<'w, 's, (&'static Mesh3d, &'static GlobalTransform, Option<&'static Name>)>,
+    excluded: Query<'w, 's, (), NotLevel>,
+    objects: Query<'w, 's, ObjectState<'static>>,
+    assets: Option<Res<'w, Assets<Mesh>>>,
+}
 
 fn start_scene_builds(
     mut commands: Commands,
     scenes: Query<SceneToBuild, Without<SceneBuild>>,
-    children: Query<&Children>,
-    meshes: Query<(&Mesh3d, &GlobalTransform, Option<&Name>)>,
-    excluded: Query<(), Or<(With<HosigObject>, With<HosigRig>)>>,
-    objects: Query<(Entity, &HosigObject, &Transform, Option<&Carried>)>,
-    assets: Option<Res<Assets<Mesh>>>,
+    geometry: LevelGeometry,
     priority: Option<Res<BackgroundPriority>>,
 ) {
+    let LevelGeometry { children, meshes, excluded, objects, assets } = geometry;
     let nice = priority.map_or(BackgroundPriority::Normal, |p| *p);
     for (root, hs, nav, dirty) in &scenes {
         if nav.is_some() && !dirty {
@@ -255,7 +267,7 @@ fn mark_changed_scenes(
     changed: Query<Entity, ChangedMesh>,
     parents: Query<&ChildOf>,
     scenes: Query<(), (With<HosigScene>, With<SceneNav>)>,
-    excluded: Query<(), Or<(With<HosigObject>, With<HosigRig>)>>,
+    excluded: Query<(), NotLevel>,
 ) {
     for root in &changed_roots {
         commands.entity(root).insert(SceneDirty);
@@ -371,7 +383,7 @@ fn apply_edits(nav: &RwLock<NavScene>, batch: EditBatch) -> EditOutcome {
 fn sync_objects(
     mut scenes: Query<SceneWithEdits>,
     all: Query<(Entity, &HosigObject, &Transform, Has<Carried>)>,
-    moved: Query<Entity, (With<HosigObject>, Changed<Transform>, Without<Carried>)>,
+    moved: Query<Entity, MovedObject>,
     mut removed: RemovedComponents<HosigObject>,
     priority: Option<Res<BackgroundPriority>>,
 ) {

@@ -328,7 +328,7 @@ impl TaskPlanner {
         let o = scene.object(id).map_err(|e| TaskFailure::ObjectMissing(e.to_string()))?;
         let shape = GraspObject::new(&o.label).map_err(|e| TaskFailure::NoGrasp(e.to_string()))?;
         let (_, rotation, position) = o.transform.to_scale_rotation_translation();
-        let from = ObjectPose::new(position.into(), yaw_of(rotation));
+        let from = ObjectPose::new(position, yaw_of(rotation));
         let env = scene_without(scene, id)?;
         // The target: no part of the object may sit inside the scene.
         let step = (shape.surface_points.len() / 400).max(1);
@@ -471,12 +471,11 @@ impl TaskPlanner {
     fn plan_stand_up(&self, d: Draft) -> Result<TaskPlan, TaskFailure> {
         let (c, here, walk_height) = (&self.config, d.here, d.walk_height);
         let (mut t, mut key_points) = (Timeline::default(), d.key_points());
-        let final_pelvis;
         let heading = heading_of(d.start.local_rotations[PELVIS]);
         let forward = Vec2::new(heading.sin(), heading.cos());
         let to = here + forward * c.stand_up_step;
         let (_, up) = t.push(c.stand_up_frames, ActionLabel::StandUp, TaskPhase::StandingUp);
-        final_pelvis = Vec3::new(to.x, walk_height, to.y);
+        let final_pelvis = Vec3::new(to.x, walk_height, to.y);
         t.anchor(up, final_pelvis);
         let (_, end) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::StandingUp);
         t.anchor(end.saturating_sub(1), final_pelvis);
