@@ -982,8 +982,36 @@ fn synthesize_with_profile(
     profile: &SpeedProfile,
     rng: &mut impl Rng,
 ) -> Result<MotionClip, LocomotionError> {
-    // Sources: a gait near the cruise speed, a standing pose, which foot steps first.
-    let cruise = req.speed;
+    let (gait, standing, phase0) = pick_sources(lib, req.speed, rng);
+    let mut track = body_track(req, profile);
+    smooth_headings(&mut track.body);
+    let weight = walk_weights(&track.body);
+    let clock = GaitClock::run(&track, gait, phase0);
+    let (feet, end_clock) = plan_contacts(&track, &clock, &weight, gait, standing, phase0);
+    let BodyTrack { mut body, stop, moving, end, heading: h, .. } = track;
+    let n = body.len();
+    let end_motion = if moving { (end_clock.ceil() as usize).max(stop) } else { stop };
+    let keep = (end_motion + SETTLE_FRAMES).min(n);
+    body.truncate(keep);
+    for b in body.iter_mut().skip(end_motion + 1) {
+        b.label = ActionLabel::Idle;
+    }
+    for _ in 0..req.end_idle_frames {
+        body.push(idle_frame(end, h));
+    }
+    let mut poses = blend_gait_poses(&body, &weight, &clock.phase, gait, standing);
+    fit_legs(lib, &mut poses, &feet, gait);
+    let mut clip = MotionClip::from_poses("synthetic walk", &poses, ActionLabel::Walk);
+    clip.labels = body.iter().map(|b| b.label).collect();
+    if clip.validate().is_err() {
+        return Err(LocomotionError::NonFiniteResult);
+    }
+    Ok(clip)
+}
+
+/// The sources of a walk: a gait near the cruise speed, a standing pose, the phase the gait clock
+/// starts at (which foot steps first). The only random draws of a walk, in this order.
+fn pick_sources<'a>(lib: &'a LocomotionLibrary, cruise: f32, rng: &mut impl Rng) -> (&'a Gait, &'a StandingPose, f32) {
     let weights: Vec<f32> = lib.gaits.iter().map(|g| (-((g.speed - cruise) / 0.25).powi(2)).exp() + 1e-4).collect();
     let total_w: f32 = weights.iter().sum();
     let mut pick = rng.random_range(0.0..1.0f32) * total_w;
@@ -998,8 +1026,31 @@ fn synthesize_with_profile(
     let gait = &lib.gaits[gi];
     let standing = &lib.standing[rng.random_range(0..lib.standing.len())];
     let phase0 = gait.start_phases[rng.random_range(0..gait.start_phases.len())];
+    (gait, standing, phase0)
+}
 
-    // Body track.
+/// A standing body frame.
+fn idle_frame(pos: Vec2, heading: f32) -> BodyFrame {
+    BodyFrame { pos, heading, speed: 0.0, weight: 0.0, turning: false, label: ActionLabel::Idle }
+}
+
+/// The body's way along the path, frame by frame, before the feet are placed.
+struct BodyTrack {
+    body: Vec<BodyFrame>,
+    /// The first frame the gait clock runs in, the last frame of motion, whether there is any.
+    clock_start: usize,
+    stop: usize,
+    moving: bool,
+    /// Where and facing where the body ends (heading unwrapped).
+    end: Vec2,
+    heading: f32,
+}
+
+/// Standing frames appended after the motion, in which the feet close up (trimmed to what they need).
+const TAIL: usize = 120;
+
+/// Idle at the start, a turn onto the path, the walk, a turn to the end heading, and the tail.
+fn body_track(req: &PathRequest, profile: &SpeedProfile) -> BodyTrack {
     let path = FloorPath::new(&req.points);
     let walking = path.length() >= 0.02;
     let start = path.raw(0.0);
@@ -1007,16 +1058,8 @@ fn synthesize_with_profile(
     let path_heading0 = if walking { path.heading(0.0) } else { req.start_heading.unwrap_or(0.0) };
     let h0 = req.start_heading.unwrap_or(path_heading0);
     let mut body: Vec<BodyFrame> = Vec::new();
-    let idle = |pos: Vec2, heading: f32| BodyFrame {
-        pos,
-        heading,
-        speed: 0.0,
-        weight: 0.0,
-        turning: false,
-        label: ActionLabel::Idle,
-    };
     for _ in 0..req.start_idle_frames.max(1) {
-        body.push(idle(start, h0));
+        body.push(idle_frame(start, h0));
     }
     let clock_start = body.len();
     let mut h = h0;
@@ -1038,43 +1081,62 @@ fn synthesize_with_profile(
     let stop = body.len() - 1;
     let moving = stop >= clock_start;
     let last_label = body[stop].label;
-    // Tail in which the feet close up; trimmed below.
-    const TAIL: usize = 120;
     for _ in 0..TAIL {
-        body.push(BodyFrame { label: last_label, ..idle(end, h) });
+        body.push(BodyFrame { label: last_label, ..idle_frame(end, h) });
     }
-    // Smooth the heading (unwrapped) a little: turns join walks without a kink.
+    BodyTrack { body, clock_start, stop, moving, end, heading: h }
+}
+
+/// Smooths the heading (unwrapped) a little: turns join walks without a kink.
+fn smooth_headings(body: &mut [BodyFrame]) {
     let n = body.len();
-    {
-        let raw: Vec<f32> = body.iter().map(|b| b.heading).collect();
-        const HALF: usize = 4;
-        for f in 0..n {
-            let hw = HALF.min(f).min(n - 1 - f);
-            body[f].heading = raw[f - hw..=f + hw].iter().sum::<f32>() / (2 * hw + 1) as f32;
-        }
+    let raw: Vec<f32> = body.iter().map(|b| b.heading).collect();
+    const HALF: usize = 4;
+    for f in 0..n {
+        let hw = HALF.min(f).min(n - 1 - f);
+        body[f].heading = raw[f - hw..=f + hw].iter().sum::<f32>() / (2 * hw + 1) as f32;
     }
-    let weight: Vec<f32> = (0..n)
+}
+
+/// The walk weight per frame, smoothed over idle frames too, so the gait fades in and out instead of
+/// switching.
+fn walk_weights(body: &[BodyFrame]) -> Vec<f32> {
+    let n = body.len();
+    (0..n)
         .map(|f| {
-            // Smoothed over idle frames too, so the gait fades in and out instead of switching.
             let (a, b) = (f.saturating_sub(WEIGHT_SMOOTHING), (f + WEIGHT_SMOOTHING).min(n - 1));
             body[a..=b].iter().map(|x| x.weight).sum::<f32>() / (b - a + 1) as f32
         })
-        .collect();
+        .collect()
+}
 
-    // Gait clock.
-    let mut phase = vec![phase0; n];
-    for f in clock_start..n.saturating_sub(1) {
-        let b = &body[f];
-        let rate = if b.turning || f > stop {
-            TURN_CADENCE
-        } else {
-            (b.speed.max(0.05) / gait.speed).sqrt().clamp(CADENCE_RANGE.0, CADENCE_RANGE.1)
-        };
-        phase[f + 1] = phase[f] + rate / (gait.cycle_seconds * FPS);
+/// The gait clock: the gait's phase at every frame, advancing with the walking speed.
+struct GaitClock {
+    phase: Vec<f32>,
+    clock_start: usize,
+    moving: bool,
+}
+
+impl GaitClock {
+    fn run(track: &BodyTrack, gait: &Gait, phase0: f32) -> Self {
+        let (body, n) = (&track.body, track.body.len());
+        let mut phase = vec![phase0; n];
+        for f in track.clock_start..n.saturating_sub(1) {
+            let b = &body[f];
+            let rate = if b.turning || f > track.stop {
+                TURN_CADENCE
+            } else {
+                (b.speed.max(0.05) / gait.speed).sqrt().clamp(CADENCE_RANGE.0, CADENCE_RANGE.1)
+            };
+            phase[f + 1] = phase[f] + rate / (gait.cycle_seconds * FPS);
+        }
+        Self { phase, clock_start: track.clock_start, moving: track.moving }
     }
-    // Time (fractional frame) at which the clock reaches `p`, if it does.
-    let time_of = |p: f32| -> Option<f32> {
-        if !moving || p < phase[clock_start] {
+
+    /// Time (fractional frame) at which the clock reaches `p`, if it does.
+    fn time_of(&self, p: f32) -> Option<f32> {
+        let (phase, n) = (&self.phase, self.phase.len());
+        if !self.moving || p < phase[self.clock_start] {
             return None;
         }
         let i = phase.partition_point(|&x| x <= p);
@@ -1083,29 +1145,39 @@ fn synthesize_with_profile(
         }
         let (a, b) = (phase[i - 1], phase[i]);
         Some((i - 1) as f32 + (p - a) / (b - a).max(1e-9))
-    };
+    }
+}
 
-    // Contacts and plants per foot.
-    let final_body = BodyFrame { pos: end, heading: h, ..body[n - 1] };
+/// The contacts and plants of each foot, and the time the last step lands.
+fn plan_contacts(
+    track: &BodyTrack,
+    clock: &GaitClock,
+    weight: &[f32],
+    gait: &Gait,
+    standing: &StandingPose,
+    phase0: f32,
+) -> ([Vec<Contact>; 2], f32) {
+    let (body, n, stop) = (&track.body, track.body.len(), track.stop);
+    let final_body = BodyFrame { pos: track.end, heading: track.heading, ..body[n - 1] };
     let mut feet: [Vec<Contact>; 2] = [Vec::new(), Vec::new()];
-    let mut end_clock = clock_start as f32;
+    let mut end_clock = track.clock_start as f32;
     for side in 0..2 {
         let initial = stance(&body[0], &standing.feet[side], &gait.stance[side], 0.0);
         let last = stance(&final_body, &standing.feet[side], &gait.stance[side], 0.0);
         let (td, duty) = gait.contact[side];
         let contacts = &mut feet[side];
-        if !moving {
+        if !track.moving {
             contacts.push(Contact { on: f32::NEG_INFINITY, off: f32::INFINITY, plant: initial });
             continue;
         }
         // The contact the clock starts in (both feet are down at the start phase).
         let n0 = (phase0 - td).floor();
-        let first_off = time_of(n0 + td + duty).unwrap_or(f32::INFINITY);
+        let first_off = clock.time_of(n0 + td + duty).unwrap_or(f32::INFINITY);
         contacts.push(Contact { on: f32::NEG_INFINITY, off: first_off, plant: initial });
         let mut k = n0 + 1.0;
         loop {
-            let Some(on) = time_of(k + td) else { break };
-            let off = time_of(k + td + duty).unwrap_or(f32::INFINITY);
+            let Some(on) = clock.time_of(k + td) else { break };
+            let off = clock.time_of(k + td + duty).unwrap_or(f32::INFINITY);
             let mid = 0.5 * (on + off);
             let plant = if mid >= stop as f32 {
                 last
@@ -1135,24 +1207,21 @@ fn synthesize_with_profile(
         }
         *contacts = merged;
     }
-    let end_motion = if moving { (end_clock.ceil() as usize).max(stop) } else { stop };
-    let keep = (end_motion + SETTLE_FRAMES).min(n);
-    body.truncate(keep);
-    for b in body.iter_mut().skip(end_motion + 1) {
-        b.label = ActionLabel::Idle;
-    }
-    for _ in 0..req.end_idle_frames {
-        body.push(idle(end, h));
-    }
-    let frames = body.len();
+    (feet, end_clock)
+}
 
-    // Poses: source gait blended with the standing pose; legs by IK onto the feet.
-    let sk = &lib.skeleton;
+/// The source gait blended with the standing pose by the walk weight, on the body track.
+fn blend_gait_poses(
+    body: &[BodyFrame],
+    weight: &[f32],
+    phase: &[f32],
+    gait: &Gait,
+    standing: &StandingPose,
+) -> Vec<Pose> {
+    let n = phase.len();
     let mut gait_rot = vec![Quat::IDENTITY; JOINT_COUNT];
-    let mut poses: Vec<Pose> = Vec::with_capacity(frames);
-    let max_lift = gait.lift.max(0.08);
-    for f in 0..frames {
-        let b = &body[f];
+    let mut poses: Vec<Pose> = Vec::with_capacity(body.len());
+    for (f, b) in body.iter().enumerate() {
         let w = if f < weight.len() { weight[f] } else { 0.0 };
         let ph = phase[f.min(n - 1)];
         let pelvis_off = gait.sample(ph, &mut gait_rot);
@@ -1166,9 +1235,17 @@ fn synthesize_with_profile(
         pose.root_translation = Vec3::new(b.pos.x + sway.x, height, b.pos.y + sway.y);
         poses.push(pose);
     }
+    poses
+}
+
+/// The legs by IK onto the planted feet; the pelvis lowered, smoothly, where a leg could not reach
+/// its ankle target.
+fn fit_legs(lib: &LocomotionLibrary, poses: &mut [Pose], feet: &[Vec<Contact>; 2], gait: &Gait) {
+    let sk = &lib.skeleton;
+    let frames = poses.len();
+    let max_lift = gait.lift.max(0.08);
     let reach = MAX_LEG_EXTENSION * (sk.offsets[LEFT_KNEE].length() + sk.offsets[LEFT_ANKLE].length());
-    let targets = foot_targets(sk, &poses, &feet, lib.ankle_height, reach, max_lift);
-    // Lower the pelvis where a leg could not reach its ankle target, smoothly.
+    let targets = foot_targets(sk, poses, feet, lib.ankle_height, reach, max_lift);
     let raw_drop: Vec<f32> = (0..frames)
         .map(|f| {
             let p = &poses[f];
@@ -1215,12 +1292,6 @@ fn synthesize_with_profile(
             pose.local_rotations[ankle] = joint_limits().clamp(ankle, pose.local_rotations[ankle]);
         }
     }
-    let mut clip = MotionClip::from_poses("synthetic walk", &poses, ActionLabel::Walk);
-    clip.labels = body.iter().map(|b| b.label).collect();
-    if clip.validate().is_err() {
-        return Err(LocomotionError::NonFiniteResult);
-    }
-    Ok(clip)
 }
 
 // ---- the locomotion set --------------------------------------------------------------------------
