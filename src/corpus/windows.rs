@@ -4,7 +4,7 @@
 //! the "previous segment" and are held fixed (in-painted) by the sampler; the model generates the rest.
 //! Each window carries the control hints the control branch learns to follow, in the layout of
 //! [`crate::diffusion::layout`]
-//! and a mask per frame with one bit per group ([`MASK_PELVIS`], [`MASK_LEFT`], [`MASK_RIGHT`]):
+//! and a mask per frame with one bit per group (`MASK_PELVIS`, `MASK_LEFT`, `MASK_RIGHT`):
 //! pelvis waypoints every `interval` frames (drawn per window, so the model meets every walking
 //! speed), wrist anchors at grasp and release frames. Fingers are not hinted: the sampler holds them at
 //! the grasp anchor around contact instead (see docs/DEVIATIONS.md).

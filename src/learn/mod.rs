@@ -1,17 +1,13 @@
-//! Shared training utilities: everything a trainer of ours needs besides its model.
-//!
-//! Used by the grasp cVAE ([`crate::grasp`]) and by the motion diffusion trainer, and (through
-//! [`ModelFile`]) by the plugin when it loads a shipped model.
+//! Shared training utilities (feature `training`): everything a trainer of ours needs besides its
+//! model. Used by the SGAP trainer and the SCoMoGen trainer; what the runtime shares with them (the
+//! model file format, seeded noise) is in [`crate::nn`].
 //!
 //! - [`Progress`]: a one-line progress bar on stderr (step / total, losses, steps/s, ETA).
 //! - [`LossLog`]: loss rows in a CSV (`step,name1,name2,...`), reloaded on resume, plotted as a PNG
 //!   with a log-scale y axis.
 //! - [`checkpoint`]: save / load a training state (weights, a JSON sidecar with the step and
 //!   config, optimizer moments) and the `--resume` rule ([`resume_or_start`]).
-//! - [`ModelFile`]: a shipped model = weights (safetensors) + config (JSON) + optional extra JSON
-//!   (normalization statistics), with typed errors that name the file.
-//! - [`NoiseRng`]: seeded, deterministic noise as candle tensors.
-//! - [`AdamW`]: AdamW whose moment state can be saved (candle's keeps it private).
+//! - [`AdamW`] (`optim.rs`): AdamW whose moment state can be saved (candle's keeps it private).
 
 pub mod checkpoint;
 pub mod loss_log;

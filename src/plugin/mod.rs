@@ -8,7 +8,7 @@
 //! - `scene`: [`HosigScenePlugin`]: levels and objects into navigation scenes, off the main thread.
 //! - [`tasks`]: [`HosigTasksPlugin`]: task commands, planning, sampling and playback.
 //! - `priority`: [`BackgroundPriority`], how far the background threads are lowered.
-//! - `debug` (feature `viewer`): [`HosigDebugPlugin`], the debug view (panels, overlays, clicks). It
+//! - `debug` (feature `viewer`): `HosigDebugPlugin`, the debug view (panels, overlays, clicks). It
 //!   needs a window and egui, so it is added on its own, not by the group.
 //!
 //! The pipeline's systems run in the [`HosigSystems`] sets, chained Perceive -> Plan -> Sample ->

@@ -13,6 +13,9 @@
 //! file turns it (what the Bevy layer does: the character entity's transform says where it faces).
 //! [`Retargeter::joint_frame`] says where a canonical joint's frame is on the driven rig, for
 //! placing what is held in it (a grasped object in the wrist's) on the rig's own bone.
+//!
+//! Files: `mod.rs` ([`RigSkeleton`], [`RigMap`], [`Retargeter`]), [`gltf_rig`] (a rig's skeleton read
+//! from a skinned glTF).
 
 pub mod gltf_rig;
 

@@ -9,6 +9,10 @@
 //! - [`sdf`]: signed distance and inside queries (parry3d's BVH, see `docs/NAVIGATION.md`);
 //! - the 2D obstacle map in [`crate::nav`].
 //!
+//! Files: [`gltf_load`] (any glTF file), [`metadata`] (rooms, surfaces, chairs, objects, carried in
+//! the GLB), [`objects`] (the kinds of small objects, their meshes and finishes), [`points`],
+//! [`sdf`]; [`shapes`] (mesh helpers) is inline.
+//!
 //! Scenes come from any glTF file ([`gltf_load`]), from triangles handed over at run time
 //! ([`TriangleScene::from_triangles`], [`TriangleScene::add_object`]), or from the seeded apartment
 //! generator ([`crate::procedural`]), whose metadata (rooms, surfaces, chairs, objects, free standing

@@ -3,6 +3,10 @@
 //! ring, pinky, three segments each). Metres, Y up, the rest pose is a T-pose facing +Z with the
 //! character's left side at +X, and every joint's rest rotation is the identity, so a local rotation
 //! of `Quat::IDENTITY` everywhere *is* the rest pose.
+//!
+//! - [`rotation`]: the 6D rotation representation, headings, angle wrapping.
+//! - [`ik`]: analytic two-bone IK for arms and legs, setting a joint's world rotation, torso lean.
+//! - [`limits`]: per-joint rotation limits, clamping and violation checks.
 
 pub mod ik;
 pub mod limits;

@@ -1,16 +1,21 @@
 //! Character tasks without an engine: go to a point, relocate an object, sit on a chair, stand up.
 //!
-//! [`TaskPlanner`] turns a task, the scene ([`NavScene`]) and the character's current pose into a
+//! [`TaskPlanner`] turns a task, the scene ([`NavScene`](crate::nav::NavScene)) and the character's current pose into a
 //! [`TaskPlan`]: a route through key points (start -> pick-up stance -> place stance, or the chair's
 //! front), grasp anchors at pick-up and place (SGAP when a model is given, the grasp optimizer
-//! otherwise), one [`MotionPlan`] for the whole task (labels per frame, pelvis anchors along the
+//! otherwise), one [`MotionPlan`](crate::diffusion::plan::MotionPlan) for the whole task (labels per frame, pelvis anchors along the
 //! route, hand anchors at grasp and release, finger holds) and the object's track rules.
 //!
-//! [`TaskRunner`] is the state machine that runs a plan: it steps the [`MotionGenerator`] (within a
+//! [`TaskRunner`] is the state machine that runs a plan: it steps the [`MotionGenerator`](crate::diffusion::autoregress::MotionGenerator) (within a
 //! time budget when asked), finalizes the frames that are ready (root correction to the planned
 //! pelvis anchors, finger holds, the object attached to the hand between grasp and release with
 //! blends at both ends) and exposes them for playback. The Bevy layer (`crate::plugin`) only moves
 //! data between the ECS and it; `hosig generate` runs it to the end.
+//!
+//! Files: `plan.rs` ([`TaskPlanner`], one method per task kind), `runner.rs` ([`TaskRunner`]),
+//! `timeline.rs` ([`TaskTimeline`]: the frames as playback sees them, re-plan splices, interpolated
+//! playback, earliest-deadline order, held objects), `track.rs` (the object's track rules and the
+//! root correction), `route_check.rs` (is the rest of a route still open?), `tests.rs`.
 //!
 //! A failed or cancelled task leaves the object resting where it was (when it had not yet been put
 //! down) or at its target (when it had), see [`TaskRunner::resting_object_pose`].
