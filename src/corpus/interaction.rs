@@ -1043,7 +1043,7 @@ pub fn pick_place_episode_with(
     let walk2_end = walk2.pose(walk2.frame_count() - 1);
     let heading_b = pose_heading(&walk2_end);
     let (rel_b, edge_b) = sample_placement(rng, hand, params.to_height);
-    let (fwd_b, left_b) = (yaw(heading_b) * Vec3::Z, yaw(heading_b) * Vec3::X);
+    let fwd_b = yaw(heading_b) * Vec3::Z;
     let floor_b = Vec3::new(walk2_end.root_translation.x, params.to_height, walk2_end.root_translation.z);
     let surfaces =
         [plan_a.surface, Surface { y: params.to_height, edge_point: floor_b + fwd_b * edge_b, edge_normal: fwd_b }];
@@ -1097,36 +1097,93 @@ pub fn pick_place_episode_with(
     let s2 = ep.last().clone();
     let s2_free = walk2.pose(walk2.frame_count() - 1);
     let plants2 = rig.foot_plants(&s2);
-    let place_candidates: Vec<(Rigid, f32)> = placement_depths(rel_b.y, edge_b)
+    let surface_b = SurfaceSpot { rel: rel_b, edge: edge_b, floor: floor_b, heading: heading_b };
+    let hold = Hold { hand, fingers: grasp_fingers, object_in_hand };
+    let (placed, object_b, plan_b) = put_down(&mut ep, &s2, &plants2, &hold, &surface_b, carry_yaw, params.to_height);
+
+    // 7. Release (the fingers open) and retract to the walk's own free arm, unbending.
+    let release_frame = ep.len();
+    release_and_retract(&mut ep, &placed, &hold, &relaxed, &plan_b, (&s2_free, &plants2), rng);
+    let end = ep.last().clone();
+    for p in weight_shift_idle(&end, rng.random_range(20..60), rng).into_iter().skip(1) {
+        ep.push(p, ActionLabel::Idle);
+    }
+
+    // 8. The object track: resting, then rigidly in the hand, then resting on the second surface.
+    let (positions, rotations) = object_track(&ep, &hold, (grasp_frame, release_frame), object_a, object_b);
+    let name = format!("synthetic pick-place {kind} {hand:?}");
+    let mut out = CorpusClip::synthetic(ep.into_clip(name));
+    out.object = Some(ObjectTrack { kind: kind.to_string(), size, positions, rotations });
+    out.grasps.push(GraspEvent { hand, grasp_frame, release_frame });
+    if out.clip.validate().is_err() {
+        return Err(InteractionError::NonFinite("pick-place"));
+    }
+    Ok(out)
+}
+
+/// Where on a surface the object goes: its offset from the stand point (`rel`), the surface's edge
+/// distance, the floor point under the stand point at the surface's height, the body's heading.
+struct SurfaceSpot {
+    rel: Vec2,
+    edge: f32,
+    floor: Vec3,
+    heading: f32,
+}
+
+/// The hand holding the object: which, its fingers, the object in the hand's frame.
+struct Hold {
+    hand: Hand,
+    fingers: [Quat; FINGER_JOINTS_PER_HAND],
+    object_in_hand: Rigid,
+}
+
+/// Put-down: the reach onto the second surface, at the object turn that suits the wrist best, from
+/// `s2` (the carry's last pose, feet at `plants2`). Returns the placed pose, where the object was put
+/// (settled upright onto the surface) and the reach's plan (the retract leaves by it).
+fn put_down(
+    ep: &mut Episode,
+    s2: &Pose,
+    plants2: &[FootPlant; 2],
+    hold: &Hold,
+    spot: &SurfaceSpot,
+    carry_yaw: f32,
+    height: f32,
+) -> (Pose, Rigid, ReachPlan) {
+    let rig = ep.rig;
+    let (hand, object_in_hand) = (hold.hand, hold.object_in_hand);
+    let side = if hand == Hand::Left { 1.0 } else { -1.0 };
+    let wrist_joint = hand.wrist();
+    let (fwd_b, left_b) = (yaw(spot.heading) * Vec3::Z, yaw(spot.heading) * Vec3::X);
+    let place_candidates: Vec<(Rigid, f32)> = placement_depths(spot.rel.y, spot.edge)
         .enumerate()
         .flat_map(|(depth, forward)| {
-            let base_b = floor_b + left_b * rel_b.x + fwd_b * forward;
+            let base_b = spot.floor + left_b * spot.rel.x + fwd_b * forward;
             [0.0f32, 0.3, -0.3, 0.6, -0.6, 0.9, -0.9].into_iter().map(move |k| {
-                let object_b = Rigid { rotation: yaw(heading_b + carry_yaw + k), translation: base_b };
+                let object_b = Rigid { rotation: yaw(spot.heading + carry_yaw + k), translation: base_b };
                 (object_b.then(object_in_hand.inverse()), 0.05 * k.abs() + 0.3 * depth as f32)
             })
         })
         .collect();
     let (plan_b, _) = plan_reach(
-        &rig,
-        &s2,
-        &plants2,
+        rig,
+        s2,
+        plants2,
         hand,
         &place_candidates,
-        side * 0.25 * rel_b.x.abs() / 0.22,
+        side * 0.25 * spot.rel.x.abs() / 0.22,
         // Come down onto the surface from above.
         |wrist| wrist.translation + Vec3::Y * 0.08 - fwd_b * 0.04,
-        (params.to_height, floor_b + fwd_b * edge_b, fwd_b),
+        (height, spot.floor + fwd_b * spot.edge, fwd_b),
     );
-    let w2 = rig.fk(&s2);
+    let w2 = rig.fk(s2);
     let start_wrist_b = w2.positions[wrist_joint];
     let start_local_b = s2.local_rotations[wrist_joint];
     let place_frames = movement_frames(path_length(|s| plan_b.path(start_wrist_b, s)), 0.9);
     let place_at = |i: usize, place_frames: usize| {
         let s = i as f32 / place_frames as f32;
-        reach_pose(&rig, &s2, &plants2, hand, start_wrist_b, start_local_b, &plan_b, s, &grasp_fingers)
+        reach_pose(rig, s2, plants2, hand, start_wrist_b, start_local_b, &plan_b, s, &hold.fingers)
     };
-    for pose in paced(&rig, &s2, place_frames, place_at) {
+    for pose in paced(rig, s2, place_frames, place_at) {
         ep.push(pose, ActionLabel::Place);
     }
     let placed = ep.last().clone();
@@ -1134,15 +1191,29 @@ pub fn pick_place_episode_with(
     let put = wrist_of(&rig.fk(&placed), hand).then(object_in_hand);
     let object_b = Rigid {
         rotation: yaw(heading_of(put.rotation)),
-        translation: Vec3::new(put.translation.x, params.to_height, put.translation.z),
+        translation: Vec3::new(put.translation.x, height, put.translation.z),
     };
+    (placed, object_b, plan_b)
+}
 
-    // 7. Release (the fingers open) and retract to the walk's own free arm, unbending.
-    let release_frame = ep.len();
+/// Release (the fingers open) and retract to the walk's own free arm (`free`: the carry walk's last
+/// pose and the feet's plants), unbending, the hand kept above the surface.
+fn release_and_retract(
+    ep: &mut Episode,
+    placed: &Pose,
+    hold: &Hold,
+    relaxed: &[Quat; FINGER_JOINTS_PER_HAND],
+    plan_b: &ReachPlan,
+    (s2_free, plants2): (&Pose, &[FootPlant; 2]),
+    rng: &mut ChaCha8Rng,
+) {
+    let rig = ep.rig;
+    let hand = hold.hand;
+    let wrist_joint = hand.wrist();
     for i in 1..=FINGER_CLOSE_FRAMES {
         let mut pose = placed.clone();
         let opening = ease(i as f32 / FINGER_CLOSE_FRAMES as f32);
-        set_fingers(&mut pose, hand, &blend_fingers(&grasp_fingers, &relaxed, opening));
+        set_fingers(&mut pose, hand, &blend_fingers(&hold.fingers, relaxed, opening));
         ep.push(pose, ActionLabel::Place);
     }
     let released = ep.last().clone();
@@ -1154,7 +1225,7 @@ pub fn pick_place_episode_with(
     let mut retract_to = plan_b.outside(retract_up, 0.14);
     retract_to.y = retract_up.y;
     let mut unbent = s2_free.clone();
-    rig.plant_legs(&mut unbent, &plants2);
+    rig.plant_legs(&mut unbent, plants2);
     let unbent_wrist = rig.fk(&unbent).positions[wrist_joint];
     // The path's times by the lengths of its legs (each at least 15% of the way), so that the long way
     // down from a high surface is not rushed.
@@ -1175,14 +1246,13 @@ pub fn pick_place_episode_with(
         let length = path_length(|s| retract_path(unbent_wrist, s));
         frames_of(retract_seconds).max((movement_frames(length, 0.0) as f32 / 0.85).ceil() as usize)
     };
-    let retract_plan = plan_b;
     let arm = TwoBoneChain::arm(hand);
     for i in 1..=retract_frames {
         let s = i as f32 / retract_frames as f32;
         let mut pose = s2_free.clone();
         plan_b.bend.scaled(1.0 - window(s, 0.1, 1.0)).apply(&mut pose);
-        rig.plant_legs(&mut pose, &plants2);
-        set_fingers(&mut pose, hand, &relaxed);
+        rig.plant_legs(&mut pose, plants2);
+        set_fingers(&mut pose, hand, relaxed);
         // Lift the hand off, back over the edge and down to the walk's free arm by IK, kept above the
         // surface all the way, then hand the arm over to the free arm (by then only the elbow's swing
         // differs). A blend of the joints alone from the raised arm would swing the hand forward and
@@ -1193,40 +1263,38 @@ pub fn pick_place_episode_with(
         let mut lifted = pose.clone();
         let target = retract_path(free_wrist, window(s, 0.0, 0.85));
         let local = released_local.slerp(free_local, window(s, 0.3, 0.85)).normalize();
-        keep_hand_above_surface(&rig, &mut lifted, hand, target, WristTurn::Local(local), &retract_plan);
+        keep_hand_above_surface(rig, &mut lifted, hand, target, WristTurn::Local(local), plan_b);
         let k = window(s, 0.8, 1.0);
         for j in [arm.root, arm.mid, arm.end] {
             pose.local_rotations[j] = lifted.local_rotations[j].slerp(pose.local_rotations[j], k).normalize();
         }
         ep.push(pose, ActionLabel::Place);
     }
-    let end = ep.last().clone();
-    for p in weight_shift_idle(&end, rng.random_range(20..60), rng).into_iter().skip(1) {
-        ep.push(p, ActionLabel::Idle);
-    }
+}
 
-    // 8. The object track: resting, then rigidly in the hand, then resting on the second surface.
+/// The object's track over the episode: resting at `object_a` until the grasp, rigidly in the hand
+/// until the release, then resting at `object_b`.
+fn object_track(
+    ep: &Episode,
+    hold: &Hold,
+    (grasp_frame, release_frame): (usize, usize),
+    object_a: Rigid,
+    object_b: Rigid,
+) -> (Vec<Vec3>, Vec<Quat>) {
     let mut positions = Vec::with_capacity(ep.len());
     let mut rotations = Vec::with_capacity(ep.len());
     for (f, pose) in ep.poses.iter().enumerate() {
         let o = if f < grasp_frame {
             object_a
         } else if f < release_frame {
-            wrist_of(&rig.fk(pose), hand).then(object_in_hand)
+            wrist_of(&ep.rig.fk(pose), hold.hand).then(hold.object_in_hand)
         } else {
             object_b
         };
         positions.push(o.translation);
         rotations.push(o.rotation);
     }
-    let name = format!("synthetic pick-place {kind} {hand:?}");
-    let mut out = CorpusClip::synthetic(ep.into_clip(name));
-    out.object = Some(ObjectTrack { kind: kind.to_string(), size, positions, rotations });
-    out.grasps.push(GraspEvent { hand, grasp_frame, release_frame });
-    if out.clip.validate().is_err() {
-        return Err(InteractionError::NonFinite("pick-place"));
-    }
-    Ok(out)
+    (positions, rotations)
 }
 
 /// Largest distance any joint moves from frame to frame along `first`, then `poses`.
