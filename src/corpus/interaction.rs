@@ -952,36 +952,9 @@ pub fn pick_place_episode_with(
     );
     let object_a = objects_a[chosen / grasps.len()];
 
-    // 3. Reach: the fingers relaxed until the last frames, where they close to the grasp found at the
-    //    contact pose.
-    let relaxed = finger_curl_rotations(&rig.sk, hand, RELAXED_CURL);
-    let start_wrist = w0.positions[wrist_joint];
-    let start_local = s0.local_rotations[wrist_joint];
-    let reach_frames = movement_frames(path_length(|s| plan_a.path(start_wrist, s)), 0.8);
-    let mut contact = reach_pose(&rig, &s0, &plants0, hand, start_wrist, start_local, &plan_a, 1.0, &relaxed);
-    rig.clamp(&mut contact);
-    let grasp_fingers = close_fingers(&rig, &contact, hand, kind, size, object_a, params.from_height);
-    let reach_at = |i: usize, reach_frames: usize| {
-        let s = i as f32 / reach_frames as f32;
-        let closing = (i + FINGER_CLOSE_FRAMES).saturating_sub(reach_frames) as f32 / FINGER_CLOSE_FRAMES as f32;
-        let fingers = blend_fingers(&relaxed, &grasp_fingers, ease(closing));
-        reach_pose(&rig, &s0, &plants0, hand, start_wrist, start_local, &plan_a, s, &fingers)
-    };
-    let reach = paced(&rig, &s0, reach_frames, reach_at);
-    let reach_frames = reach.len();
-    for (k, pose) in reach.into_iter().enumerate() {
-        let i = k + 1;
-        let label = if i + FINGER_CLOSE_FRAMES > reach_frames { ActionLabel::Grasp } else { ActionLabel::Reach };
-        ep.push(pose, label);
-    }
-    let grasp_frame = ep.len() - 1;
-    let held_pose = ep.last().clone();
-    let hand_at_grasp = wrist_of(&rig.fk(&held_pose), hand);
-    // The object in the hand's frame, from the pose actually pushed.
-    let object_in_hand = hand_at_grasp.inverse().then(object_a);
-    for _ in 0..rng.random_range(6..12) {
-        ep.push(held_pose.clone(), ActionLabel::Grasp);
-    }
+    // 3. Reach and grasp.
+    let Grasped { relaxed, fingers: grasp_fingers, grasp_frame, held_pose, hand_at_grasp, object_in_hand } =
+        reach_and_grasp(&mut ep, (&s0, &plants0), hand, &plan_a, (kind, size, object_a), params.from_height, rng);
 
     // 4. The carry walk to the second surface; the object stays upright, turned with the body.
     // Away from the first surface, arriving at the second from its open side.
@@ -1119,6 +1092,62 @@ pub fn pick_place_episode_with(
         return Err(InteractionError::NonFinite("pick-place"));
     }
     Ok(out)
+}
+
+/// What the reach and grasp leave: the relaxed and the grasping fingers, the first frame of contact,
+/// the pose holding the object, the wrist there and the object in the wrist's frame.
+struct Grasped {
+    relaxed: [Quat; FINGER_JOINTS_PER_HAND],
+    fingers: [Quat; FINGER_JOINTS_PER_HAND],
+    grasp_frame: usize,
+    held_pose: Pose,
+    hand_at_grasp: Rigid,
+    object_in_hand: Rigid,
+}
+
+/// Reach from `s0` (feet at `plants0`) along `plan_a`: the fingers relaxed until the last frames,
+/// where they close to the grasp found at the contact pose; then a short hold. `object`: the kind, its
+/// size and where it stands, on a support at height `support_y`.
+fn reach_and_grasp(
+    ep: &mut Episode,
+    (s0, plants0): (&Pose, &[FootPlant; 2]),
+    hand: Hand,
+    plan_a: &ReachPlan,
+    (kind, size, object_a): (&str, Vec3, Rigid),
+    support_y: f32,
+    rng: &mut ChaCha8Rng,
+) -> Grasped {
+    let rig = ep.rig;
+    let wrist_joint = hand.wrist();
+    let relaxed = finger_curl_rotations(&rig.sk, hand, RELAXED_CURL);
+    let start_wrist = rig.fk(s0).positions[wrist_joint];
+    let start_local = s0.local_rotations[wrist_joint];
+    let reach_frames = movement_frames(path_length(|s| plan_a.path(start_wrist, s)), 0.8);
+    let mut contact = reach_pose(rig, s0, plants0, hand, start_wrist, start_local, plan_a, 1.0, &relaxed);
+    rig.clamp(&mut contact);
+    let grasp_fingers = close_fingers(rig, &contact, hand, kind, size, object_a, support_y);
+    let reach_at = |i: usize, reach_frames: usize| {
+        let s = i as f32 / reach_frames as f32;
+        let closing = (i + FINGER_CLOSE_FRAMES).saturating_sub(reach_frames) as f32 / FINGER_CLOSE_FRAMES as f32;
+        let fingers = blend_fingers(&relaxed, &grasp_fingers, ease(closing));
+        reach_pose(rig, s0, plants0, hand, start_wrist, start_local, plan_a, s, &fingers)
+    };
+    let reach = paced(rig, s0, reach_frames, reach_at);
+    let reach_frames = reach.len();
+    for (k, pose) in reach.into_iter().enumerate() {
+        let i = k + 1;
+        let label = if i + FINGER_CLOSE_FRAMES > reach_frames { ActionLabel::Grasp } else { ActionLabel::Reach };
+        ep.push(pose, label);
+    }
+    let grasp_frame = ep.len() - 1;
+    let held_pose = ep.last().clone();
+    let hand_at_grasp = wrist_of(&rig.fk(&held_pose), hand);
+    // The object in the hand's frame, from the pose actually pushed.
+    let object_in_hand = hand_at_grasp.inverse().then(object_a);
+    for _ in 0..rng.random_range(6..12) {
+        ep.push(held_pose.clone(), ActionLabel::Grasp);
+    }
+    Grasped { relaxed, fingers: grasp_fingers, grasp_frame, held_pose, hand_at_grasp, object_in_hand }
 }
 
 /// Where on a surface the object goes: its offset from the stand point (`rel`), the surface's edge
