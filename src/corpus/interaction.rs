@@ -887,22 +887,8 @@ pub fn pick_place_episode_with(
     let wrist_joint = hand.wrist();
 
     // 1. Walk to the first surface, facing it.
-    // The surface is in front of the stand point; the walk comes from the open side, never through it.
-    let stand_a = random_point_towards(rng, Vec2::ZERO, 0.0, std::f32::consts::PI, 0.0, 2.0);
-    let face_a = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
-    let start = random_point_towards(rng, stand_a, face_a + std::f32::consts::PI, 1.4, 2.0, 4.5);
-    let start_heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
-    let path = curved_path(rng, start, stand_a);
-    let walk1 = walk(loco, rng, path, Some(start_heading), Some(face_a))?;
-
     let mut ep = Episode::new(&rig);
-    let idle_frames = rng.random_range(20..60);
-    for p in weight_shift_idle(&walk1.pose(0), idle_frames, rng) {
-        ep.push(p, ActionLabel::Idle);
-    }
-    for f in 1..walk1.frame_count() {
-        ep.push(walk1.pose(f), walk1.labels[f]);
-    }
+    approach_first_surface(&mut ep, loco, rng)?;
     let s0 = ep.last().clone();
     let plants0 = rig.foot_plants(&s0);
     let heading_a = pose_heading(&s0);
@@ -1092,6 +1078,29 @@ pub fn pick_place_episode_with(
         return Err(InteractionError::NonFinite("pick-place"));
     }
     Ok(out)
+}
+
+/// Idle, then a walk to the first surface, facing it. The surface is in front of the stand point; the
+/// walk comes from the open side, never through it.
+fn approach_first_surface(
+    ep: &mut Episode,
+    loco: &impl Locomotion,
+    rng: &mut ChaCha8Rng,
+) -> Result<(), InteractionError> {
+    let stand_a = random_point_towards(rng, Vec2::ZERO, 0.0, std::f32::consts::PI, 0.0, 2.0);
+    let face_a = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let start = random_point_towards(rng, stand_a, face_a + std::f32::consts::PI, 1.4, 2.0, 4.5);
+    let start_heading = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let path = curved_path(rng, start, stand_a);
+    let walk1 = walk(loco, rng, path, Some(start_heading), Some(face_a))?;
+    let idle_frames = rng.random_range(20..60);
+    for p in weight_shift_idle(&walk1.pose(0), idle_frames, rng) {
+        ep.push(p, ActionLabel::Idle);
+    }
+    for f in 1..walk1.frame_count() {
+        ep.push(walk1.pose(f), walk1.labels[f]);
+    }
+    Ok(())
 }
 
 /// What the reach and grasp leave: the relaxed and the grasping fingers, the first frame of contact,
