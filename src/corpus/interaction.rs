@@ -892,51 +892,10 @@ pub fn pick_place_episode_with(
     let s0 = ep.last().clone();
     let plants0 = rig.foot_plants(&s0);
     let heading_a = pose_heading(&s0);
-    let w0 = rig.fk(&s0);
 
     // 2. The object on the first surface, in front of the reaching shoulder, and the grasp.
-    let (rel_a, edge_a) = sample_placement(rng, hand, params.from_height);
-    let (fwd_a, left_a) = (yaw(heading_a) * Vec3::Z, yaw(heading_a) * Vec3::X);
-    let floor_a = Vec3::new(s0.root_translation.x, params.from_height, s0.root_translation.z);
-    let object_yaw_a = match grasp {
-        // Boxes lie roughly square to the approach; cylinders at any turn.
-        GraspKind::Top { .. } => heading_a + rng.random_range(-0.3..0.3),
-        GraspKind::Side { .. } => rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
-    };
-    // The object where sampled, or nearer the edge when the arm cannot reach it there.
-    let objects_a: Vec<Rigid> = placement_depths(rel_a.y, edge_a)
-        .map(|forward| Rigid { rotation: yaw(object_yaw_a), translation: floor_a + left_a * rel_a.x + fwd_a * forward })
-        .collect();
-    let sampled_turn = rng.random_range(0.6..1.1f32);
-    let grasps = grasp_candidates(grasp, sampled_turn);
-    let w0_ref = &w0;
-    let grasps_ref = &grasps;
-    let candidates: Vec<(Rigid, f32)> = objects_a
-        .iter()
-        .enumerate()
-        .flat_map(|(k, object)| {
-            grasps_ref.iter().map(move |&(turn, pitch, preference)| {
-                (grasp_wrist(w0_ref, hand, size, grasp, *object, turn, pitch), preference + 0.3 * k as f32)
-            })
-        })
-        .collect();
-    let trunk_turn = side * 0.25 * rel_a.x.abs() / 0.22;
-    let (plan_a, chosen) = plan_reach(
-        &rig,
-        &s0,
-        &plants0,
-        hand,
-        &candidates,
-        trunk_turn,
-        |wrist| {
-            let object = objects_a.iter().min_by(|a, b| {
-                a.translation.distance(wrist.translation).total_cmp(&b.translation.distance(wrist.translation))
-            });
-            approach_via(grasp, wrist.translation, *object.unwrap_or(&objects_a[0]), params.from_height, size)
-        },
-        (params.from_height, floor_a + fwd_a * edge_a, fwd_a),
-    );
-    let object_a = objects_a[chosen / grasps.len()];
+    let (plan_a, object_a, object_yaw_a) =
+        place_first_object(&rig, (&s0, &plants0), hand, (grasp, size), params.from_height, rng);
 
     // 3. Reach and grasp.
     let Grasped { relaxed, fingers: grasp_fingers, grasp_frame, held_pose, hand_at_grasp, object_in_hand } =
@@ -1078,6 +1037,64 @@ pub fn pick_place_episode_with(
         return Err(InteractionError::NonFinite("pick-place"));
     }
     Ok(out)
+}
+
+/// Where the object stands on the first surface (in front of the reaching shoulder, at a random
+/// turn, moved nearer the edge when the arm cannot reach it there) and the reach that grasps it from
+/// `s0`. Returns the reach plan, the object's place and its yaw.
+fn place_first_object(
+    rig: &Rig,
+    (s0, plants0): (&Pose, &[FootPlant; 2]),
+    hand: Hand,
+    (grasp, size): (GraspKind, Vec3),
+    height: f32,
+    rng: &mut ChaCha8Rng,
+) -> (ReachPlan, Rigid, f32) {
+    let side = if hand == Hand::Left { 1.0 } else { -1.0 };
+    let heading_a = pose_heading(s0);
+    let w0 = rig.fk(s0);
+    let (rel_a, edge_a) = sample_placement(rng, hand, height);
+    let (fwd_a, left_a) = (yaw(heading_a) * Vec3::Z, yaw(heading_a) * Vec3::X);
+    let floor_a = Vec3::new(s0.root_translation.x, height, s0.root_translation.z);
+    let object_yaw_a = match grasp {
+        // Boxes lie roughly square to the approach; cylinders at any turn.
+        GraspKind::Top { .. } => heading_a + rng.random_range(-0.3..0.3),
+        GraspKind::Side { .. } => rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+    };
+    // The object where sampled, or nearer the edge when the arm cannot reach it there.
+    let objects_a: Vec<Rigid> = placement_depths(rel_a.y, edge_a)
+        .map(|forward| Rigid { rotation: yaw(object_yaw_a), translation: floor_a + left_a * rel_a.x + fwd_a * forward })
+        .collect();
+    let sampled_turn = rng.random_range(0.6..1.1f32);
+    let grasps = grasp_candidates(grasp, sampled_turn);
+    let w0_ref = &w0;
+    let grasps_ref = &grasps;
+    let candidates: Vec<(Rigid, f32)> = objects_a
+        .iter()
+        .enumerate()
+        .flat_map(|(k, object)| {
+            grasps_ref.iter().map(move |&(turn, pitch, preference)| {
+                (grasp_wrist(w0_ref, hand, size, grasp, *object, turn, pitch), preference + 0.3 * k as f32)
+            })
+        })
+        .collect();
+    let trunk_turn = side * 0.25 * rel_a.x.abs() / 0.22;
+    let (plan_a, chosen) = plan_reach(
+        rig,
+        s0,
+        plants0,
+        hand,
+        &candidates,
+        trunk_turn,
+        |wrist| {
+            let object = objects_a.iter().min_by(|a, b| {
+                a.translation.distance(wrist.translation).total_cmp(&b.translation.distance(wrist.translation))
+            });
+            approach_via(grasp, wrist.translation, *object.unwrap_or(&objects_a[0]), height, size)
+        },
+        (height, floor_a + fwd_a * edge_a, fwd_a),
+    );
+    (plan_a, objects_a[chosen / grasps.len()], object_yaw_a)
 }
 
 /// Idle, then a walk to the first surface, facing it. The surface is in front of the stand point; the
