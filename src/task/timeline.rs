@@ -224,8 +224,7 @@ impl TaskTimeline {
 
 /// Places a held object on another rig's hand: the track rule's offset (planned for the canonical
 /// wrist) applied to the hand bone's frame in each frame, with the rule's blends into and out of the
-/// hand kept. `hand_frame(pose)` gives the rig's hand (position, rotation) in world space for a
-/// canonical world pose; for our humanoid it is the canonical wrist and nothing changes.
+/// hand kept. For our humanoid the hand bone is the canonical wrist and nothing changes.
 pub struct HeldObject<'a> {
     pub rule: &'a ObjectTrackRule,
 }

@@ -130,12 +130,7 @@ impl TaskEnds<'_, '_> {
     pub fn end(&mut self, character: Entity, active: &ActiveTask, result: Result<(), TaskFailure>) {
         self.registry.running.remove(&character);
         if let Some((e, _, start)) = active.object {
-            let rest = active.timeline.resting_object(result.is_ok(), start);
-            if let Ok(mut tr) = self.objects.get_mut(e) {
-                tr.translation = rest.position;
-                tr.rotation = Quat::from_rotation_y(rest.yaw);
-                self.commands.entity(e).remove::<Carried>();
-            }
+            self.rest_object(e, active.timeline.resting_object(result.is_ok(), start));
         }
         self.commands.entity(character).remove::<(ActiveTask, CancelRequested)>();
         match result {
@@ -146,6 +141,15 @@ impl TaskEnds<'_, '_> {
             Err(reason) => {
                 self.failed.write(TaskFailed { character, task: active.id, reason });
             }
+        }
+    }
+
+    /// Puts an object down at `rest` and lets the scene see it again (it is no longer carried).
+    pub fn rest_object(&mut self, object: Entity, rest: ObjectPose) {
+        if let Ok(mut tr) = self.objects.get_mut(object) {
+            tr.translation = rest.position;
+            tr.rotation = Quat::from_rotation_y(rest.yaw);
+            self.commands.entity(object).remove::<Carried>();
         }
     }
 }

@@ -45,24 +45,14 @@ pub(super) fn on_cancel_task(ev: On<CancelTask>, mut commands: Commands, active:
 
 /// A character despawned (or its task removed) mid-task: the task fails and its object rests where
 /// it stood.
-pub(super) fn detect_despawned(
-    mut registry: ResMut<TaskRegistry>,
-    characters: Query<(), With<ActiveTask>>,
-    mut objects: Query<&mut Transform, With<HosigObject>>,
-    mut failed: MessageWriter<TaskFailed>,
-    mut commands: Commands,
-) {
-    let gone: Vec<Entity> = registry.running.keys().copied().filter(|e| !characters.contains(*e)).collect();
+pub(super) fn detect_despawned(mut ends: TaskEnds, characters: Query<(), With<ActiveTask>>) {
+    let gone: Vec<Entity> = ends.registry.running.keys().copied().filter(|e| !characters.contains(*e)).collect();
     for character in gone {
-        let Some((task, object)) = registry.running.remove(&character) else { continue };
-        if let Some((e, rest)) = object
-            && let Ok(mut t) = objects.get_mut(e)
-        {
-            t.translation = rest.position;
-            t.rotation = Quat::from_rotation_y(rest.yaw);
-            commands.entity(e).remove::<Carried>();
+        let Some((task, object)) = ends.registry.running.remove(&character) else { continue };
+        if let Some((e, rest)) = object {
+            ends.rest_object(e, rest);
         }
-        failed.write(TaskFailed {
+        ends.failed.write(TaskFailed {
             character,
             task,
             reason: TaskFailure::CharacterMissing(format!("character {character} was despawned (or its task removed)")),
