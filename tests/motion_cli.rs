@@ -25,14 +25,30 @@ fn a_curved_walk_follows_its_waypoints_and_plays_back_as_gltf() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    for key in
-        ["frames", "segments", "sample_ms_per_segment", "realtime_factor", "waypoint_error_m", "foot_skating_ratio"]
-    {
+    for key in ["frames", "segments", "sample_ms_per_segment", "realtime_factor"] {
         assert!(v[key].is_number(), "{key} missing: {v}");
     }
+    // Both blocks, with the keys scripts read; `played` also says how far the clean-up moved joints.
+    for block in ["network", "played"] {
+        for key in [
+            "foot_skating_ratio",
+            "pelvis_accel_p95_ms2",
+            "pelvis_accel_max_ms2",
+            "pelvis_jump_frames",
+            "waypoint_error_m",
+            "feet_below_floor_rate",
+            "feet_floating_rate",
+            "joint_limit_frames",
+        ] {
+            assert!(v[block][key].is_number(), "{block}.{key} missing: {v}");
+        }
+        assert!(v[block].get("realism_fd").is_some() && v[block].get("realism_fd_floor").is_some(), "{v}");
+    }
+    assert!(v["played"]["cleanup_displacement_mean_m"].is_number(), "{v}");
+    assert!(v["network"].get("cleanup_displacement_mean_m").is_none(), "{v}");
     // 6 m at 1.1 m/s is about 5.5 s plus a stand: two segments.
     assert!(v["frames"].as_u64().unwrap() > 150 && v["segments"].as_u64().unwrap() >= 2, "{v}");
-    assert!(v["waypoint_error_m"].as_f64().unwrap() < 0.2, "{v}");
+    assert!(v["network"]["waypoint_error_m"].as_f64().unwrap() < 0.2, "{v}");
     let (doc, _, _) = gltf::import(&out_glb).unwrap();
     assert_eq!(doc.animations().count(), 1);
 }

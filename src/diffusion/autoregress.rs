@@ -14,7 +14,7 @@ use std::sync::Arc;
 use bevy::math::{Quat, Vec2, Vec3};
 use serde::Serialize;
 
-use crate::diffusion::contact::{FootLock, reach_hand_anchors};
+use crate::diffusion::cleanup::{Cleanup, CleanupInputs};
 use crate::diffusion::layout::{CONTROL_DIM, MASK_PELVIS, controls_to_window_frame, hand_control, hand_mask};
 use crate::diffusion::plan::{FINGER_HOLD_MARGIN, FingerHold, MotionPlan, PelvisAnchor, walk_anchors};
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, Segment, SegmentRequest};
@@ -97,7 +97,6 @@ pub struct MotionGenerator {
     current: Option<(Sampler, RootState, std::time::Instant)>,
     segments_done: usize,
     timings: Vec<SegmentTiming>,
-    feet: FootLock,
     cancelled: bool,
 }
 
@@ -119,7 +118,6 @@ impl MotionGenerator {
             current: None,
             segments_done: 0,
             timings: Vec::new(),
-            feet: FootLock::default(),
             cancelled: false,
         })
     }
@@ -259,20 +257,17 @@ impl MotionGenerator {
             let (mut sampler, root, started) = self.current.take().expect("current segment");
             let segment: Segment = sampler.take_segment().ok_or(SampleError::Finished)?;
             let p = self.model.config.prefix;
-            let mut poses: Vec<Pose> =
-                features_to_poses(&segment.features, root, &self.skeleton).into_iter().skip(p).collect();
-            self.feet.apply(&self.skeleton, &mut poses, self.plan.floor_y);
-            // Output frame of the segment's first new pose (the internal pose list starts with the prefix).
-            let first_out = self.poses.len() - p;
-            reach_hand_anchors(&self.skeleton, &mut poses, first_out, &self.plan.hands);
-            self.poses.extend(poses);
+            // The network's own frames: the next segment continues from them, never from cleaned
+            // frames, so the clean-up (`diffusion::cleanup`) stays a pure post-process.
+            self.poses.extend(features_to_poses(&segment.features, root, &self.skeleton).into_iter().skip(p));
             self.timings.push(SegmentTiming { sample_ms: started.elapsed().as_secs_f64() * 1e3 });
             self.segments_done += 1;
         }
         Ok(self.is_done())
     }
 
-    /// The finished clip: generated frames with the plan's labels, finger holds applied.
+    /// The network's clip: generated frames with the plan's labels, finger holds applied (fingers come
+    /// from the grasp anchor, as in the paper), nothing else changed.
     pub fn clip(&self) -> MotionClip {
         let mut poses = self.poses().to_vec();
         apply_finger_holds(&mut poses, &self.plan.finger_holds);
@@ -321,9 +316,12 @@ pub struct WalkOptions {
     pub guidance: GuidanceConfig,
 }
 
-/// A generated walk and its measurements.
+/// A generated walk: the network's frames and the played ones (after [`Cleanup`]).
 #[derive(Clone, Debug)]
 pub struct WalkResult {
+    /// What the network made (sampling and guidance, nothing after).
+    pub network: MotionClip,
+    /// What a character plays: `network` with footsteps.
     pub clip: MotionClip,
     pub anchors: Vec<PelvisAnchor>,
     pub segments: usize,
@@ -331,13 +329,11 @@ pub struct WalkResult {
     pub sample_ms_per_segment: f64,
     /// Seconds of motion per second of sampling.
     pub realtime_factor: f64,
-    /// Mean horizontal pelvis distance to its anchors at their frames (m).
-    pub waypoint_error_m: f32,
-    pub foot_skating_ratio: f32,
 }
 
-/// Pelvis height of the waypoints of a walk (the corpus' walking pelvis sits a little below rest).
-pub const WALK_PELVIS_HEIGHT: f32 = 0.92;
+/// Pelvis height of the waypoints of a walk: the median walking pelvis of the corpus (0.79-0.92 m
+/// from the 5th to the 95th percentile; standing: 0.91 m).
+pub const WALK_PELVIS_HEIGHT: f32 = 0.86;
 /// Spacing of pelvis waypoints along a route (m), as in the paper.
 pub const WAYPOINT_SPACING: f32 = 0.5;
 /// Frames of standing still after arriving.
@@ -388,19 +384,20 @@ pub fn walk_along(model: Arc<ScoMoGen>, points: &[Vec2], opts: &WalkOptions) -> 
         guidance: opts.guidance.clone(),
     };
     let started = std::time::Instant::now();
-    let (clip, timings) = generate(model, plan)?;
+    let (network, timings) = generate(model, plan)?;
     let wall = started.elapsed().as_secs_f64();
     let mut ms: Vec<f64> = timings.iter().map(|t| t.sample_ms).collect();
     ms.sort_by(f64::total_cmp);
-    let positions: Vec<Vec3> =
-        (0..clip.frame_count()).flat_map(|f| skeleton.forward_kinematics(&clip.pose(f)).positions).collect();
+    let mut played: Vec<Pose> = (0..network.frame_count()).map(|f| network.pose(f)).collect();
+    Cleanup::default().apply(&skeleton, &mut played, 0, &CleanupInputs::default());
+    let mut clip = MotionClip::from_poses("scomogen", &played, ActionLabel::Idle);
+    clip.labels = network.labels.clone();
     Ok(WalkResult {
-        waypoint_error_m: pelvis_anchor_error(&clip, &anchors),
-        foot_skating_ratio: crate::motion::metrics::foot_skating_ratio(&positions, clip.fps, 0.0),
-        realtime_factor: clip.duration_s() as f64 / wall.max(1e-9),
+        realtime_factor: network.duration_s() as f64 / wall.max(1e-9),
         sample_ms_per_segment: ms.get(ms.len() / 2).copied().unwrap_or(0.0),
         segments: timings.len(),
         anchors,
+        network,
         clip,
     })
 }

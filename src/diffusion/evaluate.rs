@@ -12,11 +12,13 @@ use serde::Serialize;
 
 use crate::corpus::windows::CorpusData;
 use crate::diffusion::autoregress::{WalkOptions, features_to_poses, walk_along};
-use crate::diffusion::contact::reach_hand_anchors;
+use crate::diffusion::cleanup::reach_hand_anchors;
 use crate::diffusion::layout::{CONTROL_DIM, MASK_LEFT, MASK_RIGHT, hand_control, hand_mask};
 use crate::diffusion::plan::HandAnchor;
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, SegmentRequest};
 use crate::diffusion::train::split_windows;
+use crate::eval::motion_quality::{MotionQuality, QualityAccumulator, add_walk, finish_blocks};
+use crate::eval::realism::RealismReference;
 use crate::motion::{ActionLabel, FEATURE_DIM, MotionClip, RootState};
 use crate::nav::{KeyPoint, MapConfig, ObstacleMap, PathConfig, PlannerConfig, plan_route};
 use crate::procedural::{ApartmentConfig, generate_apartment};
@@ -42,10 +44,10 @@ pub struct PathReport {
     pub frames: usize,
     pub mean_length_m: f32,
     pub max_turn_deg: f32,
-    /// Pelvis error at waypoint frames and foot skating of the model's frames (no clean-up), with
-    /// the default guidance (scene term off).
-    pub waypoint_error_m: f32,
-    pub foot_skating_ratio: f32,
+    /// The motion measures of the network's frames and of the played frames, with the default
+    /// guidance (scene term off).
+    pub network: MotionQuality,
+    pub played: MotionQuality,
     /// Share of frames with a body joint above 0.2 m inside the scene, with and without scene guidance.
     pub inside_rate_guided: f32,
     pub inside_rate_unguided: f32,
@@ -77,11 +79,17 @@ fn max_turn(points: &[Vec2]) -> f32 {
 
 /// `paths` routes over `scenes` evaluation-seed apartments (seeds from 100,000 + `seed`), each walked
 /// twice: with scene guidance and without.
-pub fn evaluate_paths(model: Arc<ScoMoGen>, scenes: usize, paths: usize, seed: u64) -> Result<PathReport, EvalError> {
+pub fn evaluate_paths(
+    model: Arc<ScoMoGen>,
+    scenes: usize,
+    paths: usize,
+    seed: u64,
+    reference: Option<&RealismReference>,
+) -> Result<PathReport, EvalError> {
     let skeleton = Skeleton::canonical();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let (mut errors, mut skating, mut lengths, mut frames, mut turn) =
-        (Vec::new(), Vec::new(), Vec::new(), 0usize, 0.0f32);
+    let mut blocks: [QualityAccumulator; 2] = Default::default();
+    let (mut count, mut lengths, mut frames, mut turn) = (0usize, Vec::new(), 0usize, 0.0f32);
     let (mut inside_on, mut inside_off, mut ms, mut rt) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let per_scene = paths.div_ceil(scenes.max(1));
     for s in 0..scenes {
@@ -122,8 +130,8 @@ pub fn evaluate_paths(model: Arc<ScoMoGen>, scenes: usize, paths: usize, seed: u
                 // Quality is that of the default guidance, which leaves the scene term off
                 // (`GuidanceConfig::default`); the scene-guided run only gives its inside rate.
                 if !guided {
-                    errors.push(w.waypoint_error_m);
-                    skating.push(w.foot_skating_ratio * w.clip.frame_count() as f32);
+                    add_walk(&mut blocks, &w);
+                    count += 1;
                     frames += w.clip.frame_count();
                     lengths.push(route.length);
                     turn = turn.max(max_turn(&pts));
@@ -137,13 +145,14 @@ pub fn evaluate_paths(model: Arc<ScoMoGen>, scenes: usize, paths: usize, seed: u
     let mean = |v: &[f32]| if v.is_empty() { f32::NAN } else { v.iter().sum::<f32>() / v.len() as f32 };
     ms.sort_by(f64::total_cmp);
     rt.sort_by(f64::total_cmp);
+    let quality = finish_blocks(blocks, reference);
     Ok(PathReport {
-        paths: errors.len(),
+        paths: count,
         frames,
         mean_length_m: mean(&lengths),
         max_turn_deg: turn.to_degrees(),
-        waypoint_error_m: mean(&errors),
-        foot_skating_ratio: skating.iter().sum::<f32>() / frames.max(1) as f32,
+        network: quality.network,
+        played: quality.played,
         inside_rate_guided: mean(&inside_on),
         inside_rate_unguided: mean(&inside_off),
         sample_ms_per_segment: ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN),

@@ -115,6 +115,60 @@ pub fn pelvis_velocity_step(
     out
 }
 
+/// Width (frames, one standard deviation) of the temporal kernel that spreads a per-frame guidance
+/// correction over its neighbours ([`spread_over_time`]); 0.2 s.
+pub const SPREAD_SIGMA: f32 = 6.0;
+/// Frames after the prefix over which corrections fade in, so the first generated frames continue
+/// the prefix.
+pub const SPREAD_RAMP: usize = 10;
+
+/// Spreads the gradient of the per-frame feature columns `columns` over time: each frame's value
+/// becomes a Gaussian-weighted sum of the values of frames near it, divided by the summed weight of
+/// the frames that had a value (at least 1), so an isolated anchor frame keeps its own step and its
+/// neighbours take a share that falls off over [`SPREAD_SIGMA`] frames. Frames before `first` get
+/// nothing, and the first [`SPREAD_RAMP`] after it fade in. Why: a hinted frame's local positions,
+/// pelvis height and hand rotation enter only that frame's terms, so unspread guidance moves that
+/// one frame alone, and the motion pops (an 11 cm pelvis jump at each waypoint, before this).
+pub fn spread_over_time(grad: &mut [f32], frames: usize, first: usize, columns: &[std::ops::Range<usize>]) {
+    let radius = (3.0 * SPREAD_SIGMA).ceil() as usize;
+    let kernel: Vec<f32> = (0..=radius).map(|d| (-0.5 * (d as f32 / SPREAD_SIGMA).powi(2)).exp()).collect();
+    let mut num = vec![0.0f32; frames];
+    let mut den = vec![0.0f32; frames];
+    for range in columns {
+        for c in range.clone() {
+            num.iter_mut().for_each(|v| *v = 0.0);
+            den.iter_mut().for_each(|v| *v = 0.0);
+            let mut any = false;
+            for a in 0..frames {
+                let g = grad[a * FEATURE_DIM + c];
+                if g == 0.0 {
+                    continue;
+                }
+                any = true;
+                for f in a.saturating_sub(radius)..(a + radius + 1).min(frames) {
+                    let k = kernel[f.abs_diff(a)];
+                    num[f] += k * g;
+                    den[f] += k;
+                }
+            }
+            if !any {
+                continue;
+            }
+            for f in 0..frames {
+                let ramp = if f < first {
+                    0.0
+                } else if f < first + SPREAD_RAMP {
+                    let t = (f + 1 - first) as f32 / (SPREAD_RAMP + 1) as f32;
+                    t * t * (3.0 - 2.0 * t)
+                } else {
+                    1.0
+                };
+                grad[f * FEATURE_DIM + c] = ramp * num[f] / den[f].max(1.0);
+            }
+        }
+    }
+}
+
 /// Gradient with respect to the features `x`, given gradients on the decoded joints and wrist
 /// columns (same layouts as [`WindowDecode`]).
 pub fn backward(x: &[f32], d: &WindowDecode, g_joints: &[Vec3], g_columns: &[Vec3]) -> Vec<f32> {
@@ -242,6 +296,23 @@ mod tests {
         }
         // Frames of the prefix stay where they were.
         assert!(after.joints[4 * BODY_JOINTS].distance(before.joints[4 * BODY_JOINTS]) < 1e-6);
+    }
+
+    #[test]
+    fn spread_keeps_an_isolated_step_and_shares_it_smoothly_with_neighbours() {
+        let frames = 60;
+        let mut grad = vec![0.0f32; frames * FEATURE_DIM];
+        grad[30 * FEATURE_DIM + ROOT_HEIGHT] = 1.0;
+        grad[2 * FEATURE_DIM + ROOT_HEIGHT] = 1.0;
+        spread_over_time(&mut grad, frames, 5, &[ROOT_HEIGHT..ROOT_HEIGHT + 1]);
+        let g = |f: usize| grad[f * FEATURE_DIM + ROOT_HEIGHT];
+        assert!((g(30) - 1.0).abs() < 1e-6, "the anchor frame keeps its step");
+        assert!(g(24) > 0.5 && g(24) < 0.7, "one sigma away: exp(-1/2) = {}", g(24));
+        // Neighbouring frames differ by little: no frame moves alone.
+        assert!((29..=31).all(|f| (g(f) - g(f - 1)).abs() < 0.05));
+        assert!((0..5).all(|f| g(f) == 0.0), "the prefix never moves");
+        assert!(g(5) < 0.1, "corrections fade in after the prefix");
+        assert!(grad.iter().enumerate().all(|(i, v)| i % FEATURE_DIM == ROOT_HEIGHT || *v == 0.0));
     }
 
     fn random_window(frames: usize) -> Vec<f32> {

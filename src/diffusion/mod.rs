@@ -11,7 +11,7 @@
 //! - [`sampler`]: the loaded model ([`sampler::ScoMoGen`]) and a steppable sampler of one segment.
 //! - [`plan`]: what a generation is asked to do ([`plan::MotionPlan`]: waypoints, anchors, holds).
 //! - [`autoregress`]: segment after segment, features to poses ([`autoregress::MotionGenerator`]).
-//! - [`contact`]: the contact clean-up on generated poses (foot locks, arm IK onto anchors, key-pose
+//! - [`cleanup`]: the one clean-up from network frames to played frames (foot locks, arm IK onto anchors, key-pose
 //!   blends, hands out of the scene).
 //!
 //! Training (feature `training`):
@@ -19,8 +19,8 @@
 //! - [`evaluate`]: `hosig motion-eval`, planned routes and held-out grasp windows.
 
 pub mod autoregress;
+pub mod cleanup;
 pub mod config;
-pub mod contact;
 pub mod decode;
 #[cfg(feature = "training")]
 pub mod evaluate;

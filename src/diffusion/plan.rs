@@ -1,7 +1,7 @@
 //! What a generation is asked to do, in world space: the start pose, labels per frame, pelvis
 //! waypoints, wrist anchors, finger holds and the scene. The task planner ([`crate::task`]) makes a
 //! [`MotionPlan`]; the generator ([`crate::diffusion::autoregress`]) and the contact clean-up
-//! ([`crate::diffusion::contact`]) read it.
+//! ([`crate::diffusion::cleanup`]) read it.
 
 use bevy::math::{Quat, Vec2, Vec3};
 use serde::{Deserialize, Serialize};

@@ -59,6 +59,21 @@ impl ScoMoGen {
     /// [`ScoMoGen::load`]). `weights` names the weights file in errors; the config and statistics
     /// files are named after it (`NAME.json`, `NAME.stats.json`).
     pub fn from_bytes(weights: &Path, bytes: crate::nn::model_file::ModelFileBytes<'_>) -> Result<Self, SampleError> {
+        Self::build(weights, bytes, None)
+    }
+
+    /// The random-weights ablation (`--model random`): the model at `weights` (its config and
+    /// statistics) with every tensor replaced by Gaussian noise of that tensor's mean and standard
+    /// deviation ([`crate::nn::noise::randomize_like`]). Whatever it scores, the learning did not earn.
+    pub fn load_random(weights: &Path, seed: u64) -> Result<Self, SampleError> {
+        Self::build(weights, crate::nn::model_file::ModelFileContents::read(weights)?.bytes(), Some(seed))
+    }
+
+    fn build(
+        weights: &Path,
+        bytes: crate::nn::model_file::ModelFileBytes<'_>,
+        randomize: Option<u64>,
+    ) -> Result<Self, SampleError> {
         let device = Device::Cpu;
         let file = ModelFile::<ScoMoGenConfig>::from_bytes(weights, bytes, MODEL_NAME, &device)?;
         file.config.validate().map_err(|e| file.config_mismatch(e))?;
@@ -73,6 +88,9 @@ impl ScoMoGen {
         let vb = candle_nn::VarBuilder::from_varmap(&varmap, DTYPE, &device);
         let denoiser = Denoiser::new(&file.config, vb.clone(), Some(vb))?;
         file.load_into(&varmap)?;
+        if let Some(seed) = randomize {
+            crate::nn::noise::randomize_like(&varmap, &mut NoiseRng::new(seed))?;
+        }
         Self::from_parts(file.config, stats, denoiser)
     }
 
@@ -504,7 +522,18 @@ impl Sampler {
                     continue;
                 }
             }
-            let grad = guidance::backward(&x, &d, &g_joints, &g_columns);
+            let mut grad = guidance::backward(&x, &d, &g_joints, &g_columns);
+            guidance::spread_over_time(
+                &mut grad,
+                n,
+                cfg.prefix,
+                &[
+                    crate::motion::ROOT_HEIGHT..crate::motion::ROOT_HEIGHT + 1,
+                    crate::motion::LOCAL_POS,
+                    crate::motion::LEFT_HAND,
+                    crate::motion::RIGHT_HAND,
+                ],
+            );
             previous = Some((energy, x.clone()));
             if use_hints && g.root_weight > 0.0 {
                 let root =

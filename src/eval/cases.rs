@@ -17,7 +17,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{CaseSpec, EvalError, TaskMetrics, deepest_inside, measure_case, other_objects, run_case};
+use super::{
+    CaseSpec, EvalError, QualityAccumulator, TaskMetrics, deepest_inside, measure_case, other_objects, run_case,
+};
 use crate::diffusion::sampler::ScoMoGen;
 use crate::grasp::{GraspObject, ObjectPose};
 use crate::humanoid::build_humanoid_mesh;
@@ -299,6 +301,12 @@ pub struct Summary {
     pub foot_skating_ratio_generated: f64,
     pub object_scene_penetration_mean: f64,
     pub failures: Vec<(String, usize)>,
+    /// The motion measures pooled over every completed case: the network's frames and the played
+    /// ones (set by the caller from [`BenchmarkRun::quality`]).
+    #[serde(default)]
+    pub network: Option<super::MotionQuality>,
+    #[serde(default)]
+    pub played: Option<super::MotionQuality>,
 }
 
 fn r(v: f64, digits: i32) -> f64 {
@@ -340,6 +348,8 @@ pub fn summarize(reports: &[CaseReport]) -> Summary {
         foot_skating_ratio_generated: r(mean(&|m| m.foot_skating_ratio_generated), 4),
         object_scene_penetration_mean: r(mean(&|m| m.object_scene_penetration_mean), 5),
         failures,
+        network: None,
+        played: None,
     }
 }
 
@@ -352,6 +362,15 @@ pub struct BenchmarkOptions {
     pub workers: usize,
     /// A top-view PNG of each case's route, written here as `CASE.png`.
     pub png_dir: Option<PathBuf>,
+    /// The clean-up on (the played motion) or off (the network's frames, `--no-cleanup`).
+    pub cleanup: bool,
+}
+
+/// What a benchmark run gives: one report per case, and the motion measures of every completed
+/// case pooled (`[network, played]`, finished by the caller with its realism reference).
+pub struct BenchmarkRun {
+    pub reports: Vec<CaseReport>,
+    pub quality: [QualityAccumulator; 2],
 }
 
 /// Progress: `(cases finished, cases in all, failures so far)` after each case; the total is known
@@ -375,13 +394,15 @@ fn run_scene(
     cases: &[BenchmarkCase],
     planner: &TaskPlanner,
     model: &Arc<ScoMoGen>,
-    png_dir: Option<&Path>,
+    options: &BenchmarkOptions,
+    blocks: &Mutex<[QualityAccumulator; 2]>,
     mut done: impl FnMut(bool),
 ) -> Vec<CaseReport> {
+    let png_dir = options.png_dir.as_deref();
     let mesh = build_humanoid_mesh(&Skeleton::canonical());
     let mut out = Vec::new();
     for case in cases {
-        let result = run_case(nav, planner, model, &case.spec());
+        let result = run_case(nav, planner, model, &case.spec(), options.cleanup);
         let mut report = CaseReport {
             case: case.clone(),
             metrics: None,
@@ -394,6 +415,11 @@ fn run_scene(
         };
         match result.and_then(|run| {
             let m = measure_case(nav, &run, &mesh);
+            if m.is_ok() {
+                if let Ok(mut b) = blocks.lock() {
+                    run.add_quality(nav.map().floor(), &mut b);
+                }
+            }
             if let Some(dir) = png_dir {
                 let path = dir.join(format!("{}.png", case.id));
                 if route_png(nav, &run, &path).is_ok() {
@@ -432,7 +458,7 @@ pub fn run_benchmark(
     planner: Arc<TaskPlanner>,
     model: Arc<ScoMoGen>,
     progress: Option<Progress>,
-) -> Result<Vec<CaseReport>, EvalError> {
+) -> Result<BenchmarkRun, EvalError> {
     if !is_evaluation_seed(options.first_scene_seed) {
         return Err(EvalError::Invalid(format!(
             "scene seed {}: evaluation uses seeds from {FIRST_EVAL_SEED} on",
@@ -448,6 +474,7 @@ pub fn run_benchmark(
     let failed = AtomicUsize::new(0);
     let total = AtomicUsize::new(seeds.len() * options.kinds.len());
     let results: Mutex<Vec<(u64, Result<Vec<CaseReport>, EvalError>)>> = Mutex::new(Vec::new());
+    let blocks = Mutex::new([QualityAccumulator::default(), QualityAccumulator::default()]);
     let workers = options.workers.clamp(1, seeds.len().max(1));
     std::thread::scope(|s| {
         for _ in 0..workers {
@@ -459,7 +486,7 @@ pub fn run_benchmark(
                         let cases = sample_scene_cases(&nav, seed, &options.kinds, options.seed)?;
                         // A kind without spots in this scene leaves the benchmark smaller.
                         total.fetch_sub(options.kinds.len() - cases.len(), Ordering::SeqCst);
-                        Ok(run_scene(&mut nav, &cases, &planner, &model, options.png_dir.as_deref(), |fail| {
+                        Ok(run_scene(&mut nav, &cases, &planner, &model, options, &blocks, |fail| {
                             let k = finished.fetch_add(1, Ordering::SeqCst) + 1;
                             let f = failed.fetch_add(fail as usize, Ordering::SeqCst) + fail as usize;
                             if let Some(p) = &progress {
@@ -480,7 +507,8 @@ pub fn run_benchmark(
     for (_, r) in all {
         reports.extend(r?);
     }
-    Ok(reports)
+    let quality = blocks.into_inner().map_err(|_| EvalError::Invalid("a worker panicked".into()))?;
+    Ok(BenchmarkRun { reports, quality })
 }
 
 /// The report as Markdown: the averages, then one row per case.
@@ -546,6 +574,44 @@ pub fn markdown(title: &str, summary: &Summary, reports: &[CaseReport]) -> Strin
         summary.object_scene_penetration_mean,
         summary.wall_ms_max
     ));
+    if let (Some(n), Some(p)) = (&summary.network, &summary.played) {
+        s.push_str(&quality_table(n, p));
+    }
+    s
+}
+
+/// The `network` and `played` blocks side by side (Markdown).
+pub fn quality_table(network: &super::MotionQuality, played: &super::MotionQuality) -> String {
+    let opt = |v: Option<f64>, d: usize| v.map_or("-".to_string(), |x| format!("{x:.d$}"));
+    let mut s = String::from(
+        "\n| motion, all completed cases | foot skating | pelvis acc. p95 / max (m/s^2) | head acc. p95 | wrist acc. p95 | pelvis jumps > 3 cm | feet below / floating | frames beyond limits | wrist at anchors (m) | pelvis at waypoints (m) | realism FD (floor) | clean-up moved (mean / p95 / outside contacts, m) |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (name, q) in [("network", network), ("played", played)] {
+        s.push_str(&format!(
+            "| {name} | {:.3} | {:.1} / {:.1} | {:.1} | {:.1} | {} of {} | {:.3} / {:.3} | {} | {} | {} | {} ({}) | {} |\n",
+            q.foot_skating_ratio,
+            q.pelvis_accel_p95_ms2,
+            q.pelvis_accel_max_ms2,
+            q.head_accel_p95_ms2,
+            q.wrist_accel_p95_ms2,
+            q.pelvis_jump_frames,
+            q.frames,
+            q.feet_below_floor_rate,
+            q.feet_floating_rate,
+            q.joint_limit_frames,
+            opt(q.wrist_error_m, 3),
+            opt(q.waypoint_error_m, 3),
+            opt(q.realism_fd, 2),
+            opt(q.realism_fd_floor, 2),
+            match (q.cleanup_displacement_mean_m, q.cleanup_displacement_p95_m) {
+                (Some(m), Some(p95)) => format!(
+                    "{m:.3} / {p95:.3} / {}",
+                    opt(q.cleanup_displacement_mean_outside_contacts_m, 3)
+                ),
+                _ => "-".to_string(),
+            }
+        ));
+    }
     s
 }
 

@@ -150,6 +150,10 @@ pub struct TaskMetrics {
     pub object_scene_penetration_max: f64,
     /// The waypoint error of the final (root-corrected) frames.
     pub waypoint_error_corrected_m: f64,
+    /// The motion measures of the network's frames and of the played ones (no realism per case:
+    /// `hosig eval` pools it over every case).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quality: Option<super::StreamQuality>,
 }
 
 /// What [`measure`] looks at.
@@ -268,6 +272,7 @@ pub fn measure(input: &MeasureInput, mesh: &HumanoidMesh, skeleton: &Skeleton) -
         object_scene_penetration_mean: round(object_scene.mean, 5),
         object_scene_penetration_max: round(object_scene.max, 5),
         waypoint_error_corrected_m: round(pelvis_anchor_error(clip, input.pelvis_anchors) as f64, 4),
+        quality: None,
     }
 }
 

@@ -11,6 +11,8 @@
 
 pub mod cases;
 pub mod metrics;
+pub mod motion_quality;
+pub mod realism;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -18,6 +20,7 @@ use std::time::Instant;
 use bevy::math::{Affine3A, Quat, Vec2, Vec3};
 
 use crate::diffusion::autoregress::start_pose_facing;
+use crate::diffusion::plan::{HandAnchor, PelvisAnchor};
 use crate::diffusion::sampler::ScoMoGen;
 use crate::grasp::{GraspObject, ObjectPose};
 use crate::humanoid::HumanoidMesh;
@@ -32,6 +35,7 @@ use crate::skeleton::{Pose, Skeleton};
 use crate::task::{ChairRef, ObjectRef, Task, TaskFailure, TaskPlan, TaskPlanner, TaskRunner};
 
 pub use metrics::{MeasureInput, TaskMetrics, measure};
+pub use motion_quality::{MotionQuality, QualityAccumulator, StreamQuality};
 
 /// Why a case could not be run. Every failure is one of these; none is a panic.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -96,8 +100,11 @@ pub const FIND_RADIUS: f32 = 0.15;
 pub struct CaseRun {
     /// The final frames (with sitting, when asked).
     pub clip: MotionClip,
-    /// The relocation's frames as the model generated them (before root correction).
-    pub generated: MotionClip,
+    /// The network's frames of every task of the case (before the clean-up), frame for frame with `clip`.
+    pub network: MotionClip,
+    /// Every pelvis and hand anchor of the case, in `clip`'s frames.
+    pub pelvis_anchors: Vec<PelvisAnchor>,
+    pub hand_anchors: Vec<HandAnchor>,
     /// The handled object over every frame of `clip`.
     pub track: ObjectTrack,
     pub object_poses: Vec<(Vec3, Quat)>,
@@ -200,11 +207,13 @@ fn run_task(
 
 /// Runs one case to the end. `nav` is changed: the object is added when it was not found, and it
 /// is moved onto its target when the character sits down afterwards.
+/// `cleanup` off plays the network's frames as they are (`hosig eval --no-cleanup`).
 pub fn run_case(
     nav: &mut NavScene,
     planner: &TaskPlanner,
     model: &Arc<ScoMoGen>,
     spec: &CaseSpec,
+    cleanup: bool,
 ) -> Result<CaseRun, EvalError> {
     if !OBJECT_KINDS.contains(&spec.object.as_str()) {
         return Err(EvalError::UnknownObject(spec.object.clone()));
@@ -225,11 +234,13 @@ pub fn run_case(
     let start = standing_start(spec.start, Vec2::new(from.x, from.z), floor);
 
     let started = Instant::now();
-    let mut runner = TaskRunner::new(Task::Relocate { object: ObjectRef::Id(id), target }, start);
+    let mut runner = TaskRunner::new(Task::Relocate { object: ObjectRef::Id(id), target }, start).with_cleanup(cleanup);
     let plan = run_task(&mut runner, planner, nav, model)?;
     let mut poses = runner.frames().to_vec();
+    let mut network = runner.generated_frames()[..poses.len()].to_vec();
+    let mut pelvis_anchors = plan.motion.pelvis.clone();
+    let mut hand_anchors = plan.motion.hands.clone();
     let mut object_poses = runner.object_poses().to_vec();
-    let generated = MotionClip::from_poses("generated", runner.generated_frames(), crate::motion::ActionLabel::Idle);
     let mut labels = runner.clip().labels;
     let mut segments = runner.timings().len();
     let mut plan_ms = plan.planning_ms;
@@ -240,8 +251,13 @@ pub fn run_case(
         nav.move_object(id, Affine3A::from_rotation_translation(Quat::from_rotation_y(target.yaw), target.position))
             .map_err(|e| EvalError::Scene(e.to_string()))?;
         let last = poses.last().cloned().ok_or_else(|| EvalError::Invalid("the relocation made no frames".into()))?;
-        let mut sit = TaskRunner::new(Task::SitOn { chair: ChairRef::Id(chair.clone()) }, last);
+        let mut sit = TaskRunner::new(Task::SitOn { chair: ChairRef::Id(chair.clone()) }, last).with_cleanup(cleanup);
         let p = run_task(&mut sit, planner, nav, model)?;
+        // Frame k of the sitting task is frame `offset + k` of the case.
+        let offset = poses.len() - 1;
+        network.extend(sit.generated_frames().iter().take(sit.frames().len()).skip(1).cloned());
+        pelvis_anchors.extend(p.motion.pelvis.iter().map(|a| PelvisAnchor { frame: a.frame + offset, ..*a }));
+        hand_anchors.extend(p.motion.hands.iter().map(|a| HandAnchor { frame: a.frame + offset, ..*a }));
         // The sitting task starts from the last frame: leave its first out so no frame repeats.
         let rest = object_poses.last().copied().unwrap_or((target.position, Quat::from_rotation_y(target.yaw)));
         for (k, pose) in sit.frames().iter().enumerate().skip(1) {
@@ -265,9 +281,12 @@ pub fn run_case(
         positions: object_poses.iter().map(|o| o.0).collect(),
         rotations: object_poses.iter().map(|o| o.1).collect(),
     };
+    let network = MotionClip::from_poses("network", &network, crate::motion::ActionLabel::Idle);
     Ok(CaseRun {
         clip,
-        generated,
+        network,
+        pelvis_anchors,
+        hand_anchors,
         track,
         object_poses,
         plan,
@@ -291,7 +310,7 @@ pub fn measure_case(nav: &NavScene, run: &CaseRun, mesh: &HumanoidMesh) -> Resul
     let release_wrist = run.plan.place.as_ref().map(|q| Vec3::from_array(q.anchors.wrist));
     let input = MeasureInput {
         clip: &run.clip,
-        generated: &run.generated,
+        generated: &run.network,
         pelvis_anchors: &run.plan.motion.pelvis,
         object_poses: &run.object_poses,
         rule,
@@ -303,5 +322,29 @@ pub fn measure_case(nav: &NavScene, run: &CaseRun, mesh: &HumanoidMesh) -> Resul
     };
     let mut m = measure(&input, mesh, &Skeleton::canonical());
     m.wall_ms = (run.wall_ms * 10.0).round() / 10.0;
+    let mut blocks = [QualityAccumulator::default(), QualityAccumulator::default()];
+    run.add_quality(nav.map().floor(), &mut blocks);
+    let [network, played] = blocks.map(|b| b.finish(None));
+    m.quality = Some(StreamQuality { network, played });
     Ok(m)
+}
+
+impl CaseRun {
+    /// Adds the case's network frames to `blocks[0]` and its played frames to `blocks[1]`.
+    pub fn add_quality(&self, floor_y: f32, blocks: &mut [QualityAccumulator; 2]) {
+        let network: Vec<Pose> = (0..self.network.frame_count()).map(|f| self.network.pose(f)).collect();
+        let played: Vec<Pose> = (0..self.clip.frame_count()).map(|f| self.clip.pose(f)).collect();
+        motion_quality::add_pair(
+            blocks,
+            &motion_quality::StreamPair {
+                network: &network,
+                played: &played,
+                fps: self.clip.fps,
+                floor_y,
+                labels: &self.clip.labels,
+                pelvis_anchors: &self.pelvis_anchors,
+                hand_anchors: &self.hand_anchors,
+            },
+        );
+    }
 }

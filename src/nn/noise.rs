@@ -112,6 +112,27 @@ pub fn reinit_varmap(varmap: &candle_nn::VarMap, rng: &mut NoiseRng) -> Result<(
     Ok(())
 }
 
+/// Replaces every variable of `varmap` by Gaussian noise with the variable's own mean and standard
+/// deviation, in name order (the random-weights ablation, `--model random`: the same shapes and
+/// scales as the trained model, nothing learned).
+pub fn randomize_like(varmap: &candle_nn::VarMap, rng: &mut NoiseRng) -> Result<()> {
+    let data = varmap.data().lock().map_err(|_| candle_core::Error::Msg("VarMap lock poisoned".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let values = var.as_tensor().flatten_all()?.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>()?;
+        let n = values.len().max(1) as f64;
+        let mean = values.iter().map(|v| *v as f64).sum::<f64>() / n;
+        let std = (values.iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let noise: Vec<f32> =
+            rng.normal_vec(values.len()).into_iter().map(|z| (mean + std * z as f64) as f32).collect();
+        let value = Tensor::from_vec(noise, var.dims(), var.device())?;
+        var.set(&value.to_dtype(var.dtype())?)?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

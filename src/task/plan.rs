@@ -57,7 +57,7 @@ pub struct TaskPlannerConfig {
     /// (the played body comes from rotation features), and the root already follows a clear route.
     pub guidance: GuidanceConfig,
     /// Scene guidance on the played pose: hands inside the scene are moved out of it
-    /// ([`crate::diffusion::contact::keep_hands_out_of_scene`]).
+    /// ([`crate::diffusion::cleanup::keep_hands_out_of_scene`]).
     pub scene_guidance: bool,
     /// `None`: right hand first, then left.
     pub hand: Option<Hand>,

@@ -10,7 +10,7 @@ use super::plan::{TaskPlan, TaskPlanner};
 use super::track::{RootCorrection, finger_hold_weight};
 use super::{Task, TaskFailure, TaskPhase};
 use crate::diffusion::autoregress::{MotionGenerator, SegmentTiming};
-use crate::diffusion::contact::{FootLock, KeyPose, blend_key_poses, keep_hands_out_of_scene, reach_hand_anchors};
+use crate::diffusion::cleanup::{Cleanup, CleanupInputs, KeyPose};
 use crate::diffusion::sampler::{SampleError, ScoMoGen};
 use crate::grasp::ObjectPose;
 use crate::motion::ObjectTrack;
@@ -46,8 +46,8 @@ pub struct TaskRunner {
     plan: Option<TaskPlan>,
     generator: Option<MotionGenerator>,
     correction: RootCorrection,
-    /// Footsteps re-planted on the corrected root (the correction moves the body under planted feet).
-    feet: FootLock,
+    /// The clean-up of the played frames (`None`: the network's frames are played as they are).
+    cleanup: Option<Cleanup>,
     skeleton: Skeleton,
     frames: Vec<Pose>,
     objects: Vec<(Vec3, Quat)>,
@@ -63,12 +63,20 @@ impl TaskRunner {
             plan: None,
             generator: None,
             correction: RootCorrection::new(&[], false),
-            feet: FootLock::default(),
+            cleanup: Some(Cleanup::default()),
             skeleton: Skeleton::canonical(),
             frames: Vec::new(),
             objects: Vec::new(),
             state: RunnerState::Planning,
         }
+    }
+
+    /// Turns the clean-up (root correction, key-pose blend, footsteps, arm IK, hands out of the scene)
+    /// on or off; off, a character plays the network's frames (with finger holds) and a held object
+    /// rides on the network's own hand. Before planning.
+    pub fn with_cleanup(mut self, on: bool) -> Self {
+        self.cleanup = on.then(Cleanup::default);
+        self
     }
 
     /// Plans the task and prepares its generation. A failure is also kept as the runner's state.
@@ -131,8 +139,8 @@ impl TaskRunner {
         &self.frames
     }
 
-    /// The model's frames as generated, before the root correction and the finger holds (to
-    /// measure how closely the model itself follows the planned anchors; `hosig eval`).
+    /// The network's frames as generated, before the clean-up and the finger holds (the `network`
+    /// block of `hosig eval`).
     pub fn generated_frames(&self) -> &[Pose] {
         self.generator.as_ref().map_or(&[], |g| g.poses())
     }
@@ -227,41 +235,43 @@ impl TaskRunner {
         if generated.len() == self.frames.len() && !done {
             return Ok(());
         }
-        let floor: Vec<Vec2> =
-            generated.iter().map(|p| Vec2::new(p.root_translation.x, p.root_translation.z)).collect();
-        self.correction.observe(&floor);
-        let limit = self.correction.finalizable(generated.len(), done);
         let first = self.frames.len();
+        let limit = if self.cleanup.is_some() {
+            let floor: Vec<Vec2> =
+                generated.iter().map(|p| Vec2::new(p.root_translation.x, p.root_translation.z)).collect();
+            self.correction.observe(&floor);
+            self.correction.finalizable(generated.len(), done)
+        } else {
+            generated.len()
+        };
         if limit <= first {
             return Ok(());
         }
-        // The corrected batch, with its contacts cleaned again: the correction shifts the body, so
-        // planted feet are re-planted and wrists re-solved onto their anchors from the corrected root.
-        let mut batch: Vec<Pose> = (first..limit)
-            .map(|f| {
-                let mut pose = generated[f].clone();
+        let mut batch: Vec<Pose> = generated[first..limit].to_vec();
+        if let Some(cleanup) = self.cleanup.as_mut() {
+            for (f, pose) in (first..limit).zip(batch.iter_mut()) {
                 let o = self.correction.offset(f);
                 pose.root_translation += Vec3::new(o.x, 0.0, o.y);
-                pose
-            })
-            .collect();
-        // The planned grasp poses at pick-up and release: the body bends into them, the feet step
-        // and stay planted, the wrists meet their anchors.
-        let keys: Vec<KeyPose> = plan
-            .object
-            .as_ref()
-            .map(|rule| {
-                [(rule.grasp_frame, &plan.pick), (rule.release_frame, &plan.place)]
-                    .into_iter()
-                    .filter_map(|(frame, g)| g.as_ref().map(|g| KeyPose { frame, pose: g.pose.clone() }))
-                    .collect()
-            })
-            .unwrap_or_default();
-        blend_key_poses(&mut batch, first, &keys);
-        self.feet.apply(&self.skeleton, &mut batch, plan.motion.floor_y);
-        reach_hand_anchors(&self.skeleton, &mut batch, first, &plan.motion.hands);
-        if let Some(scene) = &plan.scene {
-            keep_hands_out_of_scene(&self.skeleton, &mut batch, first, &plan.motion.hands, scene.as_ref());
+            }
+            // The planned grasp poses at pick-up and release: the body bends into them, the feet step
+            // and stay planted, the wrists meet their anchors.
+            let keys: Vec<KeyPose> = plan
+                .object
+                .as_ref()
+                .map(|rule| {
+                    [(rule.grasp_frame, &plan.pick), (rule.release_frame, &plan.place)]
+                        .into_iter()
+                        .filter_map(|(frame, g)| g.as_ref().map(|g| KeyPose { frame, pose: g.pose.clone() }))
+                        .collect()
+                })
+                .unwrap_or_default();
+            let inputs = CleanupInputs {
+                floor_y: plan.motion.floor_y,
+                hands: &plan.motion.hands,
+                keys: &keys,
+                scene: plan.scene.as_deref().map(|s| s as &dyn crate::grasp::SceneField),
+            };
+            cleanup.apply(&self.skeleton, &mut batch, first, &inputs);
         }
         for (f, mut pose) in (first..limit).zip(batch) {
             for hold in &plan.motion.finger_holds {

@@ -3,12 +3,13 @@
 use crate::coords::parse_waypoints;
 use crate::single_threaded_candle;
 use std::path::PathBuf;
-use std::sync::Arc;
 
+use crate::models::{load_scomogen, realism_reference};
 use bevy_hosig::diffusion::ScoMoGenConfig;
 use bevy_hosig::diffusion::autoregress::{WalkOptions, walk_along};
-use bevy_hosig::diffusion::sampler::{GuidanceConfig, SCENE_WEIGHT, ScoMoGen};
+use bevy_hosig::diffusion::sampler::{GuidanceConfig, SCENE_WEIGHT};
 use bevy_hosig::diffusion::train::{RunPaths, Stage, TrainConfig, train};
+use bevy_hosig::eval::motion_quality::{add_walk, finish_blocks};
 use bevy_hosig::export::animated_glb;
 use bevy_hosig::motion::ActionLabel;
 use bevy_hosig::scene::gltf_load::load_gltf;
@@ -109,15 +110,18 @@ pub struct MotionArgs {
     /// Turn scene guidance off (ablation).
     #[arg(long)]
     no_scene_guidance: bool,
-    /// Model weights.
+    /// Model weights, or `random` (the shipped shapes with random weights: the ablation).
     #[arg(long, default_value = "assets/models/scomogen.safetensors")]
     model: PathBuf,
     /// Output animated GLB of our humanoid.
     #[arg(long)]
     out: PathBuf,
-    /// Also save the motion as a clip (`.hclip` binary or `.json`), e.g. for the playback example.
+    /// Also save the played motion as a clip (`.hclip` binary or `.json`), e.g. for the playback example.
     #[arg(long)]
     clip: Option<PathBuf>,
+    /// Also save the network's own motion (before the clean-up) as a clip.
+    #[arg(long)]
+    network_clip: Option<PathBuf>,
     #[arg(long)]
     json: bool,
 }
@@ -137,7 +141,7 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
         Some(s) => sample_scene(s, &PointCloudConfig::default()).map_err(|e| e.to_string())?.positions,
         None => Vec::new(),
     };
-    let model = Arc::new(ScoMoGen::load(&a.model).map_err(|e| e.to_string())?);
+    let model = load_scomogen(&a.model)?;
     let result = walk_along(
         model,
         &points,
@@ -161,13 +165,19 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
     if let Some(path) = &a.clip {
         result.clip.save(path).map_err(|e| format!("{}: {e}", path.display()))?;
     }
+    if let Some(path) = &a.network_clip {
+        result.network.save(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    let mut blocks = Default::default();
+    add_walk(&mut blocks, &result);
+    let quality = finish_blocks(blocks, realism_reference().as_ref());
     let report = json!({
         "frames": result.clip.frame_count(),
         "segments": result.segments,
         "sample_ms_per_segment": result.sample_ms_per_segment,
         "realtime_factor": result.realtime_factor,
-        "waypoint_error_m": result.waypoint_error_m,
-        "foot_skating_ratio": result.foot_skating_ratio,
+        "network": quality.network,
+        "played": quality.played,
     });
     if a.json {
         println!("{report}");
@@ -179,7 +189,7 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
 
 #[derive(Args)]
 pub struct MotionEvalArgs {
-    /// Model weights.
+    /// Model weights, or `random`.
     #[arg(long, default_value = "assets/models/scomogen.safetensors")]
     model: PathBuf,
     /// Corpus (for the held-out hand-anchor windows); without it only paths are measured.
@@ -203,8 +213,10 @@ pub struct MotionEvalArgs {
 pub fn motion_eval(a: MotionEvalArgs) -> Result<(), String> {
     single_threaded_candle();
     use bevy_hosig::diffusion::evaluate::{evaluate_hand_anchors, evaluate_paths};
-    let model = Arc::new(ScoMoGen::load(&a.model).map_err(|e| e.to_string())?);
-    let paths = evaluate_paths(model.clone(), a.scenes, a.paths, a.seed).map_err(|e| e.to_string())?;
+    let model = load_scomogen(&a.model)?;
+    let reference = realism_reference();
+    let paths =
+        evaluate_paths(model.clone(), a.scenes, a.paths, a.seed, reference.as_ref()).map_err(|e| e.to_string())?;
     let hands = match &a.corpus {
         Some(c) => Some(
             evaluate_hand_anchors(model, c, a.hands, TrainConfig::new(Stage::Main).holdout_every)

@@ -8,9 +8,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::models::{load_scomogen, realism_reference};
 use bevy::math::{Vec2, Vec3};
-use bevy_hosig::diffusion::sampler::ScoMoGen;
 use bevy_hosig::eval::cases::{BenchmarkOptions, FIRST_EVAL_SEED, markdown, nav_scene, run_benchmark, summarize};
+use bevy_hosig::eval::motion_quality::finish_blocks;
 use bevy_hosig::eval::{CaseSpec, measure_case, run_case};
 use bevy_hosig::export::animated_glb;
 use bevy_hosig::grasp::SgapModel;
@@ -38,9 +39,13 @@ pub enum Navigator {
 /// Models and switches shared by both commands.
 #[derive(Args, Clone)]
 pub struct PipelineArgs {
-    /// SCoMoGen weights.
+    /// SCoMoGen weights, or `random` (the shipped shapes with random weights: the ablation).
     #[arg(long, default_value = "assets/models/scomogen.safetensors")]
     model: PathBuf,
+    /// Play the network's frames as they are: no root correction, key-pose blend, footsteps, arm IK
+    /// or hand push-out; a held object rides on the network's own hand.
+    #[arg(long)]
+    no_cleanup: bool,
     /// SGAP weights; when the file is missing the grasp optimizer answers.
     #[arg(long, default_value = SGAP)]
     sgap: PathBuf,
@@ -80,10 +85,6 @@ fn planner_of(a: &PipelineArgs, seed: u64) -> Result<(TaskPlanner, &'static str)
         return Ok((planner.with_sgap(Arc::new(model)), "sgap"));
     }
     Ok((planner, "optimizer"))
-}
-
-fn load_model(path: &Path) -> Result<Arc<ScoMoGen>, String> {
-    ScoMoGen::load(path).map(Arc::new).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), String> {
@@ -152,7 +153,7 @@ pub fn generate(a: GenerateArgs) -> Result<(), String> {
         None => default_start(scene.metadata.as_ref(), a.from)?,
     };
     let (planner, grasp_source) = planner_of(&a.pipeline, a.seed)?;
-    let model = load_model(&a.pipeline.model)?;
+    let model = load_scomogen(&a.pipeline.model)?;
     let mut nav = nav_scene(scene).map_err(|e| e.to_string())?;
     let load_ms = loading.elapsed().as_secs_f64() * 1e3;
     let spec = CaseSpec {
@@ -164,7 +165,8 @@ pub fn generate(a: GenerateArgs) -> Result<(), String> {
         start,
         sit: a.sit.clone(),
     };
-    let run = run_case(&mut nav, &planner, &model, &spec).map_err(|e| format!("generate: {e}"))?;
+    let run =
+        run_case(&mut nav, &planner, &model, &spec, !a.pipeline.no_cleanup).map_err(|e| format!("generate: {e}"))?;
     let measuring = Instant::now();
     let mesh = build_humanoid_mesh(&Skeleton::canonical());
     let metrics = measure_case(&nav, &run, &mesh).map_err(|e| format!("generate: {e}"))?;
@@ -194,7 +196,16 @@ pub fn generate(a: GenerateArgs) -> Result<(), String> {
     }
     let write_ms = writing.elapsed().as_secs_f64() * 1e3;
 
+    let mut blocks = Default::default();
+    run.add_quality(nav.map().floor(), &mut blocks);
+    let quality = finish_blocks(blocks, realism_reference().as_ref());
     let mut v = serde_json::to_value(&metrics).map_err(|e| e.to_string())?;
+    if let Some(m) = v.as_object_mut() {
+        m.remove("quality");
+    }
+    v["network"] = json!(quality.network);
+    v["played"] = json!(quality.played);
+    v["cleanup"] = json!(!a.pipeline.no_cleanup);
     let round1 = |x: f64| (x * 10.0).round() / 10.0;
     v["grasp_source"] = json!(grasp_source);
     v["object_added"] = json!(run.object_added);
@@ -270,7 +281,7 @@ pub fn eval(a: EvalArgs) -> Result<(), String> {
         }
     }
     let (planner, grasp_source) = planner_of(&a.pipeline, a.seed)?;
-    let model = load_model(&a.pipeline.model)?;
+    let model = load_scomogen(&a.pipeline.model)?;
     let workers = a.workers.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
     let options = BenchmarkOptions {
         scenes: a.scenes,
@@ -279,7 +290,9 @@ pub fn eval(a: EvalArgs) -> Result<(), String> {
         kinds: kinds.clone(),
         workers,
         png_dir: a.png_dir.clone(),
+        cleanup: !a.pipeline.no_cleanup,
     };
+    let reference = realism_reference();
     let (tx, rx) = std::sync::mpsc::channel();
     let quiet = a.quiet;
     let printer = std::thread::spawn(move || {
@@ -305,8 +318,12 @@ pub fn eval(a: EvalArgs) -> Result<(), String> {
     });
     let reports = run_benchmark(&options, Arc::new(planner), model, Some(tx)).map_err(|e| format!("eval: {e}"));
     let _ = printer.join();
-    let reports = reports?;
-    let summary = summarize(&reports);
+    let run = reports?;
+    let reports = run.reports;
+    let quality = finish_blocks(run.quality, reference.as_ref());
+    let mut summary = summarize(&reports);
+    summary.network = Some(quality.network);
+    summary.played = Some(quality.played);
     let settings = json!({
         "scenes": a.scenes,
         "first_scene_seed": a.first_scene_seed,
@@ -315,6 +332,8 @@ pub fn eval(a: EvalArgs) -> Result<(), String> {
         "workers": workers,
         "grasp_source": grasp_source,
         "scene_guidance": !a.pipeline.no_scene_guidance,
+        "cleanup": !a.pipeline.no_cleanup,
+        "model": a.pipeline.model.display().to_string(),
         "navigator": format!("{:?}", a.pipeline.navigator).to_lowercase(),
         "seconds": (started.elapsed().as_secs_f64() * 10.0).round() / 10.0,
     });
@@ -325,12 +344,14 @@ pub fn eval(a: EvalArgs) -> Result<(), String> {
     }
     if let Some(path) = &a.md {
         let title = format!(
-            "hosig eval: {} scenes x {}, seed {}, grasps {grasp_source}, scene guidance {}, navigator {}",
+            "hosig eval: {} scenes x {}, seed {}, grasps {grasp_source}, scene guidance {}, navigator {}, clean-up {}, model {}",
             a.scenes,
             kinds.join("/"),
             a.seed,
             if a.pipeline.no_scene_guidance { "off" } else { "on" },
-            format!("{:?}", a.pipeline.navigator).to_lowercase()
+            format!("{:?}", a.pipeline.navigator).to_lowercase(),
+            if a.pipeline.no_cleanup { "off" } else { "on" },
+            a.pipeline.model.display()
         );
         write_file(path, markdown(&title, &summary, &reports).as_bytes())?;
     }

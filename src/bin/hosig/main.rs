@@ -7,6 +7,7 @@ mod corpus_preview;
 mod diffusion_cmds;
 mod eval_cmds;
 mod grasp_cmds;
+mod models;
 mod motion_cmds;
 mod scene_cmds;
 

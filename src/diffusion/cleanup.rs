@@ -1,13 +1,16 @@
-//! Contact clean-up of generated motion, applied to every finished segment before it is played or
-//! used as the next segment's prefix:
+//! The clean-up: the one place where played frames are made from the network's frames
+//! ([`Cleanup`]). Everything here is polish on top of the model's own motion, and every report shows
+//! both (`network` and `played` blocks, `hosig motion --json`, `hosig eval`):
 //!
+//! - **Key poses** ([`blend_key_poses`]): the body bends into the planned grasp pose around a
+//!   pick-up and a put-down.
 //! - **Footsteps.** Each foot is either planted (its ball held at one world point) or swinging from
 //!   one plant to the next on an arc. A planted foot steps when the model's own foot has drifted more
 //!   than [`STEP_TRIGGER`] from the plant, or when the leg can no longer reach it, and only while the
 //!   other foot is planted; it lands, [`SWING_FRAMES`] later, where the model's foot is by then. The
 //!   leg is re-solved by hinge IK to carry the foot there, the foot keeping its decoded orientation;
 //!   a plant the leg cannot reach while the other foot swings slides just enough to stay reachable.
-//!   The state carries across segments, so steps continue over segment boundaries.
+//!   The state carries across batches, so steps continue over segment boundaries.
 //! - **Hands at anchors.** Around each hand anchor (grasp, release) the arm is re-solved so the wrist
 //!   reaches the anchor's position and rotation, blended in and out over [`REACH_FRAMES`] on each side.
 //! - **Hands out of the scene** ([`keep_hands_out_of_scene`], the task pipeline's scene guidance): a
@@ -15,11 +18,9 @@
 //!   is moved out along the scene's distance gradient and the arm re-solved, fading to nothing at the
 //!   anchors themselves, which the grasp planner already checked.
 //!
-//! Why: the undertrained denoiser moves the root well but shuffles its feet along the floor (the ball
-//! of the foot hardly lifts), and few-step guidance leaves wrists off their anchors (docs/MODELS.md).
-//! Procedural footsteps and hand IK on top of a motion source are what game animation does anyway; the
-//! effect is measured separately from the model (`hosig motion-eval` reports both) and listed in
-//! docs/DEVIATIONS.md.
+//! The clean-up never feeds back into generation: each segment's prefix is the network's own earlier
+//! frames, so what the network does can be measured without it (`--no-cleanup`). Procedural footsteps
+//! and hand IK on top of a motion source are what game animation does anyway; docs/DEVIATIONS.md lists them.
 
 use bevy::math::{Quat, Vec3};
 
@@ -365,6 +366,35 @@ fn push_hand(skeleton: &Skeleton, pose: &mut Pose, hand: Hand, shift: Vec3) {
     set_world_rotation(pose, &solved.rotations, hand.wrist(), rotation);
 }
 
+/// What the clean-up works from besides the frames themselves.
+#[derive(Clone, Copy, Default)]
+pub struct CleanupInputs<'a> {
+    pub floor_y: f32,
+    pub hands: &'a [HandAnchor],
+    pub keys: &'a [KeyPose],
+    pub scene: Option<&'a dyn SceneField>,
+}
+
+/// The clean-up of one motion stream: consecutive batches of network frames become played frames
+/// (key-pose blend, footsteps, arms onto hand anchors, hands out of the scene, in that order). The
+/// footstep state carries from one batch to the next.
+#[derive(Clone, Debug, Default)]
+pub struct Cleanup {
+    feet: FootLock,
+}
+
+impl Cleanup {
+    /// Cleans `batch` (output frames `first..first + batch.len()`, following the previous batch).
+    pub fn apply(&mut self, skeleton: &Skeleton, batch: &mut [Pose], first: usize, inputs: &CleanupInputs) {
+        blend_key_poses(batch, first, inputs.keys);
+        self.feet.apply(skeleton, batch, inputs.floor_y);
+        reach_hand_anchors(skeleton, batch, first, inputs.hands);
+        if let Some(scene) = inputs.scene {
+            keep_hands_out_of_scene(skeleton, batch, first, inputs.hands, scene);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -515,48 +545,5 @@ mod tests {
             poses[10].local_rotations[crate::skeleton::LEFT_SHOULDER],
             Pose::rest(&sk).local_rotations[crate::skeleton::LEFT_SHOULDER]
         );
-    }
-}
-
-#[cfg(test)]
-mod diagnose {
-    use std::sync::Arc;
-
-    use super::*;
-    use crate::diffusion::autoregress::{WalkOptions, walk_along};
-    use crate::diffusion::sampler::{GuidanceConfig, ScoMoGen};
-    use crate::motion::ActionLabel;
-
-    /// Prints foot heights, speeds and contact flags of a generated walk (run by hand).
-    #[test]
-    #[ignore]
-    fn print_foot_tracks_of_a_generated_walk() {
-        let path = std::env::var_os("HOSIG_MODEL").map_or_else(
-            || std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/scomogen.safetensors"),
-            std::path::PathBuf::from,
-        );
-        let model = Arc::new(ScoMoGen::load(&path).unwrap());
-        let pts = [bevy::math::Vec2::new(0.0, 0.0), bevy::math::Vec2::new(3.0, 0.0), bevy::math::Vec2::new(4.0, 2.0)];
-        let opts = WalkOptions {
-            speed: 1.1,
-            label: ActionLabel::Walk,
-            seed: 3,
-            scene_points: Vec::new(),
-            guidance: GuidanceConfig::default(),
-        };
-        let walk = walk_along(model, &pts, &opts).unwrap();
-        let sk = Skeleton::canonical();
-        let n = walk.clip.frame_count();
-        let mut prev: Option<[Vec3; 2]> = None;
-        for f in 0..n {
-            let w = sk.forward_kinematics(&walk.clip.pose(f));
-            let balls = [w.positions[LEFT_FOOT], w.positions[RIGHT_FOOT]];
-            let speed = prev.map_or([0.0; 2], |p| [0, 1].map(|s| (balls[s] - p[s]).with_y(0.0).length() * 30.0));
-            println!(
-                "{f:4} L y={:.3} v={:.2}   R y={:.3} v={:.2}   pelvis y={:.3}",
-                balls[0].y, speed[0], balls[1].y, speed[1], w.positions[0].y
-            );
-            prev = Some(balls);
-        }
     }
 }

@@ -1,0 +1,37 @@
+//! Model loading shared by the commands, with the random-weights ablation (`--model random`) and the
+//! realism reference of the motion reports.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use bevy_hosig::diffusion::sampler::ScoMoGen;
+use bevy_hosig::eval::realism::RealismReference;
+
+/// The shipped SCoMoGen weights.
+pub const SCOMOGEN: &str = "assets/models/scomogen.safetensors";
+/// Seed of the random weights of `--model random` (fixed, so its rows reproduce).
+pub const RANDOM_WEIGHTS_SEED: u64 = 0x5EED_0016;
+
+/// SCoMoGen from `path`, or, for `random`, the shipped model's shapes and per-tensor scales filled
+/// with Gaussian noise ([`ScoMoGen::load_random`]).
+pub fn load_scomogen(path: &Path) -> Result<Arc<ScoMoGen>, String> {
+    let model = if path.as_os_str() == "random" {
+        ScoMoGen::load_random(Path::new(SCOMOGEN), RANDOM_WEIGHTS_SEED)
+            .map_err(|e| format!("--model random (the shapes of {SCOMOGEN}): {e}"))?
+    } else {
+        ScoMoGen::load(path).map_err(|e| format!("{}: {e}", path.display()))?
+    };
+    Ok(Arc::new(model))
+}
+
+/// The real-capture reference of the realism distance, or `None` (with the reason on stderr) when
+/// the CMU capture is not there.
+pub fn realism_reference() -> Option<RealismReference> {
+    match RealismReference::load_cmu() {
+        Ok(r) => Some(r),
+        Err(e) => {
+            eprintln!("realism distance skipped: {e}");
+            None
+        }
+    }
+}

@@ -1,0 +1,351 @@
+//! The motion measures of every report, computed the same way on the network's frames (`network`
+//! block) and on the played frames (`played` block): `hosig motion --json`, `hosig motion-eval`,
+//! `hosig generate --json` and `hosig eval` all print one [`MotionQuality`] per stream.
+//!
+//! - **Foot skating** ([`foot_skating_ratio`]): share of frames whose foot ball is low and sliding.
+//! - **Accelerations** of the pelvis, the head and the wrists: second differences of world positions
+//!   times fps squared (m/s^2), 95th percentile and maximum over every frame. Real CMU walks: about
+//!   5-11 (p95) and under 17 (max) for the pelvis.
+//! - **Pelvis jumps**: frames whose pelvis moves more than [`PELVIS_JUMP_M`] vertically from the frame before.
+//! - **Feet below the floor** (the lowest foot joint more than [`FOOT_BELOW_M`] under its standing
+//!   height) and **floating** (both feet more than [`FOOT_FLOAT_M`] above it), as shares of frames.
+//! - **Joint limits**: frames with a joint beyond its canonical limit by more than 0.05 rad.
+//! - **Anchor errors**: wrist distance at hand-anchor frames, horizontal pelvis distance at waypoint frames.
+//! - **Realism** ([`super::realism`]): a Fréchet distance to real capture, beside its real-vs-real floor.
+//! - **Clean-up displacement** (`played` only): how far the clean-up moved each body joint from the
+//!   network's frame, mean and 95th percentile, and the mean outside the [`CONTACT_WINDOW`] frames
+//!   around each hand anchor (where the arm IK and the grasp-pose blend are meant to act).
+
+use bevy::math::{Vec2, Vec3};
+use serde::{Deserialize, Serialize};
+
+use super::realism::{RealismReference, realism_features};
+use crate::diffusion::autoregress::WalkResult;
+use crate::diffusion::plan::{HandAnchor, PelvisAnchor};
+use crate::motion::ActionLabel;
+use crate::motion::metrics::foot_skating_ratio;
+use crate::skeleton::limits::limit_violations;
+use crate::skeleton::{
+    BODY_JOINTS, HEAD, JOINT_COUNT, LEFT_ANKLE, LEFT_FOOT, LEFT_WRIST, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT,
+    RIGHT_WRIST, Skeleton, standing_pose,
+};
+
+/// A pelvis that moves more than this vertically in one frame pops (m).
+pub const PELVIS_JUMP_M: f32 = 0.03;
+/// A foot this far below its standing height is under the floor (m).
+pub const FOOT_BELOW_M: f32 = 0.03;
+/// Both feet this far above their standing height float (m).
+pub const FOOT_FLOAT_M: f32 = 0.05;
+/// A joint beyond its limit by more than this counts (rad), as in the corpus checks.
+pub const LIMIT_TOLERANCE: f32 = 0.05;
+/// Frames on each side of a hand anchor where the clean-up is expected to move the arm.
+pub const CONTACT_WINDOW: usize = 10;
+
+const FOOT_JOINTS: [usize; 4] = [LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT];
+
+/// The measures of one stream (see the module docs). JSON keys are stable: scripts read them.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct MotionQuality {
+    pub frames: usize,
+    pub foot_skating_ratio: f64,
+    pub pelvis_accel_p95_ms2: f64,
+    pub pelvis_accel_max_ms2: f64,
+    pub head_accel_p95_ms2: f64,
+    pub head_accel_max_ms2: f64,
+    pub wrist_accel_p95_ms2: f64,
+    pub wrist_accel_max_ms2: f64,
+    pub pelvis_jump_frames: usize,
+    pub feet_below_floor_rate: f64,
+    pub feet_floating_rate: f64,
+    pub joint_limit_frames: usize,
+    /// Mean wrist distance to its anchor at hand-anchor frames (m); `None` without hand anchors.
+    pub wrist_error_m: Option<f64>,
+    /// Mean horizontal pelvis distance to its waypoints at their frames (m); `None` without waypoints.
+    pub waypoint_error_m: Option<f64>,
+    /// Fréchet distance to real capture over the walk and turn frames, and the same distance between
+    /// two halves of real capture; `None` without the CMU data or without enough such frames.
+    pub realism_fd: Option<f64>,
+    pub realism_fd_floor: Option<f64>,
+    pub realism_frames: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cleanup_displacement_mean_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cleanup_displacement_p95_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cleanup_displacement_mean_outside_contacts_m: Option<f64>,
+}
+
+/// One clip of world poses to measure.
+pub struct QualityInput<'a> {
+    pub poses: &'a [Pose],
+    pub fps: f32,
+    pub floor_y: f32,
+    /// Per-frame labels (realism uses the walk and turn frames); `None`: every frame counts.
+    pub labels: Option<&'a [ActionLabel]>,
+    pub pelvis_anchors: &'a [PelvisAnchor],
+    pub hand_anchors: &'a [HandAnchor],
+    /// The network's frames these were cleaned from (`played` blocks only).
+    pub network: Option<&'a [Pose]>,
+}
+
+/// Pools the measures over many clips ([`QualityAccumulator::add`]) into one block.
+#[derive(Default)]
+pub struct QualityAccumulator {
+    frames: usize,
+    skating_frames: f64,
+    pelvis_acc: Vec<f32>,
+    head_acc: Vec<f32>,
+    wrist_acc: Vec<f32>,
+    pelvis_jumps: usize,
+    below: usize,
+    floating: usize,
+    limit_frames: usize,
+    wrist_err: Vec<f32>,
+    waypoint_err: Vec<f32>,
+    realism: Vec<Vec<f32>>,
+    displacement: Vec<f32>,
+    displacement_outside: Vec<f32>,
+    cleaned: bool,
+}
+
+fn percentile(v: &mut [f32], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f32::total_cmp);
+    let i = ((v.len() - 1) as f64 * q).round() as usize;
+    v[i] as f64
+}
+
+fn mean(v: &[f32]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().map(|x| *x as f64).sum::<f64>() / v.len() as f64)
+}
+
+/// World positions of every joint of every pose (`frames x JOINT_COUNT`).
+pub fn world_positions(skeleton: &Skeleton, poses: &[Pose]) -> Vec<Vec3> {
+    poses.iter().flat_map(|p| skeleton.forward_kinematics(p).positions).collect()
+}
+
+impl QualityAccumulator {
+    pub fn add(&mut self, input: &QualityInput) {
+        let skeleton = Skeleton::canonical();
+        let n = input.poses.len();
+        if n == 0 {
+            return;
+        }
+        let pos = world_positions(&skeleton, input.poses);
+        let at = |f: usize, j: usize| pos[f * JOINT_COUNT + j];
+        self.frames += n;
+        self.skating_frames += foot_skating_ratio(&pos, input.fps, input.floor_y) as f64 * n as f64;
+        let fps2 = input.fps * input.fps;
+        for f in 1..n.saturating_sub(1) {
+            let acc = |j: usize| (at(f + 1, j) - 2.0 * at(f, j) + at(f - 1, j)).length() * fps2;
+            self.pelvis_acc.push(acc(PELVIS));
+            self.head_acc.push(acc(HEAD));
+            self.wrist_acc.push(acc(LEFT_WRIST));
+            self.wrist_acc.push(acc(RIGHT_WRIST));
+        }
+        self.pelvis_jumps += (1..n).filter(|&f| (at(f, PELVIS).y - at(f - 1, PELVIS).y).abs() > PELVIS_JUMP_M).count();
+        let rest = skeleton.forward_kinematics(&standing_pose(&skeleton)).positions;
+        let rest_floor = rest[..BODY_JOINTS].iter().map(|p| p.y).fold(f32::INFINITY, f32::min);
+        for f in 0..n {
+            let lift = FOOT_JOINTS.map(|j| at(f, j).y - input.floor_y - (rest[j].y - rest_floor));
+            if lift.iter().any(|d| *d < -FOOT_BELOW_M) {
+                self.below += 1;
+            }
+            let side = |a: usize, b: usize| lift[a].min(lift[b]);
+            if side(0, 1) > FOOT_FLOAT_M && side(2, 3) > FOOT_FLOAT_M {
+                self.floating += 1;
+            }
+            if limit_violations(&input.poses[f]).iter().any(|(_, over)| *over > LIMIT_TOLERANCE) {
+                self.limit_frames += 1;
+            }
+        }
+        for a in input.hand_anchors.iter().filter(|a| a.frame < n) {
+            self.wrist_err.push(at(a.frame, a.hand.wrist()).distance(a.wrist_position));
+        }
+        for a in input.pelvis_anchors.iter().filter(|a| a.frame < n) {
+            let p = at(a.frame, PELVIS);
+            self.waypoint_err.push(Vec2::new(p.x - a.position.x, p.z - a.position.z).length());
+        }
+        let keep: Vec<bool> = (0..n)
+            .map(|f| {
+                input
+                    .labels
+                    .is_none_or(|l| l.get(f).is_some_and(|x| matches!(x, ActionLabel::Walk | ActionLabel::Turn)))
+            })
+            .collect();
+        self.realism.extend(realism_features(&pos, input.fps, &keep));
+        if let Some(network) = input.network {
+            self.cleaned = true;
+            let raw = world_positions(&skeleton, &network[..n.min(network.len())]);
+            for f in 0..n.min(network.len()) {
+                let near = input.hand_anchors.iter().any(|a| a.frame.abs_diff(f) <= CONTACT_WINDOW);
+                for j in 0..BODY_JOINTS {
+                    let d = at(f, j).distance(raw[f * JOINT_COUNT + j]);
+                    self.displacement.push(d);
+                    if !near {
+                        self.displacement_outside.push(d);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The block; `reference` gives the realism distance.
+    pub fn finish(mut self, reference: Option<&RealismReference>) -> MotionQuality {
+        let r = |x: f64, d: i32| (x * 10f64.powi(d)).round() / 10f64.powi(d);
+        let frames = self.frames.max(1) as f64;
+        let (fd, floor) = match reference {
+            Some(reference) if self.realism.len() >= super::realism::MIN_FRAMES => {
+                (Some(r(reference.distance(&self.realism), 3)), Some(r(reference.floor, 3)))
+            }
+            _ => (None, reference.map(|x| r(x.floor, 3))),
+        };
+        let cleaned = self.cleaned;
+        MotionQuality {
+            frames: self.frames,
+            foot_skating_ratio: r(self.skating_frames / frames, 4),
+            pelvis_accel_p95_ms2: r(percentile(&mut self.pelvis_acc, 0.95), 2),
+            pelvis_accel_max_ms2: r(percentile(&mut self.pelvis_acc, 1.0), 2),
+            head_accel_p95_ms2: r(percentile(&mut self.head_acc, 0.95), 2),
+            head_accel_max_ms2: r(percentile(&mut self.head_acc, 1.0), 2),
+            wrist_accel_p95_ms2: r(percentile(&mut self.wrist_acc, 0.95), 2),
+            wrist_accel_max_ms2: r(percentile(&mut self.wrist_acc, 1.0), 2),
+            pelvis_jump_frames: self.pelvis_jumps,
+            feet_below_floor_rate: r(self.below as f64 / frames, 4),
+            feet_floating_rate: r(self.floating as f64 / frames, 4),
+            joint_limit_frames: self.limit_frames,
+            wrist_error_m: mean(&self.wrist_err).map(|x| r(x, 4)),
+            waypoint_error_m: mean(&self.waypoint_err).map(|x| r(x, 4)),
+            realism_fd: fd,
+            realism_fd_floor: floor,
+            realism_frames: self.realism.len(),
+            cleanup_displacement_mean_m: cleaned.then(|| mean(&self.displacement).map_or(0.0, |x| r(x, 4))),
+            cleanup_displacement_p95_m: cleaned.then(|| r(percentile(&mut self.displacement, 0.95), 4)),
+            cleanup_displacement_mean_outside_contacts_m: cleaned
+                .then(|| mean(&self.displacement_outside).map_or(0.0, |x| r(x, 4))),
+        }
+    }
+}
+
+/// The `network` and `played` blocks of one report.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct StreamQuality {
+    pub network: MotionQuality,
+    pub played: MotionQuality,
+}
+
+/// The two streams of one clip: the network's frames and the played frames made from them.
+pub struct StreamPair<'a> {
+    pub network: &'a [Pose],
+    pub played: &'a [Pose],
+    pub fps: f32,
+    pub floor_y: f32,
+    pub labels: &'a [ActionLabel],
+    pub pelvis_anchors: &'a [PelvisAnchor],
+    pub hand_anchors: &'a [HandAnchor],
+}
+
+/// Adds the network's frames to `blocks[0]` and the played frames to `blocks[1]`.
+pub fn add_pair(blocks: &mut [QualityAccumulator; 2], pair: &StreamPair) {
+    for (k, poses) in [pair.network, pair.played].into_iter().enumerate() {
+        blocks[k].add(&QualityInput {
+            poses,
+            fps: pair.fps,
+            floor_y: pair.floor_y,
+            labels: Some(pair.labels),
+            pelvis_anchors: pair.pelvis_anchors,
+            hand_anchors: pair.hand_anchors,
+            network: (k == 1).then_some(pair.network),
+        });
+    }
+}
+
+/// [`add_pair`] for a walk.
+pub fn add_walk(blocks: &mut [QualityAccumulator; 2], walk: &WalkResult) {
+    let network: Vec<Pose> = (0..walk.network.frame_count()).map(|f| walk.network.pose(f)).collect();
+    let played: Vec<Pose> = (0..walk.clip.frame_count()).map(|f| walk.clip.pose(f)).collect();
+    add_pair(
+        blocks,
+        &StreamPair {
+            network: &network,
+            played: &played,
+            fps: walk.clip.fps,
+            floor_y: 0.0,
+            labels: &walk.clip.labels,
+            pelvis_anchors: &walk.anchors,
+            hand_anchors: &[],
+        },
+    );
+}
+
+/// The two blocks of `[network, played]` accumulators.
+pub fn finish_blocks(blocks: [QualityAccumulator; 2], reference: Option<&RealismReference>) -> StreamQuality {
+    let [network, played] = blocks.map(|b| b.finish(reference));
+    StreamQuality { network, played }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use bevy::math::Quat;
+
+    fn walk(frames: usize, pop_at: Option<usize>) -> Vec<Pose> {
+        let sk = Skeleton::canonical();
+        (0..frames)
+            .map(|f| {
+                let mut p = standing_pose(&sk);
+                p.root_translation.z += f as f32 * 0.04;
+                if Some(f) == pop_at {
+                    p.root_translation.y += 0.1;
+                }
+                p
+            })
+            .collect()
+    }
+
+    fn measure(poses: &[Pose], network: Option<&[Pose]>) -> MotionQuality {
+        let mut acc = QualityAccumulator::default();
+        acc.add(&QualityInput {
+            poses,
+            fps: 30.0,
+            floor_y: 0.0,
+            labels: None,
+            pelvis_anchors: &[PelvisAnchor { frame: 10, position: Vec3::new(0.0, 0.9, 0.5) }],
+            hand_anchors: &[],
+            network,
+        });
+        acc.finish(None)
+    }
+
+    #[test]
+    fn a_smooth_glide_has_no_jumps_and_a_one_frame_pop_is_seen() {
+        let smooth = measure(&walk(60, None), None);
+        assert_eq!(smooth.pelvis_jump_frames, 0);
+        assert!(smooth.pelvis_accel_max_ms2 < 1e-2, "{smooth:?}");
+        assert_eq!(smooth.feet_below_floor_rate, 0.0);
+        assert_eq!(smooth.feet_floating_rate, 0.0);
+        // Frame 10 is 10 cm from its waypoint (0.40 vs 0.50 m along z).
+        assert!((smooth.waypoint_error_m.unwrap() - 0.1).abs() < 1e-3);
+        assert!(smooth.cleanup_displacement_mean_m.is_none());
+        let popped = measure(&walk(60, Some(30)), None);
+        assert_eq!(popped.pelvis_jump_frames, 2, "up and down again");
+        assert!(popped.pelvis_accel_max_ms2 > 100.0);
+        // Lifted 10 cm, both feet float on that one frame.
+        assert!((popped.feet_floating_rate - 1.0 / 60.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn cleanup_displacement_measures_how_far_played_frames_moved() {
+        let network = walk(40, None);
+        let mut played = network.clone();
+        for p in &mut played {
+            p.root_translation.x += 0.02;
+            p.local_rotations[0] = Quat::IDENTITY * p.local_rotations[0];
+        }
+        let q = measure(&played, Some(&network));
+        assert!((q.cleanup_displacement_mean_m.unwrap() - 0.02).abs() < 1e-4);
+        assert!((q.cleanup_displacement_p95_m.unwrap() - 0.02).abs() < 1e-4);
+    }
+}
