@@ -388,8 +388,8 @@ pub fn walk_along(model: Arc<ScoMoGen>, points: &[Vec2], opts: &WalkOptions) -> 
     let wall = started.elapsed().as_secs_f64();
     let mut ms: Vec<f64> = timings.iter().map(|t| t.sample_ms).collect();
     ms.sort_by(f64::total_cmp);
-    let mut played: Vec<Pose> = (0..network.frame_count()).map(|f| network.pose(f)).collect();
-    Cleanup::default().apply(&skeleton, &mut played, 0, &CleanupInputs::default());
+    let frames: Vec<Pose> = (0..network.frame_count()).map(|f| network.pose(f)).collect();
+    let played = Cleanup::default().push(&skeleton, &frames, true, &CleanupInputs::default());
     let mut clip = MotionClip::from_poses("scomogen", &played, ActionLabel::Idle);
     clip.labels = network.labels.clone();
     Ok(WalkResult {

@@ -202,13 +202,22 @@ fn reachable_offset(hip: Vec3, ankle: Vec3, offset: Vec3, reach: f32) -> Vec3 {
 /// Smooth 0-1 weight of frame `f` for an anchor at `anchor_frame`: 1 at the anchor, 0 beyond
 /// [`REACH_FRAMES`] away.
 fn reach_weight(f: usize, anchor_frame: usize) -> f32 {
-    let d = f.abs_diff(anchor_frame) as f32 / REACH_FRAMES as f32;
+    blend_weight(f, anchor_frame, REACH_FRAMES as f32)
+}
+
+/// Smoothstep weight, 1 at `anchor_frame` and 0 from `frames` away.
+fn blend_weight(f: usize, anchor_frame: usize, frames: f32) -> f32 {
+    let d = f.abs_diff(anchor_frame) as f32 / frames;
     if d >= 1.0 {
         return 0.0;
     }
     let t = 1.0 - d;
     t * t * (3.0 - 2.0 * t)
 }
+
+/// Fastest vertical pelvis speed a key-pose blend may ask for (m per frame; the reports count a
+/// frame whose pelvis moves 3 cm vertically as a jump).
+pub const KEY_BLEND_MAX_DROP: f32 = 0.02;
 
 /// A whole-body key pose at a frame (world), e.g. the grasp pose the planner chose for a pick-up.
 #[derive(Clone, Debug, PartialEq)]
@@ -224,9 +233,15 @@ pub struct KeyPose {
 pub fn blend_key_poses(poses: &mut [Pose], first: usize, keys: &[KeyPose]) {
     for (i, pose) in poses.iter_mut().enumerate() {
         let f = first + i;
+        // A deep crouch blends in over more frames: the smoothstep's steepest slope is 1.5 / width,
+        // so the width keeps the pelvis under `KEY_BLEND_MAX_DROP` per frame.
+        let width = |k: &KeyPose| {
+            let drop = (k.pose.root_translation.y - pose.root_translation.y).abs();
+            (REACH_FRAMES as f32).max(1.5 * drop / KEY_BLEND_MAX_DROP)
+        };
         let best = keys
             .iter()
-            .map(|k| (reach_weight(f, k.frame), k))
+            .map(|k| (blend_weight(f, k.frame, width(k)), k))
             .filter(|(w, _)| *w > 0.0)
             .max_by(|a, b| a.0.total_cmp(&b.0));
         let Some((w, key)) = best else { continue };
@@ -375,24 +390,77 @@ pub struct CleanupInputs<'a> {
     pub scene: Option<&'a dyn SceneField>,
 }
 
-/// The clean-up of one motion stream: consecutive batches of network frames become played frames
-/// (key-pose blend, footsteps, arms onto hand anchors, hands out of the scene, in that order). The
-/// footstep state carries from one batch to the next.
+/// Standard deviation (frames) of the temporal smoothing that opens the clean-up (50 ms).
+pub const SMOOTH_SIGMA: f32 = 1.5;
+/// Frames the smoothing looks ahead (and back): played frames lag the network's by this many until
+/// the stream's last frames arrive.
+pub const SMOOTH_RADIUS: usize = 4;
+
+/// The clean-up of one motion stream: consecutive batches of network frames become played frames.
+/// Stages, in order: a short centred temporal smoothing of the root and every joint rotation (the
+/// network's 5-frame tokens leave steps at their seams, docs/MODELS.md; the `network` report block
+/// still shows them), the key-pose blend, footsteps, arms onto hand anchors and hands out of the
+/// scene. The smoothing needs [`SMOOTH_RADIUS`] frames of look-ahead, so [`Cleanup::push`] returns
+/// the frames that are final so far; the footstep state carries from one batch to the next.
 #[derive(Clone, Debug, Default)]
 pub struct Cleanup {
     feet: FootLock,
+    /// Every network frame received so far (world poses).
+    network: Vec<Pose>,
+    /// Played frames handed out so far.
+    emitted: usize,
 }
 
 impl Cleanup {
-    /// Cleans `batch` (output frames `first..first + batch.len()`, following the previous batch).
-    pub fn apply(&mut self, skeleton: &Skeleton, batch: &mut [Pose], first: usize, inputs: &CleanupInputs) {
-        blend_key_poses(batch, first, inputs.keys);
-        self.feet.apply(skeleton, batch, inputs.floor_y);
-        reach_hand_anchors(skeleton, batch, first, inputs.hands);
-        if let Some(scene) = inputs.scene {
-            keep_hands_out_of_scene(skeleton, batch, first, inputs.hands, scene);
-        }
+    /// Network frames received so far.
+    pub fn received(&self) -> usize {
+        self.network.len()
     }
+
+    /// Takes the next network frames (they follow the ones before) and returns the played frames
+    /// that are final now, in order: all received but the last [`SMOOTH_RADIUS`], or all when
+    /// `last` (the stream ends with these frames).
+    pub fn push(&mut self, skeleton: &Skeleton, frames: &[Pose], last: bool, inputs: &CleanupInputs) -> Vec<Pose> {
+        self.network.extend_from_slice(frames);
+        let n = self.network.len();
+        let limit = if last { n } else { n.saturating_sub(SMOOTH_RADIUS) };
+        if limit <= self.emitted {
+            return Vec::new();
+        }
+        let first = self.emitted;
+        let mut batch: Vec<Pose> = (first..limit).map(|f| smoothed(&self.network, f)).collect();
+        blend_key_poses(&mut batch, first, inputs.keys);
+        self.feet.apply(skeleton, &mut batch, inputs.floor_y);
+        reach_hand_anchors(skeleton, &mut batch, first, inputs.hands);
+        if let Some(scene) = inputs.scene {
+            keep_hands_out_of_scene(skeleton, &mut batch, first, inputs.hands, scene);
+        }
+        self.emitted = limit;
+        batch
+    }
+}
+
+/// Frame `f` of `poses` smoothed by a Gaussian of [`SMOOTH_SIGMA`] frames over a window centred on
+/// it: [`SMOOTH_RADIUS`] frames each side, fewer near either end so the window stays symmetric (the
+/// first and last frames are kept exactly, and a steady motion is not dragged). Root translation
+/// averaged, each rotation the normalised weighted sum of the quaternions turned into one hemisphere.
+fn smoothed(poses: &[Pose], f: usize) -> Pose {
+    let radius = SMOOTH_RADIUS.min(f).min(poses.len() - 1 - f);
+    let (lo, hi) = (f - radius, f + radius + 1);
+    let weights: Vec<f32> = (lo..hi).map(|k| (-0.5 * (k.abs_diff(f) as f32 / SMOOTH_SIGMA).powi(2)).exp()).collect();
+    let total: f32 = weights.iter().sum();
+    let mut out = poses[f].clone();
+    out.root_translation = (lo..hi).zip(&weights).map(|(k, w)| poses[k].root_translation * *w).sum::<Vec3>() / total;
+    for j in 0..out.local_rotations.len() {
+        let centre = poses[f].local_rotations[j];
+        let sum = (lo..hi).zip(&weights).fold(Quat::from_xyzw(0.0, 0.0, 0.0, 0.0), |acc, (k, w)| {
+            let q = poses[k].local_rotations[j];
+            let q = if q.dot(centre) < 0.0 { -q } else { q };
+            acc + q * *w
+        });
+        out.local_rotations[j] = sum.normalize();
+    }
+    out
 }
 
 #[cfg(test)]
@@ -545,5 +613,24 @@ mod tests {
             poses[10].local_rotations[crate::skeleton::LEFT_SHOULDER],
             Pose::rest(&sk).local_rotations[crate::skeleton::LEFT_SHOULDER]
         );
+    }
+
+    #[test]
+    fn cleanup_smooths_a_one_frame_step_and_hands_out_every_frame_once() {
+        let sk = Skeleton::canonical();
+        let mut poses: Vec<Pose> = (0..40).map(|_| crate::skeleton::standing_pose(&sk)).collect();
+        // A 6 cm step of the root at frame 20, as at a token seam.
+        for p in &mut poses[20..] {
+            p.root_translation.y += 0.06;
+        }
+        let mut c = Cleanup::default();
+        let mut out = c.push(&sk, &poses[..25], false, &CleanupInputs::default());
+        assert_eq!(out.len(), 25 - SMOOTH_RADIUS, "the last frames wait for look-ahead");
+        out.extend(c.push(&sk, &poses[25..], true, &CleanupInputs::default()));
+        assert_eq!(out.len(), 40);
+        let jumps: Vec<f32> =
+            out.windows(2).map(|w| (w[1].root_translation.y - w[0].root_translation.y).abs()).collect();
+        assert!(jumps.iter().all(|j| *j < 0.03), "largest step {:?}", jumps.iter().copied().fold(0.0, f32::max));
+        assert!((out[39].root_translation.y - poses[39].root_translation.y).abs() < 1e-5);
     }
 }

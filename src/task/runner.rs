@@ -232,10 +232,11 @@ impl TaskRunner {
             return Ok(());
         };
         let generated = generator.poses();
-        if generated.len() == self.frames.len() && !done {
+        // Network frames already taken (by the clean-up, which may hold some back for look-ahead).
+        let first = self.cleanup.as_ref().map_or(self.frames.len(), |c| c.received());
+        if generated.len() == first && !done {
             return Ok(());
         }
-        let first = self.frames.len();
         let limit = if self.cleanup.is_some() {
             let floor: Vec<Vec2> =
                 generated.iter().map(|p| Vec2::new(p.root_translation.x, p.root_translation.z)).collect();
@@ -244,10 +245,7 @@ impl TaskRunner {
         } else {
             generated.len()
         };
-        if limit <= first {
-            return Ok(());
-        }
-        let mut batch: Vec<Pose> = generated[first..limit].to_vec();
+        let mut batch: Vec<Pose> = generated[first..limit.max(first)].to_vec();
         if let Some(cleanup) = self.cleanup.as_mut() {
             for (f, pose) in (first..limit).zip(batch.iter_mut()) {
                 let o = self.correction.offset(f);
@@ -271,8 +269,11 @@ impl TaskRunner {
                 keys: &keys,
                 scene: plan.scene.as_deref().map(|s| s as &dyn crate::grasp::SceneField),
             };
-            cleanup.apply(&self.skeleton, &mut batch, first, &inputs);
+            let last = done && limit == generated.len();
+            batch = cleanup.push(&self.skeleton, &batch, last, &inputs);
         }
+        let first = self.frames.len();
+        let limit = first + batch.len();
         for (f, mut pose) in (first..limit).zip(batch) {
             for hold in &plan.motion.finger_holds {
                 let w = finger_hold_weight(hold, f);
