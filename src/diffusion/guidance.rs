@@ -17,6 +17,9 @@ use crate::skeleton::{BODY_JOINTS, Hand, LEFT_WRIST, RIGHT_WRIST};
 /// a position error of 0.1 is 10 cm); the same as the training control loss.
 pub const ROTATION_WEIGHT: f32 = 0.1;
 
+/// Weight of the pelvis anchors' height error relative to their horizontal error.
+pub const PELVIS_HEIGHT_WEIGHT: f32 = 0.05;
+
 /// A decoded window: what the gradient pass needs from the forward pass.
 pub struct WindowDecode {
     frames: usize,
@@ -248,7 +251,12 @@ pub fn hint_energy(
             if m & bit == 0 || w == 0.0 {
                 continue;
             }
-            let diff = d.joints[f * BODY_JOINTS + joint] - Vec3::from_slice(&c[pos]);
+            let mut diff = d.joints[f * BODY_JOINTS + joint] - Vec3::from_slice(&c[pos]);
+            if bit == MASK_PELVIS {
+                // The height of a waypoint is a planner's guess: pulled hard, it lifts the pelvis
+                // (and with it the whole body, feet included) off the network's own gait.
+                diff.y *= PELVIS_HEIGHT_WEIGHT.sqrt();
+            }
             e += w * diff.length_squared();
             g_joints[f * BODY_JOINTS + joint] += 2.0 * w * diff;
             if let Some((hand, range)) = rot {

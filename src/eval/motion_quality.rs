@@ -146,10 +146,10 @@ impl QualityAccumulator {
             self.wrist_acc.push(acc(RIGHT_WRIST));
         }
         self.pelvis_jumps += (1..n).filter(|&f| (at(f, PELVIS).y - at(f - 1, PELVIS).y).abs() > PELVIS_JUMP_M).count();
+        // The standing pose stands on y = 0: its foot joints' heights are those of planted feet.
         let rest = skeleton.forward_kinematics(&standing_pose(&skeleton)).positions;
-        let rest_floor = rest[..BODY_JOINTS].iter().map(|p| p.y).fold(f32::INFINITY, f32::min);
         for f in 0..n {
-            let lift = FOOT_JOINTS.map(|j| at(f, j).y - input.floor_y - (rest[j].y - rest_floor));
+            let lift = FOOT_JOINTS.map(|j| at(f, j).y - input.floor_y - rest[j].y);
             if lift.iter().any(|d| *d < -FOOT_BELOW_M) {
                 self.below += 1;
             }

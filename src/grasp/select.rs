@@ -57,6 +57,20 @@ impl SgapModel {
         path: &std::path::Path,
         bytes: crate::nn::model_file::ModelFileBytes<'_>,
     ) -> Result<Self, GraspError> {
+        Self::build(path, bytes, None)
+    }
+
+    /// The random-weights ablation (`--model random`): the model at `path` (config and statistics)
+    /// with every tensor replaced by Gaussian noise of its own mean and standard deviation.
+    pub fn load_random(path: &std::path::Path, seed: u64) -> Result<Self, GraspError> {
+        Self::build(path, crate::nn::model_file::ModelFileContents::read(path)?.bytes(), Some(seed))
+    }
+
+    fn build(
+        path: &std::path::Path,
+        bytes: crate::nn::model_file::ModelFileBytes<'_>,
+        randomize: Option<u64>,
+    ) -> Result<Self, GraspError> {
         let device = Device::Cpu;
         let file = ModelFile::<SgapConfig>::from_bytes(path, bytes, MODEL_NAME, &device)?;
         let stats: SgapStats = file
@@ -69,6 +83,9 @@ impl SgapModel {
         let decoder =
             SgapDecoder::new(&file.config, &stats, VarBuilder::from_varmap(&varmap, candle_core::DType::F32, &device))?;
         file.load_into(&varmap)?;
+        if let Some(seed) = randomize {
+            crate::nn::noise::randomize_like(&varmap, &mut crate::nn::NoiseRng::new(seed))?;
+        }
         Ok(Self { config: file.config, decoder, device })
     }
 

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::models::{load_scomogen, realism_reference};
+use crate::models::{is_random, load_scomogen, load_sgap, realism_reference};
 use bevy::math::{Vec2, Vec3};
 use bevy_hosig::eval::cases::{BenchmarkOptions, FIRST_EVAL_SEED, markdown, nav_scene, run_benchmark, summarize};
 use bevy_hosig::eval::motion_quality::finish_blocks;
@@ -24,7 +24,7 @@ use bevy_hosig::task::{TaskPlanner, TaskPlannerConfig};
 use clap::{Args, ValueEnum};
 use serde_json::json;
 
-const SGAP: &str = "assets/models/sgap.safetensors";
+use crate::models::SGAP;
 const SGAP_NOSCENE: &str = "assets/models/sgap_noscene.safetensors";
 
 /// Which navigator plans the routes.
@@ -46,7 +46,7 @@ pub struct PipelineArgs {
     /// or hand push-out; a held object rides on the network's own hand.
     #[arg(long)]
     no_cleanup: bool,
-    /// SGAP weights; when the file is missing the grasp optimizer answers.
+    /// SGAP weights, or `random` (the ablation); when the file is missing the grasp optimizer answers.
     #[arg(long, default_value = SGAP)]
     sgap: PathBuf,
     /// Use the grasp optimizer even when an SGAP model exists.
@@ -80,9 +80,9 @@ fn planner_of(a: &PipelineArgs, seed: u64) -> Result<(TaskPlanner, &'static str)
         let model = SgapModel::load(path).map_err(|e| format!("{}: {e}", path.display()))?;
         return Ok((planner.with_sgap(Arc::new(model)), "sgap_noscene"));
     }
-    if !a.optimizer && a.sgap.is_file() {
-        let model = SgapModel::load(&a.sgap).map_err(|e| format!("{}: {e}", a.sgap.display()))?;
-        return Ok((planner.with_sgap(Arc::new(model)), "sgap"));
+    if !a.optimizer && (a.sgap.is_file() || is_random(&a.sgap)) {
+        let model = load_sgap(&a.sgap)?;
+        return Ok((planner.with_sgap(Arc::new(model)), if is_random(&a.sgap) { "sgap_random" } else { "sgap" }));
     }
     Ok((planner, "optimizer"))
 }

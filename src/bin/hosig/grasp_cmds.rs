@@ -146,7 +146,7 @@ pub struct GraspArgs {
     /// left or right (default: right, then left).
     #[arg(long)]
     hand: Option<String>,
-    /// Trained model (a missing file is an error; `--optimizer` uses the optimizer instead).
+    /// Trained model, or `random` (the ablation); a missing file is an error (`--optimizer` uses the optimizer instead).
     #[arg(long, default_value = "assets/models/sgap.safetensors")]
     model: PathBuf,
     /// Use the grasp synthesis optimizer instead of the model.
@@ -171,7 +171,7 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
     use bevy::math::Vec3;
     use bevy_hosig::eval::cases::nav_scene;
     use bevy_hosig::grasp::body::BodyModel;
-    use bevy_hosig::grasp::select::{GraspRequest, SgapModel, grasp_glb, grasp_pose};
+    use bevy_hosig::grasp::select::{GraspRequest, grasp_glb, grasp_pose};
     use bevy_hosig::grasp::{GraspObject, ObjectPose};
     use bevy_hosig::nav::StandingFloor;
     use bevy_hosig::scene::gltf_load::load_gltf;
@@ -229,8 +229,8 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
     let body = BodyModel::canonical();
     let model = if args.optimizer {
         None
-    } else if args.model.is_file() {
-        Some(SgapModel::load(&args.model).map_err(|e| e.to_string())?)
+    } else if args.model.is_file() || crate::models::is_random(&args.model) {
+        Some(crate::models::load_sgap(&args.model)?)
     } else {
         return Err(format!(
             "{}: no such model file (train one with `hosig train sgap`, or pass --optimizer)",
@@ -277,7 +277,7 @@ pub fn grasp(args: GraspArgs) -> Result<(), String> {
 
 #[derive(Args)]
 pub struct GraspEvalArgs {
-    /// Trained model; without it the optimizer is evaluated (the upper reference).
+    /// Trained model, or `random` (the ablation); without it the optimizer is evaluated (the upper reference).
     #[arg(long)]
     model: Option<PathBuf>,
     /// First evaluation seed (>= 100000).
@@ -294,7 +294,6 @@ pub struct GraspEvalArgs {
 }
 
 pub fn grasp_eval(args: GraspEvalArgs) -> Result<(), String> {
-    use bevy_hosig::grasp::SgapModel;
     use bevy_hosig::grasp::eval::{evaluate, scene_cases};
     if !bevy_hosig::scene::is_evaluation_seed(args.first_seed) {
         return Err(format!("--first-seed {}: evaluation uses seeds from 100000 on", args.first_seed));
@@ -303,7 +302,7 @@ pub fn grasp_eval(args: GraspEvalArgs) -> Result<(), String> {
     for seed in args.first_seed..args.first_seed + args.scenes {
         cases.extend(scene_cases(seed, &["bottle", "cup", "mouse"]).map_err(|e| e.to_string())?);
     }
-    let model = args.model.as_deref().map(SgapModel::load).transpose().map_err(|e| e.to_string())?;
+    let model = args.model.as_deref().map(crate::models::load_sgap).transpose()?;
     let report = evaluate(model.as_ref(), &cases, args.candidates).map_err(|e| e.to_string())?;
     if args.json {
         println!("{}", serde_json::to_string(&report).map_err(|e| e.to_string())?);

@@ -6,6 +6,10 @@ use std::sync::Arc;
 
 use bevy_hosig::diffusion::sampler::ScoMoGen;
 use bevy_hosig::eval::realism::RealismReference;
+use bevy_hosig::grasp::SgapModel;
+
+/// The shipped SGAP weights.
+pub const SGAP: &str = "assets/models/sgap.safetensors";
 
 /// The shipped SCoMoGen weights.
 pub const SCOMOGEN: &str = "assets/models/scomogen.safetensors";
@@ -15,13 +19,28 @@ pub const RANDOM_WEIGHTS_SEED: u64 = 0x5EED_0016;
 /// SCoMoGen from `path`, or, for `random`, the shipped model's shapes and per-tensor scales filled
 /// with Gaussian noise ([`ScoMoGen::load_random`]).
 pub fn load_scomogen(path: &Path) -> Result<Arc<ScoMoGen>, String> {
-    let model = if path.as_os_str() == "random" {
+    let model = if is_random(path) {
         ScoMoGen::load_random(Path::new(SCOMOGEN), RANDOM_WEIGHTS_SEED)
             .map_err(|e| format!("--model random (the shapes of {SCOMOGEN}): {e}"))?
     } else {
         ScoMoGen::load(path).map_err(|e| format!("{}: {e}", path.display()))?
     };
     Ok(Arc::new(model))
+}
+
+/// SGAP from `path`, or, for `random`, the shipped model's shapes and scales with Gaussian noise.
+pub fn load_sgap(path: &Path) -> Result<SgapModel, String> {
+    if is_random(path) {
+        SgapModel::load_random(Path::new(SGAP), RANDOM_WEIGHTS_SEED)
+            .map_err(|e| format!("--model random (the shapes of {SGAP}): {e}"))
+    } else {
+        SgapModel::load(path).map_err(|e| format!("{}: {e}", path.display()))
+    }
+}
+
+/// Whether a model argument asks for the random-weights ablation.
+pub fn is_random(path: &Path) -> bool {
+    path.as_os_str() == "random"
 }
 
 /// The real-capture reference of the realism distance, or `None` (with the reason on stderr) when
