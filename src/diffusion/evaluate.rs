@@ -165,7 +165,7 @@ pub fn evaluate_paths(
 pub struct HandReport {
     pub windows: usize,
     pub anchors: usize,
-    /// The model's own wrists (decoded, before the contact clean-up).
+    /// The network's own wrists (decoded, before the clean-up).
     pub wrist_error_m: f32,
     pub rotation_error_deg: f32,
     pub max_wrist_error_m: f32,

@@ -1,6 +1,6 @@
 //! What a generation is asked to do, in world space: the start pose, labels per frame, pelvis
 //! waypoints, wrist anchors, finger holds and the scene. The task planner ([`crate::task`]) makes a
-//! [`MotionPlan`]; the generator ([`crate::diffusion::autoregress`]) and the contact clean-up
+//! [`MotionPlan`]; the generator ([`crate::diffusion::autoregress`]) and the clean-up
 //! ([`crate::diffusion::cleanup`]) read it.
 
 use bevy::math::{Quat, Vec2, Vec3};

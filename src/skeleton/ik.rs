@@ -1,6 +1,6 @@
 //! Inverse kinematics on the canonical skeleton: analytic two-bone chains (legs, arms) and helpers to
 //! set a joint's world rotation. Used by the corpus synthesizer (foot locks, reaching, sitting), the
-//! contact clean-up of generated motion and the grasp optimizer; engine-free.
+//! clean-up of generated motion (`diffusion::cleanup`) and the grasp optimizer; engine-free.
 
 use bevy::math::{Mat3, Quat, Vec3};
 
