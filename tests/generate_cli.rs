@@ -94,6 +94,32 @@ fn generate_moves_an_object_and_writes_a_playable_glb_with_the_metrics() {
     assert!(doc.nodes().any(|n| n.name() == Some("object:bottle:0")));
     assert!(doc.nodes().any(|n| n.name() == Some("scene")));
     assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    // The network's own frames and the played ones, measured alike.
+    for block in ["network", "played"] {
+        for key in
+            ["foot_skating_ratio", "pelvis_accel_p95_ms2", "pelvis_jump_frames", "wrist_error_m", "waypoint_error_m"]
+        {
+            assert!(v[block][key].is_number(), "{block}.{key}: {v}");
+        }
+    }
+    assert!(v["played"]["cleanup_displacement_mean_m"].as_f64().unwrap() > 0.0, "{v}");
+
+    // Without the clean-up a character plays the network's frames: nothing moved them.
+    let out = hosig()
+        .arg("generate")
+        .arg("--scene")
+        .arg(&scene)
+        .args(["--object", "bottle", "--from", &xyz(case.from), "--to", &xyz(case.to)])
+        .args(["--start", &format!("{},{}", case.start[0], case.start[1]), "--seed", "1", "--json", "--no-cleanup"])
+        .arg("--out")
+        .arg(dir.join("raw.glb"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let raw: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(raw["cleanup"], false, "{raw}");
+    assert_eq!(raw["played"]["cleanup_displacement_mean_m"].as_f64(), Some(0.0), "{raw}");
+    assert_eq!(raw["played"]["pelvis_accel_p95_ms2"], raw["network"]["pelvis_accel_p95_ms2"], "{raw}");
 }
 
 #[test]

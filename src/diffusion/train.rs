@@ -1,5 +1,5 @@
 //! Training of SCoMoGen in two stages, as in the paper: `main` trains the denoiser (diffusion loss on
-//! the clean-motion prediction, plus velocity and foot-contact losses); `control` freezes it and trains
+//! the clean-motion prediction, plus velocity, acceleration and foot-contact losses); `control` freezes it and trains
 //! the control branch (diffusion loss plus the control loss: decoded pelvis and wrists against the
 //! hints at the hinted frames). Checkpoints, a loss CSV and its plot go to the run directory.
 
@@ -47,6 +47,9 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
     pub log_every: u64,
     pub velocity_weight: f32,
+    /// Weight of the frame-to-frame change of velocity (second differences of the features): what
+    /// pops and token seams are made of.
+    pub acceleration_weight: f32,
     pub foot_weight: f32,
     pub control_weight: f32,
     /// Every `holdout_every`-th clip is held out for validation (and the quality report).
@@ -69,6 +72,7 @@ impl TrainConfig {
             checkpoint_every: 200,
             log_every: 20,
             velocity_weight: 1.0,
+            acceleration_weight: 1.0,
             foot_weight: 2.0,
             control_weight: 1.0,
             holdout_every: 20,
@@ -245,6 +249,7 @@ pub struct Losses {
     pub total: Tensor,
     pub diffusion: f64,
     pub velocity: f64,
+    pub acceleration: f64,
     pub foot: f64,
     pub control: f64,
 }
@@ -307,7 +312,9 @@ fn batch_losses(
         let l = x.dim(1)?;
         x.narrow(1, 1, l - 1)? - x.narrow(1, 0, l - 1)?
     };
-    let velocity = generated(cfg, &(vel(&pred)? - vel(&batch.clean)?)?.pad_with_zeros(1, 1, 0)?)?.sqr()?.mean_all()?;
+    let velocity_error = (vel(&pred)? - vel(&batch.clean)?)?;
+    let velocity = generated(cfg, &velocity_error.pad_with_zeros(1, 1, 0)?)?.sqr()?.mean_all()?;
+    let acceleration = generated(cfg, &vel(&velocity_error)?.pad_with_zeros(1, 2, 0)?)?.sqr()?.mean_all()?;
     // Feet that the ground truth has in contact must not move: their velocity features (m/frame, in
     // the heading frame) are pulled to zero there. Cheaper than decoding positions, and the same quantity.
     let den = stats.denormalize(&pred)?;
@@ -319,7 +326,9 @@ fn batch_losses(
     let contact = generated(cfg, &batch.contacts)?;
     let foot = ((foot_vel * &contact)?.sum_all()? / (contact.sum_all()?.to_scalar::<f32>()? as f64 + 1.0))?;
     let foot = (foot * 1e4)?; // (cm/frame)^2, comparable to the feature losses
-    let mut total = ((&diff + (&velocity * tc.velocity_weight as f64)?)? + (&foot * tc.foot_weight as f64)?)?;
+    let mut total = (((&diff + (&velocity * tc.velocity_weight as f64)?)?
+        + (&acceleration * tc.acceleration_weight as f64)?)?
+        + (&foot * tc.foot_weight as f64)?)?;
     let mut control_value = 0.0;
     if with_control {
         let decoded = decode_window(&den)?;
@@ -330,6 +339,7 @@ fn batch_losses(
     Ok(Losses {
         diffusion: diff.to_scalar::<f32>()? as f64,
         velocity: velocity.to_scalar::<f32>()? as f64,
+        acceleration: acceleration.to_scalar::<f32>()? as f64,
         foot: foot.to_scalar::<f32>()? as f64,
         control: control_value,
         total,
@@ -419,7 +429,7 @@ pub fn train(
         Some(m) => m.step,
         None => 0,
     };
-    let columns = ["loss", "diffusion", "velocity", "foot", "control", "validation"];
+    let columns = ["loss", "diffusion", "velocity", "acceleration", "foot", "control", "validation"];
     let log_path = stage_dir.join("loss.csv");
     std::fs::create_dir_all(&stage_dir).map_err(|source| LearnError::Io { path: stage_dir.clone(), source })?;
     let mut log =
@@ -481,7 +491,10 @@ pub fn train(
             if let Some(vb) = &val_batch {
                 last_val = batch_losses(&model, cfg, tc, &stats, vb, Mode::Infer)?.total.to_scalar::<f32>()? as f64;
             }
-            log.append(step, &[loss, losses.diffusion, losses.velocity, losses.foot, losses.control, last_val])?;
+            log.append(
+                step,
+                &[loss, losses.diffusion, losses.velocity, losses.acceleration, losses.foot, losses.control, last_val],
+            )?;
         }
         progress.tick(step, &[("loss", loss), ("val", last_val)]);
         if step % tc.checkpoint_every == 0 {
