@@ -30,11 +30,6 @@ pub struct ScoMoGenConfig {
     pub sample_steps: usize,
     /// Scale of hint positions before the hint encoder (m).
     pub hint_position_scale: f32,
-    /// A learned residual mix over the window's frames after the per-token output head, so that
-    /// neighbouring tokens can agree at their seams (a linear head per token alone leaves a step in
-    /// the motion every `frames_per_token` frames). Absent from models saved before it existed.
-    #[serde(default)]
-    pub output_mix: bool,
 }
 
 impl Default for ScoMoGenConfig {
@@ -53,7 +48,6 @@ impl Default for ScoMoGenConfig {
             diffusion_steps: 100,
             sample_steps: 8,
             hint_position_scale: 2.0,
-            output_mix: true,
         }
     }
 }
@@ -109,12 +103,8 @@ impl ScoMoGenConfig {
         let d = self.d_model as f64;
         let k = self.frames_per_token as f64;
         let layer = t * (4.0 * d * d + 2.0 * d * self.ff as f64) + 2.0 * t * t * d;
-        let l = self.window() as f64;
-        let mix = if self.output_mix { l * l * self.feature_dim as f64 } else { 0.0 };
-        let main = t * k * self.frame_input() as f64 * d
-            + self.layers as f64 * layer
-            + t * d * k * self.feature_dim as f64
-            + mix;
+        let main =
+            t * k * self.frame_input() as f64 * d + self.layers as f64 * layer + t * d * k * self.feature_dim as f64;
         let control = if with_control {
             t * k * (self.frame_input() + self.hint_input()) as f64 * d
                 + t * d * d
@@ -123,20 +113,5 @@ impl ScoMoGenConfig {
             0.0
         };
         2.0 * (main + control)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn configs_saved_before_the_output_mix_load_without_it() {
-        let mut json = serde_json::to_value(ScoMoGenConfig::default()).unwrap();
-        json.as_object_mut().unwrap().remove("output_mix");
-        let old: ScoMoGenConfig = serde_json::from_value(json).unwrap();
-        assert!(!old.output_mix);
-        assert!(ScoMoGenConfig::default().output_mix);
-        assert!(old.flops_per_call(false) < ScoMoGenConfig::default().flops_per_call(false));
     }
 }

@@ -177,8 +177,6 @@ pub struct Denoiser {
     blocks: Vec<Block>,
     final_norm: Norm,
     output: Linear,
-    /// `[window, window]`, zero at initialisation: frames += mix · frames (see `ScoMoGenConfig::output_mix`).
-    output_mix: Option<Tensor>,
     control: Option<ControlBranch>,
 }
 
@@ -215,12 +213,6 @@ impl Denoiser {
             blocks,
             final_norm: Norm::new(config.d_model, main.pp("final_norm"))?,
             output: linear(config.d_model, config.frames_per_token * config.feature_dim, main.pp("output"))?,
-            output_mix: if config.output_mix {
-                let l = config.window();
-                Some(main.get_with_hints((l, l), "output_mix", Init::Const(0.0))?)
-            } else {
-                None
-            },
             control,
         })
     }
@@ -250,17 +242,7 @@ impl Denoiser {
                 h = (h + x.apply(&ctrl.zero[i])?)?;
             }
         }
-        let out = self.final_norm.forward(&h, mode)?.apply(&self.output)?.reshape((b, l, cfg.feature_dim))?;
-        match &self.output_mix {
-            None => Ok(out),
-            Some(mix) => {
-                // One [window, window] x [window, batch * features] product instead of a batched one.
-                let f = cfg.feature_dim;
-                let columns = out.transpose(0, 1)?.contiguous()?.reshape((l, b * f))?;
-                let mixed = mix.matmul(&columns)?.reshape((l, b, f))?.transpose(0, 1)?;
-                out + mixed
-            }
-        }
+        self.final_norm.forward(&h, mode)?.apply(&self.output)?.reshape((b, l, cfg.feature_dim))
     }
 }
 
