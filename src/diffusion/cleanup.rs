@@ -396,10 +396,28 @@ pub const SMOOTH_SIGMA: f32 = 1.5;
 /// the stream's last frames arrive.
 pub const SMOOTH_RADIUS: usize = 4;
 
+/// Fastest vertical pelvis motion the played frames keep (m per frame), below the 3 cm the reports
+/// count as a jump. Why: the network crouches and stands up faster than that in places (the
+/// `network` block counts them), and a key-pose blend adds its own drop on top.
+pub const MAX_PELVIS_STEP: f32 = 0.025;
+
+/// Limits the pelvis' vertical motion per frame to [`MAX_PELVIS_STEP`], continuing from the height
+/// of the frame before `poses` (`previous`, updated): a faster drop or rise is followed at that speed
+/// and caught up after it. Causal, so batches chain exactly.
+fn limit_pelvis_speed(poses: &mut [Pose], previous: &mut Option<f32>) {
+    for pose in poses {
+        if let Some(prev) = *previous {
+            let step = (pose.root_translation.y - prev).clamp(-MAX_PELVIS_STEP, MAX_PELVIS_STEP);
+            pose.root_translation.y = prev + step;
+        }
+        *previous = Some(pose.root_translation.y);
+    }
+}
+
 /// The clean-up of one motion stream: consecutive batches of network frames become played frames.
 /// Stages, in order: a short centred temporal smoothing of the root and every joint rotation (the
 /// network's 5-frame tokens leave steps at their seams, docs/MODELS.md; the `network` report block
-/// still shows them), the key-pose blend, footsteps, arms onto hand anchors and hands out of the
+/// still shows them), the key-pose blend, the pelvis speed limit, footsteps, arms onto hand anchors and hands out of the
 /// scene. The smoothing needs [`SMOOTH_RADIUS`] frames of look-ahead, so [`Cleanup::push`] returns
 /// the frames that are final so far; the footstep state carries from one batch to the next.
 #[derive(Clone, Debug, Default)]
@@ -409,6 +427,8 @@ pub struct Cleanup {
     network: Vec<Pose>,
     /// Played frames handed out so far.
     emitted: usize,
+    /// Pelvis height of the last played frame.
+    pelvis_y: Option<f32>,
 }
 
 impl Cleanup {
@@ -430,6 +450,7 @@ impl Cleanup {
         let first = self.emitted;
         let mut batch: Vec<Pose> = (first..limit).map(|f| smoothed(&self.network, f)).collect();
         blend_key_poses(&mut batch, first, inputs.keys);
+        limit_pelvis_speed(&mut batch, &mut self.pelvis_y);
         self.feet.apply(skeleton, &mut batch, inputs.floor_y);
         reach_hand_anchors(skeleton, &mut batch, first, inputs.hands);
         if let Some(scene) = inputs.scene {
@@ -632,5 +653,23 @@ mod tests {
             out.windows(2).map(|w| (w[1].root_translation.y - w[0].root_translation.y).abs()).collect();
         assert!(jumps.iter().all(|j| *j < 0.03), "largest step {:?}", jumps.iter().copied().fold(0.0, f32::max));
         assert!((out[39].root_translation.y - poses[39].root_translation.y).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_fast_crouch_is_played_at_the_pelvis_speed_limit_and_caught_up() {
+        let sk = Skeleton::canonical();
+        let mut poses: Vec<Pose> = (0..60).map(|_| crate::skeleton::standing_pose(&sk)).collect();
+        // The network drops the pelvis 30 cm in 5 frames (6 cm per frame) and stays down.
+        for (f, p) in poses.iter_mut().enumerate().skip(20) {
+            p.root_translation.y -= 0.06 * (f - 19).min(5) as f32;
+        }
+        let mut c = Cleanup::default();
+        let mut out = c.push(&sk, &poses[..30], false, &CleanupInputs::default());
+        out.extend(c.push(&sk, &poses[30..], true, &CleanupInputs::default()));
+        let steps: Vec<f32> =
+            out.windows(2).map(|w| (w[1].root_translation.y - w[0].root_translation.y).abs()).collect();
+        assert!(steps.iter().all(|s| *s <= MAX_PELVIS_STEP + 1e-5), "{steps:?}");
+        assert!(steps.iter().any(|s| *s > MAX_PELVIS_STEP - 1e-4), "the limit is reached: {steps:?}");
+        assert!((out[59].root_translation.y - poses[59].root_translation.y).abs() < 1e-5, "caught up");
     }
 }
