@@ -398,7 +398,8 @@ pub const SMOOTH_RADIUS: usize = 4;
 
 /// Fastest vertical pelvis motion the played frames keep (m per frame), below the 3 cm the reports
 /// count as a jump. Why: the network crouches and stands up faster than that in places (the
-/// `network` block counts them), and a key-pose blend adds its own drop on top.
+/// `network` block counts them). Key-pose blends already stay under [`KEY_BLEND_MAX_DROP`] by their
+/// width, so this limit acts where the network itself crouches fast (alone or on top of a blend).
 pub const MAX_PELVIS_STEP: f32 = 0.025;
 
 /// Limits the pelvis' vertical motion per frame to [`MAX_PELVIS_STEP`], continuing from the height
@@ -417,8 +418,8 @@ fn limit_pelvis_speed(poses: &mut [Pose], previous: &mut Option<f32>) {
 /// The clean-up of one motion stream: consecutive batches of network frames become played frames.
 /// Stages, in order: a short centred temporal smoothing of the root and every joint rotation (the
 /// network's 5-frame tokens leave steps at their seams, docs/MODELS.md; the `network` report block
-/// still shows them), the key-pose blend, the pelvis speed limit, footsteps, arms onto hand anchors and hands out of the
-/// scene. The smoothing needs [`SMOOTH_RADIUS`] frames of look-ahead, so [`Cleanup::push`] returns
+/// still shows them), the key-pose blend, the pelvis speed limit, footsteps, arms onto hand anchors
+/// and hands out of the scene. The smoothing needs [`SMOOTH_RADIUS`] frames of look-ahead, so [`Cleanup::push`] returns
 /// the frames that are final so far; the footstep state carries from one batch to the next.
 #[derive(Clone, Debug, Default)]
 pub struct Cleanup {

@@ -1,7 +1,7 @@
 //! Training of SCoMoGen in two stages, as in the paper: `main` trains the denoiser (diffusion loss on
-//! the clean-motion prediction, plus velocity, acceleration and foot-contact losses); `control` freezes it and trains
-//! the control branch (diffusion loss plus the control loss: decoded pelvis and wrists against the
-//! hints at the hinted frames). Checkpoints, a loss CSV and its plot go to the run directory.
+//! the clean-motion prediction, plus velocity, acceleration and foot-contact losses); `control`
+//! freezes it and trains the control branch (diffusion loss plus the control loss: decoded pelvis
+//! and wrists against the hints at the hinted frames). Checkpoints, a loss CSV and its plot go to the run directory.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
