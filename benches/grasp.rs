@@ -27,10 +27,10 @@ fn model() -> SgapModel {
     // SGAP_MODEL names another model file (a training run's output).
     let path = std::env::var("SGAP_MODEL").unwrap_or_else(|_| "assets/models/sgap.safetensors".into());
     let shipped = Path::new(&path);
-    if shipped.is_file() {
-        if let Ok(m) = SgapModel::load(shipped) {
-            return m;
-        }
+    if shipped.is_file()
+        && let Ok(m) = SgapModel::load(shipped)
+    {
+        return m;
     }
     let stats = SgapStats { input_mean: vec![0.0; ENCODER_DIM], input_std: vec![1.0; ENCODER_DIM] };
     let trainer = SgapTrainer::new(&SgapConfig::default(), stats, &Device::Cpu).expect("model");

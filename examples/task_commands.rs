@@ -200,7 +200,7 @@ fn keys_to_command(
         commands.trigger(IssueTask::new(npc, HosigTask::StandUp).replacing());
     }
     if keys.just_pressed(KeyCode::KeyC) {
-        commands.trigger(CancelTask { character: npc });
+        commands.trigger(CancelTask::current(npc));
     }
 }
 

@@ -29,7 +29,14 @@ const COMPONENT_F32: u32 = 5126;
 pub enum GlbError {
     /// An item refers to another item that does not exist.
     #[error("{what} refers to index {index}, but only {available} exist")]
-    InvalidReference { what: String, index: usize, available: usize },
+    InvalidReference {
+        /// The referring item and field, e.g. `node 3 (hips) mesh`.
+        what: String,
+        /// The index it holds.
+        index: usize,
+        /// How many items of the referred kind exist (valid indices are `0..available`).
+        available: usize,
+    },
     /// Data that glTF requires to be finite holds a NaN or an infinity.
     #[error("{0} contains a non-finite value")]
     NonFinite(String),
@@ -63,11 +70,15 @@ impl From<GlbError> for io::Error {
 /// A PBR metallic-roughness material with constant factors (no textures).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
+    /// Material name, written to the file.
     pub name: String,
     /// Linear RGBA.
     pub base_color: [f32; 4],
+    /// Metallic factor (0 = dielectric, 1 = metal).
     pub metallic: f32,
+    /// Perceptual roughness factor (0 = mirror-smooth, 1 = fully rough).
     pub roughness: f32,
+    /// Whether back faces are rendered too (glTF `doubleSided`).
     pub double_sided: bool,
 }
 
@@ -149,12 +160,17 @@ impl Primitive {
 /// rotation, unit scale).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Node {
+    /// Node name; `None` writes an unnamed node.
     pub name: Option<String>,
+    /// Translation relative to the parent; `None` is no translation.
     pub translation: Option<Vec3>,
+    /// Rotation relative to the parent; `None` is the identity.
     pub rotation: Option<Quat>,
+    /// Scale relative to the parent; `None` is unit scale.
     pub scale: Option<Vec3>,
     /// Node indices; each node may have at most one parent.
     pub children: Vec<usize>,
+    /// Mesh index drawn at this node.
     pub mesh: Option<usize>,
     /// Skin index; only meaningful together with `mesh`.
     pub skin: Option<usize>,
@@ -214,6 +230,7 @@ impl Node {
 /// A skin: the joint nodes a skinned mesh's `JOINTS_0` indices refer to.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Skin {
+    /// Skin name; `None` writes an unnamed skin.
     pub name: Option<String>,
     /// Node indices; `JOINTS_0` value `i` means `joints[i]`.
     pub joints: Vec<usize>,
@@ -226,8 +243,10 @@ pub struct Skin {
 /// How an animation sampler interpolates between keyframes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Interpolation {
+    /// Linear interpolation (a slerp for rotations); the default.
     #[default]
     Linear,
+    /// Each keyframe's value holds until the next keyframe.
     Step,
 }
 
@@ -243,8 +262,11 @@ impl Interpolation {
 /// Keyframe values of one animated node property, one per keyframe time.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ChannelValues {
+    /// Node translations.
     Translation(Vec<Vec3>),
+    /// Node rotations.
     Rotation(Vec<Quat>),
+    /// Node scales.
     Scale(Vec<Vec3>),
 }
 
@@ -268,10 +290,13 @@ impl ChannelValues {
 /// One animated property of one node.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AnimationChannel {
+    /// Index of the animated node.
     pub node: usize,
     /// Keyframe times in seconds, strictly increasing.
     pub times: Vec<f32>,
+    /// The property animated and its value at each keyframe, as many as `times`.
     pub values: ChannelValues,
+    /// How values are interpolated between keyframes.
     pub interpolation: Interpolation,
 }
 

@@ -59,6 +59,7 @@ const FINGER_RADII: [[f32; 4]; 5] = [
 /// A generated mannequin mesh in the rest pose, in world space (metres, Y up, facing +Z).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct HumanoidMesh {
+    /// Vertex positions in the rest pose (world, metres).
     pub positions: Vec<Vec3>,
     /// Smooth, unit, outward vertex normals.
     pub normals: Vec<Vec3>,

@@ -6,6 +6,9 @@
 //! The algorithms live in engine-free modules ([`skeleton`], [`motion`], [`bvh`], [`rig`]) that can be
 //! tested and benchmarked alone; [`plugin`] only moves data between the ECS and them.
 
+// Every public item says what it is (the build warns, and CI's clippy denies warnings).
+#![warn(missing_docs)]
+
 pub mod bvh;
 #[cfg(feature = "training")]
 pub mod corpus;
@@ -52,15 +55,18 @@ pub unsafe fn single_threaded_candle() {
 pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};
     pub use crate::plugin::{
-        BackgroundPriority, CancelTask, HosigCharacter, HosigModels, HosigModelsPlugin, HosigObject, HosigPlugins,
-        HosigScene, HosigScenePlugin, HosigSystems, HosigTask, HosigTasksPlugin, IssueTask, TaskCompleted, TaskFailed,
-        TaskId, TaskProgress, TaskQueue, TaskStarted,
+        BackgroundPriority, CancelTask, CharacterSettings, ClearQueue, EMBEDDED_HUMANOID, HosigCharacter, HosigModels,
+        HosigModelsPlugin, HosigObject, HosigPlugins, HosigScene, HosigScenePlugin, HosigSystems, HosigTask,
+        HosigTasksPlugin, IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed, TaskId, TaskProgress,
+        TaskQueue, TaskStarted, TaskStatus,
     };
-    pub use crate::plugin::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PosePlayback, PoseSystems};
+    pub use crate::plugin::{
+        BodyMask, BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PoseBlend, PosePlayback, PoseSystems,
+    };
     #[cfg(feature = "viewer")]
     pub use crate::plugin::{HosigDebugPlugin, HosigDebugView};
     pub use crate::rig::RigMap;
-    pub use crate::skeleton::{Pose, Skeleton};
+    pub use crate::skeleton::{Hand, Pose, Skeleton};
     pub use crate::task::{ChairRef, TaskFailure, TaskPhase};
 }
 

@@ -40,11 +40,15 @@ pub const GENERATOR: &str = "hosig-apartment-1";
 pub struct ApartmentConfig {
     /// Outer size along X and Z (metres).
     pub width: Option<f32>,
+    /// Outer size along Z (metres); drawn from 8-12 m when `None` (the width from 9-15 m).
     pub depth: Option<f32>,
     /// Number of rooms (at least 2).
     pub rooms: Option<usize>,
+    /// Height of the walls above the floor (metres).
     pub wall_height: f32,
+    /// Thickness of every wall (metres).
     pub wall_thickness: f32,
+    /// Height of each doorway's opening, up to the lintel (metres).
     pub door_height: f32,
     /// Clear doorway widths are drawn from this range.
     pub door_width: [f32; 2],
@@ -52,6 +56,7 @@ pub struct ApartmentConfig {
     pub floor_height: f32,
     /// Small objects per room (storage rooms get twice as many).
     pub objects_per_room: [usize; 2],
+    /// At most this many free standing points per room, at least 0.5 m apart (fewer when they do not fit).
     pub free_points_per_room: usize,
     /// Minimum distance of a free standing point to any obstacle cell.
     pub free_clearance: f32,
@@ -106,7 +111,9 @@ impl Part {
 /// A generated apartment: its nodes and what is known about them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Apartment {
+    /// Every node: floor and walls, furniture and chairs, then the small objects.
     pub parts: Vec<Part>,
+    /// Rooms, doors, surfaces, chairs, objects and free points, as written to the GLB root's `extras`.
     pub metadata: SceneMetadata,
 }
 

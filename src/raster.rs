@@ -86,6 +86,7 @@ pub struct Canvas<'a> {
 }
 
 impl<'a> Canvas<'a> {
+    /// A canvas over the whole of `img`.
     pub fn new(img: &'a mut RgbImage) -> Self {
         let (w, h) = img.dimensions();
         Self { img, clip: [0, 0, w as i64, h as i64] }
@@ -98,12 +99,14 @@ impl<'a> Canvas<'a> {
         Canvas { img: self.img, clip }
     }
 
+    /// Sets one pixel to `c` (nothing outside the clip).
     pub fn put(&mut self, x: i64, y: i64, c: Color) {
         if x >= self.clip[0] && y >= self.clip[1] && x < self.clip[2] && y < self.clip[3] {
             self.img.put_pixel(x as u32, y as u32, Rgb(c));
         }
     }
 
+    /// Fills the rectangle with `c`, clipped.
     pub fn fill(&mut self, r: Rect, c: Color) {
         for y in r.y.max(self.clip[1])..(r.y + r.h).min(self.clip[3]) {
             for x in r.x.max(self.clip[0])..(r.x + r.w).min(self.clip[2]) {
@@ -112,6 +115,7 @@ impl<'a> Canvas<'a> {
         }
     }
 
+    /// A one-pixel border along the inside of the rectangle.
     pub fn outline(&mut self, r: Rect, c: Color) {
         self.fill(Rect { h: 1, ..r }, c);
         self.fill(Rect { y: r.y + r.h - 1, h: 1, ..r }, c);
@@ -119,6 +123,8 @@ impl<'a> Canvas<'a> {
         self.fill(Rect { x: r.x + r.w - 1, w: 1, ..r }, c);
     }
 
+    /// A filled disc: every pixel whose centre lies within `radius` (at least 0.5 px) of `centre`, pixel
+    /// coordinates; nothing when `centre` is not finite.
     pub fn disc(&mut self, centre: Vec2, radius: f32, c: Color) {
         if !centre.is_finite() {
             return;
@@ -133,6 +139,8 @@ impl<'a> Canvas<'a> {
         }
     }
 
+    /// A circle of `radius` around `centre` drawn with a pen `width` pixels wide; nothing when not finite
+    /// or when the radius exceeds 4096 px.
     pub fn ring(&mut self, centre: Vec2, radius: f32, width: f32, c: Color) {
         if !(centre.is_finite() && radius.is_finite()) || radius > 4096.0 {
             return;
@@ -206,15 +214,21 @@ fn clip_segment(a: Vec2, b: Vec2, lo: Vec2, hi: Vec2) -> Option<(Vec2, Vec2)> {
     Some((a + d * t0, a + d * t1))
 }
 
+/// An axis-aligned pixel rectangle: top-left corner (x, y), width and height; it covers x..x + w, y..y + h.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Rect {
+    /// Left edge (first column), pixels.
     pub x: i64,
+    /// Top edge (first row), pixels.
     pub y: i64,
+    /// Width in pixels.
     pub w: i64,
+    /// Height in pixels.
     pub h: i64,
 }
 
 impl Rect {
+    /// The rectangle's centre, pixel coordinates.
     pub fn centre(&self) -> Vec2 {
         Vec2::new(self.x as f32 + self.w as f32 * 0.5, self.y as f32 + self.h as f32 * 0.5)
     }

@@ -32,7 +32,7 @@ fn lowest_hand_over_surface(clip: &CorpusClip, sk: &Skeleton) -> f32 {
     let (Some(object), Some(g)) = (&clip.object, clip.grasps.first()) else { return f32::INFINITY };
     let n = clip.clip.frame_count();
     let mut lowest = f32::INFINITY;
-    let mut release_jump = 0.0f32;
+    let _release_jump = 0.0f32;
     for f in (0..=g.grasp_frame).chain(g.release_frame..n) {
         let rest = object.positions[f];
         let w = sk.forward_kinematics(&clip.clip.pose(f));

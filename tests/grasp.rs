@@ -24,7 +24,7 @@ fn temp(name: &str) -> PathBuf {
     dir
 }
 
-fn small_dataset(dir: &PathBuf, samples: usize, workers: usize) -> GraspDataset {
+fn small_dataset(dir: &std::path::Path, samples: usize, workers: usize) -> GraspDataset {
     let config = DatasetConfig { samples, workers, first_seed: 40, ..DatasetConfig::default() };
     let manifest = build_dataset(dir, &config, false).expect("data set");
     assert_eq!(manifest.count, samples);

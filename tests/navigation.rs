@@ -106,7 +106,7 @@ fn generated_apartments_are_deterministic_furnished_and_round_trip_through_glb()
     }
     // Free points in every room.
     for r in &m.rooms {
-        assert!(m.free_point_rooms.iter().any(|id| *id == r.id), "no free point in {} ({})", r.id, r.kind);
+        assert!(m.free_point_rooms.contains(&r.id), "no free point in {} ({})", r.id, r.kind);
     }
 
     let path = temp("apartment7.glb");

@@ -1,5 +1,5 @@
 //! Headless Bevy tests of the pose pipeline: binding a skinned character, playing a clip onto its
-//! joints, and surviving game code that despawns joints.
+//! joints, blending with the game's own animation, and surviving game code that despawns joints.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -8,7 +8,7 @@ use bevy::mesh::skinning::SkinnedMesh;
 use bevy::prelude::*;
 use bevy::time::TimeUpdateStrategy;
 use bevy_hosig::motion::{ActionLabel, MotionClip};
-use bevy_hosig::plugin::{BoundRig, HosigPosePlugin, HosigRig, PosePlayback, RigBindError};
+use bevy_hosig::plugin::{BodyMask, BoundRig, HosigPosePlugin, HosigRig, PoseBlend, PosePlayback, RigBindError};
 use bevy_hosig::skeleton::*;
 
 fn app() -> App {
@@ -127,4 +127,83 @@ fn despawned_joints_and_characters_do_not_panic() {
     app.update();
     app.world_mut().entity_mut(character).despawn();
     app.update();
+}
+
+/// The game's own animation, written where an `AnimationPlayer` writes (`AnimationSystems`, after
+/// rigs are bound and before our poses are applied): the left elbow and left knee bent about X,
+/// every frame.
+#[derive(Resource, Clone)]
+struct GameJoints(Vec<Entity>);
+
+const GAME_BEND: f32 = 1.0;
+
+fn game_animation(joints: Res<GameJoints>, mut transforms: Query<&mut Transform>) {
+    for j in [LEFT_ELBOW, LEFT_KNEE] {
+        transforms.get_mut(joints.0[j]).unwrap().rotation = Quat::from_rotation_x(GAME_BEND);
+    }
+}
+
+/// A character playing our walk (the elbow turns about Y, the knee stays straight) under a game
+/// animation that bends the elbow and the knee about X.
+fn blended_app(blend: PoseBlend) -> (App, Entity, Vec<Entity>, Arc<MotionClip>) {
+    let mut app = app();
+    let (character, joints) = spawn_character(app.world_mut(), |j| JOINT_NAMES[j].to_string());
+    let clip = Arc::new(walking_clip());
+    app.world_mut().entity_mut(character).insert((PosePlayback::looping(clip.clone()), blend));
+    app.insert_resource(GameJoints(joints.clone()))
+        .add_systems(PostUpdate, game_animation.in_set(bevy::app::AnimationSystems));
+    (app, character, joints, clip)
+}
+
+fn rotation(app: &App, joint: Entity) -> Quat {
+    app.world().get::<Transform>(joint).unwrap().rotation
+}
+
+#[test]
+fn a_body_mask_takes_the_upper_body_from_the_game_and_the_legs_from_us() {
+    let (mut app, character, joints, clip) = blended_app(PoseBlend::masked(BodyMask::LowerBody));
+    for _ in 0..10 {
+        app.update();
+    }
+    let game = Quat::from_rotation_x(GAME_BEND);
+    let ours = clip.sample(app.world().get::<PosePlayback>(character).unwrap().time);
+    assert!(rotation(&app, joints[LEFT_ELBOW]).angle_between(game) < 1e-4, "the arm is the game's");
+    let knee = rotation(&app, joints[LEFT_KNEE]);
+    assert!(knee.angle_between(ours.local_rotations[LEFT_KNEE]) < 1e-4, "the leg is ours: {knee}");
+    assert!(app.world().get::<Transform>(joints[PELVIS]).unwrap().translation.z > 0.1, "and the walk");
+    app.world_mut().entity_mut(character).insert(PoseBlend::masked(BodyMask::UpperBody));
+    app.update();
+    let ours = clip.sample(app.world().get::<PosePlayback>(character).unwrap().time);
+    let elbow = rotation(&app, joints[LEFT_ELBOW]);
+    assert!(
+        elbow.angle_between(ours.local_rotations[LEFT_ELBOW]) < 1e-4,
+        "{elbow} vs {}",
+        ours.local_rotations[LEFT_ELBOW]
+    );
+    assert!(rotation(&app, joints[LEFT_KNEE]).angle_between(game) < 1e-4);
+}
+
+#[test]
+fn a_blend_weight_mixes_the_two_and_fades_control_back_to_the_game() {
+    let (mut app, character, joints, clip) =
+        blended_app(PoseBlend { weight: 0.5, target: 0.5, ..PoseBlend::default() });
+    for _ in 0..5 {
+        app.update();
+    }
+    let game = Quat::from_rotation_x(GAME_BEND);
+    let ours = clip.sample(app.world().get::<PosePlayback>(character).unwrap().time).local_rotations[LEFT_ELBOW];
+    let elbow = rotation(&app, joints[LEFT_ELBOW]);
+    // (f32 `angle_between` resolves about 7e-4 rad near zero.)
+    assert!(elbow.angle_between(game.slerp(ours, 0.5)) < 2e-3, "half way: {elbow}");
+    assert!(elbow.angle_between(game) > 0.3 && elbow.angle_between(ours) > 0.3, "neither alone: {elbow}");
+    // Hand control back to the game over 0.5 s: the weight falls 2 per second, one step a frame.
+    app.world_mut().get_mut::<PoseBlend>(character).unwrap().fade_to(0.0, 0.5);
+    let mut weights = Vec::new();
+    for _ in 0..12 {
+        app.update();
+        weights.push(app.world().get::<PoseBlend>(character).unwrap().weight);
+    }
+    assert!(weights.windows(2).all(|w| w[1] <= w[0] && w[0] - w[1] <= 2.0 / 30.0 + 1e-5), "{weights:?}");
+    assert_eq!(*weights.last().unwrap(), 0.0);
+    assert!(rotation(&app, joints[LEFT_ELBOW]).angle_between(game) < 1e-4, "the game's pose alone");
 }

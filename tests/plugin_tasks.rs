@@ -17,7 +17,7 @@ use bevy_hosig::plugin::*;
 use bevy_hosig::scene::TriangleScene;
 use bevy_hosig::scene::shapes::cuboid;
 use bevy_hosig::task::testing::*;
-use bevy_hosig::task::{TaskFailure, TaskPhase};
+use bevy_hosig::task::{TaskFailure, TaskPhase, TaskPlannerConfig};
 
 #[derive(Resource, Default)]
 struct Log {
@@ -57,7 +57,7 @@ fn spawn(app: &mut App) -> TestLevel {
 }
 
 /// Updates until `done` holds (false after `max` updates).
-fn run_until(app: &mut App, max: usize, done: impl Fn(&App) -> bool) -> bool {
+fn run_until(app: &mut App, max: usize, mut done: impl FnMut(&App) -> bool) -> bool {
     for _ in 0..max {
         app.update();
         if done(app) {
@@ -246,7 +246,7 @@ fn cancelled_and_replaced_tasks_report_cancelled() {
     let w = spawn(&mut app);
     let a = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
     assert!(run_until(&mut app, 1000, |x| playing(x, w.character)));
-    app.world_mut().commands().trigger(CancelTask { character: w.character });
+    app.world_mut().commands().trigger(CancelTask::current(w.character));
     assert!(run_until(&mut app, 10, |x| finished(x, a)));
     assert_eq!(failure(&app, a), Some(TaskFailure::Cancelled));
 
@@ -260,6 +260,201 @@ fn cancelled_and_replaced_tasks_report_cancelled() {
     // The replaced relocation put the object back where it was (it had not been put down).
     let t = app.world().get::<Transform>(w.bottle).unwrap();
     assert!(t.translation.distance(TEST_BOTTLE) < 1e-5, "{}", t.translation);
+}
+
+/// What one character's observers heard (entity events on that character only).
+#[derive(Component, Default)]
+struct Heard {
+    started: Vec<TaskId>,
+    completed: Vec<TaskId>,
+    failed: Vec<(TaskId, TaskFailure)>,
+}
+
+fn observe_results(app: &mut App, character: Entity) {
+    let mut e = app.world_mut().entity_mut(character);
+    e.insert(Heard::default());
+    e.observe(|ev: On<TaskStarted>, mut h: Query<&mut Heard>| h.get_mut(ev.character).unwrap().started.push(ev.task));
+    e.observe(|ev: On<TaskCompleted>, mut h: Query<&mut Heard>| {
+        h.get_mut(ev.character).unwrap().completed.push(ev.task)
+    });
+    e.observe(|ev: On<TaskFailed>, mut h: Query<&mut Heard>| {
+        h.get_mut(ev.character).unwrap().failed.push((ev.task, ev.reason.clone()))
+    });
+}
+
+#[test]
+fn results_are_entity_events_on_their_character_and_the_status_follows_the_task() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let other = app.world_mut().spawn((HosigCharacter, Transform::from_xyz(-2.0, 0.0, -2.0))).id();
+    observe_results(&mut app, w.character);
+    observe_results(&mut app, other);
+    let goal = Vec2::new(2.5, 2.0);
+    let a = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
+    let b = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.0, -1.0) }));
+    assert!(run_until(&mut app, 100, |x| x.world().get::<TaskStatus>(w.character).unwrap().current.is_some()));
+    let status = app.world().get::<TaskStatus>(w.character).unwrap().clone();
+    assert_eq!((status.current, status.queued), (Some(a), 1), "{status:?}");
+    assert!(run_until(&mut app, 1000, |x| playing(x, w.character)));
+    let mut last = 0.0;
+    assert!(run_until(&mut app, 2000, |x| {
+        let s = x.world().get::<TaskStatus>(w.character).unwrap();
+        if s.current == Some(a) {
+            assert!(s.progress >= last && s.progress <= 1.0, "progress {} after {last}", s.progress);
+            last = s.progress;
+            assert_eq!(s.phase, Some(TaskPhase::Approaching));
+        }
+        finished(x, a)
+    }));
+    assert!(last > 0.5, "progress reached {last}");
+    assert!(run_until(&mut app, 2000, |x| finished(x, b)));
+    app.update();
+    assert_eq!(*app.world().get::<TaskStatus>(w.character).unwrap(), TaskStatus::default(), "idle again");
+    let heard = app.world().get::<Heard>(w.character).unwrap();
+    assert_eq!((heard.started.as_slice(), heard.completed.as_slice()), ([a, b].as_slice(), [a, b].as_slice()));
+    assert!(heard.failed.is_empty());
+    let quiet = app.world().get::<Heard>(other).unwrap();
+    assert!(quiet.started.is_empty() && quiet.completed.is_empty() && quiet.failed.is_empty());
+}
+
+#[test]
+fn queued_tasks_are_cancelled_by_id_or_cleared_and_each_reports_it() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    observe_results(&mut app, w.character);
+    let go = |x: f32| HosigTask::GoTo { target: Vec2::new(x, 2.0) };
+    let a = issue(&mut app, IssueTask::new(w.character, go(2.5)));
+    let b = issue(&mut app, IssueTask::new(w.character, go(2.0)));
+    let c = issue(&mut app, IssueTask::new(w.character, go(1.5)));
+    let d = issue(&mut app, IssueTask::new(w.character, go(1.0)));
+    assert!(run_until(&mut app, 1000, |x| playing(x, w.character)));
+    // A queued task by id leaves the queue; the running one goes on.
+    app.world_mut().commands().trigger(CancelTask::task(w.character, c));
+    app.update();
+    assert_eq!(failure(&app, c), Some(TaskFailure::Cancelled));
+    assert!(!finished(&app, a));
+    assert_eq!(app.world().get::<TaskStatus>(w.character).unwrap().queued, 2);
+    // An id the character does not have changes nothing.
+    app.world_mut().commands().trigger(CancelTask::task(w.character, TaskId(u64::MAX)));
+    app.update();
+    assert_eq!(app.world().get::<TaskStatus>(w.character).unwrap().queued, 2);
+    // Clearing drops b and d; the running task by its id ends too.
+    app.world_mut().commands().trigger(ClearQueue { character: w.character });
+    app.world_mut().commands().trigger(CancelTask::task(w.character, a));
+    assert!(run_until(&mut app, 10, |x| finished(x, a)));
+    for id in [a, b, d] {
+        assert_eq!(failure(&app, id), Some(TaskFailure::Cancelled), "{id:?}");
+    }
+    let heard = app.world().get::<Heard>(w.character).unwrap();
+    assert_eq!(heard.failed.len(), 4, "one result per task: {:?}", heard.failed);
+    assert_eq!(heard.started, [a], "the dropped tasks never started");
+    app.update();
+    assert_eq!(*app.world().get::<TaskStatus>(w.character).unwrap(), TaskStatus::default());
+    // A replacing task cancels what was queued too.
+    let e = issue(&mut app, IssueTask::new(w.character, go(2.5)));
+    let f = issue(&mut app, IssueTask::new(w.character, go(2.0)));
+    let g = issue(&mut app, IssueTask::new(w.character, go(1.5)).replacing());
+    assert!(run_until(&mut app, 2000, |x| finished(x, g)));
+    assert_eq!(failure(&app, f), Some(TaskFailure::Cancelled));
+    assert!(finished(&app, e));
+    // A task for an entity that is not a character fails instead of vanishing.
+    let stranger = app.world_mut().spawn(Transform::default()).id();
+    let h = issue(&mut app, IssueTask::new(stranger, go(1.0)));
+    app.update();
+    assert!(matches!(failure(&app, h), Some(TaskFailure::CharacterMissing(_))), "{:?}", failure(&app, h));
+}
+
+#[test]
+fn per_character_settings_change_the_walk_and_bad_ones_fail_typed() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let goal = HosigTask::GoTo { target: Vec2::new(2.5, 2.0) };
+    let frames = |app: &mut App, id: TaskId| {
+        let mut total = 0;
+        assert!(run_until(app, 3000, |x| {
+            if let Some(a) = x.world().get::<ActiveTask>(w.character).filter(|a| a.id == id) {
+                total = total.max(a.timeline.total_frames);
+            }
+            finished(x, id)
+        }));
+        assert_eq!(failure(app, id), None);
+        total
+    };
+    let normal = issue(&mut app, IssueTask::new(w.character, goal.clone()));
+    let normal_frames = frames(&mut app, normal);
+    // Back to the start, then the same walk at half the speed.
+    let back = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(0.0, -1.5) }));
+    assert!(run_until(&mut app, 3000, |x| finished(x, back)));
+    let speed = TaskPlannerConfig::default().walk_speed / 2.0;
+    app.world_mut().entity_mut(w.character).insert(CharacterSettings { walk_speed: Some(speed), ..Default::default() });
+    let slow = issue(&mut app, IssueTask::new(w.character, goal.clone()));
+    let slow_frames = frames(&mut app, slow);
+    assert!(slow_frames as f32 > normal_frames as f32 * 1.4, "{slow_frames} vs {normal_frames} frames");
+    app.world_mut().entity_mut(w.character).insert(CharacterSettings { walk_speed: Some(-1.0), ..Default::default() });
+    let bad = issue(&mut app, IssueTask::new(w.character, goal));
+    assert!(run_until(&mut app, 1000, |x| finished(x, bad)));
+    assert!(matches!(failure(&app, bad), Some(TaskFailure::InvalidSettings(_))), "{:?}", failure(&app, bad));
+}
+
+/// A kinematic character controller: applies the published root motion (a game's would collide).
+fn controller(mut npcs: Query<(&mut Transform, &RootMotion), With<Controlled>>) {
+    for (mut t, m) in &mut npcs {
+        t.translation += m.delta;
+        t.rotation = Quat::from_rotation_y(m.yaw_delta) * t.rotation;
+    }
+}
+
+#[derive(Component)]
+struct Controlled;
+
+#[test]
+fn published_root_motion_leaves_the_transform_to_the_game() {
+    let mut app = app();
+    app.add_systems(Update, controller.after(HosigSystems::Apply));
+    let w = spawn(&mut app);
+    let start = app.world().get::<Transform>(w.character).unwrap().translation;
+    app.world_mut().entity_mut(w.character).insert(RootMotionMode::Publish);
+    let goal = Vec2::new(2.5, 2.0);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
+    // Nothing applies the motion: the character stays, the plan walks on, the body is drawn at the
+    // character (its model-space pose stays near the origin).
+    let (mut path, mut moving) = (0.0f32, 0usize);
+    assert!(run_until(&mut app, 2000, |a| {
+        let m = a.world().get::<RootMotion>(w.character).unwrap();
+        path += m.delta.length();
+        moving += usize::from(m.velocity.length() > 0.2);
+        let pose = a.world().get::<CurrentPose>(w.character).unwrap().0.as_ref();
+        assert!(pose.is_none_or(|p| Vec2::new(p.root_translation.x, p.root_translation.z).length() < 0.3));
+        finished(a, id)
+    }));
+    assert_eq!(failure(&app, id), None);
+    let t = app.world().get::<Transform>(w.character).unwrap().translation;
+    assert!((t - start).length() < 1e-5, "the plugin left the transform alone: {t}");
+    let straight = goal.distance(Vec2::new(start.x, start.z));
+    assert!(path > 0.8 * straight && path < 3.0 * straight, "the published walk: {path} m for {straight} m");
+    assert!(moving > 30, "a walking velocity was published on {moving} frames");
+    app.update();
+    assert_eq!(*app.world().get::<RootMotion>(w.character).unwrap(), RootMotion::default(), "at rest after");
+    // A controller that applies it arrives where the plan does.
+    app.world_mut().entity_mut(w.character).insert(Controlled);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
+    let (mut first, mut last) = (None, Vec3::ZERO);
+    assert!(run_until(&mut app, 2000, |a| {
+        let m = a.world().get::<RootMotion>(w.character).unwrap();
+        if m.planned != Transform::default() {
+            first.get_or_insert(m.planned.translation);
+            last = m.planned.translation;
+        }
+        finished(a, id)
+    }));
+    app.update();
+    // Every frame's move was applied: the character moved as far as the plan did (from where it
+    // was: the random model's first frame is not where the character stands).
+    let (first, t) = (first.unwrap(), app.world().get::<Transform>(w.character).unwrap().translation);
+    let moved = Vec2::new(t.x - start.x, t.z - start.z);
+    let planned = Vec2::new(last.x - first.x, last.z - first.z);
+    assert!(moved.distance(planned) < 1e-3, "moved {moved}, the plan {planned}");
+    assert!(planned.length() > 2.0);
 }
 
 #[test]
@@ -430,7 +625,7 @@ fn cancelling_mid_carry_leaves_the_object_resting_where_it_was() {
     assert!(run_until(&mut app, 3000, |a| half_way_through(a, w.character, TaskPhase::Carrying)));
     let held = app.world().get::<Transform>(w.bottle).unwrap().translation;
     assert!(held.distance(TEST_BOTTLE) > 0.05, "the bottle is in the hand: {held}");
-    app.world_mut().commands().trigger(CancelTask { character: w.character });
+    app.world_mut().commands().trigger(CancelTask::current(w.character));
     assert!(run_until(&mut app, 10, |a| finished(a, id)));
     assert_eq!(failure(&app, id), Some(TaskFailure::Cancelled));
     app.update();
@@ -526,6 +721,20 @@ fn without_an_asset_plugin_configured_models_fail_with_a_message() {
     assert!(message.contains("scomogen.safetensors") && message.contains("AssetPlugin"), "{message}");
 }
 
+/// Updates until both models have finished loading; the motion model must be ready, with its
+/// control branch.
+fn loaded_models(app: &mut App) -> &HosigModels {
+    let loaded = run_until(app, 20_000, |a| {
+        let m = a.world().resource::<HosigModels>();
+        !m.motion.is_loading() && !m.sgap.is_loading()
+    });
+    assert!(loaded, "the models finish loading");
+    let models = app.world().resource::<HosigModels>();
+    let motion = models.motion.ready().unwrap_or_else(|| panic!("{:?}", models.motion.problem()));
+    assert!(motion.has_control());
+    models
+}
+
 #[test]
 fn the_shipped_motion_model_loads_as_an_asset() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets");
@@ -534,17 +743,24 @@ fn the_shipped_motion_model_loads_as_an_asset() {
         return;
     }
     let mut app = asset_app(root, Some("models/scomogen.safetensors"), Some("models/sgap.safetensors"));
-    let loaded = run_until(&mut app, 20_000, |a| {
-        let m = a.world().resource::<HosigModels>();
-        !m.motion.is_loading() && !m.sgap.is_loading()
-    });
-    assert!(loaded, "the models finish loading");
-    let models = app.world().resource::<HosigModels>();
-    let motion = models.motion.ready().unwrap_or_else(|| panic!("{:?}", models.motion.problem()));
-    assert!(motion.has_control());
+    let models = loaded_models(&mut app);
     // SGAP is optional: either trained and loaded, or absent with a message naming the file.
     if models.sgap.ready().is_none() {
         let problem = models.sgap.problem().unwrap();
         assert!(problem.contains("sgap"), "{problem}");
     }
+}
+
+/// The default plugin loads the weights compiled into the library: a game copies no files (its
+/// asset folder here is empty).
+#[cfg(feature = "embedded_models")]
+#[test]
+fn the_embedded_models_load_with_no_files() {
+    let dir = temp_assets("embedded");
+    let defaults = HosigModelsPlugin::default();
+    assert_eq!(defaults.motion_model.as_deref(), Some(bevy_hosig::plugin::EMBEDDED_SCOMOGEN));
+    let mut app = asset_app(dir.clone(), defaults.motion_model.as_deref(), defaults.sgap_model.as_deref());
+    let models = loaded_models(&mut app);
+    assert!(models.sgap.ready().is_some(), "{:?}", models.sgap.problem());
+    std::fs::remove_dir_all(&dir).unwrap();
 }

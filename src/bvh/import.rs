@@ -38,15 +38,18 @@ pub enum BoneDirection {
 /// One canonical joint's source.
 #[derive(Clone, Debug, PartialEq)]
 pub struct JointSource {
+    /// The canonical body joint (index below [`BODY_JOINTS`]) this entry drives.
     pub canonical: JointId,
     /// Source joint name (ignored for [`BoneDirection::InheritParent`]).
     pub source: String,
+    /// How the alignment rotation `A_j` between the canonical and the source bone is found.
     pub direction: BoneDirection,
 }
 
 /// How a BVH skeleton maps onto the canonical body joints.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BvhSkeletonMap {
+    /// Short identifier (`"cmu-motionbuilder"`, `"cmu-daz"`), copied into [`BvhImportReport::skeleton`].
     pub name: String,
     /// Metres per BVH length unit.
     pub unit_to_m: f32,
@@ -180,20 +183,43 @@ impl BvhSkeletonMap {
 /// Why a BVH file could not be imported.
 #[derive(Debug, thiserror::Error)]
 pub enum BvhImportError {
+    /// The text is not valid BVH.
     #[error(transparent)]
     Parse(#[from] BvhError),
+    /// No built-in [`BvhSkeletonMap`] finds all its joints in the file (or a map names a joint the
+    /// file lacks).
     #[error("unknown skeleton: no built-in joint map fits (missing joints: {})", missing.join(", "))]
-    UnknownSkeleton { missing: Vec<String> },
+    UnknownSkeleton {
+        /// Source joint names that the closest built-in map (or the given map) needs but the file lacks.
+        missing: Vec<String>,
+    },
+    /// The map is inconsistent: a joint mapped twice or not a body joint, a body joint without a
+    /// source, the pelvis set to inherit, or a source leg too short to measure.
     #[error("joint map is invalid: {0}")]
     BadMap(String),
+    /// Fewer than 2 frames remain after dropping the first frame and removing glitches.
     #[error("the motion is too short after cleaning ({frames} frames)")]
-    TooShort { frames: usize },
+    TooShort {
+        /// Source frames left.
+        frames: usize,
+    },
+    /// Retargeting a source frame produced NaN or infinite values.
     #[error("non-finite values in the motion at frame {frame}")]
-    NonFinite { frame: usize },
+    NonFinite {
+        /// 1-based source frame number (the first frame row is 1, dropped or not).
+        frame: usize,
+    },
+    /// The file's `Frame Time:` (seconds) is not finite and positive.
     #[error("frame time {0} is not a positive number of seconds")]
     BadFrameTime(f64),
+    /// The file could not be read.
     #[error("cannot read {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        /// The file's path, as displayed.
+        path: String,
+        /// The underlying read error.
+        source: std::io::Error,
+    },
 }
 
 /// Options for [`import_bvh`].
@@ -218,10 +244,15 @@ impl Default for BvhImportOptions {
 /// What an import did, for logs and the CLI.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct BvhImportReport {
+    /// Name of the [`BvhSkeletonMap`] used.
     pub skeleton: String,
+    /// Frame rows in the file (`Frames:`), before dropping or cleaning.
     pub source_frames: usize,
+    /// Source frame rate, `1 / Frame Time`, snapped to a whole number when within 1% of one.
     pub source_fps: f32,
+    /// Frames of the imported clip, at [`BvhImportOptions::fps`].
     pub frames: usize,
+    /// Length of the imported clip in seconds.
     pub duration_s: f32,
     /// Human-readable notes on glitches found and how they were handled.
     pub glitches: Vec<String>,
@@ -559,7 +590,8 @@ mod tests {
     use super::*;
 
     /// A CMU-MotionBuilder-like hierarchy: (name, parent, offset, end site).
-    const JOINTS: &[(&str, Option<usize>, [f32; 3], Option<[f32; 3]>)] = &[
+    type TestJoint = (&'static str, Option<usize>, [f32; 3], Option<[f32; 3]>);
+    const JOINTS: &[TestJoint] = &[
         ("Hips", None, [0.0, 0.0, 0.0], None),
         ("LeftUpLeg", Some(0), [1.5, -1.5, 0.0], None),
         ("LeftLeg", Some(1), [0.0, -7.0, 0.0], None),

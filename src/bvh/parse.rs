@@ -42,11 +42,17 @@ const MAX_QUOTED_CHARS: usize = 48;
 /// One animated degree of freedom of a joint, as named in a `CHANNELS` line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Channel {
+    /// Translation along X, in file units.
     Xposition,
+    /// Translation along Y, in file units.
     Yposition,
+    /// Translation along Z, in file units.
     Zposition,
+    /// Rotation about X, in degrees.
     Xrotation,
+    /// Rotation about Y, in degrees.
     Yrotation,
+    /// Rotation about Z, in degrees.
     Zrotation,
 }
 
@@ -217,48 +223,132 @@ impl BvhFile {
 pub enum BvhError {
     /// The text ended while more was required.
     #[error("line {line}: unexpected end of file, expected {expected}")]
-    UnexpectedEof { line: usize, expected: &'static str },
+    UnexpectedEof {
+        /// 1-based line on which the text ended.
+        line: usize,
+        /// What the grammar needed next, e.g. `"OFFSET"`.
+        expected: &'static str,
+    },
     /// A token that does not fit the grammar at this point.
     #[error("line {line}: expected {expected}, found {found:?}")]
-    UnexpectedToken { line: usize, expected: &'static str, found: String },
+    UnexpectedToken {
+        /// 1-based line of the token.
+        line: usize,
+        /// What the grammar allows here, e.g. `"ROOT or MOTION"`.
+        expected: &'static str,
+        /// The offending text, cut after 48 characters (then `...`).
+        found: String,
+    },
     /// A token that should be a number (of the stated kind) but is not one.
     #[error("line {line}: expected {expected}, found {found:?}")]
-    BadNumber { line: usize, expected: &'static str, found: String },
+    BadNumber {
+        /// 1-based line of the token.
+        line: usize,
+        /// The kind of number required, e.g. `"a positive frame time in seconds"`.
+        expected: &'static str,
+        /// The offending text, cut after 48 characters (then `...`).
+        found: String,
+    },
     /// A number that is NaN, infinite, or too large for a 32-bit float (`1e999`).
     #[error("line {line}: number {found:?} is not finite")]
-    NonFiniteNumber { line: usize, found: String },
+    NonFiniteNumber {
+        /// 1-based line of the number.
+        line: usize,
+        /// The offending text, cut after 48 characters (then `...`).
+        found: String,
+    },
     /// A `CHANNELS` entry that is not one of the six channel names.
     #[error(
         "line {line}: unknown channel {found:?}, expected one of Xposition Yposition Zposition Xrotation Yrotation Zrotation"
     )]
-    UnknownChannel { line: usize, found: String },
+    UnknownChannel {
+        /// 1-based line of the unrecognised word.
+        line: usize,
+        /// The unrecognised word, cut after 48 characters (then `...`).
+        found: String,
+    },
     /// `CHANNELS N` followed by a different number of channel names.
     #[error("line {line}: CHANNELS declares {declared} channels but lists {listed}")]
-    ChannelCountMismatch { line: usize, declared: usize, listed: usize },
+    ChannelCountMismatch {
+        /// 1-based line of the channel count.
+        line: usize,
+        /// The count written after `CHANNELS`.
+        declared: usize,
+        /// How many channel names follow it.
+        listed: usize,
+    },
     /// The same channel listed twice for one joint.
     #[error("line {line}: channel {channel} listed twice for joint {joint:?}")]
-    DuplicateChannel { line: usize, joint: String, channel: Channel },
+    DuplicateChannel {
+        /// 1-based line of the second occurrence.
+        line: usize,
+        /// The joint's name, cut after 48 characters (then `...`).
+        joint: String,
+        /// The channel listed twice.
+        channel: Channel,
+    },
     /// Two joints with the same name.
     #[error("line {line}: duplicate joint name {name:?}, first defined on line {first_line}")]
-    DuplicateJoint { line: usize, name: String, first_line: usize },
+    DuplicateJoint {
+        /// 1-based line of the second definition's `ROOT`/`JOINT` keyword.
+        line: usize,
+        /// The repeated name, cut after 48 characters (then `...`).
+        name: String,
+        /// 1-based line of the first definition.
+        first_line: usize,
+    },
     /// The `HIERARCHY` section holds no `ROOT`.
     #[error("line {line}: no ROOT joint in the HIERARCHY section")]
-    NoRoot { line: usize },
+    NoRoot {
+        /// 1-based line where `MOTION` or the end of the text was reached.
+        line: usize,
+    },
     /// Joints nested deeper than [`MAX_DEPTH`].
     #[error("line {line}: joints nested deeper than {max} levels")]
-    TooDeep { line: usize, max: usize },
+    TooDeep {
+        /// 1-based line of the `JOINT` keyword that exceeds the limit.
+        line: usize,
+        /// The limit, [`MAX_DEPTH`].
+        max: usize,
+    },
     /// The hierarchy is not followed by a `MOTION` section.
     #[error("line {line}: missing MOTION section after the hierarchy")]
-    MissingMotion { line: usize },
+    MissingMotion {
+        /// 1-based line on which the text ended.
+        line: usize,
+    },
     /// `Frames:` times the channel count does not fit in memory.
     #[error("line {line}: Frames: {frames} with {channels} channels per frame is too large")]
-    FrameCountTooLarge { line: usize, frames: usize, channels: usize },
+    FrameCountTooLarge {
+        /// 1-based line of the `Frames:` value.
+        line: usize,
+        /// The declared frame count.
+        frames: usize,
+        /// Channel values per frame row, summed over all joints.
+        channels: usize,
+    },
     /// A frame row (1-based `row`) with the wrong number of values.
     #[error("line {line}: expected {expected} values in frame row {row}, found {found}")]
-    WrongRowLength { line: usize, row: usize, expected: usize, found: usize },
+    WrongRowLength {
+        /// 1-based line of the row.
+        line: usize,
+        /// 1-based frame row number (blank lines are not counted).
+        row: usize,
+        /// Values a row must hold: the total channel count.
+        expected: usize,
+        /// Values the row holds.
+        found: usize,
+    },
     /// The text ends before as many frame rows as `Frames:` declares.
     #[error("line {line}: Frames: declares {declared} frames but the file holds only {found} frame rows")]
-    TooFewFrames { line: usize, declared: usize, found: usize },
+    TooFewFrames {
+        /// 1-based line on which the text ended.
+        line: usize,
+        /// The `Frames:` count.
+        declared: usize,
+        /// Frame rows read before the end.
+        found: usize,
+    },
 }
 
 impl BvhError {

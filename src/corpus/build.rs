@@ -16,17 +16,22 @@ use crate::skeleton::Skeleton;
 /// How much of each part to make.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CorpusBuildOptions {
+    /// Folder holding the CMU conversions (see [`crate::corpus::real::default_cmu_root`]).
     pub cmu_root: PathBuf,
+    /// Seed of every random choice in synthesis; the same seed gives the same corpus.
     pub seed: u64,
     /// Minutes of locomotion along random curved paths.
     pub locomotion_minutes: f32,
     /// Minutes of pick-and-place episodes and of sit episodes.
     pub pick_place_minutes: f32,
+    /// Minutes of sit episodes.
     pub sit_minutes: f32,
+    /// How clips are cut into training windows.
     pub spec: WindowSpec,
 }
 
 impl CorpusBuildOptions {
+    /// Defaults for a full build: seed 1, 30 min of locomotion, 20 min each of pick-and-place and sitting.
     pub fn new(cmu_root: PathBuf) -> Self {
         Self {
             cmu_root,
@@ -39,12 +44,16 @@ impl CorpusBuildOptions {
     }
 }
 
+/// Why the corpus could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum CorpusBuildError {
+    /// Loading the CMU clips failed.
     #[error(transparent)]
     Real(#[from] RealCorpusError),
+    /// Cutting or saving the windows failed.
     #[error(transparent)]
     Corpus(#[from] CorpusError),
+    /// The locomotion library could not be built from the real clips (the message says why).
     #[error("locomotion synthesis failed: {0}")]
     Locomotion(String),
 }
@@ -52,13 +61,21 @@ pub enum CorpusBuildError {
 /// What `hosig corpus build --json` prints.
 #[derive(Clone, Debug, Serialize)]
 pub struct CorpusSummary {
+    /// Minutes of frames per action label name, over all clips.
     pub minutes: BTreeMap<String, f32>,
+    /// Number of training windows saved.
     pub windows: usize,
+    /// Minutes of motion-capture clips (mirrored copies included).
     pub real_minutes: f32,
+    /// Minutes of synthesized clips.
     pub synthetic_minutes: f32,
+    /// Number of clips, real and synthetic.
     pub clips: usize,
+    /// Quality checks over the real clips.
     pub quality_real: QualitySummary,
+    /// Quality checks over the synthetic clips.
     pub quality_synthetic: QualitySummary,
+    /// Wall-clock time of the build (s).
     pub build_seconds: f64,
 }
 

@@ -32,19 +32,28 @@ use crate::skeleton::{
 /// What to synthesize: minutes of pick-and-place episodes and of sit episodes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct InteractionSetSpec {
+    /// Minutes of pick-and-place episodes to make (at least; the last episode may overshoot).
     pub pick_place_minutes: f32,
+    /// Minutes of sit episodes to make (at least).
     pub sit_minutes: f32,
+    /// Seed every episode's generator is derived from.
     pub seed: u64,
 }
 
 /// A walk to synthesize (the fields of `locomotion::PathRequest`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct WalkRequest {
+    /// Floor polyline (x, z) the pelvis follows, at least 2 points.
     pub points: Vec<Vec2>,
+    /// Cruise speed (m/s).
     pub speed: f32,
+    /// Heading at the start (rad, 0 faces +Z); `None` starts facing along the path.
     pub start_heading: Option<f32>,
+    /// Heading to turn to in place at the end (rad); `None` keeps the path's final direction.
     pub end_heading: Option<f32>,
+    /// Standing frames before the walk.
     pub start_idle_frames: usize,
+    /// Standing frames after the walk.
     pub end_idle_frames: usize,
 }
 
@@ -60,12 +69,16 @@ pub trait Locomotion {
 /// Why an episode could not be synthesized.
 #[derive(Debug, thiserror::Error)]
 pub enum InteractionError {
+    /// The walk could not be synthesized (the locomotion error's message).
     #[error("locomotion failed: {0}")]
     Locomotion(String),
+    /// The walk came back with no frames.
     #[error("the walk clip has no frames")]
     EmptyWalk,
+    /// The object kind has no mesh in `scene::objects`.
     #[error("unknown object kind {0:?}")]
     UnknownObject(String),
+    /// The finished episode (`pick-place` or `sit`) has non-finite values.
     #[error("the synthesized {0} episode is not finite")]
     NonFinite(&'static str),
 }
@@ -80,6 +93,7 @@ const SURFACE_CLEARANCE: f32 = 0.006;
 pub const SURFACE_HEIGHTS: (f32, f32) = (0.4, 1.3);
 /// Seat heights of chairs (m); sofas are a little lower.
 pub const CHAIR_SEAT_HEIGHTS: (f32, f32) = (0.40, 0.50);
+/// Seat heights of sofas (m).
 pub const SOFA_SEAT_HEIGHTS: (f32, f32) = (0.38, 0.45);
 
 /// The palm's centre on its skin, in the wrist frame of the left hand (the right mirrors x).
@@ -813,9 +827,13 @@ fn keep_hand_above_surfaces(
 /// Parameters of one pick-and-place episode (all sampled by [`pick_place_episode`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PickPlaceParams {
+    /// The hand that grasps and carries the object.
     pub hand: Hand,
+    /// Object kind, one of `scene::objects::OBJECT_KINDS`.
     pub kind: String,
+    /// Height of the surface the object is picked up from (m; sampled within [`SURFACE_HEIGHTS`]).
     pub from_height: f32,
+    /// Height of the surface it is put down on (m; sampled within [`SURFACE_HEIGHTS`]).
     pub to_height: f32,
 }
 
@@ -1586,7 +1604,7 @@ pub fn sit_episode(loco: &impl Locomotion, rng: &mut ChaCha8Rng) -> Result<Corpu
     let name = format!("synthetic sit {}", if sofa { "sofa" } else { "chair" });
     let mut out = CorpusClip::synthetic(ep.into_clip(name));
     out.seat_height = Some(seat_height);
-    if !out.clip.validate().is_ok() {
+    if out.clip.validate().is_err() {
         return Err(InteractionError::NonFinite("sit"));
     }
     Ok(out)

@@ -45,6 +45,7 @@ use crate::skeleton::{
 pub const SPEED_RANGE: (f32, f32) = (0.2, 2.5);
 /// Longest path a request may ask for (m), and most idle frames at either end: bounds the clip size.
 pub const MAX_PATH_LENGTH: f32 = 500.0;
+/// Most idle frames a request may ask for at either end (5 minutes at 30 fps).
 pub const MAX_IDLE_FRAMES: usize = 30 * 60 * 5;
 /// Cadence relative to the source cycle's, as speed changes (stride length takes the rest).
 pub const CADENCE_RANGE: (f32, f32) = (0.72, 1.15);
@@ -89,20 +90,28 @@ const SETTLE_FRAMES: usize = 8;
 /// Why a library could not be built or a path not synthesized.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum LocomotionError {
+    /// None of the clips (count given) has a usable walking gait cycle.
     #[error("no usable walking gait cycle in the {0} clips given")]
     NoGaitCycles(usize),
+    /// None of the clips has a real standing pose.
     #[error("no real standing pose in the clips given")]
     NoStandingPose,
+    /// The path has fewer than two points (count given).
     #[error("a path needs at least two points, got {0}")]
     TooFewPoints(usize),
+    /// A request value (named) is NaN or infinite.
     #[error("the request's {0} is not finite")]
     NonFinite(&'static str),
+    /// The cruise speed (m/s) is outside [`SPEED_RANGE`].
     #[error("speed {0} m/s is outside {lo}..={hi} m/s", lo = SPEED_RANGE.0, hi = SPEED_RANGE.1)]
     BadSpeed(f32),
+    /// The path (length in m) is longer than [`MAX_PATH_LENGTH`].
     #[error("the path is {0:.1} m long; at most {MAX_PATH_LENGTH} m")]
     PathTooLong(f32),
+    /// More idle frames than [`MAX_IDLE_FRAMES`] at one end (the larger count given).
     #[error("{0} idle frames requested; at most {MAX_IDLE_FRAMES}")]
     TooManyIdleFrames(usize),
+    /// Synthesis produced a clip with non-finite values.
     #[error("the synthesized clip is not finite")]
     NonFiniteResult,
 }
@@ -119,7 +128,9 @@ pub struct PathRequest {
     pub start_heading: Option<f32>,
     /// Heading to turn to in place at the end.
     pub end_heading: Option<f32>,
+    /// Standing frames before the motion starts (at least one is always made).
     pub start_idle_frames: usize,
+    /// Standing frames after the feet have come together and settled.
     pub end_idle_frames: usize,
 }
 
@@ -618,10 +629,7 @@ fn standing_poses_of_clip(clip: &MotionClip, world: &ClipWorld, ankle_height: f3
         let feet_level = (la.y - ra.y).abs() < 0.03;
         let h = heading_of(clip.rotations(f)[PELVIS]);
         let inv = yaw(-h);
-        let feet = [la, ra].map(|a| {
-            let o = inv * Vec3::new(a.x - p.x, 0.0, a.z - p.z);
-            o
-        });
+        let feet = [la, ra].map(|a| inv * Vec3::new(a.x - p.x, 0.0, a.z - p.z));
         let stance_ok = feet[0].x > 0.03 && feet[1].x < -0.03 && (feet[0].x - feet[1].x) < 0.45;
         let stride_ok = (feet[0].z - feet[1].z).abs() < 0.3;
         if !(still && upright && hands_down && feet_level && stance_ok && stride_ok) {
@@ -1175,8 +1183,7 @@ fn plan_contacts(
         let first_off = clock.time_of(n0 + td + duty).unwrap_or(f32::INFINITY);
         contacts.push(Contact { on: f32::NEG_INFINITY, off: first_off, plant: initial });
         let mut k = n0 + 1.0;
-        loop {
-            let Some(on) = clock.time_of(k + td) else { break };
+        while let Some(on) = clock.time_of(k + td) {
             let off = clock.time_of(k + td + duty).unwrap_or(f32::INFINITY);
             let mid = 0.5 * (on + off);
             let plant = if mid >= stop as f32 {

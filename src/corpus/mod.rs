@@ -29,18 +29,25 @@ pub enum ClipSource {
 /// frame without contact).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct GraspEvent {
+    /// The hand holding the object.
     pub hand: Hand,
+    /// First frame with the hand in contact (clip frame index, 30 fps).
     pub grasp_frame: usize,
+    /// First frame after the grasp without contact (exclusive end of the hold).
     pub release_frame: usize,
 }
 
 /// A clip of the corpus with everything the windows and checks need.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CorpusClip {
+    /// The motion with its per-frame labels.
     pub clip: MotionClip,
+    /// Whether the motion is captured or synthesized.
     pub source: ClipSource,
+    /// The handled object's per-frame track; `None` for clips without an object.
     #[serde(default)]
     pub object: Option<ObjectTrack>,
+    /// Every grasp of the object in the clip; empty when nothing is held.
     #[serde(default)]
     pub grasps: Vec<GraspEvent>,
     /// Sit target height when the clip sits (m), for reports.
@@ -49,10 +56,12 @@ pub struct CorpusClip {
 }
 
 impl CorpusClip {
+    /// A motion-capture clip with no object, grasps or seat.
     pub fn real(clip: MotionClip) -> Self {
         Self { clip, source: ClipSource::Real, object: None, grasps: Vec::new(), seat_height: None }
     }
 
+    /// A synthesized clip with no object, grasps or seat (callers fill them in).
     pub fn synthetic(clip: MotionClip) -> Self {
         Self { clip, source: ClipSource::Synthetic, object: None, grasps: Vec::new(), seat_height: None }
     }

@@ -34,10 +34,22 @@ use crate::skeleton::{FINGERTIP_LENGTHS, HEAD, Hand, JOINT_COUNT, PARENTS, PELVI
 /// Why contact sheets could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum PreviewError {
+    /// The output folder could not be created.
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        /// The output folder.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A sheet's PNG could not be written.
     #[error("{path}: {source}")]
-    Image { path: PathBuf, source: image::ImageError },
+    Image {
+        /// The PNG file.
+        path: PathBuf,
+        /// The encoding or write error.
+        source: image::ImageError,
+    },
 }
 
 /// How a contact sheet looks.

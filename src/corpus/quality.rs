@@ -16,13 +16,16 @@ pub struct ClipQuality {
     /// The clip's name, so that a summary can say where its worst values are.
     #[serde(default)]
     pub clip: String,
+    /// Number of frames in the clip.
     pub frames: usize,
+    /// Share of frames (0..=1) in which a grounded foot skates, per [`foot_skating_ratio`].
     pub foot_skating_ratio: f32,
     /// Largest distance any joint moves between two frames (m).
     pub max_joint_step: f32,
     /// Where that step is: the joint and the frame it arrives at (the step is from the frame before).
     #[serde(default)]
     pub max_joint_step_joint: usize,
+    /// The frame that largest step arrives at.
     #[serde(default)]
     pub max_joint_step_frame: usize,
     /// Largest (over grasp events) distance from the grasping hand to the object surface at the grasp
@@ -33,6 +36,8 @@ pub struct ClipQuality {
     /// Largest excess of any joint over its limit in any frame (rad; 0 without limits).
     #[serde(default)]
     pub max_limit_excess: f32,
+    /// Whether the clip passes [`crate::motion::MotionClip::validate`] (consistent lengths, finite values,
+    /// unit quaternions) and its object track, if any, is finite with one entry per frame.
     pub finite: bool,
 }
 
@@ -147,27 +152,39 @@ pub fn check_clip(
 /// Totals over a set of clips, split by source.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct QualitySummary {
+    /// Number of clips summarized.
     pub clips: usize,
+    /// Frames summed over the clips.
     pub frames: usize,
     /// Frame-weighted mean foot skating ratio.
     pub foot_skating_ratio: f32,
+    /// Largest distance any joint moves between two frames, over all clips (m).
     pub max_joint_step: f32,
     /// Where the largest joint step is: clip (its name, which need not be unique, and its index in the
     /// clips summarized, which is its file number in a saved corpus), joint name and frame.
     pub max_joint_step_clip: String,
+    /// Index of that clip among the clips summarized.
     pub max_joint_step_clip_index: usize,
+    /// Name of the joint making that step (`?` for an unknown index).
     pub max_joint_step_joint: String,
+    /// Frame of that clip the step arrives at.
     pub max_joint_step_frame: usize,
+    /// Largest hand-to-object-surface distance at a grasp frame over all clips (m; infinite when a grasp
+    /// frame lies outside its clip or the object track).
     pub max_grasp_distance: f32,
     /// Frames (summed over clips) with a joint beyond its limit by more than [`LIMIT_TOLERANCE`], the
     /// clips they are in and the largest excess (rad).
     pub limit_violation_frames: usize,
+    /// Clips with at least one such frame.
     pub limit_violation_clips: usize,
+    /// Largest excess of any joint over its limit (rad).
     pub max_limit_excess: f32,
+    /// Clips that failed the finiteness check ([`ClipQuality::finite`] false).
     pub nonfinite_clips: usize,
 }
 
 impl QualitySummary {
+    /// Totals over the given clip measurements, indexed in iteration order.
     pub fn of<'a>(items: impl IntoIterator<Item = &'a ClipQuality>) -> Self {
         Self::of_indexed(items.into_iter().enumerate())
     }

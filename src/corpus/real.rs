@@ -45,12 +45,26 @@ pub const MAX_MEDIAN_FOOT_HEIGHT: f32 = 0.08;
 /// Why the real corpus could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum RealCorpusError {
+    /// The CMU root, or one of its [`CONVERSIONS`] folders, is not a directory.
     #[error("the CMU mocap folder {0} does not exist (set {CMU_DIR_ENV} to point at it)")]
     Missing(PathBuf),
+    /// A conversion folder could not be listed.
     #[error("cannot list {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        /// The conversion folder.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A BVH file could not be imported.
     #[error("{path}: {source}")]
-    Import { path: String, source: BvhImportError },
+    Import {
+        /// The BVH file.
+        path: String,
+        /// Why the importer failed.
+        source: BvhImportError,
+    },
+    /// Every file was skipped as unusable (or there were no BVH files).
     #[error("no usable clip under {0}")]
     Empty(PathBuf),
 }

@@ -38,6 +38,7 @@ pub struct WindowSpec {
     pub stride: usize,
     /// Range of frames between pelvis waypoints (drawn per window).
     pub min_interval: usize,
+    /// Upper end of that range (inclusive).
     pub max_interval: usize,
 }
 
@@ -48,14 +49,21 @@ impl Default for WindowSpec {
 }
 
 impl WindowSpec {
+    /// Frames in a window: the prefix and the frames after it.
     pub fn len(&self) -> usize {
         self.prefix + self.frames
+    }
+
+    /// Whether a window has no frames.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 
 /// One training window.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Window {
+    /// Index of the clip in [`Manifest::clips`].
     pub clip: u32,
     /// First frame (of the prefix) in the clip.
     pub start: u32,
@@ -68,12 +76,32 @@ pub struct Window {
 /// Errors reading or writing a corpus.
 #[derive(Debug, thiserror::Error)]
 pub enum CorpusError {
+    /// A file or folder could not be read or written.
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// `manifest.json` could not be written or parsed.
     #[error("{path}: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
+    Json {
+        /// The manifest file.
+        path: PathBuf,
+        /// The JSON error.
+        source: serde_json::Error,
+    },
+    /// A `.hclip` clip file could not be saved or loaded.
     #[error("{path}: {source}")]
-    Clip { path: PathBuf, source: crate::motion::ClipError },
+    Clip {
+        /// The clip file.
+        path: PathBuf,
+        /// Why the clip could not be read or written.
+        source: crate::motion::ClipError,
+    },
+    /// The files disagree with each other or with this build (wrong manifest version, data sizes that do
+    /// not match the frame count); the message says what.
     #[error("corpus is inconsistent: {0}")]
     Invalid(String),
 }
@@ -108,16 +136,23 @@ pub fn window_mask(spec: &WindowSpec, window: &Window, grasps: &[GraspEvent]) ->
 /// An entry of the manifest: one clip and where its data lives.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ClipEntry {
+    /// The clip file, relative to the corpus folder (`clips/00042.hclip`).
     pub file: String,
+    /// The clip's name (e.g. `mb-hahne-2010/07_01`).
     pub name: String,
+    /// Whether the clip is captured or synthesized.
     pub source: ClipSource,
+    /// Number of frames in the clip (30 fps).
     pub frames: usize,
     /// Offset of the clip's first frame in `features.f32` / `controls.f32`, in frames.
     pub frame_offset: usize,
+    /// The handled object's per-frame track; `None` for clips without an object.
     #[serde(default)]
     pub object: Option<ObjectTrack>,
+    /// Every grasp of the object in the clip; empty when nothing is held.
     #[serde(default)]
     pub grasps: Vec<GraspEvent>,
+    /// Sit target height when the clip sits (m); `None` otherwise.
     #[serde(default)]
     pub seat_height: Option<f32>,
 }
@@ -125,13 +160,19 @@ pub struct ClipEntry {
 /// `manifest.json`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Manifest {
+    /// Format version; [`load_manifest`] rejects anything but [`MANIFEST_VERSION`].
     pub version: u32,
+    /// How the windows were cut.
     pub spec: WindowSpec,
+    /// Seed the windows' waypoint intervals were drawn with.
     pub seed: u64,
+    /// Every clip, in the order of `features.f32` / `controls.f32`.
     pub clips: Vec<ClipEntry>,
+    /// Every training window.
     pub windows: Vec<Window>,
 }
 
+/// Version of the manifest format this build writes and reads; older corpora must be rebuilt.
 pub const MANIFEST_VERSION: u32 = 1;
 
 /// Cuts windows from clips (deterministic for a seed).
@@ -265,9 +306,13 @@ pub fn load_clips(dir: &Path) -> Result<Vec<CorpusClip>, CorpusError> {
 
 /// A corpus in memory, as the trainer uses it: raw features and world controls of every frame.
 pub struct CorpusData {
+    /// The corpus' `manifest.json`.
     pub manifest: Manifest,
+    /// Feature normalization statistics (`stats.json`).
     pub stats: FeatureStats,
+    /// Raw features of every frame (`FEATURE_DIM` per frame), clip after clip.
     pub features: Vec<f32>,
+    /// World-frame controls of every frame (`CONTROL_DIM` per frame), clip after clip.
     pub controls: Vec<f32>,
     /// Action label index of every frame.
     pub labels: Vec<u8>,
@@ -282,6 +327,7 @@ fn read_f32(path: &Path) -> Result<Vec<f32>, CorpusError> {
 }
 
 impl CorpusData {
+    /// Reads a corpus folder written by [`save_corpus`], checking that the data sizes match the manifest.
     pub fn load(dir: &Path) -> Result<Self, CorpusError> {
         let manifest = load_manifest(dir)?;
         let stats_path = dir.join("stats.json");

@@ -84,6 +84,7 @@ pub fn features_to_poses(features: &[f32], root: RootState, skeleton: &Skeleton)
 /// Per-segment timing.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct SegmentTiming {
+    /// Wall time from starting the segment's sampler to its last step (ms), time between steps included.
     pub sample_ms: f64,
 }
 
@@ -101,6 +102,8 @@ pub struct MotionGenerator {
 }
 
 impl MotionGenerator {
+    /// Starts generating `plan` (nothing is sampled until [`MotionGenerator::step`]). Errors with
+    /// [`SampleError::InvalidRequest`] when the plan has no frames or a non-finite start pose or pelvis anchor.
     pub fn new(model: Arc<ScoMoGen>, plan: MotionPlan) -> Result<Self, SampleError> {
         if plan.labels.is_empty() {
             return Err(SampleError::InvalidRequest("the plan generates no frames".into()));
@@ -137,10 +140,13 @@ impl MotionGenerator {
         (self.poses.len() - self.model.config.prefix).min(self.total_frames())
     }
 
+    /// Whether every segment is generated, or the generation was cancelled.
     pub fn is_done(&self) -> bool {
         self.cancelled || self.segments_done >= self.total_segments()
     }
 
+    /// Stops the generation: the current segment's sampler is cancelled and later steps return
+    /// [`SampleError::Cancelled`]; the frames already generated stay available.
     pub fn cancel(&mut self) {
         self.cancelled = true;
         if let Some((s, _, _)) = self.current.as_mut() {
@@ -148,6 +154,7 @@ impl MotionGenerator {
         }
     }
 
+    /// Timing of each finished segment, in order.
     pub fn timings(&self) -> &[SegmentTiming] {
         &self.timings
     }
@@ -309,10 +316,15 @@ pub fn generate(model: Arc<ScoMoGen>, plan: MotionPlan) -> Result<(MotionClip, V
 /// Settings of [`walk_along`].
 #[derive(Clone, Debug)]
 pub struct WalkOptions {
+    /// Walking speed (m/s, at least 0.1); it spaces the waypoints' frames.
     pub speed: f32,
+    /// Action label of the frames before arrival; the standing frames after it are [`ActionLabel::Idle`].
     pub label: ActionLabel,
+    /// Seed of the sampling noise ([`MotionPlan::seed`]).
     pub seed: u64,
+    /// Scene points (world, m) for the guidance's scene term; empty for open ground.
     pub scene_points: Vec<Vec3>,
+    /// Gradient guidance of every segment.
     pub guidance: GuidanceConfig,
 }
 
@@ -323,7 +335,9 @@ pub struct WalkResult {
     pub network: MotionClip,
     /// What a character plays: `network` with footsteps.
     pub clip: MotionClip,
+    /// The pelvis waypoints the walk followed (every [`WAYPOINT_SPACING`] m, then the stand at the goal).
     pub anchors: Vec<PelvisAnchor>,
+    /// Segments generated.
     pub segments: usize,
     /// Median wall time of one segment (all denoising steps, both branches, guidance).
     pub sample_ms_per_segment: f64,

@@ -222,7 +222,9 @@ pub const KEY_BLEND_MAX_DROP: f32 = 0.02;
 /// A whole-body key pose at a frame (world), e.g. the grasp pose the planner chose for a pick-up.
 #[derive(Clone, Debug, PartialEq)]
 pub struct KeyPose {
+    /// Output frame (30 fps) the body reaches the key pose at (blend weight 1).
     pub frame: usize,
+    /// The whole-body pose (world); its root and body-joint rotations are blended in, its fingers not.
     pub pose: Pose,
 }
 
@@ -384,9 +386,13 @@ fn push_hand(skeleton: &Skeleton, pose: &mut Pose, hand: Hand, shift: Vec3) {
 /// What the clean-up works from besides the frames themselves.
 #[derive(Clone, Copy, Default)]
 pub struct CleanupInputs<'a> {
+    /// Height of the floor (world y, m); a foot is never planted below it.
     pub floor_y: f32,
+    /// Wrist anchors the arms are bent onto, over [`REACH_FRAMES`] each side; empty: no arm IK.
     pub hands: &'a [HandAnchor],
+    /// Key poses the body is blended towards; empty: no key-pose blend.
     pub keys: &'a [KeyPose],
+    /// The scene the hands are pushed out of; `None` skips that stage.
     pub scene: Option<&'a dyn SceneField>,
 }
 

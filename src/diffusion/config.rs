@@ -11,7 +11,9 @@ pub const HINT_GROUPS: usize = 3;
 /// Size and schedule of a SCoMoGen model. See docs/MODELS.md for the cost model behind the defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ScoMoGenConfig {
+    /// Values per motion frame ([`FEATURE_DIM`]); [`ScoMoGenConfig::validate`] requires this build's.
     pub feature_dim: usize,
+    /// Control values per window frame ([`CONTROL_DIM`]: pelvis and both wrists); must match this build's.
     pub control_dim: usize,
     /// Frames of the previous segment held fixed at the start of each window.
     pub prefix: usize,
@@ -19,10 +21,15 @@ pub struct ScoMoGenConfig {
     pub frames: usize,
     /// Consecutive frames folded into one transformer token (cuts the token count, and so the cost, 5x).
     pub frames_per_token: usize,
+    /// Width of the transformer's tokens (both branches); a multiple of `heads`.
     pub d_model: usize,
+    /// Attention heads per block.
     pub heads: usize,
+    /// Hidden width of each block's feed-forward layer.
     pub ff: usize,
+    /// Transformer blocks in the main branch (the control branch has as many).
     pub layers: usize,
+    /// Action labels the label embedding knows ([`ActionLabel::COUNT`]).
     pub labels: usize,
     /// Diffusion steps of the training schedule (cosine).
     pub diffusion_steps: usize,
@@ -58,6 +65,7 @@ impl ScoMoGenConfig {
         self.prefix + self.frames
     }
 
+    /// Transformer tokens per window (`window() / frames_per_token`).
     pub fn tokens(&self) -> usize {
         self.window() / self.frames_per_token
     }
@@ -74,7 +82,7 @@ impl ScoMoGenConfig {
 
     /// Checks the invariants the model relies on.
     pub fn validate(&self) -> Result<(), String> {
-        if self.window() % self.frames_per_token != 0 || self.prefix % self.frames_per_token != 0 {
+        if !self.window().is_multiple_of(self.frames_per_token) || !self.prefix.is_multiple_of(self.frames_per_token) {
             return Err(format!(
                 "prefix {} and window {} must be multiples of frames_per_token {}",
                 self.prefix,
@@ -82,7 +90,7 @@ impl ScoMoGenConfig {
                 self.frames_per_token
             ));
         }
-        if self.d_model % self.heads != 0 {
+        if !self.d_model.is_multiple_of(self.heads) {
             return Err(format!("d_model {} is not divisible by heads {}", self.d_model, self.heads));
         }
         if self.feature_dim != FEATURE_DIM || self.control_dim != CONTROL_DIM {

@@ -27,12 +27,16 @@ use crate::scene::sdf::SceneSdf;
 use crate::skeleton::rotation::{quat_from_6d, wrap_angle};
 use crate::skeleton::{BODY_JOINTS, Hand, Skeleton};
 
+/// Errors of the quality report.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
+    /// Sampling a walk or a window failed.
     #[error(transparent)]
     Sample(#[from] SampleError),
+    /// An evaluation apartment could not be generated, turned into a scene, sampled or mapped.
     #[error("scene: {0}")]
     Scene(String),
+    /// The corpus of held-out windows could not be loaded.
     #[error(transparent)]
     Corpus(#[from] crate::corpus::windows::CorpusError),
 }
@@ -40,18 +44,26 @@ pub enum EvalError {
 /// Walks along planned routes.
 #[derive(Clone, Debug, Serialize)]
 pub struct PathReport {
+    /// Routes walked (each twice); routes that fail to plan or are not 2-15 m long are skipped.
     pub paths: usize,
+    /// Frames of all unguided walks together (30 fps).
     pub frames: usize,
+    /// Mean route length (m); NaN when no route was walked.
     pub mean_length_m: f32,
+    /// Sharpest turn between consecutive legs of any route (degrees).
     pub max_turn_deg: f32,
     /// The motion measures of the network's frames and of the played frames, with the default
     /// guidance (scene term off).
     pub network: MotionQuality,
+    /// The same measures of the played frames (after the clean-up).
     pub played: MotionQuality,
     /// Share of frames with a body joint above 0.2 m inside the scene, with and without scene guidance.
     pub inside_rate_guided: f32,
+    /// The same share without scene guidance; NaN when no route was walked.
     pub inside_rate_unguided: f32,
+    /// Median over the unguided walks of their median sampling time per segment (ms); NaN when none.
     pub sample_ms_per_segment: f64,
+    /// Median over the unguided walks of seconds of motion per second of generation; NaN when none.
     pub realtime_factor: f64,
 }
 
@@ -163,15 +175,21 @@ pub fn evaluate_paths(
 /// Hand anchors on held-out windows.
 #[derive(Clone, Debug, Serialize)]
 pub struct HandReport {
+    /// Held-out windows sampled: those with a hand hint, at most the `count` asked of [`evaluate_hand_anchors`].
     pub windows: usize,
+    /// Hand hints measured (one per hand and hinted frame).
     pub anchors: usize,
     /// The network's own wrists (decoded, before the clean-up).
     pub wrist_error_m: f32,
+    /// Mean angle between the network's wrist rotation and its hint (degrees).
     pub rotation_error_deg: f32,
+    /// Largest distance of the network's wrist from its hint (m).
     pub max_wrist_error_m: f32,
     /// After the arm IK of [`reach_hand_anchors`], as played.
     pub played_wrist_error_m: f32,
+    /// Mean angle between the played wrist rotation and its anchor (degrees).
     pub played_rotation_error_deg: f32,
+    /// Largest distance of the played wrist from its anchor (m).
     pub played_max_wrist_error_m: f32,
 }
 

@@ -312,7 +312,7 @@ mod tests {
         let mut grad = vec![0.0f32; frames * FEATURE_DIM];
         grad[30 * FEATURE_DIM + ROOT_HEIGHT] = 1.0;
         grad[2 * FEATURE_DIM + ROOT_HEIGHT] = 1.0;
-        spread_over_time(&mut grad, frames, 5, &[ROOT_HEIGHT..ROOT_HEIGHT + 1]);
+        spread_over_time(&mut grad, frames, 5, std::slice::from_ref(&(ROOT_HEIGHT..ROOT_HEIGHT + 1)));
         let g = |f: usize| grad[f * FEATURE_DIM + ROOT_HEIGHT];
         assert!((g(30) - 1.0).abs() < 1e-6, "the anchor frame keeps its step");
         assert!(g(24) > 0.5 && g(24) < 0.7, "one sigma away: exp(-1/2) = {}", g(24));

@@ -25,14 +25,23 @@ use crate::skeleton::{Hand, JOINT_COUNT, PELVIS, Skeleton};
 /// The model name recorded in the shipped file.
 pub const MODEL_NAME: &str = "scomogen";
 
+/// Control values per window frame: pelvis position, then each wrist's position and 6D rotation.
 pub const CONTROL_DIM: usize = 21;
+/// Control columns of the pelvis position (m, window frame).
 pub const CONTROL_PELVIS: std::ops::Range<usize> = 0..3;
+/// Control columns of the left wrist position (m, window frame).
 pub const CONTROL_LEFT_WRIST: std::ops::Range<usize> = 3..6;
+/// Control columns of the left wrist rotation (6D, relative to the window frame).
 pub const CONTROL_LEFT_ROT: std::ops::Range<usize> = 6..12;
+/// Control columns of the right wrist position (m, window frame).
 pub const CONTROL_RIGHT_WRIST: std::ops::Range<usize> = 12..15;
+/// Control columns of the right wrist rotation (6D, relative to the window frame).
 pub const CONTROL_RIGHT_ROT: std::ops::Range<usize> = 15..21;
+/// Mask bit: the frame's pelvis position is a hint.
 pub const MASK_PELVIS: u8 = 1;
+/// Mask bit: the frame's left wrist position and rotation are a hint.
 pub const MASK_LEFT: u8 = 2;
+/// Mask bit: the frame's right wrist position and rotation are a hint.
 pub const MASK_RIGHT: u8 = 4;
 
 /// The mask bit of a hand.

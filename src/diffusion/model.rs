@@ -15,7 +15,9 @@ use crate::diffusion::config::ScoMoGenConfig;
 /// have no backward pass.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
+    /// Differentiable ops (slow layer norm, generic softmax), for training.
     Train,
+    /// Candle's fused layer norm and last-dimension softmax, for sampling; no backward pass.
     Infer,
 }
 
@@ -172,6 +174,7 @@ pub struct DenoiserInput<'a> {
 
 /// The denoiser (main branch, optional control branch).
 pub struct Denoiser {
+    /// The size and layout the denoiser was built with.
     pub config: ScoMoGenConfig,
     embed: Embedder,
     blocks: Vec<Block>,
@@ -217,6 +220,7 @@ impl Denoiser {
         })
     }
 
+    /// Whether the control branch was built (hints in [`DenoiserInput::hints`] are ignored without it).
     pub fn has_control(&self) -> bool {
         self.control.is_some()
     }

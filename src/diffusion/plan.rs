@@ -13,25 +13,35 @@ use crate::skeleton::{FINGER_JOINTS_PER_HAND, Hand, Pose};
 /// A pelvis position the motion must pass at a frame (world; y is the pelvis height).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PelvisAnchor {
+    /// Output frame (30 fps, 0 = first generated frame) the pelvis must be at `position`.
     pub frame: usize,
+    /// Pelvis position (world, m); the generator hints it in full, y included.
     pub position: Vec3,
 }
 
 /// A wrist placement at a frame (world), for grasping and releasing.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HandAnchor {
+    /// Output frame (30 fps, 0 = first generated frame) the wrist must be placed at.
     pub frame: usize,
+    /// The hand whose wrist is placed.
     pub hand: Hand,
+    /// Wrist joint position (world, m).
     pub wrist_position: Vec3,
+    /// Wrist joint rotation (world).
     pub wrist_rotation: Quat,
 }
 
 /// Fingers held in a grasp from `grasp_frame - 5` to `release_frame + 5`, blended in and out.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FingerHold {
+    /// The hand whose fingers are held.
     pub hand: Hand,
+    /// Output frame the grasp closes at; the fingers are fully held from here.
     pub grasp_frame: usize,
+    /// Output frame the grasp opens at; the fingers are fully held up to here.
     pub release_frame: usize,
+    /// Local rotations of the hand's finger joints, in [`Hand::fingers`] order.
     pub fingers: [Quat; FINGER_JOINTS_PER_HAND],
 }
 
@@ -41,17 +51,23 @@ pub const FINGER_HOLD_MARGIN: usize = 5;
 /// Everything a generation needs. Frame 0 is the first generated frame; `start` is the pose before it.
 #[derive(Clone, Debug)]
 pub struct MotionPlan {
+    /// The pose before frame 0 (world); the first window's prefix repeats it.
     pub start: Pose,
     /// Action label per output frame; its length is the number of frames generated.
     pub labels: Vec<ActionLabel>,
+    /// Pelvis waypoints; one past the last frame but inside the last segment's window still steers it.
     pub pelvis: Vec<PelvisAnchor>,
+    /// Wrist placements for grasps and releases.
     pub hands: Vec<HandAnchor>,
+    /// Grasps whose finger rotations replace the network's, blended over [`FINGER_HOLD_MARGIN`] frames.
     pub finger_holds: Vec<FingerHold>,
     /// Scene points (world); cropped per segment to 0.2-1.8 m height and the segment's corridor.
     pub scene_points: Vec<Vec3>,
     /// Height of the floor the feet are planted on (world y).
     pub floor_y: f32,
+    /// Seed of the sampling noise; segment k samples with `seed + k * 0x9E37_79B9` (wrapping).
     pub seed: u64,
+    /// Gradient guidance of every segment's sampling.
     pub guidance: GuidanceConfig,
 }
 

@@ -24,23 +24,34 @@ use crate::skeleton::BODY_JOINTS;
 /// Errors of loading or sampling the model.
 #[derive(Debug, thiserror::Error)]
 pub enum SampleError {
+    /// The model's files are missing, unreadable or do not fit the model.
     #[error(transparent)]
     ModelFile(#[from] ModelFileError),
+    /// A tensor operation failed.
     #[error("model error: {0}")]
     Candle(#[from] candle_core::Error),
+    /// The request or plan is malformed (sizes, non-finite values, hints without a control branch).
     #[error("invalid segment request: {0}")]
     InvalidRequest(String),
+    /// The denoiser or its guidance produced NaN or infinite features; `step` is the 0-based denoising step.
     #[error("the model produced non-finite values at denoising step {step}")]
-    NonFinite { step: usize },
+    NonFinite {
+        /// 0-based index of the denoising step.
+        step: usize,
+    },
+    /// The sampler (or the generation) was cancelled.
     #[error("the sampler was cancelled")]
     Cancelled,
+    /// A step was asked of a sampler that is done or has failed, or its segment was already taken.
     #[error("the sampler has already finished")]
     Finished,
 }
 
 /// A loaded SCoMoGen model, shareable between samplers.
 pub struct ScoMoGen {
+    /// Size, layout and schedule of the loaded model.
     pub config: ScoMoGenConfig,
+    /// Per-feature mean and standard deviation of the training corpus, which the features are normalized by.
     pub stats: FeatureStats,
     denoiser: Denoiser,
     schedule: NoiseSchedule,
@@ -100,6 +111,7 @@ impl ScoMoGen {
         Ok(Self { schedule: NoiseSchedule::cosine(config.diffusion_steps), config, stats, denoiser, device })
     }
 
+    /// Whether the model has the control branch (hints need it; loaded files always have one).
     pub fn has_control(&self) -> bool {
         self.denoiser.has_control()
     }
@@ -130,13 +142,17 @@ impl ScoMoGen {
 /// Guidance weights. Each term can be switched off for ablations.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GuidanceConfig {
+    /// Weight of the pelvis-anchor term (`L_root`, and the root velocity step); 0 switches it off.
     pub root_weight: f32,
+    /// Weight of the wrist-anchor term (`L_hand`, both hands); 0 switches it off.
     pub hand_weight: f32,
+    /// Weight of the scene repulsion (`L_scene`); 0 (the default) switches it off, [`SCENE_WEIGHT`] turns it on.
     pub scene_weight: f32,
     /// Step size on the denormalized prediction (see `Sampler::guide`).
     pub tau: f32,
     /// Gradient iterations per denoising step, and on the last step.
     pub iterations: usize,
+    /// Gradient iterations on the last denoising step (instead of `iterations`).
     pub final_iterations: usize,
     /// Joints closer than this to a scene point are pushed away (m).
     pub scene_radius: f32,
@@ -181,26 +197,40 @@ pub struct SegmentRequest {
     pub labels: Vec<ActionLabel>,
     /// `window x CONTROL_DIM` hints in the window frame and their per-frame masks.
     pub controls: Vec<f32>,
+    /// Hinted groups per window frame (`layout::MASK_*` bits, 0 for none); any bit set needs the control branch.
     pub mask: Vec<u8>,
     /// Scene points in the window frame (already cropped to the corridor and 0.2-1.8 m height).
     pub scene_points: Vec<Vec3>,
+    /// Seed of the initial noise: the same request with the same seed gives the same segment.
     pub seed: u64,
+    /// Guidance of this segment's denoising steps.
     pub guidance: GuidanceConfig,
 }
 
 /// A finished segment: `window x FEATURE_DIM` raw features, the prefix included.
 #[derive(Clone, Debug)]
 pub struct Segment {
+    /// Raw (denormalized) features in the window frame, frame-major; the prefix comes back as given.
     pub features: Vec<f32>,
+    /// Frames in `features`: the model's whole window (prefix plus generated frames).
     pub frames: usize,
 }
 
 /// Where a sampler is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SamplerState {
-    Running { step: usize, of: usize },
+    /// Denoising: `step` of the `of` denoising steps are done.
+    Running {
+        /// Denoising steps done.
+        step: usize,
+        /// Denoising steps in all (the model's `sample_steps`).
+        of: usize,
+    },
+    /// The last step ran; the segment waits in [`Sampler::take_segment`].
     Done,
+    /// [`Sampler::cancel`] stopped it before the last step.
     Cancelled,
+    /// A step failed (model error or non-finite values); the sampler cannot go on.
     Failed,
 }
 
@@ -216,6 +246,7 @@ pub struct SceneRepulsion {
 }
 
 impl SceneRepulsion {
+    /// Buckets the finite `points` (m) into cells of `radius` (at least 1 mm); the repulsion radius too.
     pub fn new(points: &[Vec3], radius: f32) -> Self {
         let radius = radius.max(1e-3);
         let finite: Vec<Vec3> = points.iter().copied().filter(|p| p.is_finite()).collect();
@@ -248,6 +279,7 @@ impl SceneRepulsion {
         Self { radius, origin: min, dims, starts: counts, points: sorted }
     }
 
+    /// Whether there are no (finite) points: the energy is then zero everywhere.
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
@@ -321,6 +353,8 @@ pub struct Sampler {
 }
 
 impl Sampler {
+    /// Checks `req` against the model and draws the initial noise; nothing is denoised until [`Sampler::step`].
+    /// Errors with [`SampleError::InvalidRequest`] on wrong sizes, non-finite values or hints without control.
     pub fn new(model: Arc<ScoMoGen>, req: SegmentRequest) -> Result<Self, SampleError> {
         let cfg = &model.config;
         let (l, p) = (cfg.window(), cfg.prefix);
@@ -373,10 +407,12 @@ impl Sampler {
         })
     }
 
+    /// Where the sampler is.
     pub fn state(&self) -> SamplerState {
         self.state
     }
 
+    /// Whether the sampler has stopped: done, cancelled or failed.
     pub fn is_finished(&self) -> bool {
         !matches!(self.state, SamplerState::Running { .. })
     }
@@ -514,13 +550,13 @@ impl Sampler {
             // Backtracking on the anchor energy: a step that raised it is undone and the step halved, so
             // guidance never takes the motion further from its anchors. (The scene repulsion is left out
             // of this test: pushing a shoulder off a door frame may cost a little anchor energy.)
-            if let Some((e_prev, x_prev)) = &previous {
-                if energy > *e_prev {
-                    x.copy_from_slice(x_prev);
-                    tau *= 0.5;
-                    previous = None;
-                    continue;
-                }
+            if let Some((e_prev, x_prev)) = &previous
+                && energy > *e_prev
+            {
+                x.copy_from_slice(x_prev);
+                tau *= 0.5;
+                previous = None;
+                continue;
             }
             let mut grad = guidance::backward(&x, &d, &g_joints, &g_columns);
             guidance::spread_over_time(

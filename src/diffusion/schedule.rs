@@ -4,10 +4,12 @@
 /// from nearly clean (t = 0) to nearly pure noise (t = steps - 1).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NoiseSchedule {
+    /// Signal level per step, decreasing, clamped to 1e-4..=0.9999.
     pub alpha_bar: Vec<f32>,
 }
 
 impl NoiseSchedule {
+    /// The cosine schedule of Nichol & Dhariwal (offset s = 0.008) with `steps` steps.
     pub fn cosine(steps: usize) -> Self {
         let s = 0.008f64;
         let f = |t: f64| ((t / steps as f64 + s) / (1.0 + s) * std::f64::consts::FRAC_PI_2).cos().powi(2);
@@ -15,6 +17,7 @@ impl NoiseSchedule {
         Self { alpha_bar }
     }
 
+    /// Steps of the schedule (the length of `alpha_bar`).
     pub fn steps(&self) -> usize {
         self.alpha_bar.len()
     }

@@ -26,37 +26,52 @@ use crate::motion::{FEATURE_DIM, FOOT_CONTACT, FeatureStats, JOINT_VEL};
 use crate::nn::{ModelFile, ModelFileError, NoiseRng, save_model_file};
 use crate::skeleton::{LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT};
 
+/// Which of the two training stages runs (`--stage`); each keeps its checkpoints in its own directory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Stage {
+    /// Stage 1: the denoiser's main branch, without hints.
     Main,
+    /// Stage 2: the control branch, initialised as a copy of the frozen stage-1 main branch.
     Control,
 }
 
 /// Training settings (saved in the checkpoint; `steps`, `minutes` and the paths may change on resume).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
+    /// The stage trained.
     pub stage: Stage,
+    /// Optimizer steps to train up to, counted from the start (a resumed run continues to the same total).
     pub steps: u64,
     /// Wall-clock budget; training stops at whichever of `steps` and this comes first.
     pub minutes: Option<f64>,
+    /// Windows per batch, drawn at random (with replacement) from the training windows.
     pub batch: usize,
+    /// Peak learning rate, reached after `warmup` steps, then decayed by a cosine to a tenth at `steps`.
     pub lr: f64,
+    /// Steps of the linear learning-rate warm-up.
     pub warmup: u64,
+    /// Seed of the window picks, noise levels and noise (and of the fixed validation batch).
     pub seed: u64,
+    /// Steps between checkpoints (one is also saved when training stops).
     pub checkpoint_every: u64,
+    /// Steps between rows of `loss.csv`, each with the validation loss (when windows are held out).
     pub log_every: u64,
+    /// Weight of the velocity loss: error of the frame-to-frame differences of the features.
     pub velocity_weight: f32,
     /// Weight of the frame-to-frame change of velocity (second differences of the features): what
     /// pops and token seams are made of.
     pub acceleration_weight: f32,
+    /// Weight of the foot-contact loss: squared velocity of the feet in ground-truth contact ((cm/frame)^2).
     pub foot_weight: f32,
+    /// Weight of the control loss ([`control_error`]), stage `control` only.
     pub control_weight: f32,
     /// Every `holdout_every`-th clip is held out for validation (and the quality report).
     pub holdout_every: usize,
 }
 
 impl TrainConfig {
+    /// The default settings of `stage` (stage `control` takes half the learning rate of `main`).
     pub fn new(stage: Stage) -> Self {
         Self {
             stage,
@@ -80,33 +95,54 @@ impl TrainConfig {
     }
 }
 
+/// Errors of a training run.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// The corpus could not be loaded.
     #[error(transparent)]
     Corpus(#[from] CorpusError),
+    /// A checkpoint, the loss log or its plot could not be read or written.
     #[error(transparent)]
     Learn(#[from] LearnError),
+    /// The stage-1 weights could not be loaded or do not fit, or the trained model could not be written.
     #[error(transparent)]
     ModelFile(#[from] ModelFileError),
+    /// A tensor operation failed.
     #[error("model error: {0}")]
     Candle(#[from] candle_core::Error),
+    /// The model config, the corpus windows or the stage-1 variables do not fit the run.
     #[error("{0}")]
     Invalid(String),
+    /// The loss became non-finite: `loss` is its value at optimizer step `step`.
     #[error("training diverged at step {step}: loss {loss}")]
-    Diverged { step: u64, loss: f64 },
+    Diverged {
+        /// The optimizer step whose loss was non-finite.
+        step: u64,
+        /// That loss (NaN or infinite).
+        loss: f64,
+    },
 }
 
 /// What a run did.
 #[derive(Clone, Debug, Serialize)]
 pub struct TrainReport {
+    /// The stage trained.
     pub stage: Stage,
+    /// The step training started from: 0, or the checkpoint's step on resume.
     pub first_step: u64,
+    /// The step training stopped at: `steps`, or earlier when `minutes` ran out.
     pub last_step: u64,
+    /// Wall time of the training loop, final checkpoint and plot included (s).
     pub seconds: f64,
+    /// Steps of this run per second of `seconds`.
     pub steps_per_second: f64,
+    /// Total training loss of the last step; NaN when no step ran.
     pub final_loss: f64,
+    /// Total loss of the fixed validation batch at the last logged step; NaN when none was computed.
     pub final_validation: f64,
+    /// Parameters of the model: the trained variables, plus the frozen main branch in stage `control`.
     pub parameters: usize,
+    /// The model file the stage wrote: the stage-1 weights, or the complete model (`model_out`).
     pub weights: PathBuf,
 }
 
@@ -124,12 +160,15 @@ pub struct Batch {
     pub clean: Tensor,
     /// `[b, window, frame_input]` noised, with the prefix clean and flagged.
     pub noisy: Tensor,
+    /// `[b, d_model]` embedding of each window's diffusion step.
     pub time: Tensor,
+    /// `[b, tokens]` u32 action label per token.
     pub labels: Tensor,
     /// `[b, window, hint_input]`.
     pub hints: Tensor,
     /// `[b, window, CONTROL_DIM]` targets and `[b, window, 3]` masks (pelvis, left, right), window frame.
     pub targets: Tensor,
+    /// `[b, window, 3]`: 1 where the group is hinted (after the augmentation's drops), else 0.
     pub target_mask: Tensor,
     /// `[b, window, 4]` ground-truth foot contacts (left ankle, left foot, right ankle, right foot).
     pub contacts: Tensor,
@@ -227,11 +266,14 @@ impl<'a> BatchMaker<'a> {
 
 /// Feature statistics as tensors `[1, 1, F]` for denormalizing inside the graph.
 pub struct StatTensors {
+    /// `[1, 1, FEATURE_DIM]` mean of each feature.
     pub mean: Tensor,
+    /// `[1, 1, FEATURE_DIM]` standard deviation of each feature.
     pub std: Tensor,
 }
 
 impl StatTensors {
+    /// The mean and standard deviation of `stats` as `[1, 1, FEATURE_DIM]` tensors on `device`.
     pub fn new(stats: &FeatureStats, device: &Device) -> candle_core::Result<Self> {
         Ok(Self {
             mean: Tensor::from_vec(stats.mean.clone(), (1, 1, FEATURE_DIM), device)?,
@@ -239,6 +281,7 @@ impl StatTensors {
         })
     }
 
+    /// Raw features from normalized ones `[b, frames, FEATURE_DIM]`: `x * std + mean`.
     pub fn denormalize(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         x.broadcast_mul(&self.std)?.broadcast_add(&self.mean)
     }
@@ -246,11 +289,17 @@ impl StatTensors {
 
 /// The losses of one batch.
 pub struct Losses {
+    /// The weighted sum of the terms (a scalar), which the optimizer steps on.
     pub total: Tensor,
+    /// Mean squared error of the clean-motion prediction over the generated frames (normalized features).
     pub diffusion: f64,
+    /// Mean squared error of the prediction's frame-to-frame differences (normalized features).
     pub velocity: f64,
+    /// Mean squared error of the prediction's second differences (normalized features).
     pub acceleration: f64,
+    /// Mean squared velocity of the predicted feet where the ground truth has contact ((cm/frame)^2).
     pub foot: f64,
+    /// Control error of the decoded pelvis and wrists ([`control_error`]); 0 without a control branch.
     pub control: f64,
 }
 
@@ -348,10 +397,12 @@ fn batch_losses(
 
 /// Paths of a training run.
 pub struct RunPaths {
+    /// The run directory: one directory per stage (checkpoints, loss log and plot) and the stage-1 weights.
     pub dir: PathBuf,
 }
 
 impl RunPaths {
+    /// Where a stage's checkpoints, `loss.csv` and `loss.png` go (`dir/main` or `dir/control`).
     pub fn stage_dir(&self, stage: Stage) -> PathBuf {
         self.dir.join(match stage {
             Stage::Main => "main",
@@ -409,7 +460,7 @@ pub fn train(
                 for name in main_file.tensor_names() {
                     if let Some(copy) = control_copy_name(name) {
                         let var = vars.get(&copy).ok_or_else(|| TrainError::Invalid(format!("no variable {copy}")))?;
-                        var.set(main_file.tensor(name, var.dims())?)?;
+                        var.set(&main_file.tensor(name, var.dims())?.to_dtype(var.dtype())?)?;
                     }
                 }
             }

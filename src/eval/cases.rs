@@ -53,20 +53,32 @@ const MIN_START_DISTANCE: f32 = 1.5;
 pub struct BenchmarkCase {
     /// `SEED-KIND`.
     pub id: String,
+    /// Seed of the evaluation apartment the case runs in (from [`FIRST_EVAL_SEED`] on).
     pub scene_seed: u64,
+    /// Object kind (bottle, cup, mouse, book, bowl, can).
     pub object: String,
+    /// The object's start base centre (world, m), on `from_surface`.
     pub from: [f32; 3],
+    /// The object's yaw when it is added at `from` (degrees, drawn in 0..360).
     pub from_yaw_deg: f32,
+    /// The target base centre (world, m), on `to_surface`; the object keeps its start yaw.
     pub to: [f32; 3],
+    /// The character's start floor position (x, z; m), a free standing point of the scene's metadata.
     pub start: [f32; 2],
+    /// Id of the metadata surface the object starts on.
     pub from_surface: String,
+    /// Id of the surface it is put on (on other furniture than `from_surface`).
     pub to_surface: String,
+    /// The room `from_surface` stands in.
     pub from_room: String,
+    /// The room `to_surface` stands in.
     pub to_room: String,
+    /// The room of the character's start (empty when the metadata gives none).
     pub start_room: String,
 }
 
 impl BenchmarkCase {
+    /// The case to run: yaw in radians, no turn, no sitting afterwards.
     pub fn spec(&self) -> CaseSpec {
         CaseSpec {
             object: self.object.clone(),
@@ -264,15 +276,21 @@ pub fn sample_scene_cases(
 /// One case's outcome in the report.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CaseReport {
+    /// The case that was run.
     pub case: BenchmarkCase,
     /// `None` when the case failed; `error` says why.
     pub metrics: Option<TaskMetrics>,
+    /// Why the case failed (the [`EvalError`] message); `None` when it completed.
     pub error: Option<String>,
+    /// The failure's short name ([`EvalError::kind`]); `None` when it completed.
     pub error_kind: Option<String>,
+    /// Generated motion segments; 0 when the case could not be run.
     pub segments: usize,
+    /// Planning time (ms, to 0.1); 0 when the case could not be run.
     pub plan_ms: f64,
     /// Route length (m).
     pub route_m: f64,
+    /// Path of the route's top-view PNG, when a PNG folder was given and the file was written.
     pub png: Option<String>,
 }
 
@@ -280,32 +298,52 @@ pub struct CaseReport {
 /// are over the completed cases.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
+    /// Cases in the report, failed ones included.
     pub cases: usize,
+    /// Cases that ran to the end and were measured.
     pub completed: usize,
+    /// Share of all cases that succeeded (0 to 1).
     pub success_rate: f64,
+    /// Mean [`TaskMetrics::dist_m`] (m).
     pub dist_m: f64,
+    /// Mean task duration (s).
     pub time_s: f64,
+    /// Mean share of frames penetrating the scene (0 to 1).
     pub scene_penetration_rate: f64,
+    /// Mean of the cases' mean per-frame summed body-in-scene depth (m).
     pub scene_penetration_mean: f64,
+    /// Mean of the cases' largest per-frame summed body-in-scene depth (m).
     pub scene_penetration_max: f64,
+    /// Contact rate over all cases, a failed case counting 0 (0 to 1).
     pub contact_rate: f64,
+    /// Mean of the cases' mean summed body-in-object depth over carrying frames (m).
     pub object_penetration_mean: f64,
+    /// Mean of the cases' largest summed body-in-object depth (m).
     pub object_penetration_max: f64,
+    /// Mean foot skating ratio of the final frames (0 to 1).
     pub foot_skating_ratio: f64,
+    /// Mean waypoint error of the generated frames (m).
     pub waypoint_error_m: f64,
+    /// Mean planning and generation time (ms).
     pub wall_ms: f64,
     /// The slowest case's planning and generation time.
     pub wall_ms_max: f64,
+    /// Mean distance of the generated wrist to the placement anchor at the release frame (m).
     pub release_wrist_error_m: f64,
+    /// Mean distance of the generated wrist to the pick-up anchor at the grasp frame (m).
     pub grasp_wrist_error_m: f64,
+    /// Mean foot skating ratio of the frames as the model generated them (0 to 1).
     pub foot_skating_ratio_generated: f64,
+    /// Mean of the cases' mean per-frame summed object-in-scene depth (m).
     pub object_scene_penetration_mean: f64,
+    /// Failed cases per failure kind ([`EvalError::kind`]), in order of first appearance.
     pub failures: Vec<(String, usize)>,
     /// The motion measures pooled over every completed case: the network's frames and the played
     /// ones (set by the caller from [`BenchmarkRun::quality`]).
     #[serde(default)]
     pub network: Option<super::MotionQuality>,
     #[serde(default)]
+    /// The motion measures of the played frames, pooled like `network`.
     pub played: Option<super::MotionQuality>,
 }
 
@@ -355,10 +393,15 @@ pub fn summarize(reports: &[CaseReport]) -> Summary {
 
 /// How a benchmark runs.
 pub struct BenchmarkOptions {
+    /// Apartments to run, with consecutive seeds.
     pub scenes: usize,
+    /// Seed of the first apartment; it must be an evaluation seed (from [`FIRST_EVAL_SEED`] on).
     pub first_scene_seed: u64,
+    /// Benchmark seed: with each scene seed it fixes the drawn cases.
     pub seed: u64,
+    /// Object kinds to draw a case for in each scene.
     pub kinds: Vec<String>,
+    /// Worker threads, each running one scene at a time (clamped to 1..=scenes).
     pub workers: usize,
     /// A top-view PNG of each case's route, written here as `CASE.png`.
     pub png_dir: Option<PathBuf>,
@@ -369,7 +412,9 @@ pub struct BenchmarkOptions {
 /// What a benchmark run gives: one report per case, and the motion measures of every completed
 /// case pooled (`[network, played]`, finished by the caller with its realism reference).
 pub struct BenchmarkRun {
+    /// One report per case, in scene seed then kind order.
     pub reports: Vec<CaseReport>,
+    /// The motion measures of every completed case pooled, `[network, played]` (not yet finished).
     pub quality: [QualityAccumulator; 2],
 }
 
@@ -415,10 +460,10 @@ fn run_scene(
         };
         match result.and_then(|run| {
             let m = measure_case(nav, &run, &mesh);
-            if m.is_ok() {
-                if let Ok(mut b) = blocks.lock() {
-                    run.add_quality(nav.map().floor(), &mut b);
-                }
+            if m.is_ok()
+                && let Ok(mut b) = blocks.lock()
+            {
+                run.add_quality(nav.map().floor(), &mut b);
             }
             if let Some(dir) = png_dir {
                 let path = dir.join(format!("{}.png", case.id));
@@ -451,6 +496,9 @@ fn run_scene(
     out
 }
 
+/// One scene's cases (its seed and its reports, or why it failed).
+type SceneCases = (u64, Result<Vec<CaseReport>, EvalError>);
+
 /// Runs the benchmark: `scenes` apartments from `first_scene_seed`, one case per kind in each, on
 /// `workers` threads (a scene per task). Reports come back in scene then kind order.
 pub fn run_benchmark(
@@ -473,7 +521,7 @@ pub fn run_benchmark(
     let finished = AtomicUsize::new(0);
     let failed = AtomicUsize::new(0);
     let total = AtomicUsize::new(seeds.len() * options.kinds.len());
-    let results: Mutex<Vec<(u64, Result<Vec<CaseReport>, EvalError>)>> = Mutex::new(Vec::new());
+    let results: Mutex<Vec<SceneCases>> = Mutex::new(Vec::new());
     let blocks = Mutex::new([QualityAccumulator::default(), QualityAccumulator::default()]);
     let workers = options.workers.clamp(1, seeds.len().max(1));
     std::thread::scope(|s| {

@@ -46,8 +46,11 @@ const OBJECT_SAMPLES: usize = 300;
 /// Rate, mean and max of per-frame summed depths.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct PenetrationStats {
+    /// Share of frames whose summed depth exceeds [`PENETRATING_FRAME_DEPTH`] (0 to 1).
     pub rate: f64,
+    /// Mean per-frame summed depth (m).
     pub mean: f64,
+    /// Largest per-frame summed depth (m).
     pub max: f64,
 }
 
@@ -75,12 +78,14 @@ pub fn scene_penetration_sum(vertices: &[Vec3], sdf: &SceneSdf, floor: f32) -> f
 /// The object as the hand-object checks see it: its signed distance in its own frame, and a sphere
 /// around it that prefilters far vertices (most of the body).
 pub struct ObjectProbe<'a> {
+    /// The object's shape, queried in its own frame.
     pub object: &'a GraspObject,
     center: Vec3,
     radius: f32,
 }
 
 impl<'a> ObjectProbe<'a> {
+    /// A probe of `object`: its bounding sphere is centred on the local centre, with half the box diagonal as radius.
     pub fn new(object: &'a GraspObject) -> Self {
         let center = object.local_center();
         let radius = 0.5 * object.size.length();
@@ -122,31 +127,51 @@ pub fn hand_vertex_indices(mesh: &HumanoidMesh, hand: Hand) -> Vec<usize> {
 /// the rest explain them.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TaskMetrics {
+    /// Where the generated wrist holds the object at the release frame, to its target (m); the object's start
+    /// to its target when the task never reaches the release.
     pub dist_m: f64,
+    /// The task's duration: frames over fps (s).
     pub time_s: f64,
+    /// Whether the release frame was reached with `dist_m` under [`SUCCESS_DISTANCE`].
     pub success: bool,
+    /// Share of frames whose summed body-in-scene depth exceeds [`PENETRATING_FRAME_DEPTH`] (0 to 1).
     pub scene_penetration_rate: f64,
+    /// Mean per-frame summed depth of the body-mesh vertices inside the scene (m), counting only vertices
+    /// above floor + [`PENETRATION_MIN_HEIGHT`].
     pub scene_penetration_mean: f64,
+    /// Largest per-frame summed depth of the body-mesh vertices inside the scene (m).
     pub scene_penetration_max: f64,
+    /// Share of carrying frames in which a vertex of the holding hand is within [`CONTACT_DISTANCE`] of the
+    /// object (0 when no frame carries).
     pub contact_rate: f64,
+    /// Mean over carrying frames of the summed depth of body vertices inside the object (m).
     pub object_penetration_mean: f64,
+    /// Largest summed depth of body vertices inside the object over the carrying frames (m).
     pub object_penetration_max: f64,
+    /// Share of the final frames in which a grounded foot skates
+    /// ([`crate::motion::metrics::foot_skating_ratio`]).
     pub foot_skating_ratio: f64,
+    /// Mean horizontal pelvis distance to the planned pelvis anchors (m), on the frames as the model
+    /// generated them.
     pub waypoint_error_m: f64,
     /// Planning and generation (no scene or model loading, no metrics, no file writing).
     pub wall_ms: f64,
+    /// Frames of the final clip.
     pub frames: usize,
+    /// Frames from the grasp frame to just before the release frame that have an object pose.
     pub carry_frames: usize,
     /// The object's last tracked position to its target (0 by construction of the track).
     pub dist_rendered_m: f64,
     /// The generated wrist at the release frame to the planned placement wrist anchor, and at the
     /// grasp frame to the pick-up anchor.
     pub release_wrist_error_m: f64,
+    /// The generated wrist at the grasp frame to the pick-up wrist anchor (m); 0 without either.
     pub grasp_wrist_error_m: f64,
     /// The foot skating ratio of the frames as the model generated them (before root correction).
     pub foot_skating_ratio_generated: f64,
     /// Summed depth of object surface samples inside the scene, per frame: mean and max.
     pub object_scene_penetration_mean: f64,
+    /// Largest per-frame summed depth of object surface samples inside the scene (m).
     pub object_scene_penetration_max: f64,
     /// The waypoint error of the final (root-corrected) frames.
     pub waypoint_error_corrected_m: f64,
@@ -166,13 +191,18 @@ pub struct MeasureInput<'a> {
     pub pelvis_anchors: &'a [PelvisAnchor],
     /// The handled object's pose per frame of `clip`, its rule and its shape.
     pub object_poses: &'a [(Vec3, Quat)],
+    /// How the handled object moves: holding hand, grasp and release frames, start, target, hold offset.
     pub rule: &'a ObjectTrackRule,
+    /// The handled object's shape.
     pub object: &'a GraspObject,
     /// The pick-up and placement wrist anchors (world), when known.
     pub grasp_wrist: Option<Vec3>,
+    /// The placement wrist anchor (world); `None` leaves `release_wrist_error_m` at 0.
     pub release_wrist: Option<Vec3>,
     /// The scene without the handled object.
     pub scene: &'a SceneSdf,
+    /// Floor height (world y, m): penetration skips vertices below floor + [`PENETRATION_MIN_HEIGHT`], and
+    /// foot skating measures foot height from it.
     pub floor: f32,
 }
 

@@ -40,14 +40,21 @@ pub use motion_quality::{MotionQuality, QualityAccumulator, StreamQuality};
 /// Why a case could not be run. Every failure is one of these; none is a panic.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum EvalError {
+    /// The object kind is not one of the six known kinds (or has no mesh or grasp shape).
     #[error("unknown object `{0}` (known: bottle, cup, mouse, book, bowl, can)")]
     UnknownObject(String),
+    /// An added object would stand more than 1 cm deep inside the scene at its start pose.
     #[error("the object's start lies inside furniture: {0}")]
     StartInsideFurniture(String),
+    /// The scene could not be generated, built, queried or changed (apartment, SDF, navigation, object edits),
+    /// or an output folder or file could not be read or written.
     #[error("scene: {0}")]
     Scene(String),
+    /// The case or run cannot be carried out as given (non-finite positions, a plan without an object, a worker
+    /// that panicked).
     #[error("invalid case: {0}")]
     Invalid(String),
+    /// The task pipeline failed (planning, route, grasp or generation).
     #[error(transparent)]
     Task(#[from] TaskFailure),
 }
@@ -86,6 +93,7 @@ pub struct CaseSpec {
     pub from_yaw: f32,
     /// The target base centre; the yaw is the start yaw plus `turn` (radians).
     pub to: Vec3,
+    /// Target yaw minus the object's start yaw (radians).
     pub turn: f32,
     /// The character's floor position (x, z); it starts facing the object.
     pub start: Vec2,
@@ -104,19 +112,25 @@ pub struct CaseRun {
     pub network: MotionClip,
     /// Every pelvis and hand anchor of the case, in `clip`'s frames.
     pub pelvis_anchors: Vec<PelvisAnchor>,
+    /// Every hand anchor (grasp and release wrist placements) of the case, in `clip`'s frames.
     pub hand_anchors: Vec<HandAnchor>,
     /// The handled object over every frame of `clip`.
     pub track: ObjectTrack,
+    /// The handled object's position and rotation at every frame of `clip` (what `track` holds).
     pub object_poses: Vec<(Vec3, Quat)>,
     /// The relocation's plan (route, grasps, anchors, object rule).
     pub plan: TaskPlan,
     /// The sitting task's plan, when asked.
     pub sit_plan: Option<TaskPlan>,
+    /// The handled object's id in the scene.
     pub object_id: ObjectId,
+    /// Whether the object was added at `CaseSpec::from` because none of its kind was found there.
     pub object_added: bool,
     /// Planning and generation time (ms), and the planning part of it.
     pub wall_ms: f64,
+    /// The planning part of `wall_ms` (ms), the relocation's plus the sitting task's.
     pub plan_ms: f64,
+    /// Generated motion segments (diffusion windows) over every task of the case.
     pub segments: usize,
 }
 

@@ -46,17 +46,29 @@ const FOOT_JOINTS: [usize; 4] = [LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT]
 /// The measures of one stream (see the module docs). JSON keys are stable: scripts read them.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct MotionQuality {
+    /// Frames measured, over every pooled clip.
     pub frames: usize,
+    /// Share of frames in which a grounded foot skates, clips weighted by their frames (0 to 1).
     pub foot_skating_ratio: f64,
+    /// 95th percentile of the pelvis acceleration over the frames (m/s^2).
     pub pelvis_accel_p95_ms2: f64,
+    /// Largest pelvis acceleration (m/s^2).
     pub pelvis_accel_max_ms2: f64,
+    /// 95th percentile of the head acceleration (m/s^2).
     pub head_accel_p95_ms2: f64,
+    /// Largest head acceleration (m/s^2).
     pub head_accel_max_ms2: f64,
+    /// 95th percentile of the acceleration of both wrists pooled (m/s^2).
     pub wrist_accel_p95_ms2: f64,
+    /// Largest acceleration of either wrist (m/s^2).
     pub wrist_accel_max_ms2: f64,
+    /// Frames whose pelvis moves more than [`PELVIS_JUMP_M`] vertically from the frame before.
     pub pelvis_jump_frames: usize,
+    /// Share of frames with a foot joint more than [`FOOT_BELOW_M`] below its standing height (0 to 1).
     pub feet_below_floor_rate: f64,
+    /// Share of frames with both feet more than [`FOOT_FLOAT_M`] above their standing height (0 to 1).
     pub feet_floating_rate: f64,
+    /// Frames with a joint beyond its canonical limit by more than [`LIMIT_TOLERANCE`].
     pub joint_limit_frames: usize,
     /// Mean wrist distance to its anchor at hand-anchor frames (m); `None` without hand anchors.
     pub wrist_error_m: Option<f64>,
@@ -65,24 +77,37 @@ pub struct MotionQuality {
     /// Fréchet distance to real capture over the walk and turn frames, and the same distance between
     /// two halves of real capture; `None` without the CMU data or without enough such frames.
     pub realism_fd: Option<f64>,
+    /// The real-vs-real distance (half B of the capture to half A); `None` only without the CMU data.
     pub realism_fd_floor: Option<f64>,
+    /// Frames that gave realism features: the walk and turn frames (every frame when unlabelled), less
+    /// each clip's first.
     pub realism_frames: usize,
     #[serde(skip_serializing_if = "Option::is_none")]
+    /// Mean distance the clean-up moved a body joint from the network's frame (m); `None` when no clip
+    /// came with its network frames (the `network` block).
     pub cleanup_displacement_mean_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    /// 95th percentile of that distance (m); `None` like the mean.
     pub cleanup_displacement_p95_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    /// Mean of that distance outside the [`CONTACT_WINDOW`] frames around each hand anchor (m); `None`
+    /// like the mean.
     pub cleanup_displacement_mean_outside_contacts_m: Option<f64>,
 }
 
 /// One clip of world poses to measure.
 pub struct QualityInput<'a> {
+    /// The clip's world poses, one per frame.
     pub poses: &'a [Pose],
+    /// Frame rate (frames/s), for the accelerations, foot skating and realism velocities.
     pub fps: f32,
+    /// Floor height (world y, m) that foot heights are measured from.
     pub floor_y: f32,
     /// Per-frame labels (realism uses the walk and turn frames); `None`: every frame counts.
     pub labels: Option<&'a [ActionLabel]>,
+    /// Waypoints for the waypoint error (those past the clip's end are skipped).
     pub pelvis_anchors: &'a [PelvisAnchor],
+    /// Wrist anchors for the wrist error; they also mark the contact windows of the clean-up displacement.
     pub hand_anchors: &'a [HandAnchor],
     /// The network's frames these were cleaned from (`played` blocks only).
     pub network: Option<&'a [Pose]>,
@@ -127,6 +152,7 @@ pub fn world_positions(skeleton: &Skeleton, poses: &[Pose]) -> Vec<Vec3> {
 }
 
 impl QualityAccumulator {
+    /// Adds one clip's measures to the pool (an empty clip adds nothing).
     pub fn add(&mut self, input: &QualityInput) {
         let skeleton = Skeleton::canonical();
         let n = input.poses.len();
@@ -232,18 +258,27 @@ impl QualityAccumulator {
 /// The `network` and `played` blocks of one report.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct StreamQuality {
+    /// Measures of the frames as the network generated them.
     pub network: MotionQuality,
+    /// Measures of the played frames (after the clean-up), with the clean-up displacement.
     pub played: MotionQuality,
 }
 
 /// The two streams of one clip: the network's frames and the played frames made from them.
 pub struct StreamPair<'a> {
+    /// The network's frames (world poses).
     pub network: &'a [Pose],
+    /// The played frames cleaned from `network`, frame for frame.
     pub played: &'a [Pose],
+    /// Frame rate of both streams (frames/s).
     pub fps: f32,
+    /// Floor height (world y, m).
     pub floor_y: f32,
+    /// Per-frame action labels (realism keeps the walk and turn frames).
     pub labels: &'a [ActionLabel],
+    /// The clip's waypoints, for the waypoint error.
     pub pelvis_anchors: &'a [PelvisAnchor],
+    /// The clip's hand anchors, for the wrist error and the clean-up's contact windows.
     pub hand_anchors: &'a [HandAnchor],
 }
 

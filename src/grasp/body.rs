@@ -15,7 +15,9 @@ pub const CHECK_SAMPLES: usize = 1200;
 
 /// The canonical skeleton, its mannequin and the vertex subsets.
 pub struct BodyModel {
+    /// The canonical skeleton ([`Skeleton::canonical`]) the body is posed with.
     pub skeleton: Skeleton,
+    /// The mannequin mesh built for `skeleton`, in its rest pose (metres, Y up, facing +Z).
     pub mesh: HumanoidMesh,
     /// [`BODY_SAMPLES`] vertex indices, farthest-point sampled over the rest mesh.
     pub samples: Vec<usize>,
@@ -70,6 +72,8 @@ impl BodyModel {
         })
     }
 
+    /// Linear-blend-skinning transforms (one per joint) that carry rest-mesh vertices into `world`, the
+    /// forward kinematics of a pose of `skeleton`; pass them to [`Self::posed`].
     pub fn transforms(&self, world: &WorldPose) -> Vec<Affine3A> {
         skinning_transforms(&self.skeleton, world)
     }

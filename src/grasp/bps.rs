@@ -16,10 +16,13 @@ pub const BPS_SIZE: usize = 1024;
 pub const OBJECT_BPS_RADIUS: f32 = 0.15;
 /// The scene box around the object: `[x - 0.8, x + 0.8] x [0.2, 1.8] (above the floor) x [z - 0.8, z + 0.8]`.
 pub const SCENE_HALF_WIDTH: f32 = 0.8;
+/// Bottom of the scene box, in metres above the floor.
 pub const SCENE_MIN_HEIGHT: f32 = 0.2;
+/// Top of the scene box, in metres above the floor.
 pub const SCENE_MAX_HEIGHT: f32 = 1.8;
 /// Encoded distances are capped here (an empty box encodes as all-cap).
 pub const OBJECT_BPS_CAP: f32 = 0.3;
+/// Cap on scene encoding distances, in metres ([`OBJECT_BPS_CAP`] is the object's).
 pub const SCENE_BPS_CAP: f32 = 1.0;
 
 fn halton(mut i: u32, base: u32) -> f32 {
@@ -35,7 +38,9 @@ fn halton(mut i: u32, base: u32) -> f32 {
 /// A fixed set of basis points, relative to the encoding's origin.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BpsBasis {
+    /// The [`BPS_SIZE`] basis points, as offsets (metres) from the encoding's origin.
     pub points: Vec<Vec3>,
+    /// Encoded distances are clamped to this (metres); an empty cloud encodes as all `cap`.
     pub cap: f32,
 }
 
@@ -120,6 +125,7 @@ impl PointTree {
         Some(Self { tree, points })
     }
 
+    /// The tree's points (the finite ones passed to [`Self::new`]), indexed as [`Self::nearest`] reports them.
     pub fn points(&self) -> &[Vec3] {
         &self.points
     }

@@ -23,11 +23,16 @@ use super::features::{CONDITION, CONDITION_DIM, ENCODER_DIM, POSE, POSE_DIM, REC
 /// Name of the model in its config file.
 pub const MODEL_NAME: &str = "sgap";
 
+/// Weights of the cVAE's loss terms in the training total (see the [module docs](self)).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LossWeights {
+    /// Weight of the L1 loss on the raw pose values.
     pub pose: f64,
+    /// Weight of the L1 loss on the 400 sampled body vertices of the decoded pose.
     pub vertices: f64,
+    /// Weight of the KL divergence of the latent from a standard normal.
     pub kl: f64,
+    /// Weight of the scene-distance loss `L_sd`; negative, so it repels the joints from the scene.
     pub scene: f64,
 }
 
@@ -40,15 +45,23 @@ impl Default for LossWeights {
 /// Architecture and training settings (the architecture part is checked on resume).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SgapConfig {
+    /// Latent dimension (16).
     pub latent: usize,
+    /// Width of the hidden layers of the encoder and decoder (256).
     pub hidden: usize,
+    /// Residual blocks in each of the encoder and decoder (2).
     pub blocks: usize,
     /// False for the ablation without scene BPS and `L_sd`.
     pub scene_aware: bool,
+    /// Loss weights for training.
     pub weights: LossWeights,
+    /// AdamW learning rate.
     pub learning_rate: f64,
+    /// Records per training step (capped at the training set's size).
     pub batch: usize,
+    /// Total optimizer steps of a run (may change on resume).
     pub steps: u64,
+    /// Seeds the weight initialization, the per-epoch shuffle and the latent noise of training.
     pub seed: u64,
 }
 
@@ -71,7 +84,9 @@ impl Default for SgapConfig {
 /// Normalization statistics (the model file's extra JSON).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SgapStats {
+    /// Per-column mean of the first [`ENCODER_DIM`] record values over the training rows.
     pub input_mean: Vec<f32>,
+    /// Per-column standard deviation of the same columns, floored at 0.01.
     pub input_std: Vec<f32>,
 }
 
@@ -139,6 +154,7 @@ impl Normalizer {
 
 /// The decoder: condition + latent -> pose. All that inference needs.
 pub struct SgapDecoder {
+    /// The configuration the decoder was built with.
     pub config: SgapConfig,
     input: Linear,
     blocks: Vec<ResBlock>,
@@ -149,6 +165,8 @@ pub struct SgapDecoder {
 }
 
 impl SgapDecoder {
+    /// Builds the decoder from the variables under `dec.` in `vb`, normalizing with `stats`; without scene
+    /// awareness the scene BPS columns of the condition are masked to zero.
     pub fn new(config: &SgapConfig, stats: &SgapStats, vb: VarBuilder) -> candle_core::Result<Self> {
         let device = vb.device().clone();
         let input = candle_nn::linear(CONDITION_DIM + config.latent, config.hidden, vb.pp("dec.in"))?;
@@ -191,6 +209,8 @@ pub struct SgapEncoder {
 }
 
 impl SgapEncoder {
+    /// Builds the encoder from the variables under `enc.` in `vb`, normalizing with `stats`; without scene
+    /// awareness the scene BPS columns are masked to zero.
     pub fn new(config: &SgapConfig, stats: &SgapStats, vb: VarBuilder) -> candle_core::Result<Self> {
         let device = vb.device().clone();
         let mask: Vec<f32> =
@@ -207,6 +227,8 @@ impl SgapEncoder {
         })
     }
 
+    /// Raw encoder inputs (B, [`ENCODER_DIM`]) -> the latent's mean and log-variance (each (B, latent); the
+    /// log-variance clamped to [-10, 10]).
     pub fn encode(&self, x: &Tensor) -> candle_core::Result<(Tensor, Tensor)> {
         let x = self.norm.normalize(x)?.broadcast_mul(&self.scene_mask)?;
         let mut h = candle_nn::ops::leaky_relu(&self.input.forward(&x)?, 0.2)?;

@@ -48,8 +48,11 @@ pub struct DatasetConfig {
     pub heights: [f32; 2],
     /// Grasps kept per object and tries per object.
     pub per_object: usize,
+    /// Grasp attempts per object at most (random hand, approach and turn each).
     pub tries_per_object: usize,
+    /// Worker threads solving scenes (at least one runs); the output does not depend on it.
     pub workers: usize,
+    /// Settings of the grasp synthesis optimizer that solves each try.
     pub optimizer: OptimizerConfig,
 }
 
@@ -71,28 +74,46 @@ impl Default for DatasetConfig {
 /// Facts about one record.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SampleInfo {
+    /// Seed of the procedural apartment the grasp was solved in.
     pub seed: u64,
+    /// Scene node name of the grasped object.
     pub object: String,
+    /// Object kind (bottle, cup, ...).
     pub kind: String,
+    /// Hand that grasps.
     pub hand: Hand,
+    /// The object's position in the apartment (world, metres, Y up).
     pub position: [f32; 3],
+    /// The object's yaw about +Y in the record (radians): its placement yaw plus a random turn.
     pub yaw: f32,
+    /// Yaw of the approach about +Y (radians; 0 = +Z), the forearm's horizontal direction.
     pub approach_yaw: f32,
+    /// Summed interior depth of the 1200 checked body vertices in the scene (metres).
     pub scene_penetration: f32,
+    /// Whether the closed fingers hold the object ([`FingerReport::holds`](super::hand::FingerReport::holds)).
     pub contact: bool,
+    /// Fingers (of 5) that ended in contact with the object.
     pub fingers_in_contact: usize,
 }
 
 /// The manifest written beside the records.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DatasetManifest {
+    /// Values per record ([`RECORD_LEN`] of the build that wrote it; loading refuses another length).
     pub record_len: usize,
+    /// Records in `samples.f32` (and lines in `samples.jsonl`).
     pub count: usize,
+    /// Scenes (seeds) in the seed-ordered prefix used, including ones that failed to build.
     pub scenes: usize,
+    /// First and last scene seed used (inclusive).
     pub seeds: [u64; 2],
+    /// Grasp attempts over the scenes used.
     pub tries: u64,
+    /// Failed attempts and scenes by reason (`out_of_reach`, `collides`, `no_free_side`, `scene_error: ...`, ...).
     pub failures: BTreeMap<String, u64>,
+    /// Wall-clock time of the build, in seconds.
     pub build_seconds: f64,
+    /// The configuration the data set was built with.
     pub config: DatasetConfig,
 }
 
@@ -223,12 +244,10 @@ pub fn build_dataset(dir: &Path, config: &DatasetConfig, show_progress: bool) ->
     // Samples in the contiguous, seed-ordered prefix of finished scenes.
     let prefix_count = |map: &BTreeMap<u64, Result<SceneResult, String>>| -> (usize, bool) {
         let mut count = 0;
-        let mut expected = config.first_seed;
-        for (seed, r) in map {
+        for (expected, (seed, r)) in (config.first_seed..).zip(map) {
             if *seed != expected {
                 break;
             }
-            expected += 1;
             if let Ok(r) = r {
                 count += r.samples.len();
             }
@@ -275,12 +294,10 @@ pub fn build_dataset(dir: &Path, config: &DatasetConfig, show_progress: bool) ->
     let mut tries = 0;
     let mut failures: BTreeMap<String, u64> = BTreeMap::new();
     let mut last_seed = config.first_seed;
-    let mut expected = config.first_seed;
-    'scenes: for (seed, r) in &map {
+    'scenes: for (expected, (seed, r)) in (config.first_seed..).zip(&map) {
         if *seed != expected || count >= config.samples {
             break;
         }
-        expected += 1;
         scenes += 1;
         last_seed = *seed;
         let r = match r {
@@ -326,13 +343,17 @@ pub fn build_dataset(dir: &Path, config: &DatasetConfig, show_progress: bool) ->
 /// A loaded data set.
 #[derive(Clone, Debug)]
 pub struct GraspDataset {
+    /// The manifest read from `manifest.json`.
     pub manifest: DatasetManifest,
     /// `count * RECORD_LEN` values.
     pub records: Vec<f32>,
+    /// The directory the data set was loaded from.
     pub dir: PathBuf,
 }
 
 impl GraspDataset {
+    /// Loads `manifest.json` and `samples.f32` from `dir`, refusing another record length, a size that does not
+    /// match the manifest's count, or non-finite values.
     pub fn load(dir: &Path) -> Result<Self, GraspError> {
         let bad = |path: &Path, reason: String| GraspError::Dataset { path: path.to_path_buf(), reason };
         let manifest_path = dir.join("manifest.json");
@@ -359,14 +380,17 @@ impl GraspDataset {
         Ok(Self { manifest, records, dir: dir.to_path_buf() })
     }
 
+    /// Number of records.
     pub fn len(&self) -> usize {
         self.manifest.count
     }
 
+    /// Whether the data set holds no records.
     pub fn is_empty(&self) -> bool {
         self.manifest.count == 0
     }
 
+    /// The [`RECORD_LEN`] values of record `i` (panics when `i` is out of range).
     pub fn record(&self, i: usize) -> &[f32] {
         &self.records[i * RECORD_LEN..(i + 1) * RECORD_LEN]
     }

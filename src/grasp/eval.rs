@@ -18,9 +18,13 @@ use crate::scene::sdf::SceneSdf;
 
 /// One grasp problem taken from a generated apartment.
 pub struct GraspCase {
+    /// Seed of the evaluation apartment the case comes from.
     pub seed: u64,
+    /// Object kind to grasp; it stands where the apartment has a small object, of this kind when there is one.
     pub kind: String,
+    /// The object's pose: its placement's position (world, metres) and yaw.
     pub pose: ObjectPose,
+    /// Floor height of the apartment (world y, metres).
     pub floor: f32,
     /// The scene without the object.
     pub env: SceneSdf,
@@ -92,13 +96,19 @@ pub fn scene_cases(seed: u64, kinds: &[&str]) -> Result<Vec<GraspCase>, GraspErr
 /// Counts over a set of trials.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct TrialStats {
+    /// Number of trials counted.
     pub trials: usize,
     /// Share of trials with summed interior depth above 1 mm.
     pub penetration_rate: f64,
+    /// Mean summed interior depth of the checked body vertices in the scene (metres).
     pub penetration_mean: f64,
+    /// Largest summed interior depth over the trials (metres).
     pub penetration_max: f64,
+    /// Share of trials whose fingers hold the object.
     pub contact_rate: f64,
+    /// Mean depth of the deepest finger or palm point inside the object (metres).
     pub object_penetration_mean: f64,
+    /// Largest such depth over the trials (metres).
     pub object_penetration_max: f64,
 }
 
@@ -118,6 +128,7 @@ fn stats(trials: &[(f32, bool, f32)]) -> TrialStats {
 /// An evaluation over cases.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct EvalReport {
+    /// Number of cases evaluated.
     pub cases: usize,
     /// Every candidate of every case (refined and gripped).
     pub all_candidates: TrialStats,
@@ -128,6 +139,7 @@ pub struct EvalReport {
     pub with_fallback: TrialStats,
     /// Cases where selection returned an error, by reason.
     pub failures: Vec<String>,
+    /// Mean time of a successful grasp selection (milliseconds; 0 when none succeeded).
     pub mean_grasp_ms: f64,
 }
 

@@ -29,23 +29,36 @@ use crate::skeleton::{
     BODY_JOINTS, FINGER_JOINTS_PER_HAND, HEAD, Hand, Pose, RELAXED_CURL, Skeleton, finger_curl_rotations,
 };
 
+/// Pose values (225): pelvis position, then 22 body joint and 15 right-hand finger rotations as 6D.
 pub const POSE_DIM: usize = 3 + BODY_JOINTS * 6 + FINGER_JOINTS_PER_HAND * 6;
+/// Values of the 400 sampled body vertices, x, y, z each (the offsets take as many).
 pub const VERTEX_DIM: usize = BODY_SAMPLES * 3;
+/// Scene points per record for the scene-distance loss (those nearest the body joints).
 pub const SCENE_POINT_COUNT: usize = 256;
 
+/// Record columns of the pose.
 pub const POSE: Range<usize> = 0..POSE_DIM;
+/// Record columns of the sampled body vertices (canonical, metres).
 pub const VERTICES: Range<usize> = POSE.end..POSE.end + VERTEX_DIM;
+/// Record columns of each vertex's offset to its nearest object surface point (metres).
 pub const OFFSETS: Range<usize> = VERTICES.end..VERTICES.end + VERTEX_DIM;
+/// Record columns of the head direction (the head joint's +Z, a unit vector).
 pub const HEAD_DIRECTION: Range<usize> = OFFSETS.end..OFFSETS.end + 3;
+/// Record columns of the object translation (its base centre, canonical).
 pub const OBJECT_TRANSLATION: Range<usize> = HEAD_DIRECTION.end..HEAD_DIRECTION.end + 3;
+/// Record columns of the object BPS encoding.
 pub const OBJECT_BPS: Range<usize> = OBJECT_TRANSLATION.end..OBJECT_TRANSLATION.end + BPS_SIZE;
+/// Record columns of the scene BPS encoding (zeroed for the model without scene awareness).
 pub const SCENE_BPS: Range<usize> = OBJECT_BPS.end..OBJECT_BPS.end + BPS_SIZE;
+/// Record columns of the scene points for the scene-distance loss (x, y, z each; unused ones at [`FAR_POINT`]).
 pub const SCENE_POINTS: Range<usize> = SCENE_BPS.end..SCENE_BPS.end + SCENE_POINT_COUNT * 3;
+/// Values per training record (5447).
 pub const RECORD_LEN: usize = SCENE_POINTS.end;
 /// Encoder input: everything up to the scene points.
 pub const ENCODER_DIM: usize = SCENE_BPS.end;
 /// The condition: object translation and both BPS.
 pub const CONDITION: Range<usize> = OBJECT_TRANSLATION.start..SCENE_BPS.end;
+/// Values in the condition (2051).
 pub const CONDITION_DIM: usize = CONDITION.end - CONDITION.start;
 /// Where unused scene-point slots sit (beyond any loss radius).
 pub const FAR_POINT: f32 = 100.0;
@@ -60,15 +73,19 @@ pub struct CanonicalFrame {
 }
 
 impl CanonicalFrame {
+    /// The frame for an object at `object` on the floor at height `floor` (world y), grasped with `hand`
+    /// (mirrored for the left hand).
     pub fn new(object: &ObjectPose, floor: f32, hand: Hand) -> Self {
         Self { origin: Vec3::new(object.position.x, floor, object.position.z), mirrored: hand == Hand::Left }
     }
 
+    /// A world point in this frame (mirrored x for a left-hand grasp).
     pub fn to_canonical(&self, p: Vec3) -> Vec3 {
         let q = p - self.origin;
         if self.mirrored { Vec3::new(-q.x, q.y, q.z) } else { q }
     }
 
+    /// A point of this frame back in the world (the inverse of [`Self::to_canonical`]).
     pub fn from_canonical(&self, q: Vec3) -> Vec3 {
         self.origin + if self.mirrored { Vec3::new(-q.x, q.y, q.z) } else { q }
     }
@@ -80,6 +97,7 @@ impl CanonicalFrame {
         p
     }
 
+    /// A canonical right-hand pose back as a world pose (mirrored back for a left-hand frame).
     pub fn pose_from_canonical(&self, canonical: &Pose) -> Pose {
         let mut p = if self.mirrored { canonical.mirrored() } else { canonical.clone() };
         p.root_translation = self.from_canonical(canonical.root_translation);
@@ -125,9 +143,13 @@ pub fn pose_from_vector(skeleton: &Skeleton, v: &[f32]) -> Pose {
 /// The condition of one grasp problem, in the canonical frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GraspCondition {
+    /// The canonical frame the other values are in.
     pub frame: CanonicalFrame,
+    /// The object's base centre in the frame (x = z = 0, y = height above the floor, metres).
     pub object_translation: Vec3,
+    /// Object BPS: capped distances from the [`BpsBasis::object`] points, around the object's bounding-box centre.
     pub object_bps: Vec<f32>,
+    /// Scene BPS: capped distances from the [`BpsBasis::scene`] points to the context box points.
     pub scene_bps: Vec<f32>,
     /// The scene context box points, canonical.
     pub scene_points: Vec<Vec3>,

@@ -39,7 +39,9 @@ pub fn wrist_rotation(hand: Hand, fingers: Vec3, palm: Vec3) -> Quat {
 /// palm surface (radius 0).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Probe {
+    /// World position of the probe (metres): on the finger's centre line, or on the palm surface.
     pub point: Vec3,
+    /// Finger radius around `point` (metres; 0.9 of it at the fingertip, 0 on the palm).
     pub radius: f32,
     /// 0..5 for fingers (thumb first), 5 for the palm.
     pub part: usize,

@@ -48,31 +48,51 @@ pub use select::{GraspAnchors, GraspOutcome, GraspRequest, SgapModel, grasp_with
 /// Why no grasp came out.
 #[derive(Debug, thiserror::Error)]
 pub enum GraspError {
+    /// The object kind is none of the known small objects (the unknown name).
     #[error("unknown object kind `{0}` (known: bottle, cup, mouse, book, bowl, can)")]
     UnknownObject(String),
+    /// No stance reaches the object: it stands outside 0.15-1.75 m above the floor, or no candidate brings the
+    /// wrist close enough to its target (the reason).
     #[error("the object is out of reach: {0}")]
     OutOfReach(String),
+    /// No side of the object leaves room for the hand (behind glass, inside a closed piece; the reason).
     #[error("the object is enclosed: {0}")]
     Enclosed(String),
+    /// No free floor to stand on within reach of the object (the reason).
     #[error("no standing place: {0}")]
     NoStandingRoom(String),
+    /// Every stance that reaches the object penetrates the scene beyond the allowed bound.
     #[error("every candidate collides with the scene (least penetration {penetration:.4} m summed over body vertices)")]
-    Collides { penetration: f32 },
+    Collides {
+        /// The smallest summed interior depth of the checked body vertices over all candidates (m).
+        penetration: f32,
+    },
+    /// Candidates reach the object without scene collision, but the closed fingers do not hold it (the reason).
     #[error("no candidate reaches contact with the object: {0}")]
     NoContact(String),
+    /// Nothing could be tried, or a configuration would not serialize (the reason).
     #[error("invalid input: {0}")]
     Invalid(String),
+    /// Building or loading the scene failed (e.g. an evaluation seed where training seeds are required).
     #[error(transparent)]
     Scene(#[from] crate::scene::SceneError),
+    /// The SGAP model file could not be read or does not fit this model.
     #[error(transparent)]
     Model(#[from] crate::nn::ModelFileError),
     /// A training step failed (its file and reason, from the trainer).
     #[error("training: {0}")]
     Training(String),
+    /// A candle tensor operation failed while running or training the model.
     #[error("model evaluation failed: {0}")]
     Tensor(#[from] candle_core::Error),
+    /// Reading or writing a data set file or checkpoint folder failed, or the data set is unusable.
     #[error("{path}: {reason}")]
-    Dataset { path: PathBuf, reason: String },
+    Dataset {
+        /// The file or folder concerned.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
 }
 
 /// Mirrors a point across the plane `x = about.x` (the left-right mirror of the canonical frame).

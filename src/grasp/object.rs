@@ -23,23 +23,29 @@ pub enum GraspStyle {
 /// Where an object stands: its base centre (world) and its rotation about +Y.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ObjectPose {
+    /// The object's base centre (world, metres).
     pub position: Vec3,
+    /// Rotation about +Y (radians).
     pub yaw: f32,
 }
 
 impl ObjectPose {
+    /// The pose with base centre `position` (world, metres) and `yaw` (radians) about +Y.
     pub fn new(position: Vec3, yaw: f32) -> Self {
         Self { position, yaw }
     }
 
+    /// The object-to-world transform (rotation about +Y, then translation to `position`).
     pub fn transform(&self) -> Affine3A {
         Affine3A::from_rotation_translation(Quat::from_rotation_y(self.yaw), self.position)
     }
 
+    /// A world point in the object's frame.
     pub fn to_local(&self, p: Vec3) -> Vec3 {
         Quat::from_rotation_y(-self.yaw) * (p - self.position)
     }
 
+    /// A point of the object's frame in the world.
     pub fn to_world(&self, p: Vec3) -> Vec3 {
         self.position + Quat::from_rotation_y(self.yaw) * p
     }
@@ -47,7 +53,9 @@ impl ObjectPose {
 
 /// An object the hand can take. Built once per kind; queries take the object's pose.
 pub struct GraspObject {
+    /// The object kind (bottle, cup, mouse, book, bowl, can).
     pub kind: String,
+    /// How the hand takes this kind.
     pub style: GraspStyle,
     /// Bounding size in the object's frame.
     pub size: Vec3,

@@ -31,12 +31,14 @@ use crate::skeleton::{
 
 /// A signed distance field of the scene (negative inside).
 pub trait SceneField: Sync {
+    /// Signed distance (metres) from the world point `p` to the scene surface, negative inside.
     fn signed_distance(&self, p: Vec3) -> f32;
 }
 
 /// Where a grasp's pelvis may stand, seen from above (x, z). The body check alone cannot see that
 /// a stance lies behind a thin outer wall, off the level: a navigation map can.
 pub trait StandingArea: Sync {
+    /// Whether the pelvis may stand above `pelvis_xz` (world x, z, metres).
     fn can_stand(&self, pelvis_xz: Vec2) -> bool;
 }
 
@@ -99,24 +101,32 @@ impl Default for OptimizerConfig {
 
 /// The object to grasp and its surroundings.
 pub struct GraspSetup<'a> {
+    /// The object to grasp.
     pub object: &'a GraspObject,
+    /// Where the object stands (world).
     pub pose: ObjectPose,
     /// The scene without the object.
     pub scene: &'a dyn SceneField,
+    /// Height of the floor the body stands on (world y, metres).
     pub floor: f32,
+    /// Where the pelvis may stand ([`AnyFloor`] to let the body check decide alone).
     pub standing: &'a dyn StandingArea,
 }
 
 /// A solved grasp.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SolvedGrasp {
+    /// The full-body world pose, fingers closed on the object.
     pub pose: Pose,
+    /// The grasping hand.
     pub hand: Hand,
     /// Yaw of the approach (the forearm's horizontal direction; 0 = +Z).
     pub approach_yaw: f32,
+    /// What closing the fingers achieved (curls, contacts, depth inside the object).
     pub fingers: FingerReport,
     /// Summed interior depth of the 1200 checked body vertices (m).
     pub scene_penetration: f32,
+    /// Checked body vertices deeper than 1 mm inside the scene.
     pub penetrating_vertices: usize,
     /// Signed distance of the centre of mass's floor projection to the edge of the support area
     /// (positive inside).
@@ -128,6 +138,7 @@ pub struct SolvedGrasp {
 }
 
 impl SolvedGrasp {
+    /// Whether the fingers hold the object ([`FingerReport::holds`]).
     pub fn contact(&self) -> bool {
         self.fingers.holds()
     }

@@ -32,6 +32,7 @@ use crate::skeleton::{Hand, LEFT_ANKLE, PELVIS, Pose, RIGHT_ANKLE};
 
 /// A trained SGAP decoder, ready for inference.
 pub struct SgapModel {
+    /// The configuration the decoder was trained with.
     pub config: SgapConfig,
     decoder: SgapDecoder,
     device: Device,
@@ -108,16 +109,21 @@ impl SgapModel {
 
 /// One grasp problem.
 pub struct GraspRequest<'a> {
+    /// The object to grasp.
     pub object: &'a GraspObject,
+    /// Where the object stands (world).
     pub pose: ObjectPose,
     /// The scene without the object.
     pub scene: &'a dyn SceneField,
     /// The scene's volumetric point sample without the object (world); only the context box is used.
     pub scene_points: &'a [Vec3],
+    /// Height of the floor the body stands on (world y, metres).
     pub floor: f32,
     /// `None`: try the right hand, then the left.
     pub hand: Option<Hand>,
+    /// cVAE candidates sampled per hand (at least 1; the optimizer path ignores it).
     pub candidates: usize,
+    /// Seed of the candidates' latent draws.
     pub seed: u64,
     /// Where the pelvis may stand ([`super::optimizer::AnyFloor`] leaves it to the body check).
     pub standing: &'a dyn StandingArea,
@@ -126,10 +132,13 @@ pub struct GraspRequest<'a> {
 /// What the motion generator needs of a grasp.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GraspAnchors {
+    /// The grasping hand.
     pub hand: Hand,
+    /// The pelvis (root) position, world metres.
     pub pelvis: [f32; 3],
     /// Heading of the pelvis, degrees about +Y (0 faces +Z).
     pub heading_deg: f32,
+    /// The grasping wrist's world position (metres).
     pub wrist: [f32; 3],
     /// The wrist's world rotation, 6D.
     pub wrist_6d: [f32; 6],
@@ -138,6 +147,7 @@ pub struct GraspAnchors {
 }
 
 impl GraspAnchors {
+    /// The anchors of a world `pose` grasping with `hand`.
     pub fn from_pose(body: &BodyModel, pose: &Pose, hand: Hand) -> Self {
         let world = body.skeleton.forward_kinematics(pose);
         let w = hand.wrist();
@@ -155,25 +165,38 @@ impl GraspAnchors {
 /// How one candidate fared.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CandidateScore {
+    /// Summed interior depth of the 1200 checked body vertices in the scene after refinement (metres).
     pub scene_penetration: f32,
+    /// Checked body vertices deeper than 1 mm inside the scene.
     pub penetrating_vertices: usize,
     /// `None` when its fingers were not closed (a better candidate held first).
     pub contact: Option<bool>,
+    /// Distance of the refined wrist from its target (metres); above 30 mm the candidate is not gripped.
     pub wrist_error: f32,
 }
 
 /// The chosen grasp.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GraspOutcome {
+    /// What the motion generator needs of the chosen pose.
     pub anchors: GraspAnchors,
+    /// The chosen full-body world pose, fingers closed.
     pub pose: Pose,
+    /// The grasping hand.
     pub hand: Hand,
+    /// Candidates considered: cVAE samples for the hand, or the optimizer's attempts (approaches times hands).
     pub candidates: usize,
+    /// Index of the chosen candidate in `scores` (0 on the optimizer path).
     pub chosen: usize,
+    /// Summed interior depth of the chosen pose's checked body vertices in the scene (metres).
     pub scene_penetration: f32,
+    /// Whether the fingers hold the object.
     pub contact: bool,
+    /// What closing the fingers achieved for the chosen pose.
     pub fingers: FingerReport,
+    /// How each cVAE candidate fared, in sampling order (empty on the optimizer path).
     pub scores: Vec<CandidateScore>,
+    /// Wall-clock time of the grasp call (milliseconds).
     pub grasp_ms: f64,
 }
 
@@ -520,9 +543,13 @@ pub fn grasp_glb(
 /// One candidate, refined and gripped, for evaluation.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CandidateEval {
+    /// Summed interior depth of the checked body vertices in the scene (metres).
     pub scene_penetration: f32,
+    /// Whether the closed fingers hold the object.
     pub contact: bool,
+    /// Depth of the deepest finger or palm point inside the object (metres; 0 when none).
     pub object_penetration: f32,
+    /// Distance of the refined wrist from its target (metres).
     pub wrist_error: f32,
 }
 
@@ -559,7 +586,9 @@ pub fn evaluate_candidates(
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GraspMethod {
+    /// The cVAE's candidates, refined and selected.
     Sgap,
+    /// The grasp synthesis optimizer (no model, or the model found no grasp).
     Optimizer,
 }
 

@@ -44,6 +44,8 @@ fn mat3_tensor(m: bevy::math::Mat3, device: &Device) -> candle_core::Result<Tens
 }
 
 impl BodyTensors {
+    /// Constant tensors of `body` on `device`: skeleton offsets, the relaxed left-hand finger rotations and
+    /// the skinning of the 400 sampled vertices.
     pub fn new(body: &BodyModel, device: &Device) -> candle_core::Result<Self> {
         let sk = &body.skeleton;
         let offsets =
@@ -136,10 +138,14 @@ impl BodyTensors {
 
 /// The full model for training.
 pub struct SgapTrainer {
+    /// The configuration being trained.
     pub config: SgapConfig,
+    /// Normalization statistics of the training rows (shipped with the model).
     pub stats: SgapStats,
+    /// All trainable variables, encoder (`enc.`) and decoder (`dec.`).
     pub varmap: VarMap,
     encoder: SgapEncoder,
+    /// The decoder, whose variables are what ships.
     pub decoder: SgapDecoder,
     body: BodyTensors,
     device: Device,
@@ -148,14 +154,21 @@ pub struct SgapTrainer {
 /// One step's loss terms.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LossTerms {
+    /// The weighted sum that is minimized.
     pub total: f64,
+    /// Mean absolute error of the decoded raw pose values.
     pub pose: f64,
+    /// Mean absolute error of the decoded pose's 400 sampled vertices (metres).
     pub vertices: f64,
+    /// KL divergence of the latent from a standard normal (summed over the latent, mean over the batch).
     pub kl: f64,
+    /// `L_sd`: mean squared distance (m²) of the 22 body joints to the scene points within 0.3 m; 0 when the
+    /// model is not scene-aware or its weight is 0.
     pub scene: f64,
 }
 
 impl SgapTrainer {
+    /// A freshly initialized model (weights seeded from `config.seed`) on `device`.
     pub fn new(config: &SgapConfig, stats: SgapStats, device: &Device) -> candle_core::Result<Self> {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
@@ -232,28 +245,45 @@ impl SgapTrainer {
 /// Options of a training run.
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
+    /// Directory of the data set ([`super::dataset::build_dataset`]'s output).
     pub data: PathBuf,
+    /// Where the trained model file goes.
     pub out: PathBuf,
+    /// Directory for checkpoints, `loss.csv` and `loss.png`.
     pub checkpoints: PathBuf,
+    /// Continue from the checkpoint in `checkpoints` (which must exist, made with the same configuration
+    /// but for `steps`) instead of starting at step 0.
     pub resume: bool,
     /// Stop after this many seconds (whatever the step count).
     pub max_seconds: f64,
+    /// Steps per row of `loss.csv` (each row averages them).
     pub log_every: u64,
+    /// Steps between checkpoints and validation evaluations.
     pub checkpoint_every: u64,
+    /// Hide the progress display.
     pub quiet: bool,
 }
 
 /// What a run did.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TrainReport {
+    /// Steps reached (counting those before a resume).
     pub steps: u64,
+    /// Wall-clock time of this run (seconds).
     pub seconds: f64,
+    /// Total training loss of the last logged row (NaN when none was logged).
     pub train_loss: f64,
+    /// Total loss on the validation rows at the end.
     pub validation_loss: f64,
+    /// Pose loss on the validation rows at the end.
     pub validation_pose: f64,
+    /// Vertex loss on the validation rows at the end (metres).
     pub validation_vertices: f64,
+    /// Records trained on.
     pub train_samples: usize,
+    /// Records held out for validation (the last 5% of the data set, at least 2).
     pub validation_samples: usize,
+    /// Where the model file was written.
     pub out: PathBuf,
 }
 

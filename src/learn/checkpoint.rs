@@ -16,12 +16,16 @@ use super::{AdamW, LearnError, write_atomically};
 /// Where a checkpoint's files live.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CheckpointPaths {
+    /// `checkpoint.safetensors`: the model's variables.
     pub weights: PathBuf,
+    /// `checkpoint.json`: the [`CheckpointMeta`] sidecar, written last to mark the checkpoint complete.
     pub meta: PathBuf,
+    /// `checkpoint.adam.safetensors`: the optimizer's moments (present only when saved with an optimizer).
     pub optimizer: PathBuf,
 }
 
 impl CheckpointPaths {
+    /// The checkpoint file paths in `dir` (nothing is checked or created).
     pub fn in_dir(dir: &Path) -> Self {
         Self {
             weights: dir.join("checkpoint.safetensors"),

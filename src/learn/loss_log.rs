@@ -83,10 +83,12 @@ impl LossLog {
         Ok(Self { path: path.to_path_buf(), columns, rows })
     }
 
+    /// The CSV file the log writes to.
     pub fn path(&self) -> &Path {
         &self.path
     }
 
+    /// The value column names, in order (the header without its leading `step`).
     pub fn columns(&self) -> &[String] {
         &self.columns
     }

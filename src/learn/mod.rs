@@ -24,20 +24,66 @@ pub use progress::Progress;
 /// A training-side failure; every variant that concerns a file names it.
 #[derive(Debug, thiserror::Error)]
 pub enum LearnError {
+    /// Reading, writing, creating or renaming `path` failed (also a checkpoint's missing weights file).
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        /// The file or folder concerned.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// candle could not save or load the safetensors file `path` (weights or optimizer moments).
     #[error("{path}: {source}")]
-    Candle { path: PathBuf, source: candle_core::Error },
+    Candle {
+        /// The safetensors file concerned.
+        path: PathBuf,
+        /// candle's error.
+        source: candle_core::Error,
+    },
+    /// A checkpoint sidecar `path` could not be encoded or parsed as JSON.
     #[error("{path}: invalid JSON: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
+    Json {
+        /// The sidecar file concerned.
+        path: PathBuf,
+        /// The JSON error.
+        source: serde_json::Error,
+    },
+    /// A loss log at `path` is malformed at 1-based `line`, or a row does not match its columns.
     #[error("{path}: line {line}: {reason}")]
-    Csv { path: PathBuf, line: usize, reason: String },
+    Csv {
+        /// The loss log file.
+        path: PathBuf,
+        /// The 1-based line at fault (1 is the header).
+        line: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The loss plot could not be written to `path`.
     #[error("{path}: cannot write image: {reason}")]
-    Image { path: PathBuf, reason: String },
+    Image {
+        /// The PNG file.
+        path: PathBuf,
+        /// The image crate's error (encoding or writing the PNG).
+        reason: String,
+    },
+    /// `--resume` found a checkpoint whose sidecar `path` holds a different configuration (`reason` names
+    /// the first differing key).
     #[error("{path}: the checkpoint was made with another configuration ({reason}); start without --resume")]
-    ConfigMismatch { path: PathBuf, reason: String },
+    ConfigMismatch {
+        /// The checkpoint's sidecar (`checkpoint.json`).
+        path: PathBuf,
+        /// The first differing top-level key with its saved and current values (whole configs if not objects).
+        reason: String,
+    },
+    /// `--resume` found no complete checkpoint (weights and sidecar) in `dir`; `expected` is the sidecar path.
     #[error("--resume: no checkpoint in {dir} (expected {expected})")]
-    NoCheckpoint { dir: PathBuf, expected: PathBuf },
+    NoCheckpoint {
+        /// The checkpoint folder searched.
+        dir: PathBuf,
+        /// The sidecar path that was expected there.
+        expected: PathBuf,
+    },
+    /// A tensor operation outside file input and output failed (e.g. collecting the optimizer's state).
     #[error("tensor operation failed: {0}")]
     Tensor(#[from] candle_core::Error),
 }

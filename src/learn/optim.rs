@@ -10,12 +10,18 @@ use candle_core::{Result, Tensor, Var};
 use candle_nn::VarMap;
 use serde::{Deserialize, Serialize};
 
+/// Hyperparameters of [`AdamW`] (defaults: lr 1e-3, betas 0.9 / 0.999, eps 1e-8, no weight decay, no clipping).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AdamWParams {
+    /// Learning rate (step size of each update).
     pub lr: f64,
+    /// Decay rate of the first-moment (gradient mean) estimate.
     pub beta1: f64,
+    /// Decay rate of the second-moment (squared gradient) estimate.
     pub beta2: f64,
+    /// Added to the square root of the second moment to keep the division finite.
     pub eps: f64,
+    /// Decoupled weight decay: each step multiplies every variable by `1 - lr * weight_decay`.
     pub weight_decay: f64,
     /// Gradients are scaled down together when their global norm exceeds this.
     pub max_grad_norm: Option<f64>,
@@ -52,6 +58,7 @@ impl std::fmt::Debug for AdamW {
 }
 
 impl AdamW {
+    /// An optimizer over the float variables of `varmap` (others are skipped), its moments at zero.
     pub fn new(varmap: &VarMap, params: AdamWParams) -> Result<Self> {
         let data = varmap.data().lock().map_err(|_| candle_core::Error::Msg("VarMap lock poisoned".into()))?;
         let mut names: Vec<&String> = data.keys().collect();
@@ -69,14 +76,17 @@ impl AdamW {
         Ok(Self { params, step: 0, slots })
     }
 
+    /// The current hyperparameters.
     pub fn params(&self) -> &AdamWParams {
         &self.params
     }
 
+    /// The current learning rate.
     pub fn learning_rate(&self) -> f64 {
         self.params.lr
     }
 
+    /// Sets the learning rate for the next steps (for a schedule); the moments are kept.
     pub fn set_learning_rate(&mut self, lr: f64) {
         self.params.lr = lr;
     }

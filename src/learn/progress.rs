@@ -48,7 +48,7 @@ impl Progress {
     /// The line drawn for `step` with these named values (no carriage return).
     pub fn line(&self, step: u64, values: &[(&str, f64)]) -> String {
         const WIDTH: u64 = 24;
-        let done = if self.total == 0 { WIDTH } else { (step.min(self.total) * WIDTH) / self.total };
+        let done = (step.min(self.total) * WIDTH).checked_div(self.total).unwrap_or(WIDTH);
         let bar: String = (0..WIDTH).map(|i| if i < done { '#' } else { '.' }).collect();
         let mut line = format!("{} [{bar}] {step}/{}", self.label, self.total);
         for (name, value) in values {

@@ -14,20 +14,31 @@ pub const FPS: f32 = 30.0;
 #[serde(rename_all = "snake_case")]
 #[repr(u8)]
 pub enum ActionLabel {
+    /// Walking: the pelvis moves over the floor.
     Walk = 0,
+    /// Turning on the spot: the heading changes while the pelvis stays roughly in place.
     Turn = 1,
+    /// A hand moving towards an object.
     Reach = 2,
+    /// The fingers closing on an object and holding it, before it is lifted.
     Grasp = 3,
+    /// Moving with an object held in the hand.
     Carry = 4,
+    /// Putting a held object down onto a surface, releasing it and withdrawing the hand.
     Place = 5,
+    /// Lowering from standing onto a seat.
     SitDown = 6,
+    /// Seated.
     Sit = 7,
+    /// Rising from a seat to standing.
     StandUp = 8,
+    /// Standing without locomotion or interaction; the default label.
     #[default]
     Idle = 9,
 }
 
 impl ActionLabel {
+    /// Every label, in index order.
     pub const ALL: [ActionLabel; 10] = [
         ActionLabel::Walk,
         ActionLabel::Turn,
@@ -40,12 +51,15 @@ impl ActionLabel {
         ActionLabel::StandUp,
         ActionLabel::Idle,
     ];
+    /// Number of labels, `ALL.len()`.
     pub const COUNT: usize = 10;
 
+    /// The label's number, 0 to 9 (its byte in `.hclip` files).
     pub fn index(self) -> usize {
         self as usize
     }
 
+    /// The label numbered `i` (see [`ActionLabel::index`]); `None` for `i >= COUNT`.
     pub fn from_index(i: usize) -> Option<Self> {
         Self::ALL.get(i).copied()
     }
@@ -66,6 +80,7 @@ impl ActionLabel {
         }
     }
 
+    /// The label with this snake_case name (see [`ActionLabel::name`]); `None` for an unknown name.
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.iter().copied().find(|l| l.name() == name)
     }
@@ -74,14 +89,20 @@ impl ActionLabel {
 /// Errors reading or writing clips.
 #[derive(Debug, thiserror::Error)]
 pub enum ClipError {
+    /// Reading or writing the file failed.
     #[error("i/o error: {0}")]
     Io(#[from] std::io::Error),
+    /// The text is not JSON of a clip.
     #[error("invalid clip JSON: {0}")]
     Json(#[from] serde_json::Error),
+    /// Binary data that does not start with the `HCLP` magic and format version 1.
     #[error("not a bevy_hosig binary clip (bad magic or version)")]
     BadHeader,
+    /// Binary data that ends before the name or the frames its header declares.
     #[error("binary clip is truncated")]
     Truncated,
+    /// The data was read but is not a consistent clip (see [`MotionClip::validate`]); the message says
+    /// what is wrong.
     #[error("invalid clip: {0}")]
     Invalid(String),
 }
@@ -119,10 +140,12 @@ impl MotionClip {
         clip
     }
 
+    /// Number of frames.
     pub fn frame_count(&self) -> usize {
         self.root_translations.len()
     }
 
+    /// Seconds from the first frame to the last, `(frames - 1) / fps`; 0 for an empty clip.
     pub fn duration_s(&self) -> f32 {
         if self.frame_count() == 0 { 0.0 } else { (self.frame_count() - 1) as f32 / self.fps }
     }
@@ -132,6 +155,7 @@ impl MotionClip {
         &self.local_rotations[f * JOINT_COUNT..(f + 1) * JOINT_COUNT]
     }
 
+    /// The pose of frame `f` (root translation and local rotations); panics if `f` is out of range.
     pub fn pose(&self, f: usize) -> Pose {
         Pose { root_translation: self.root_translations[f], local_rotations: self.rotations(f).to_vec() }
     }
@@ -210,10 +234,12 @@ impl MotionClip {
         Ok(())
     }
 
+    /// The clip as compact JSON, as [`MotionClip::from_json`] reads it.
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).expect("clips always serialize")
     }
 
+    /// Parses a JSON clip and [validates](MotionClip::validate) it.
     pub fn from_json(s: &str) -> Result<Self, ClipError> {
         let clip: Self = serde_json::from_str(s)?;
         clip.validate()?;
@@ -249,6 +275,8 @@ impl MotionClip {
         out
     }
 
+    /// Reads the binary format of [`MotionClip::to_bytes`] and [validates](MotionClip::validate) the
+    /// clip; corrupt or truncated input is an error, never a panic or a huge allocation.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, ClipError> {
         let mut r = ByteReader { bytes, at: 0 };
         if r.take(4)? != Self::MAGIC || r.u32()? != Self::VERSION {
@@ -336,7 +364,9 @@ pub struct ObjectTrack {
     pub kind: String,
     /// Bounding size in its own frame (x, y, z), metres.
     pub size: Vec3,
+    /// World position of the base centre per frame (metres).
     pub positions: Vec<Vec3>,
+    /// World rotation of the object per frame, about its base centre.
     pub rotations: Vec<Quat>,
 }
 

@@ -34,14 +34,23 @@ use crate::skeleton::{
     RIGHT_FOOT, Skeleton,
 };
 
+/// Heading change since the previous frame (rad/frame, about +Y; 0 at frame 0).
 pub const ROOT_ANG_VEL: usize = 0;
+/// Pelvis planar displacement since the previous frame in the current heading frame (x, z; m/frame).
 pub const ROOT_LIN_VEL: Range<usize> = 1..3;
+/// Pelvis height above the floor (m).
 pub const ROOT_HEIGHT: usize = 3;
+/// Joints 1..21: position relative to the pelvis' floor projection in the heading frame (3 each, m).
 pub const LOCAL_POS: Range<usize> = 4..67;
+/// 6D rotations: the pelvis relative to the heading frame, then joints 1..21 relative to their parents.
 pub const ROT6D: Range<usize> = 67..199;
+/// Joints 0..21: displacement since the previous frame in the heading frame (3 each, m/frame).
 pub const JOINT_VEL: Range<usize> = 199..265;
+/// Contact flags (0 or 1) of the [`CONTACT_JOINTS`]: left ankle, left foot, right ankle, right foot.
 pub const FOOT_CONTACT: Range<usize> = 265..269;
+/// Left wrist and its 15 fingers: 6D rotations relative to the heading frame.
 pub const LEFT_HAND: Range<usize> = 269..365;
+/// Right wrist and its 15 fingers: 6D rotations relative to the heading frame.
 pub const RIGHT_HAND: Range<usize> = 365..461;
 /// Values per frame.
 pub const FEATURE_DIM: usize = 461;
@@ -75,15 +84,19 @@ pub struct RootState {
 /// Feature vectors of a clip: `frames x FEATURE_DIM`, frame-major, plus the root state of frame 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MotionFeatures {
+    /// Pelvis floor position and heading at frame 0, where decoding starts integrating the velocities.
     pub start: RootState,
+    /// `frames x FEATURE_DIM` raw (not normalised) values, frame-major.
     pub data: Vec<f32>,
 }
 
 impl MotionFeatures {
+    /// Number of frames (`data.len() / FEATURE_DIM`).
     pub fn frame_count(&self) -> usize {
         self.data.len() / FEATURE_DIM
     }
 
+    /// The [`FEATURE_DIM`] values of frame `f`; panics if `f` is out of range.
     pub fn frame(&self, f: usize) -> &[f32] {
         &self.data[f * FEATURE_DIM..(f + 1) * FEATURE_DIM]
     }
@@ -248,7 +261,9 @@ pub fn decode_clip(features: &MotionFeatures, label: ActionLabel) -> MotionClip 
 /// Per-dimension mean and standard deviation of a corpus' features, saved beside it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct FeatureStats {
+    /// Mean of each of the [`FEATURE_DIM`] dimensions.
     pub mean: Vec<f32>,
+    /// Population standard deviation of each dimension, floored at [`MIN_STD`].
     pub std: Vec<f32>,
     /// Frames the statistics were computed from.
     pub frames: usize,
@@ -283,22 +298,27 @@ impl FeatureStats {
         Self { mean, std, frames }
     }
 
+    /// Normalises one frame in place: `(v - mean) / std` per dimension.
     pub fn normalize(&self, frame: &mut [f32]) {
         for ((v, m), s) in frame.iter_mut().zip(&self.mean).zip(&self.std) {
             *v = (*v - m) / s;
         }
     }
 
+    /// Undoes [`FeatureStats::normalize`] in place: `v * std + mean` per dimension.
     pub fn denormalize(&self, frame: &mut [f32]) {
         for ((v, m), s) in frame.iter_mut().zip(&self.mean).zip(&self.std) {
             *v = *v * s + m;
         }
     }
 
+    /// Writes the statistics as JSON.
     pub fn save(&self, path: &std::path::Path) -> std::io::Result<()> {
         std::fs::write(path, serde_json::to_string(self)?)
     }
 
+    /// Reads statistics written by [`FeatureStats::save`]; `InvalidData` unless they hold [`FEATURE_DIM`]
+    /// means and deviations.
     pub fn load(path: &std::path::Path) -> std::io::Result<Self> {
         let s: Self = serde_json::from_slice(&std::fs::read(path)?)?;
         if s.mean.len() != FEATURE_DIM || s.std.len() != FEATURE_DIM {

@@ -42,7 +42,9 @@ pub enum Heuristic {
 /// Planner settings. The defaults are the authors' weights.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlannerConfig {
+    /// Which cells a step may reach (by default the paper's four).
     pub neighbours: Neighbours,
+    /// The paper's search or plain A*.
     pub heuristic: Heuristic,
     /// `w`, weight of the Euclidean term (cells); authors: 7.5.
     pub distance_weight: f32,
@@ -123,6 +125,7 @@ pub struct Bresenham {
 }
 
 impl Bresenham {
+    /// The line from `a` to `b`, both included (a single cell when they are equal).
     pub fn new(a: Cell, b: Cell) -> Self {
         let (dx, dz) = ((b.x - a.x) as i64, (b.z - a.z) as i64);
         let x_major = dx.abs() >= dz.abs();
@@ -185,6 +188,7 @@ pub fn bresenham(a: Cell, b: Cell) -> Vec<Cell> {
 /// A dense path of cells from start to goal.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CellPath {
+    /// The cells from start to goal, both included, each a neighbour of the one before.
     pub cells: Vec<Cell>,
     /// Nodes the fine search expanded (all its pieces together).
     pub expanded: usize,

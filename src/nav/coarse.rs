@@ -64,7 +64,9 @@ pub struct CoarseGraph {
 /// mean heat of the two ends)`, in cells.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CoarseCost {
+    /// Cost per cell of length (also scales the search's distance heuristic, so keep it positive).
     pub length_cost: f64,
+    /// Weight of the two ends' mean smoothed heat (1 for the paper's search, 0 for plain A*).
     pub heat_weight: f64,
 }
 
@@ -201,10 +203,12 @@ impl CoarseGraph {
         self.cluster
     }
 
+    /// Number of free components over all clusters (ids `0..component_count`, as [`Self::component_of`] gives).
     pub fn component_count(&self) -> usize {
         self.component_count
     }
 
+    /// Every portal of the graph.
     pub fn portals(&self) -> &[Portal] {
         &self.portals
     }

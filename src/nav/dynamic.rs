@@ -12,8 +12,10 @@ use crate::scene::{ObjectId, SceneError, TriangleScene};
 /// Why a dynamic-scene operation failed.
 #[derive(Debug, thiserror::Error)]
 pub enum DynamicError {
+    /// A scene operation failed (sampling it, or changing an object).
     #[error(transparent)]
     Scene(#[from] SceneError),
+    /// Building the obstacle map failed.
     #[error(transparent)]
     Nav(#[from] NavError),
 }
@@ -35,14 +37,17 @@ impl NavScene {
         Ok(Self { scene, points, map, cloud })
     }
 
+    /// The scene with its objects where they are now.
     pub fn scene(&self) -> &TriangleScene {
         &self.scene
     }
 
+    /// The scene's point cloud, following the objects as they move, appear and disappear.
     pub fn points(&self) -> &ScenePoints {
         &self.points
     }
 
+    /// The obstacle map, updated with the points (its extent and floor fixed at build time).
     pub fn map(&self) -> &ObstacleMap {
         &self.map
     }

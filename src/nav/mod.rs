@@ -37,22 +37,68 @@ pub use path::{KeyPoint, PathConfig, Route, Snap, Waypoint, plan_route, replan_f
 /// Why a map could not be built or a route not planned. Every variant is reported, never a panic.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum NavError {
+    /// Key point `index` at world (`x`, `z`) lies outside the map's floor extent (metres).
     #[error(
         "key point {index} ({x:.2}, {z:.2}) lies outside the map (x {min_x:.2}..{max_x:.2}, z {min_z:.2}..{max_z:.2})"
     )]
-    OutsideMap { index: usize, x: f32, z: f32, min_x: f32, max_x: f32, min_z: f32, max_z: f32 },
+    OutsideMap {
+        /// Which key point.
+        index: usize,
+        /// Its world floor position (m).
+        x: f32,
+        /// Its world floor position (m).
+        z: f32,
+        /// The map's world extent (m).
+        min_x: f32,
+        /// The map's world extent (m).
+        max_x: f32,
+        /// The map's world extent (m).
+        min_z: f32,
+        /// The map's world extent (m).
+        max_z: f32,
+    },
+    /// Key point `index` at world (`x`, `z`) is in an obstacle with no free cell within `radius` metres.
     #[error("key point {index} ({x:.2}, {z:.2}) is inside an obstacle with no free cell within {radius:.2} m")]
-    NoFreeCell { index: usize, x: f32, z: f32, radius: f32 },
+    NoFreeCell {
+        /// Which key point.
+        index: usize,
+        /// Its world floor position (m).
+        x: f32,
+        /// Its world floor position (m).
+        z: f32,
+        /// How far the search for a free cell went (m).
+        radius: f32,
+    },
+    /// No path joins key point `from` to key point `to` (world floor positions, metres); `reason` says why.
     #[error(
         "key point {to} ({to_x:.2}, {to_z:.2}) cannot be reached from key point {from} ({from_x:.2}, {from_z:.2}): {reason}"
     )]
-    Unreachable { from: usize, to: usize, from_x: f32, from_z: f32, to_x: f32, to_z: f32, reason: String },
+    Unreachable {
+        /// The key point the leg starts at.
+        from: usize,
+        /// The key point it cannot reach.
+        to: usize,
+        /// The start's world floor position (m).
+        from_x: f32,
+        /// The start's world floor position (m).
+        from_z: f32,
+        /// The goal's world floor position (m).
+        to_x: f32,
+        /// The goal's world floor position (m).
+        to_z: f32,
+        /// Why no path joins them.
+        reason: String,
+    },
+    /// A route was asked for with fewer than two key points (the count given).
     #[error("a route needs at least two key points, got {0}")]
     TooFewKeyPoints(usize),
+    /// The key point at this index has a NaN or infinite coordinate.
     #[error("key point {0} has a non-finite coordinate")]
     NonFinite(usize),
+    /// A map, planner or path setting is out of range (the reason).
     #[error("invalid navigation settings: {0}")]
     InvalidConfig(String),
+    /// No usable points: the extent or the floor height could not be found from them.
     #[error("no points to build a map from")]
     NoPoints,
 }
@@ -73,7 +119,9 @@ pub struct MapConfig {
     pub cell_size: f32,
     /// Points count when `floor + band_min < y < floor + band_max` (0.2 and 2.0 m).
     pub band_min: f32,
+    /// Top of the counted height band, in metres above the floor.
     pub band_max: f32,
+    /// Where the floor is: detected from the points, or a known height.
     pub floor: FloorHeight,
     /// Side of the mean filter in cells, odd (5).
     pub smoothing: usize,
@@ -108,11 +156,14 @@ pub const DEFAULT_POINT_WEIGHT: f32 = 10.0;
 /// A cell of the map; may lie outside it (then no query accepts it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Cell {
+    /// Column along world X (0 at the map's origin).
     pub x: i32,
+    /// Row along world Z (0 at the map's origin).
     pub z: i32,
 }
 
 impl Cell {
+    /// The cell at column `x`, row `z`.
     pub const fn new(x: i32, z: i32) -> Self {
         Self { x, z }
     }
@@ -121,11 +172,14 @@ impl Cell {
 /// An inclusive rectangle of cells.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct CellRect {
+    /// The corner cell with the smallest x and z.
     pub min: Cell,
+    /// The corner cell with the largest x and z (a rectangle with `max < min` on either axis is empty).
     pub max: Cell,
 }
 
 impl CellRect {
+    /// Number of cells in the rectangle (0 when empty).
     pub fn cell_count(&self) -> usize {
         if self.max.x < self.min.x || self.max.z < self.min.z {
             0
@@ -297,7 +351,7 @@ impl ObstacleMap {
         if !(config.point_weight > 0.0 && config.point_weight.is_finite()) {
             return bad("the point weight must be positive");
         }
-        if config.smoothing == 0 || config.smoothing % 2 == 0 {
+        if config.smoothing == 0 || config.smoothing.is_multiple_of(2) {
             return bad("the smoothing kernel must be odd (1, 3, 5, ...)");
         }
         if normals.is_some_and(|n| n.len() != positions.len()) {
@@ -402,6 +456,7 @@ impl ObstacleMap {
         }
     }
 
+    /// The settings the map was built with.
     pub fn config(&self) -> &MapConfig {
         &self.config
     }
@@ -416,6 +471,7 @@ impl ObstacleMap {
         (self.width, self.height)
     }
 
+    /// Cell side in metres.
     pub fn cell_size(&self) -> f32 {
         self.config.cell_size
     }
@@ -431,6 +487,7 @@ impl ObstacleMap {
         [self.origin, self.origin + Vec2::new(self.width as f32 * c, self.height as f32 * c)]
     }
 
+    /// Whether the cell lies on the map.
     pub fn contains_cell(&self, c: Cell) -> bool {
         c.x >= 0 && c.z >= 0 && (c.x as usize) < self.width && (c.z as usize) < self.height
     }
@@ -519,6 +576,7 @@ impl ObstacleMap {
         !self.contains_cell(c) || self.raw[self.index(c)] >= self.config.min_points
     }
 
+    /// Whether a cell is on the map and not an obstacle.
     pub fn is_free(&self, c: Cell) -> bool {
         !self.is_occupied(c)
     }
@@ -1075,7 +1133,7 @@ mod tests {
                 (80, 159, 81, 0),
             ];
             for (ax, az, bx, bz) in lines {
-                let (a, b) = (Cell::new(ax as i32, az as i32), Cell::new(bx as i32, bz as i32));
+                let (a, b) = (Cell::new(ax as i32, az), Cell::new(bx as i32, bz as i32));
                 let slow: f32 = astar::bresenham(a, b).iter().map(|c| map.smoothed(*c)).sum();
                 let fast = map.line_heat(a, b);
                 assert!((fast - slow).abs() <= 1e-4 * slow.max(1.0), "{a:?} -> {b:?}: {fast} vs {slow}");

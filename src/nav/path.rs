@@ -25,10 +25,12 @@ pub struct KeyPoint {
 }
 
 impl KeyPoint {
+    /// A key point at world floor position (`x`, `z`) at the walking height.
     pub fn new(x: f32, z: f32) -> Self {
         Self { position: Vec2::new(x, z), height: None }
     }
 
+    /// This key point with its own pelvis height above the floor (metres; sitting, reaching).
     pub fn with_height(mut self, height: f32) -> Self {
         self.height = Some(height);
         self
@@ -66,6 +68,7 @@ impl Default for PathConfig {
 /// A root waypoint in world coordinates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Waypoint {
+    /// World root (pelvis) position in metres: y is the floor plus the walking or key point's pelvis height.
     pub position: Vec3,
     /// The key point this waypoint stands for, if any.
     pub key_point: Option<usize>,
@@ -74,9 +77,13 @@ pub struct Waypoint {
 /// A key point that was inside an obstacle and moved to the nearest free cell.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Snap {
+    /// Index of the key point in the route's key points.
     pub index: usize,
+    /// Where it was asked for (world x, z).
     pub from: Vec2,
+    /// The centre of the free cell it moved to (world x, z).
     pub to: Vec2,
+    /// How far it moved (metres).
     pub distance: f32,
 }
 
@@ -85,19 +92,24 @@ pub struct Snap {
 pub struct Leg {
     /// Index in [`Route::waypoints`] of the leg's first waypoint.
     pub first_waypoint: usize,
+    /// Cells of the leg's dense path, both ends included.
     pub dense_cells: usize,
+    /// Nodes the search expanded for this leg.
     pub expanded: usize,
+    /// Path cost of the leg in the planner's units.
     pub cost: f64,
 }
 
 /// A planned route.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Route {
+    /// The root waypoints from the first key point to the last, every key point among them.
     pub waypoints: Vec<Waypoint>,
     /// The dense polyline on the floor (key points and cell centres, after relaxation).
     pub dense: Vec<Vec2>,
     /// The cells the search returned, all legs in order.
     pub cells: Vec<super::Cell>,
+    /// One per pair of consecutive key points, in order.
     pub legs: Vec<Leg>,
     /// Length of the waypoint polyline on the floor.
     pub length: f32,
@@ -105,6 +117,7 @@ pub struct Route {
     pub expanded: usize,
     /// Smallest distance from the waypoint polyline to a raw obstacle cell (capped).
     pub min_clearance: f32,
+    /// The key points moved out of obstacles (empty when none was).
     pub snapped: Vec<Snap>,
 }
 

@@ -3,6 +3,10 @@
 //! For weights `NAME.safetensors` the config is `NAME.json`:
 //! `{"model": "sgap", "format_version": 1, "config": {...}}` and the optional extra JSON
 //! (normalization statistics and the like) is `NAME.stats.json`.
+//!
+//! Weights are written as f16 ([`STORED_DTYPE`]): half the size of f32, which keeps the shipped
+//! models inside a crates.io package, and read back into the model's f32 variables. Files with f32
+//! weights (older ones, checkpoints) load the same way; [`rewrite_weights_f16`] converts them.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -15,30 +19,106 @@ use serde::de::DeserializeOwned;
 /// The config layout version this code writes and reads.
 pub const MODEL_FORMAT_VERSION: u32 = 1;
 
+/// The dtype model weights are stored in (models compute in f32).
+pub const STORED_DTYPE: DType = DType::F16;
+
+/// Errors of reading, checking and writing model files; each names the file at fault (`path`).
 #[derive(Debug, thiserror::Error)]
 pub enum ModelFileError {
+    /// The file does not exist.
     #[error("{path}: model file not found")]
-    Missing { path: PathBuf },
+    Missing {
+        /// The file that does not exist.
+        path: PathBuf,
+    },
+    /// Reading or writing the file, or creating its directory, failed.
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        /// The file or directory being read, written or created.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The weights are not readable safetensors, or a tensor could not be copied into its variable.
     #[error("{path}: not readable safetensors: {reason}")]
-    Safetensors { path: PathBuf, reason: String },
+    Safetensors {
+        /// The weights file.
+        path: PathBuf,
+        /// candle's message.
+        reason: String,
+    },
+    /// The config or extra file is not valid JSON, or not of the expected shape.
     #[error("{path}: invalid JSON: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
+    Json {
+        /// The config or extra file.
+        path: PathBuf,
+        /// The parse or deserialization error.
+        source: serde_json::Error,
+    },
+    /// The config is that of another model (`found`) than the one being loaded (`expected`).
     #[error("{path}: this is a `{found}` model, expected `{expected}`")]
-    WrongModel { path: PathBuf, expected: String, found: String },
+    WrongModel {
+        /// The config file.
+        path: PathBuf,
+        /// The model name the caller loads.
+        expected: String,
+        /// The config's `model` field.
+        found: String,
+    },
+    /// The config's `format_version` is `found`; this build reads only `supported` ([`MODEL_FORMAT_VERSION`]).
     #[error("{path}: format version {found}, this build reads {supported}")]
-    UnsupportedVersion { path: PathBuf, found: u32, supported: u32 },
+    UnsupportedVersion {
+        /// The config file.
+        path: PathBuf,
+        /// The config's `format_version`.
+        found: u32,
+        /// The version this build reads ([`MODEL_FORMAT_VERSION`]).
+        supported: u32,
+    },
+    /// The weights lack the tensor `name` that the model expects.
     #[error("{path}: tensor `{name}` is missing")]
-    MissingTensor { path: PathBuf, name: String },
+    MissingTensor {
+        /// The weights file.
+        path: PathBuf,
+        /// The missing tensor.
+        name: String,
+    },
+    /// The tensor `name` has shape `found` where the model expects `expected`.
     #[error("{path}: tensor `{name}` has shape {found:?}, the model expects {expected:?}")]
-    WrongShape { path: PathBuf, name: String, expected: Vec<usize>, found: Vec<usize> },
+    WrongShape {
+        /// The weights file.
+        path: PathBuf,
+        /// The tensor.
+        name: String,
+        /// The model's shape for it.
+        expected: Vec<usize>,
+        /// The file's shape.
+        found: Vec<usize>,
+    },
+    /// The weights hold a tensor `name` that the model does not have.
     #[error("{path}: tensor `{name}` is not part of this model")]
-    UnexpectedTensor { path: PathBuf, name: String },
+    UnexpectedTensor {
+        /// The weights file.
+        path: PathBuf,
+        /// The first such tensor (sorted by name).
+        name: String,
+    },
+    /// The config does not parse as the model's config type or fails a check the model makes (`reason`).
     #[error("{path}: config does not fit this model: {reason}")]
-    ConfigMismatch { path: PathBuf, reason: String },
+    ConfigMismatch {
+        /// The config file (the weights file when the variable store lock is poisoned).
+        path: PathBuf,
+        /// What does not fit.
+        reason: String,
+    },
+    /// Preparing or writing the weights, or writing the config, failed (`reason` says why).
     #[error("{path}: cannot write: {reason}")]
-    Write { path: PathBuf, reason: String },
+    Write {
+        /// The file being written.
+        path: PathBuf,
+        /// Why it failed.
+        reason: String,
+    },
 }
 
 #[derive(serde::Deserialize)]
@@ -51,8 +131,11 @@ struct Envelope {
 /// A loaded model file. `C` is the model's config type.
 #[derive(Debug)]
 pub struct ModelFile<C> {
+    /// The weights file (`NAME.safetensors`), as given.
     pub weights_path: PathBuf,
+    /// The config file beside it (`NAME.json`).
     pub config_path: PathBuf,
+    /// The model's config: the `config` object of the JSON file.
     pub config: C,
     /// The `NAME.stats.json` contents, when that file exists.
     pub extra: Option<serde_json::Value>,
@@ -74,8 +157,11 @@ pub fn extra_path_for(weights: &Path) -> PathBuf {
 /// `NAME.stats.json` file does not exist.
 #[derive(Clone, Copy, Debug)]
 pub struct ModelFileBytes<'a> {
+    /// Contents of `NAME.safetensors`.
     pub weights: &'a [u8],
+    /// Contents of `NAME.json`.
     pub config: &'a [u8],
+    /// Contents of `NAME.stats.json`; `None` when that file does not exist.
     pub extra: Option<&'a [u8]>,
 }
 
@@ -93,8 +179,11 @@ fn read_bytes(path: &Path) -> Result<Vec<u8>, ModelFileError> {
 /// A model's files read from the file system (see [`ModelFileBytes`]).
 #[derive(Clone, Debug)]
 pub struct ModelFileContents {
+    /// Contents of `NAME.safetensors`.
     pub weights: Vec<u8>,
+    /// Contents of `NAME.json`.
     pub config: Vec<u8>,
+    /// Contents of `NAME.stats.json`; `None` when that file does not exist.
     pub extra: Option<Vec<u8>>,
 }
 
@@ -109,6 +198,7 @@ impl ModelFileContents {
         Ok(Self { weights: weight_bytes, config, extra })
     }
 
+    /// The contents borrowed as [`ModelFileBytes`], for [`ModelFile::from_bytes`].
     pub fn bytes(&self) -> ModelFileBytes<'_> {
         ModelFileBytes { weights: &self.weights, config: &self.config, extra: self.extra.as_deref() }
     }
@@ -242,7 +332,14 @@ pub fn save_model_file<C: Serialize>(
     if let Some(dir) = weights.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|source| ModelFileError::Io { path: dir.to_path_buf(), source })?;
     }
-    varmap.save(weights).map_err(|e| write_err(weights)(e.to_string()))?;
+    let tensors = {
+        let data = varmap.data().lock().map_err(|_| write_err(weights)("variable store lock poisoned".into()))?;
+        data.iter()
+            .map(|(name, var)| Ok((name.clone(), stored(var.as_tensor())?)))
+            .collect::<candle_core::Result<HashMap<String, Tensor>>>()
+            .map_err(|e| write_err(weights)(e.to_string()))?
+    };
+    candle_core::safetensors::save(&tensors, weights).map_err(|e| write_err(weights)(e.to_string()))?;
     let config_path = config_path_for(weights);
     let envelope = serde_json::json!({
         "model": model,
@@ -257,6 +354,29 @@ pub fn save_model_file<C: Serialize>(
         std::fs::write(&path, text).map_err(|source| ModelFileError::Io { path: path.clone(), source })?;
     }
     Ok(())
+}
+
+/// A float tensor in [`STORED_DTYPE`] (other dtypes are kept).
+fn stored(t: &Tensor) -> candle_core::Result<Tensor> {
+    if t.dtype().is_float() { t.to_dtype(STORED_DTYPE) } else { Ok(t.clone()) }
+}
+
+/// Rewrites a weights file with its float tensors in [`STORED_DTYPE`] (config and extra files are
+/// left alone). Returns the file's size before and after (bytes).
+pub fn rewrite_weights_f16(weights: &Path) -> Result<(u64, u64), ModelFileError> {
+    let before = read_bytes(weights)?;
+    let tensors = candle_core::safetensors::load_buffer(&before, &Device::Cpu)
+        .map_err(|e| ModelFileError::Safetensors { path: weights.to_path_buf(), reason: e.to_string() })?;
+    let converted = tensors
+        .iter()
+        .map(|(name, t)| Ok((name.clone(), stored(t)?)))
+        .collect::<candle_core::Result<HashMap<String, Tensor>>>()
+        .map_err(|e| ModelFileError::Write { path: weights.to_path_buf(), reason: e.to_string() })?;
+    candle_core::safetensors::save(&converted, weights)
+        .map_err(|e| ModelFileError::Write { path: weights.to_path_buf(), reason: e.to_string() })?;
+    let after =
+        std::fs::metadata(weights).map_err(|source| ModelFileError::Io { path: weights.to_path_buf(), source })?;
+    Ok((before.len() as u64, after.len()))
 }
 
 #[cfg(test)]
@@ -301,7 +421,9 @@ mod tests {
         file.load_into(&loaded).unwrap();
         let a = vm.data().lock().unwrap()["fc.weight"].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let b = loaded.data().lock().unwrap()["fc.weight"].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-        assert_eq!(a, b);
+        // Stored as f16: each value within half a unit in the last place of f16 (2^-11 relative).
+        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() <= x.abs() * 4.9e-4 + 1e-7), "{a:?} vs {b:?}");
+        assert!(file.tensor_map().values().all(|t| t.dtype() == STORED_DTYPE));
         #[derive(Deserialize)]
         struct Stats {
             mean: Vec<f32>,
@@ -336,6 +458,27 @@ mod tests {
         let err = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap_err();
         assert!(matches!(err, ModelFileError::Safetensors { .. }), "{err}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn f32_weights_are_rewritten_as_f16_and_load_the_same() {
+        let dir = temp_dir("rewrite");
+        let weights = dir.join("tiny.safetensors");
+        let vm = VarMap::new();
+        build(&vm, 64);
+        vm.save(&weights).unwrap(); // f32, as older files are
+        save_model_file(&dir.join("unused.safetensors"), "tiny", &vm, &TinyConfig { width: 64 }, None).unwrap();
+        std::fs::copy(dir.join("unused.json"), dir.join("tiny.json")).unwrap();
+        let before = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap();
+        assert!(before.tensor_map().values().all(|t| t.dtype() == DType::F32));
+        let (old, new) = rewrite_weights_f16(&weights).unwrap();
+        assert!(new < old * 6 / 10, "{old} -> {new} bytes");
+        let after = ModelFile::<TinyConfig>::load(&weights, "tiny", &Device::Cpu).unwrap();
+        let (x, y) = (&before.tensor_map()["fc.weight"], &after.tensor_map()["fc.weight"]);
+        assert_eq!(y.dtype(), DType::F16);
+        let diff = (x - y.to_dtype(DType::F32).unwrap()).unwrap().abs().unwrap().max_all().unwrap();
+        assert!(diff.to_scalar::<f32>().unwrap() < 5e-3);
+        assert!(rewrite_weights_f16(&dir.join("absent.safetensors")).is_err());
     }
 
     #[test]

@@ -14,6 +14,7 @@ pub struct NoiseRng {
 }
 
 impl NoiseRng {
+    /// The stream of `seed` (the same as `with_stream(seed, 0)`).
     pub fn new(seed: u64) -> Self {
         Self { rng: ChaCha8Rng::seed_from_u64(seed), spare: None }
     }
@@ -30,6 +31,7 @@ impl NoiseRng {
         &mut self.rng
     }
 
+    /// A uniform 64-bit integer straight from the generator.
     pub fn next_u64(&mut self) -> u64 {
         self.rng.next_u64()
     }
@@ -53,6 +55,7 @@ impl NoiseRng {
         (r * c) as f32
     }
 
+    /// `n` standard normal samples, the values of `n` calls of [`NoiseRng::standard_normal`].
     pub fn normal_vec(&mut self, n: usize) -> Vec<f32> {
         (0..n).map(|_| self.standard_normal()).collect()
     }

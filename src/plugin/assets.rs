@@ -3,6 +3,10 @@
 //! (normalization) read beside it through the loader's `LoadContext`. A missing or mismatched file
 //! becomes an error naming the file, never a panic; tasks then fail with `TaskFailure::ModelError`.
 //!
+//! The shipped weights are compiled into the library (feature `embedded_models`, on by default) and
+//! loaded from the `embedded://` asset source ([`EMBEDDED_SCOMOGEN`], [`EMBEDDED_SGAP`]), so a game
+//! copies nothing; point [`HosigModelsPlugin`] at an asset path to use the game's own files instead.
+//!
 //! SGAP is optional (its weights may not have been trained yet): its file is first looked up
 //! through the asset source, and only loaded when it exists; otherwise the planner keeps using the
 //! grasp optimizer and the log says so once, as information rather than as an error.
@@ -128,12 +132,22 @@ impl AssetLoader for SgapLoader {
     }
 }
 
+/// The shipped SCoMoGen weights in the `embedded://` asset source (feature `embedded_models`).
+pub const EMBEDDED_SCOMOGEN: &str = "embedded://bevy_hosig/models/scomogen.safetensors";
+/// The shipped SGAP weights in the `embedded://` asset source (feature `embedded_models`).
+pub const EMBEDDED_SGAP: &str = "embedded://bevy_hosig/models/sgap.safetensors";
+/// Our skinned humanoid (52 joints with fingers) in the `embedded://` asset source (feature
+/// `embedded_models`): `assets.load(GltfAssetLabel::Scene(0).from_asset(EMBEDDED_HUMANOID))`.
+pub const EMBEDDED_HUMANOID: &str = "embedded://bevy_hosig/models/humanoid.glb";
+
 /// The shipped models as assets ([`HosigModels`]): with an `AssetPlugin` (e.g. from `DefaultPlugins`)
-/// the SCoMoGen weights at `motion_model` (an asset path, `models/scomogen.safetensors` under
-/// `assets/` by default) are loaded with their `.json` and `.stats.json`, and the optional SGAP
-/// weights at `sgap_model` when that file exists (the grasp optimizer answers otherwise). `None`
-/// loads nothing (insert [`HosigModels`] yourself).
+/// the SCoMoGen weights at `motion_model` (an asset path: the embedded copy by default, or
+/// `models/scomogen.safetensors` under the game's `assets/` without the feature `embedded_models`)
+/// are loaded with their `.json` and `.stats.json`, and the optional SGAP weights at `sgap_model`
+/// when that file exists (the grasp optimizer answers otherwise). `None` loads nothing (insert
+/// [`HosigModels`] yourself).
 pub struct HosigModelsPlugin {
+    /// The schedule its load systems run in ([`HosigSystems::Perceive`]).
     pub schedule: InternedScheduleLabel,
     /// SCoMoGen weights, an asset path (`None`: insert [`HosigModels`] yourself).
     pub motion_model: Option<String>,
@@ -145,8 +159,16 @@ impl Default for HosigModelsPlugin {
     fn default() -> Self {
         Self {
             schedule: Update.intern(),
-            motion_model: Some("models/scomogen.safetensors".into()),
-            sgap_model: Some("models/sgap.safetensors".into()),
+            motion_model: Some(if cfg!(feature = "embedded_models") {
+                EMBEDDED_SCOMOGEN.into()
+            } else {
+                "models/scomogen.safetensors".into()
+            }),
+            sgap_model: Some(if cfg!(feature = "embedded_models") {
+                EMBEDDED_SGAP.into()
+            } else {
+                "models/sgap.safetensors".into()
+            }),
         }
     }
 }
@@ -154,7 +176,9 @@ impl Default for HosigModelsPlugin {
 /// The model asset paths being (or to be) loaded (from [`HosigModelsPlugin`]).
 #[derive(Resource, Clone, Debug, Default)]
 pub struct ModelPaths {
+    /// The SCoMoGen weights' asset path.
     pub motion_model: Option<String>,
+    /// The SGAP weights' asset path (optional file).
     pub sgap_model: Option<String>,
 }
 
@@ -180,6 +204,27 @@ impl Plugin for HosigModelsPlugin {
 /// `HosigModelsPlugin::finish`, when every plugin has been built). Without one, configured model paths
 /// fail with a message saying so.
 fn register_model_assets(app: &mut App) {
+    #[cfg(feature = "embedded_models")]
+    if let Some(embedded) = app.world().get_resource::<bevy::asset::io::embedded::EmbeddedAssetRegistry>() {
+        macro_rules! embed {
+            ($($name:literal),*) => {$(
+                embedded.insert_asset(
+                    PathBuf::new(),
+                    Path::new(concat!("bevy_hosig/models/", $name)),
+                    include_bytes!(concat!("../../assets/models/", $name)).as_slice(),
+                );
+            )*};
+        }
+        embed!(
+            "scomogen.safetensors",
+            "scomogen.json",
+            "scomogen.stats.json",
+            "sgap.safetensors",
+            "sgap.json",
+            "sgap.stats.json",
+            "humanoid.glb"
+        );
+    }
     if app.world().contains_resource::<AssetServer>() {
         app.init_asset::<ScoMoGenAsset>()
             .init_asset::<SgapAsset>()
@@ -190,20 +235,21 @@ fn register_model_assets(app: &mut App) {
 
 /// A model that is not configured, loading (from the asset path), ready, or failed (with the
 /// message naming the file).
+#[derive(Default)]
 pub enum ModelSlot<T> {
+    /// No path was configured and none was inserted.
+    #[default]
     NotConfigured,
+    /// Being loaded from this asset path.
     Loading(String),
+    /// Loaded and ready for tasks.
     Ready(Arc<T>),
+    /// Could not be loaded: the message names the file and the reason.
     Failed(String),
 }
 
-impl<T> Default for ModelSlot<T> {
-    fn default() -> Self {
-        Self::NotConfigured
-    }
-}
-
 impl<T> ModelSlot<T> {
+    /// The model, when it is ready.
     pub fn ready(&self) -> Option<Arc<T>> {
         match self {
             Self::Ready(m) => Some(Arc::clone(m)),
@@ -211,6 +257,7 @@ impl<T> ModelSlot<T> {
         }
     }
 
+    /// Whether the model is still being loaded (tasks wait for it).
     pub fn is_loading(&self) -> bool {
         matches!(self, Self::Loading(..))
     }
@@ -229,11 +276,14 @@ impl<T> ModelSlot<T> {
 /// models built in code).
 #[derive(Resource, Default)]
 pub struct HosigModels {
+    /// SCoMoGen, the motion model every task needs.
     pub motion: ModelSlot<ScoMoGen>,
+    /// SGAP, the grasp model (optional: the grasp optimizer answers without it).
     pub sgap: ModelSlot<SgapModel>,
 }
 
 impl HosigModels {
+    /// Models with this motion model ready and no grasp model.
     pub fn with_motion(model: Arc<ScoMoGen>) -> Self {
         Self { motion: ModelSlot::Ready(model), sgap: ModelSlot::NotConfigured }
     }

@@ -83,7 +83,9 @@ pub enum ClickMode {
 /// are drawn while the view is open.
 #[derive(Resource, Clone, Debug)]
 pub struct HosigDebugView {
+    /// Whether the panels and overlays are shown.
     pub open: bool,
+    /// The key that opens and closes the view (F3 by default).
     pub toggle_key: KeyCode,
     /// Obstacle map as a coloured overlay on the floor.
     pub heat_map: bool,
@@ -95,6 +97,7 @@ pub struct HosigDebugView {
     pub anchors: bool,
     /// The character whose tasks the click panel issues.
     pub selected: Option<Entity>,
+    /// What a click on the floor does.
     pub click: ClickMode,
     /// The object a relocation click moves.
     pub object: Option<Entity>,
@@ -197,11 +200,13 @@ fn log_messages(
     }
 }
 
+type TrackedCharacters<'a> = (Entity, Option<&'a ActiveTask>, Option<&'a mut DebugTrack>);
+
 /// Notes when each batch of frames arrives, and how far ahead of playback it was.
 fn track_tasks(
     mut commands: Commands,
     time: Res<Time<Real>>,
-    mut characters: Query<(Entity, Option<&ActiveTask>, Option<&mut DebugTrack>), With<HosigCharacter>>,
+    mut characters: Query<TrackedCharacters, With<HosigCharacter>>,
 ) {
     let now = time.elapsed_secs();
     for (e, active, track) in &mut characters {
@@ -712,7 +717,7 @@ fn debug_panel(
                         commands.trigger(ev);
                     }
                     if ui.button("cancel task").clicked() {
-                        commands.trigger(CancelTask { character: c });
+                        commands.trigger(CancelTask::current(c));
                     }
                 }
             });
@@ -798,19 +803,19 @@ fn character_section(
                 let replans = if a.replans > 0 { format!(", {} re-plans", a.replans) } else { String::new() };
                 ui.small(format!("plan: {:.0} ms, route {:.1} m{replans}", p.planning_ms, len));
             }
-            if let Some(t) = track {
-                if !t.segments.is_empty() {
-                    ui.small("segments (frames, ready at, lead over playback)");
-                    egui::Grid::new(("hosig_segments", a.id.0)).striped(true).show(ui, |ui| {
-                        for s in t.segments.iter().rev().take(8) {
-                            ui.small(format!("{}-{}", s.first, s.end));
-                            ui.small(format!("{:.2} s", s.ready_at));
-                            let c = if s.lead < 0.0 { egui::Color32::LIGHT_RED } else { egui::Color32::LIGHT_GREEN };
-                            ui.colored_label(c, format!("{:+.2} s", s.lead));
-                            ui.end_row();
-                        }
-                    });
-                }
+            if let Some(t) = track
+                && !t.segments.is_empty()
+            {
+                ui.small("segments (frames, ready at, lead over playback)");
+                egui::Grid::new(("hosig_segments", a.id.0)).striped(true).show(ui, |ui| {
+                    for s in t.segments.iter().rev().take(8) {
+                        ui.small(format!("{}-{}", s.first, s.end));
+                        ui.small(format!("{:.2} s", s.ready_at));
+                        let c = if s.lead < 0.0 { egui::Color32::LIGHT_RED } else { egui::Color32::LIGHT_GREEN };
+                        ui.colored_label(c, format!("{:+.2} s", s.lead));
+                        ui.end_row();
+                    }
+                });
             }
         }
     }

@@ -7,7 +7,7 @@
 //! - `assets`: [`HosigModelsPlugin`]: the SCoMoGen and SGAP weights as assets ([`HosigModels`]).
 //! - `scene`: [`HosigScenePlugin`]: levels and objects into navigation scenes, off the main thread.
 //! - [`tasks`]: [`HosigTasksPlugin`]: task commands, planning, sampling and playback.
-//! - `priority`: [`BackgroundPriority`], how far the background threads are lowered.
+//! - `workers`: [`HosigWorkers`], the plugin's own background threads, and their [`BackgroundPriority`].
 //! - `debug` (feature `viewer`): `HosigDebugPlugin`, the debug view (panels, overlays, clicks). It
 //!   needs a window and egui, so it is added on its own, not by the group.
 //!
@@ -22,9 +22,9 @@ mod assets;
 #[cfg(feature = "viewer")]
 mod debug;
 pub mod pose;
-mod priority;
 mod scene;
 pub mod tasks;
+mod workers;
 
 /// The headless app of the plugin's behaviour tests (and of code built on the plugin).
 pub mod testing {
@@ -73,8 +73,11 @@ pub mod testing {
 
     /// What [`spawn_test_level`] spawned.
     pub struct TestLevel {
+        /// The level ([`HosigScene`]).
         pub scene: Entity,
+        /// The bottle ([`HosigObject`]).
         pub bottle: Entity,
+        /// The character ([`HosigCharacter`]).
         pub character: Entity,
     }
 
@@ -92,18 +95,21 @@ pub mod testing {
 }
 
 pub use assets::{
-    HosigModels, HosigModelsPlugin, ModelAssetError, ModelPaths, ModelSlot, ScoMoGenAsset, ScoMoGenLoader, SgapAsset,
-    SgapLoader,
+    EMBEDDED_HUMANOID, EMBEDDED_SCOMOGEN, EMBEDDED_SGAP, HosigModels, HosigModelsPlugin, ModelAssetError, ModelPaths,
+    ModelSlot, ScoMoGenAsset, ScoMoGenLoader, SgapAsset, SgapLoader,
 };
 #[cfg(feature = "viewer")]
 pub use debug::{ClickMode, HosigDebugPlugin, HosigDebugView};
-pub use pose::{BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PosePlayback, PoseSystems, RigBindError};
-pub use priority::BackgroundPriority;
+pub use pose::{
+    BodyMask, BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PoseBlend, PosePlayback, PoseSystems, RigBindError,
+};
 pub use scene::{Carried, HosigObject, HosigScene, HosigScenePlugin, HosigSceneSource, SceneNav};
 pub use tasks::{
-    ActiveTask, CancelTask, HosigCharacter, HosigStats, HosigTask, HosigTasksPlugin, IssueTask, TaskCompleted,
-    TaskFailed, TaskId, TaskProgress, TaskQueue, TaskSettings, TaskStarted,
+    ActiveTask, CancelTask, CharacterSettings, ClearQueue, HosigCharacter, HosigStats, HosigTask, HosigTasksPlugin,
+    IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskSettings,
+    TaskStarted, TaskStatus,
 };
+pub use workers::{BackgroundPriority, HosigWorkers};
 
 /// The task pipeline's system sets, chained in this order in the group's schedule.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -1,8 +1,11 @@
 //! Pose playback and application ([`HosigPosePlugin`]): binds a spawned skinned character to a
 //! [`Retargeter`], advances clip playback into [`CurrentPose`] and writes the joint transforms.
 //!
-//! Joint transforms are written in `PostUpdate` after [`AnimationSystems`] (so our poses win over
-//! any `AnimationPlayer`) and before [`TransformSystems::Propagate`] (so they render this frame).
+//! Joint transforms are written in `PostUpdate` after [`AnimationSystems`] (rigs are bound before
+//! it, from their rest transforms) and before
+//! [`TransformSystems::Propagate`] (so they render this frame). By default our pose replaces what an
+//! `AnimationPlayer` wrote; a [`PoseBlend`] on the character blends the two by a weight that can
+//! fade, over the whole body or a [`BodyMask`] (upper body from the game's clip, legs from ours).
 
 use std::sync::Arc;
 
@@ -15,12 +18,13 @@ use bevy::transform::TransformSystems;
 
 use crate::motion::MotionClip;
 use crate::rig::{Retargeter, RigMap, RigSkeleton};
-use crate::skeleton::Pose;
+use crate::skeleton::{JointId, PARENTS, Pose, SPINE1};
 
 /// The system sets of the pose pipeline, chained in this order.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum PoseSystems {
-    /// Finds the joints of newly spawned characters and builds their retargeters.
+    /// Finds the joints of newly spawned characters and builds their retargeters (before
+    /// `AnimationSystems`: the joints still hold their rest transforms).
     Bind,
     /// Advances pose streams (clip playback) into [`CurrentPose`].
     Advance,
@@ -35,21 +39,24 @@ pub struct HosigPosePlugin;
 
 impl Plugin for HosigPosePlugin {
     fn build(&self, app: &mut App) {
+        // Binding reads the joints' transforms as the rig's rest pose, so it runs before an
+        // `AnimationPlayer` moves them in the frame the character's scene spawned.
         app.configure_sets(
             PostUpdate,
-            (PoseSystems::Bind, PoseSystems::Advance, PoseSystems::Apply)
-                .chain()
-                .after(AnimationSystems)
-                .before(TransformSystems::Propagate),
+            (PoseSystems::Bind, PoseSystems::Advance, PoseSystems::Apply).chain().before(TransformSystems::Propagate),
         )
+        .configure_sets(PostUpdate, PoseSystems::Bind.before(AnimationSystems))
+        .configure_sets(PostUpdate, PoseSystems::Advance.after(AnimationSystems))
         .add_systems(
             PostUpdate,
             (
                 bind_rigs.in_set(PoseSystems::Bind),
-                advance_playback.in_set(PoseSystems::Advance),
+                (advance_playback, fade_blends).in_set(PoseSystems::Advance),
                 apply_poses.in_set(PoseSystems::Apply),
             ),
-        );
+        )
+        .register_type::<PoseBlend>()
+        .register_type::<BodyMask>();
     }
 }
 
@@ -58,6 +65,7 @@ impl Plugin for HosigPosePlugin {
 #[derive(Component, Clone, Debug, Default)]
 #[require(CurrentPose)]
 pub struct HosigRig {
+    /// Which rig joint is which canonical joint (`None`: detected from the joint names).
     pub map: Option<RigMap>,
 }
 
@@ -69,8 +77,84 @@ pub struct CurrentPose(pub Option<Pose>);
 /// (driving the rig facing the character's +Z, [`Retargeter::face_forward`]).
 #[derive(Component)]
 pub struct BoundRig {
+    /// The rig's joint entities, parents before children.
     pub joints: Vec<Entity>,
+    /// Canonical poses to this rig's joint transforms.
     pub retargeter: Retargeter,
+    /// For each joint, the canonical joint it follows: its own, or the nearest mapped ancestor's
+    /// (what a [`BodyMask`] decides by).
+    pub canonical: Vec<Option<JointId>>,
+}
+
+/// Which joints the plugin's pose drives under a [`PoseBlend`]; the others keep what the game's
+/// animation wrote.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Reflect)]
+#[reflect(Default, Debug, PartialEq)]
+pub enum BodyMask {
+    /// Every joint.
+    #[default]
+    WholeBody,
+    /// The spine from its first joint up: chest, neck, head, arms, hands and fingers.
+    UpperBody,
+    /// The pelvis (position and rotation) and the legs.
+    LowerBody,
+}
+
+impl BodyMask {
+    /// Whether canonical joint `j` is driven by the plugin under this mask.
+    pub fn contains(self, j: JointId) -> bool {
+        let upper = {
+            let mut k = Some(j);
+            loop {
+                match k {
+                    Some(SPINE1) => break true,
+                    Some(x) => k = PARENTS[x],
+                    None => break false,
+                }
+            }
+        };
+        match self {
+            Self::WholeBody => true,
+            Self::UpperBody => upper,
+            Self::LowerBody => !upper,
+        }
+    }
+}
+
+/// How much of the plugin's pose a character shows over what its joints hold when poses are
+/// applied: the game's `AnimationPlayer` writes them earlier in `PostUpdate` (`AnimationSystems`).
+/// Without this component the plugin's pose replaces the joints (weight 1, whole body). With no
+/// animation player, the joints hold the last pose written, so a weight below 1 lags behind.
+#[derive(Component, Clone, Debug, PartialEq, Reflect)]
+#[reflect(Component, Default, Debug)]
+pub struct PoseBlend {
+    /// 0: the joints keep the game's animation; 1: the plugin's pose.
+    pub weight: f32,
+    /// Where `weight` moves, at `1 / fade_s` per second, so control passes over smoothly.
+    pub target: f32,
+    /// Seconds a fade from 0 to 1 takes (0: at once).
+    pub fade_s: f32,
+    /// Which joints the plugin drives; the others keep the game's animation.
+    pub mask: BodyMask,
+}
+
+impl Default for PoseBlend {
+    fn default() -> Self {
+        Self { weight: 1.0, target: 1.0, fade_s: 0.3, mask: BodyMask::WholeBody }
+    }
+}
+
+impl PoseBlend {
+    /// The plugin drives the joints of `mask` fully; the game's animation the others.
+    pub fn masked(mask: BodyMask) -> Self {
+        Self { mask, ..Self::default() }
+    }
+
+    /// Fades the weight to `target` (0 to 1) over `seconds` for a full 0-to-1 change.
+    pub fn fade_to(&mut self, target: f32, seconds: f32) {
+        self.target = target.clamp(0.0, 1.0);
+        self.fade_s = seconds.max(0.0);
+    }
 }
 
 /// Why a character could not be bound (shown once in the log, kept for debug views).
@@ -81,20 +165,25 @@ pub struct RigBindError(pub String);
 /// where the previous one ended on the floor, so a walk keeps walking instead of jumping back.
 #[derive(Component, Clone, Debug)]
 pub struct PosePlayback {
+    /// The clip played.
     pub clip: Arc<MotionClip>,
     /// Seconds into the clip.
     pub time: f32,
+    /// Playback rate (1: real time).
     pub speed: f32,
+    /// Start over at the end (otherwise hold the last frame).
     pub looping: bool,
     /// Planar offset accumulated over completed loops.
     pub loop_offset: Vec3,
 }
 
 impl PosePlayback {
+    /// Plays `clip` over and over from its start.
     pub fn looping(clip: Arc<MotionClip>) -> Self {
         Self { clip, time: 0.0, speed: 1.0, looping: true, loop_offset: Vec3::ZERO }
     }
 
+    /// Plays `clip` once and holds its last frame.
     pub fn once(clip: Arc<MotionClip>) -> Self {
         Self { looping: false, ..Self::looping(clip) }
     }
@@ -182,7 +271,26 @@ fn bind_one(
     // The character's transform says where it faces: the rig faces its +Z whatever way the file
     // turns it (a glTF armature node a quarter turn round, say), as our humanoid does.
     let retargeter = Retargeter::new(skeleton, &map).map_err(|e| e.to_string())?.face_forward();
-    Ok(BoundRig { joints, retargeter })
+    let canonical = followed_canonical_joints(&retargeter);
+    Ok(BoundRig { joints, retargeter, canonical })
+}
+
+/// For each rig joint, the canonical joint mapped onto it or onto its nearest mapped ancestor.
+fn followed_canonical_joints(retargeter: &Retargeter) -> Vec<Option<JointId>> {
+    let rig = retargeter.rig();
+    let mut out = vec![None; rig.names.len()];
+    for j in 0..PARENTS.len() {
+        if let Some(k) = retargeter.rig_joint(j) {
+            out[k] = Some(j);
+        }
+    }
+    // Joints are ordered parents first (bind_one sorts them by depth).
+    for k in 0..out.len() {
+        if out[k].is_none() {
+            out[k] = rig.parents[k].and_then(|p| out[p]);
+        }
+    }
+    out
 }
 
 fn advance_playback(time: Res<Time>, mut players: Query<(&mut PosePlayback, &mut CurrentPose)>) {
@@ -210,15 +318,42 @@ fn advance_playback(time: Res<Time>, mut players: Query<(&mut PosePlayback, &mut
     }
 }
 
-fn apply_poses(rigs: Query<(&BoundRig, &CurrentPose)>, mut transforms: Query<&mut Transform>) {
-    for (rig, pose) in &rigs {
+/// Moves each [`PoseBlend`]'s weight toward its target.
+fn fade_blends(time: Res<Time>, mut blends: Query<&mut PoseBlend>) {
+    for mut b in &mut blends {
+        if b.weight == b.target {
+            continue;
+        }
+        let step = if b.fade_s > 0.0 { time.delta_secs() / b.fade_s } else { f32::INFINITY };
+        let w = if b.weight < b.target { (b.weight + step).min(b.target) } else { (b.weight - step).max(b.target) };
+        b.weight = w.clamp(0.0, 1.0);
+    }
+}
+
+fn apply_poses(rigs: Query<(&BoundRig, &CurrentPose, Option<&PoseBlend>)>, mut transforms: Query<&mut Transform>) {
+    for (rig, pose, blend) in &rigs {
         let Some(pose) = &pose.0 else { continue };
+        let (weight, mask) = blend.map_or((1.0, BodyMask::WholeBody), |b| (b.weight.clamp(0.0, 1.0), b.mask));
+        // Nothing of ours shows (a NaN weight counts as 0).
+        if !(weight > 0.0) {
+            continue;
+        }
         let out = rig.retargeter.retarget(pose);
         for (k, &joint) in rig.joints.iter().enumerate() {
+            // Joints that follow no canonical joint (above the hips) count as the lower body's.
+            let driven = rig.canonical[k].map_or(mask != BodyMask::UpperBody, |j| mask.contains(j));
+            if !driven {
+                continue;
+            }
             // A joint despawned by game code is skipped, not a panic.
             if let Ok(mut t) = transforms.get_mut(joint) {
-                t.translation = out.translations[k];
-                t.rotation = out.rotations[k];
+                if weight >= 1.0 {
+                    t.translation = out.translations[k];
+                    t.rotation = out.rotations[k];
+                } else {
+                    t.translation = t.translation.lerp(out.translations[k], weight);
+                    t.rotation = t.rotation.slerp(out.rotations[k], weight);
+                }
             }
         }
     }

@@ -10,10 +10,10 @@ use bevy::ecs::system::SystemParam;
 use bevy::math::Affine3A;
 use bevy::mesh::{Mesh3d, VertexAttributeValues};
 use bevy::prelude::*;
+use bevy::tasks::Task;
 use bevy::tasks::futures::check_ready;
-use bevy::tasks::{AsyncComputeTaskPool, Task};
 
-use super::priority::{BackgroundPriority, lower_current_thread};
+use super::HosigWorkers;
 use super::{HosigRig, HosigSystems, configure_hosig_sets};
 use crate::nav::{MapConfig, NavScene};
 use crate::scene::objects::object_mesh;
@@ -27,6 +27,7 @@ use bevy::ecs::schedule::{InternedScheduleLabel, ScheduleLabel};
 /// level's meshes and the objects' entities are excluded from each other, and characters (entities
 /// with a [`HosigRig`]) from both.
 pub struct HosigScenePlugin {
+    /// The schedule its systems run in ([`HosigSystems::Perceive`]).
     pub schedule: InternedScheduleLabel,
 }
 
@@ -39,6 +40,7 @@ impl Default for HosigScenePlugin {
 impl Plugin for HosigScenePlugin {
     fn build(&self, app: &mut App) {
         configure_hosig_sets(app, self.schedule);
+        app.init_resource::<HosigWorkers>();
         app.add_systems(
             self.schedule,
             (poll_scene_builds, start_scene_builds, mark_changed_scenes, sync_objects)
@@ -51,6 +53,7 @@ impl Plugin for HosigScenePlugin {
 type MovedObject = (With<HosigObject>, Changed<Transform>, Without<Carried>);
 type SceneWithEdits<'a> = (&'a mut SceneNav, &'a mut SceneEdits, Has<SceneBuild>);
 
+/// Where a [`HosigScene`]'s geometry comes from.
 #[derive(Clone, Debug)]
 pub enum HosigSceneSource {
     /// The `Mesh3d`s below the entity, at any depth (objects and characters excluded).
@@ -62,16 +65,21 @@ pub enum HosigSceneSource {
 /// Marks a level root. Its navigation scene appears as [`SceneNav`] once built.
 #[derive(Component, Clone, Debug)]
 pub struct HosigScene {
+    /// The level's geometry.
     pub source: HosigSceneSource,
+    /// How the scene is sampled into points (grasp and guidance queries).
     pub cloud: PointCloudConfig,
+    /// The obstacle map's settings (cell size, heights, smoothing).
     pub map: MapConfig,
 }
 
 impl HosigScene {
+    /// A level made of the meshes below the entity (a spawned glTF scene, say).
     pub fn from_meshes() -> Self {
         Self { source: HosigSceneSource::Meshes, cloud: PointCloudConfig::default(), map: MapConfig::default() }
     }
 
+    /// A level made of these triangles.
     pub fn from_triangles(scene: TriangleScene) -> Self {
         Self { source: HosigSceneSource::Triangles(Arc::new(scene)), ..Self::from_meshes() }
     }
@@ -79,16 +87,20 @@ impl HosigScene {
 
 /// A movable object of kind `kind` (bottle, cup, mouse, book, bowl, can). Its `Transform` is its
 /// base centre and yaw, in world space (the entity has no parent). Its shape is the kind's mesh.
-#[derive(Component, Clone, Debug)]
+#[derive(Component, Clone, Debug, Reflect)]
+#[reflect(Component, Debug)]
 #[require(Transform)]
 pub struct HosigObject {
+    /// The object kind (its shape, grasp style and size).
     pub kind: String,
 }
 
 /// The built navigation scene of a [`HosigScene`] and the scene ids of the objects in it.
 #[derive(Component, Clone)]
 pub struct SceneNav {
+    /// The navigation scene (obstacle map, points, distance field), shared with background work.
     pub nav: Arc<RwLock<NavScene>>,
+    /// The scene id of each object entity in it.
     pub objects: HashMap<Entity, ObjectId>,
     /// Counts rebuilds.
     pub generation: u64,
@@ -99,8 +111,10 @@ pub struct SceneNav {
 
 /// An object being carried by a task: the scene keeps it at its resting place (`resting`, its
 /// transform when the task took it) until the task ends, rebuilds included.
-#[derive(Component, Clone, Copy, Debug)]
+#[derive(Component, Clone, Copy, Debug, Reflect)]
+#[reflect(Component, Debug)]
 pub struct Carried {
+    /// Where the object rested when the task took it.
     pub resting: Transform,
 }
 
@@ -164,10 +178,9 @@ fn start_scene_builds(
     mut commands: Commands,
     scenes: Query<SceneToBuild, Without<SceneBuild>>,
     geometry: LevelGeometry,
-    priority: Option<Res<BackgroundPriority>>,
+    workers: Res<HosigWorkers>,
 ) {
     let LevelGeometry { children, meshes, excluded, objects, assets } = geometry;
-    let nice = priority.map_or(BackgroundPriority::Normal, |p| *p);
     for (root, hs, nav, dirty) in &scenes {
         if nav.is_some() && !dirty {
             continue;
@@ -214,8 +227,7 @@ fn start_scene_builds(
         let objects: Vec<(Entity, String, Transform)> =
             objects.iter().map(|(e, o, t, c)| (e, o.kind.clone(), c.map_or(*t, |c| c.resting))).collect();
         let (cloud, map) = (hs.cloud.clone(), hs.map.clone());
-        let task = AsyncComputeTaskPool::get().spawn(async move {
-            lower_current_thread(nice);
+        let task = workers.spawn(async move {
             let mut nav = NavScene::new(scene, cloud, map).map_err(|e| e.to_string())?;
             let mut ids = HashMap::new();
             for (e, kind, t) in objects {
@@ -385,9 +397,8 @@ fn sync_objects(
     all: Query<(Entity, &HosigObject, &Transform, Has<Carried>)>,
     moved: Query<Entity, MovedObject>,
     mut removed: RemovedComponents<HosigObject>,
-    priority: Option<Res<BackgroundPriority>>,
+    workers: Res<HosigWorkers>,
 ) {
-    let priority = priority.map_or(BackgroundPriority::Normal, |p| *p);
     let removed: Vec<Entity> = removed.read().collect();
     let moved: Vec<Entity> = moved.iter().collect();
     for (mut sn, mut edits, building) in &mut scenes {
@@ -442,9 +453,6 @@ fn sync_objects(
             continue;
         }
         let nav = Arc::clone(&sn.nav);
-        edits.running = Some(AsyncComputeTaskPool::get().spawn(async move {
-            lower_current_thread(priority);
-            apply_edits(&nav, batch)
-        }));
+        edits.running = Some(workers.spawn(async move { apply_edits(&nav, batch) }));
     }
 }

@@ -16,7 +16,7 @@ pub fn rig_from_gltf(path: &std::path::Path) -> Result<RigSkeleton, RigError> {
     let err = |message: String| RigError::Gltf { path: path.display().to_string(), message };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     let doc = gltf::Gltf::from_slice(&bytes).map_err(|e| err(e.to_string()))?;
-    rig_from_document(&doc.document).map_err(|m| err(m))
+    rig_from_document(&doc.document).map_err(err)
 }
 
 /// See [`rig_from_gltf`].

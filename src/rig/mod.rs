@@ -28,7 +28,9 @@ use crate::skeleton::{JOINT_COUNT, JOINT_NAMES, JointId, LEFT_ANKLE, LEFT_HIP, L
 /// A rig's skeleton: joints in an order where parents precede children.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RigSkeleton {
+    /// Joint names as in the rig's file (empty for an unnamed glTF node).
     pub names: Vec<String>,
+    /// Index of each joint's parent in this skeleton; `None` for a root (its parent is `root_parent`).
     pub parents: Vec<Option<usize>>,
     /// Rest local transform of each joint relative to its parent (translation, rotation, scale).
     pub rest_local: Vec<(Vec3, Quat, Vec3)>,
@@ -40,14 +42,24 @@ pub struct RigSkeleton {
 /// Errors building a rig or a retargeter.
 #[derive(Debug, thiserror::Error)]
 pub enum RigError {
+    /// The rig has no joint of this name, which the map gives for a canonical joint retargeting needs
+    /// (the pelvis or the left hip, knee or ankle).
     #[error("the rig has no joint named {0:?} (needed by the joint map)")]
     MissingJoint(String),
+    /// The map has no entry for this canonical joint, which retargeting needs.
     #[error("the joint map has no entry for the canonical {0}")]
     Unmapped(&'static str),
+    /// The named joint's parent index is not smaller than its own.
     #[error("joint {0:?}'s parent comes after it")]
     BadOrder(String),
+    /// The glTF file could not be read or holds no usable skin.
     #[error("glTF error in {path}: {message}")]
-    Gltf { path: String, message: String },
+    Gltf {
+        /// The file's path, as displayed.
+        path: String,
+        /// What went wrong (the `gltf` crate's error, or e.g. "the file has no skin").
+        message: String,
+    },
 }
 
 impl RigSkeleton {
@@ -62,6 +74,7 @@ impl RigSkeleton {
         }
     }
 
+    /// Index of the joint with exactly this name.
     pub fn joint_index(&self, name: &str) -> Option<usize> {
         self.names.iter().position(|n| n == name)
     }
@@ -91,7 +104,9 @@ impl RigSkeleton {
 /// Canonical joint name -> rig joint name.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RigMap {
+    /// Short identifier (`"humanoid"`, `"rigify"`, `"mixamo"`).
     pub name: String,
+    /// (canonical joint name, rig joint name) pairs; canonical joints not listed drive nothing.
     pub joints: Vec<(String, String)>,
 }
 
@@ -207,7 +222,10 @@ impl RigMap {
 /// A pose of a rig: local translation and rotation per rig joint (scales stay at rest).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RigPose {
+    /// Local translation of each rig joint (rig order): relative to its parent, or in the
+    /// [`RigSkeleton::root_parent`] space for a root.
     pub translations: Vec<Vec3>,
+    /// Local rotation of each rig joint (rig order), relative to its parent (or the root parent).
     pub rotations: Vec<Quat>,
 }
 
@@ -332,6 +350,7 @@ impl Retargeter {
         self
     }
 
+    /// The rig this retargeter drives.
     pub fn rig(&self) -> &RigSkeleton {
         &self.rig
     }

@@ -38,10 +38,20 @@ pub use metadata::SceneMetadata;
 pub enum SceneError {
     /// A glTF file that cannot be read or that holds something we cannot use.
     #[error("{path}: {message}")]
-    Gltf { path: String, message: String },
+    Gltf {
+        /// The file's path as displayed, or `<bytes>` for a GLB given in memory.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
     /// Triangles that refer to vertices that do not exist, or coordinates that are not finite.
     #[error("invalid mesh data for '{object}': {message}")]
-    InvalidMesh { object: String, message: String },
+    InvalidMesh {
+        /// The object's name as given, or `#ID` for an object already in the scene.
+        object: String,
+        /// What is wrong (which vertex or triangle, or the transform).
+        message: String,
+    },
     /// A scene (or a selection of it) without a single triangle.
     #[error("the scene has no triangles")]
     Empty,
@@ -59,10 +69,17 @@ pub enum SceneError {
     /// A generator configuration that cannot produce an apartment.
     #[error("invalid apartment configuration: {0}")]
     InvalidConfig(String),
+    /// Writing a scene as GLB failed.
     #[error(transparent)]
     Glb(#[from] crate::gltf_write::GlbError),
+    /// Reading or writing a scene file failed.
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        /// The file's path, as displayed.
+        path: String,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
 }
 
 /// Seeds at and above this value are reserved for evaluation scenes; training data uses seeds below.
@@ -81,7 +98,9 @@ pub fn check_training_seed(seed: u64) -> Result<u64, SceneError> {
 /// An axis-aligned box. The empty box has `min > max` and contains nothing.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Aabb {
+    /// The corner with the smallest coordinate on every axis.
     pub min: Vec3,
+    /// The corner with the largest coordinate on every axis.
     pub max: Vec3,
 }
 
@@ -92,12 +111,15 @@ impl Default for Aabb {
 }
 
 impl Aabb {
+    /// The empty box (`min` = +inf, `max` = -inf): extending it by a point gives that point.
     pub const EMPTY: Aabb = Aabb { min: Vec3::splat(f32::INFINITY), max: Vec3::splat(f32::NEG_INFINITY) };
 
+    /// The box from `min` to `max`, as given (not reordered).
     pub fn new(min: Vec3, max: Vec3) -> Self {
         Self { min, max }
     }
 
+    /// The smallest box holding all `points`; [`Aabb::EMPTY`] for none.
     pub fn from_points<'a>(points: impl IntoIterator<Item = &'a Vec3>) -> Self {
         let mut b = Self::EMPTY;
         for p in points {
@@ -106,19 +128,23 @@ impl Aabb {
         b
     }
 
+    /// Whether the box holds no point: `min > max` (or NaN) on some axis.
     pub fn is_empty(&self) -> bool {
         !(self.min.x <= self.max.x && self.min.y <= self.max.y && self.min.z <= self.max.z)
     }
 
+    /// Grows the box to hold `p`.
     pub fn extend(&mut self, p: Vec3) {
         self.min = self.min.min(p);
         self.max = self.max.max(p);
     }
 
+    /// The smallest box holding both boxes.
     pub fn union(&self, other: &Aabb) -> Aabb {
         Aabb { min: self.min.min(other.min), max: self.max.max(other.max) }
     }
 
+    /// Whether `p` is inside the box or on its boundary.
     pub fn contains(&self, p: Vec3) -> bool {
         p.cmpge(self.min).all() && p.cmple(self.max).all()
     }
@@ -128,10 +154,12 @@ impl Aabb {
         Aabb { min: self.min - Vec3::splat(margin), max: self.max + Vec3::splat(margin) }
     }
 
+    /// Extent along each axis; zero for an empty box.
     pub fn size(&self) -> Vec3 {
         if self.is_empty() { Vec3::ZERO } else { self.max - self.min }
     }
 
+    /// The midpoint of `min` and `max` (NaN for [`Aabb::EMPTY`]).
     pub fn center(&self) -> Vec3 {
         (self.min + self.max) * 0.5
     }
@@ -147,6 +175,7 @@ impl Aabb {
 pub struct ObjectId(pub u32);
 
 impl ObjectId {
+    /// The id as an index into [`TriangleScene::objects`].
     pub fn index(self) -> usize {
         self.0 as usize
     }
@@ -171,10 +200,14 @@ pub struct SceneObject {
 }
 
 impl SceneObject {
+    /// The object's vertices as indices into [`TriangleScene::positions`] (empty once removed; shifts
+    /// when an earlier object is removed).
     pub fn vertex_range(&self) -> Range<usize> {
         self.vertices.start as usize..self.vertices.end as usize
     }
 
+    /// The object's triangles as indices into [`TriangleScene::triangles`] (empty once removed; shifts
+    /// when an earlier object is removed).
     pub fn triangle_range(&self) -> Range<usize> {
         self.triangles.start as usize..self.triangles.end as usize
     }
@@ -204,6 +237,7 @@ pub struct TriangleScene {
 }
 
 impl TriangleScene {
+    /// An empty scene: no objects, no metadata.
     pub fn new() -> Self {
         Self::default()
     }
@@ -281,6 +315,7 @@ impl TriangleScene {
         &self.triangle_object
     }
 
+    /// Number of triangles of the live objects.
     pub fn triangle_count(&self) -> usize {
         self.triangles.len()
     }
@@ -300,6 +335,7 @@ impl TriangleScene {
         self.objects.iter().enumerate().filter(|(_, o)| o.alive).map(|(i, _)| ObjectId(i as u32))
     }
 
+    /// The object with this id; [`SceneError::NoSuchObject`] if it was removed or never added.
     pub fn object(&self, id: ObjectId) -> Result<&SceneObject, SceneError> {
         self.objects.get(id.index()).filter(|o| o.alive).ok_or_else(|| SceneError::NoSuchObject(format!("#{}", id.0)))
     }
@@ -399,12 +435,15 @@ impl TriangleScene {
 /// interior samples and negative signed distances); open pieces are surfaces only.
 #[derive(Clone, Debug)]
 pub struct MeshComponent {
+    /// The object the piece belongs to.
     pub object: ObjectId,
     /// Indices into [`TriangleScene::triangles`].
     pub triangles: Vec<u32>,
+    /// Watertight and consistently oriented (see above), with a non-zero enclosed volume.
     pub closed: bool,
     /// For a closed piece: its triangles wind inwards (negative enclosed volume), so normals point in.
     pub inverted: bool,
+    /// World-space bounds of the piece's triangle corners.
     pub bounds: Aabb,
 }
 
@@ -497,8 +536,12 @@ pub mod shapes {
     /// Positions, normals and triangles of one mesh in its own coordinates.
     #[derive(Clone, Debug, Default, PartialEq)]
     pub struct MeshData {
+        /// Vertex positions (metres).
         pub positions: Vec<Vec3>,
+        /// Unit vertex normals, one per position.
         pub normals: Vec<Vec3>,
+        /// Triangles as indices into `positions`; the helpers here wind them counter-clockwise seen
+        /// from outside.
         pub triangles: Vec<[u32; 3]>,
     }
 
@@ -531,6 +574,7 @@ pub mod shapes {
             self
         }
 
+        /// Whether the mesh has no triangles.
         pub fn is_empty(&self) -> bool {
             self.triangles.is_empty()
         }

@@ -9,25 +9,43 @@ use crate::scene::shapes::{MeshData, cuboid, lathe};
 /// Surface finishes (one glTF material each).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Finish {
+    /// Warm brown floor.
     Floor,
+    /// Matte off-white walls.
     Wall,
+    /// Light wood (tables, chairs, shelves, bed frames).
     Wood,
+    /// Dark wood (coffee table, TV stand, sideboard).
     DarkWood,
+    /// Matte blue-grey upholstery (sofas, armchairs, pillows).
     Fabric,
+    /// Smooth grey kitchen worktop.
     Counter,
+    /// White paint (cabinets, mattress, lamp shade).
     White,
+    /// Light grey metal (fridge, handles, lamp stand); metallic.
     Metal,
+    /// Brown cardboard (boxes).
     Cardboard,
+    /// Green plant foliage.
     Leaves,
+    /// Orange-brown terracotta (plant pots).
     Terracotta,
+    /// Glossy green glass (bottles).
     Glass,
+    /// Glazed cream ceramic (cups, bowls).
     Ceramic,
+    /// Near-black plastic (the computer mouse, the TV).
     Plastic,
+    /// Red paper (books).
     Paper,
+    /// Red-painted tin (cans); metallic.
     Tin,
 }
 
 impl Finish {
+    /// The glTF material: a named base colour and roughness, metallic 0.8 for [`Finish::Metal`] and
+    /// [`Finish::Tin`] (0 otherwise).
     pub fn material(self) -> Material {
         let (name, rgb, rough) = match self {
             Finish::Floor => ("floor", [0.55, 0.42, 0.30], 0.7),

@@ -27,6 +27,7 @@ pub struct PointCloudConfig {
     pub surface_density: f32,
     /// Interior voxel size in metres (the paper's 8 cm); `None` for surfaces only.
     pub voxel: Option<f32>,
+    /// Seed of the per-object ChaCha8 streams; the same seed gives the same samples.
     pub seed: u64,
 }
 
@@ -39,29 +40,38 @@ impl Default for PointCloudConfig {
 /// Whether a point lies on a surface or fills an interior.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PointKind {
+    /// Sampled on a triangle, by area.
     Surface,
+    /// A voxel centre strictly inside a closed piece.
     Interior,
 }
 
 /// A scene point cloud. Surface points carry their triangle's normal; interior points a zero normal.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ScenePoints {
+    /// World position of each point (metres).
     pub positions: Vec<Vec3>,
+    /// Unit normal of each surface point's triangle, on the side its winding faces (counter-clockwise
+    /// corners); zero for interior points.
     pub normals: Vec<Vec3>,
     /// Object index of each point ([`ObjectId::0`]).
     pub objects: Vec<u32>,
+    /// Whether each point is a surface or an interior sample.
     pub kinds: Vec<PointKind>,
 }
 
 impl ScenePoints {
+    /// Number of points.
     pub fn len(&self) -> usize {
         self.positions.len()
     }
 
+    /// Whether the cloud has no points.
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
     }
 
+    /// Appends one point.
     pub fn push(&mut self, p: Vec3, normal: Vec3, object: ObjectId, kind: PointKind) {
         self.positions.push(p);
         self.normals.push(normal);
@@ -69,6 +79,7 @@ impl ScenePoints {
         self.kinds.push(kind);
     }
 
+    /// Appends all of `other`'s points.
     pub fn extend(&mut self, other: &ScenePoints) {
         self.positions.extend_from_slice(&other.positions);
         self.normals.extend_from_slice(&other.normals);
@@ -76,6 +87,7 @@ impl ScenePoints {
         self.kinds.extend_from_slice(&other.kinds);
     }
 
+    /// Number of [`PointKind::Surface`] points.
     pub fn surface_count(&self) -> usize {
         self.kinds.iter().filter(|k| **k == PointKind::Surface).count()
     }

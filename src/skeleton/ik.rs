@@ -14,12 +14,16 @@ use crate::skeleton::{
 /// A chain of three joints, each the parent of the next.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct TwoBoneChain {
+    /// The chain's first joint (hip or shoulder), which swings the whole chain.
     pub root: JointId,
+    /// The middle joint (knee or elbow), which bends.
     pub mid: JointId,
+    /// The end effector (ankle or wrist).
     pub end: JointId,
 }
 
 impl TwoBoneChain {
+    /// The leg on this side: hip, knee, ankle.
     pub fn leg(side: Hand) -> Self {
         match side {
             Hand::Left => Self { root: LEFT_HIP, mid: LEFT_KNEE, end: LEFT_ANKLE },
@@ -27,6 +31,7 @@ impl TwoBoneChain {
         }
     }
 
+    /// The arm on this side: shoulder, elbow, wrist.
     pub fn arm(side: Hand) -> Self {
         match side {
             Hand::Left => Self { root: LEFT_SHOULDER, mid: LEFT_ELBOW, end: LEFT_WRIST },

@@ -25,11 +25,14 @@ use super::{
 /// A closed range of angles in radians.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AngleRange {
+    /// Lower bound (radians).
     pub min: f32,
+    /// Upper bound (radians).
     pub max: f32,
 }
 
 impl AngleRange {
+    /// The range from `min` to `max` radians.
     pub const fn new(min: f32, max: f32) -> Self {
         Self { min, max }
     }
@@ -39,6 +42,7 @@ impl AngleRange {
         (self.min - a).max(a - self.max).max(0.0)
     }
 
+    /// `a` clamped into the range.
     pub fn clamp(self, a: f32) -> f32 {
         a.clamp(self.min, self.max)
     }
@@ -54,16 +58,22 @@ pub struct JointLimit {
     pub flex_axis: Vec3,
     /// `bone_axis x flex_axis`.
     pub side_axis: Vec3,
+    /// Allowed swing about `flex_axis`.
     pub flex: AngleRange,
+    /// Allowed swing about `side_axis`.
     pub side: AngleRange,
+    /// Allowed twist about `bone_axis`.
     pub twist: AngleRange,
 }
 
 /// A rotation split into its swing components and its twist, radians.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SwingTwist {
+    /// The swing's rotation vector along the flex axis.
     pub flex: f32,
+    /// The swing's rotation vector along the side axis.
     pub side: f32,
+    /// Twist about the bone axis, in (-pi, pi] (0 for a half-turn swing, where it is undefined).
     pub twist: f32,
 }
 

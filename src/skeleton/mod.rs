@@ -25,43 +25,70 @@ pub const JOINT_COUNT: usize = BODY_JOINTS + 2 * FINGER_JOINTS_PER_HAND;
 /// Index of a canonical joint.
 pub type JointId = usize;
 
+/// Pelvis: the root joint.
 pub const PELVIS: JointId = 0;
+/// Left hip.
 pub const LEFT_HIP: JointId = 1;
+/// Right hip.
 pub const RIGHT_HIP: JointId = 2;
+/// Lower spine, above the pelvis.
 pub const SPINE1: JointId = 3;
+/// Left knee.
 pub const LEFT_KNEE: JointId = 4;
+/// Right knee.
 pub const RIGHT_KNEE: JointId = 5;
+/// Middle spine.
 pub const SPINE2: JointId = 6;
+/// Left ankle.
 pub const LEFT_ANKLE: JointId = 7;
+/// Right ankle.
 pub const RIGHT_ANKLE: JointId = 8;
+/// Upper spine (chest): parent of the neck and the collars.
 pub const SPINE3: JointId = 9;
+/// Ball of the left foot (toe base).
 pub const LEFT_FOOT: JointId = 10;
+/// Ball of the right foot (toe base).
 pub const RIGHT_FOOT: JointId = 11;
+/// Neck.
 pub const NECK: JointId = 12;
+/// Left collarbone.
 pub const LEFT_COLLAR: JointId = 13;
+/// Right collarbone.
 pub const RIGHT_COLLAR: JointId = 14;
+/// Head.
 pub const HEAD: JointId = 15;
+/// Left shoulder (the upper arm's root).
 pub const LEFT_SHOULDER: JointId = 16;
+/// Right shoulder (the upper arm's root).
 pub const RIGHT_SHOULDER: JointId = 17;
+/// Left elbow.
 pub const LEFT_ELBOW: JointId = 18;
+/// Right elbow.
 pub const RIGHT_ELBOW: JointId = 19;
+/// Left wrist.
 pub const LEFT_WRIST: JointId = 20;
+/// Right wrist.
 pub const RIGHT_WRIST: JointId = 21;
 /// First finger joint of the left hand; the right hand starts [`FINGER_JOINTS_PER_HAND`] later.
 pub const LEFT_HAND_FIRST: JointId = 22;
+/// First finger joint of the right hand (its thumb1).
 pub const RIGHT_HAND_FIRST: JointId = LEFT_HAND_FIRST + FINGER_JOINTS_PER_HAND;
 
 /// Which hand.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, bevy::reflect::Reflect)]
 #[serde(rename_all = "snake_case")]
 pub enum Hand {
+    /// The character's left hand (towards +X in the rest pose).
     Left,
+    /// The character's right hand (towards -X in the rest pose).
     Right,
 }
 
 impl Hand {
+    /// Both hands, left first.
     pub const BOTH: [Hand; 2] = [Hand::Left, Hand::Right];
 
+    /// The hand's wrist joint.
     pub fn wrist(self) -> JointId {
         match self {
             Hand::Left => LEFT_WRIST,
@@ -78,6 +105,7 @@ impl Hand {
         first..first + FINGER_JOINTS_PER_HAND
     }
 
+    /// The opposite hand.
     pub fn other(self) -> Hand {
         match self {
             Hand::Left => Hand::Right,
@@ -267,6 +295,7 @@ const BODY_OFFSETS: [[f32; 3]; BODY_JOINTS] = [
 /// Distance from the head joint to the top of the head, and from each finger's last joint to its tip,
 /// used by the mesh generator and for end-effector positions.
 pub const HEAD_TOP_OFFSET: f32 = 0.18;
+/// Length from each finger's last joint to its tip (metres), in [`FINGER_NAMES`] order.
 pub const FINGERTIP_LENGTHS: [f32; 5] = [0.024, 0.02, 0.022, 0.021, 0.018];
 
 /// A skeleton: names, parents and rest offsets. [`Skeleton::canonical`] is the one all data uses;
@@ -293,6 +322,7 @@ impl Skeleton {
         Self { offsets }
     }
 
+    /// Number of joints ([`JOINT_COUNT`] for the canonical skeleton).
     pub fn joint_count(&self) -> usize {
         self.offsets.len()
     }
@@ -343,7 +373,10 @@ impl Skeleton {
 /// relative to its parent (the pelvis' relative to the world).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
+    /// World position of the pelvis (metres).
     pub root_translation: Vec3,
+    /// Rotation of each joint relative to its parent (the pelvis' relative to the world), indexed by
+    /// [`JointId`].
     pub local_rotations: Vec<Quat>,
 }
 
@@ -443,8 +476,29 @@ pub const RELAXED_CURL: f32 = 0.2;
 /// World-space joint positions and rotations produced by forward kinematics.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WorldPose {
+    /// World position of each joint (metres), indexed by [`JointId`].
     pub positions: Vec<Vec3>,
+    /// World rotation of each joint, indexed by [`JointId`].
     pub rotations: Vec<Quat>,
+}
+
+/// A neutral standing pose (arms down at the sides, elbows and fingers relaxed), at the origin
+/// facing +Z: where a character starts when no earlier motion exists.
+pub fn standing_pose(skeleton: &Skeleton) -> Pose {
+    let mut pose = Pose::rest(skeleton);
+    // The rest pose holds the arms out along +-X; lower them by ~80 degrees about the forward axis.
+    pose.local_rotations[LEFT_SHOULDER] = Quat::from_rotation_z(-1.4);
+    pose.local_rotations[RIGHT_SHOULDER] = Quat::from_rotation_z(1.4);
+    // Forearms bend slightly forward (+Z): about -Y for the left arm, +Y for the right.
+    pose.local_rotations[LEFT_ELBOW] = Quat::from_rotation_y(-0.25);
+    pose.local_rotations[RIGHT_ELBOW] = Quat::from_rotation_y(0.25);
+    for hand in Hand::BOTH {
+        let curl = finger_curl_rotations(skeleton, hand, RELAXED_CURL);
+        for (k, j) in hand.fingers().enumerate() {
+            pose.local_rotations[j] = curl[k];
+        }
+    }
+    pose
 }
 
 #[cfg(test)]
@@ -539,23 +593,4 @@ mod tests {
             assert!((a - Vec3::new(-b.x, b.y, b.z)).length() < 1e-5, "{}", JOINT_NAMES[j]);
         }
     }
-}
-
-/// A neutral standing pose (arms down at the sides, elbows and fingers relaxed), at the origin
-/// facing +Z: where a character starts when no earlier motion exists.
-pub fn standing_pose(skeleton: &Skeleton) -> Pose {
-    let mut pose = Pose::rest(skeleton);
-    // The rest pose holds the arms out along +-X; lower them by ~80 degrees about the forward axis.
-    pose.local_rotations[LEFT_SHOULDER] = Quat::from_rotation_z(-1.4);
-    pose.local_rotations[RIGHT_SHOULDER] = Quat::from_rotation_z(1.4);
-    // Forearms bend slightly forward (+Z): about -Y for the left arm, +Y for the right.
-    pose.local_rotations[LEFT_ELBOW] = Quat::from_rotation_y(-0.25);
-    pose.local_rotations[RIGHT_ELBOW] = Quat::from_rotation_y(0.25);
-    for hand in Hand::BOTH {
-        let curl = finger_curl_rotations(skeleton, hand, RELAXED_CURL);
-        for (k, j) in hand.fingers().enumerate() {
-            pose.local_rotations[j] = curl[k];
-        }
-    }
-    pose
 }

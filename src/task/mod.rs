@@ -43,6 +43,7 @@ mod tests;
 /// Which object of the scene a task moves.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ObjectRef {
+    /// The object with this id in the scene the task is planned in.
     Id(ObjectId),
     /// The scene object's name (`object:bottle:3`) or, when no name matches, its label (`bottle`,
     /// the first movable one).
@@ -56,7 +57,12 @@ pub enum ChairRef {
     Id(String),
     /// An explicit seat: the centre of the seat's top (world) and the direction a seated person
     /// faces (degrees about +Y, 0 faces +Z).
-    Seat { position: Vec3, facing_deg: f32 },
+    Seat {
+        /// Centre of the seat's top (world, metres).
+        position: Vec3,
+        /// Direction a seated person faces (degrees about +Y, 0 faces +Z).
+        facing_deg: f32,
+    },
 }
 
 /// What a character is asked to do. `O` names the object a relocation moves: an [`ObjectRef`] into
@@ -65,16 +71,22 @@ pub enum ChairRef {
 pub enum Task<O = ObjectRef> {
     /// Walk to a floor position (world x, z).
     GoTo {
+        /// The floor position (world x, z, metres).
         target: Vec2,
     },
     /// Take an object and put it down at `target` (its base centre and yaw).
     Relocate {
+        /// The object to move.
         object: O,
+        /// Where it is put down: base centre (world) and yaw.
         target: ObjectPose,
     },
+    /// Walk to the front of a seat, sit down and stay seated.
     SitOn {
+        /// The seat to sit on.
         chair: ChairRef,
     },
+    /// Stand up (from sitting) with a step forward, then stand.
     StandUp,
 }
 
@@ -91,42 +103,67 @@ impl<O> Task<O> {
 }
 
 /// Where a task is; reported as progress.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, bevy::reflect::Reflect)]
 pub enum TaskPhase {
+    /// The plan is not made yet.
     Planning,
+    /// Walking to the goal, the pick-up stance or the chair (and, for a go-to, standing there).
     Approaching,
+    /// Reaching for the object and closing the hand on it.
     Grasping,
+    /// Walking to the place stance with the object in the hand.
     Carrying,
+    /// Putting the object down, letting go and standing after.
     Placing,
+    /// Sitting down and staying seated.
     Sitting,
+    /// Standing up and standing after.
     StandingUp,
+    /// Past the task's last frame.
     Done,
+    /// The task failed or was cancelled.
     Failed,
 }
 
 /// Why a task failed. Every failure is one of these; none is a panic.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TaskFailure {
+    /// No route to the goal, or none left after the map changed (or invalid navigation settings).
     #[error("the goal cannot be reached: {0}")]
     Unreachable(String),
+    /// A relocation's target pose would put part of the object inside the scene.
     #[error("the target lies inside furniture: {0}")]
     TargetInsideFurniture(String),
+    /// No grasp of the object was found at its pick-up or place pose (or its kind cannot be grasped).
     #[error("no grasp: {0}")]
     NoGrasp(String),
+    /// The object is not in the scene, or was removed or despawned.
     #[error("the object is missing: {0}")]
     ObjectMissing(String),
+    /// The character entity is not a character, or was despawned (Bevy layer).
     #[error("the character is missing: {0}")]
     CharacterMissing(String),
+    /// The chair id is not in the scene's metadata, or the scene has no metadata.
     #[error("the chair is missing: {0}")]
     ChairMissing(String),
+    /// No scene has been built, or a scene field needed for planning could not be made.
     #[error("no scene to plan in: {0}")]
     NoScene(String),
+    /// The motion model is unavailable or failed, or the runner was used out of order.
     #[error("motion model error: {0}")]
     ModelError(String),
+    /// The task was cancelled.
     #[error("the task was cancelled")]
     Cancelled,
+    /// An input (pose, goal, target, seat) or a generated frame holds NaN or infinite values.
     #[error("non-finite values: {0}")]
     NonFinite(String),
+    /// A planner setting is out of range (a walking speed outside `TaskPlannerConfig::SPEED_RANGE`).
+    #[error("invalid settings: {0}")]
+    InvalidSettings(String),
+    /// The object is being carried by another character's task.
+    #[error("the object is in use: {0}")]
+    ObjectInUse(String),
 }
 
 /// The object's resting pose before a task, after it, or where a failed task left it.
@@ -161,9 +198,11 @@ pub mod testing {
 
     /// Where the test room's bottle stands (base centre) and the free spot on the other table.
     pub const TEST_BOTTLE: Vec3 = Vec3::new(1.12, 0.75, 0.0);
+    /// The free spot on the second table (base centre) that tests move the bottle to.
     pub const TEST_PLACE: Vec3 = Vec3::new(-1.12, 0.75, 0.0);
     /// A point inside the closed box of the test room (unreachable) and the centre of its first table.
     pub const TEST_CLOSED: Vec2 = Vec2::new(3.0, 3.0);
+    /// The centre of the first table's solid box: inside furniture, an invalid relocation target.
     pub const TEST_TABLE_CENTRE: Vec3 = Vec3::new(1.4, 0.375, 0.0);
 
     /// The test room as a triangle scene: an 8 x 8 m floor, two solid tables (tops at 0.75 m, centred at

@@ -27,6 +27,7 @@ use crate::skeleton::{FINGER_JOINTS_PER_HAND, Hand, PELVIS, Pose};
 pub struct TaskPlannerConfig {
     /// Walking speed (m/s) without and with an object in hand.
     pub walk_speed: f32,
+    /// Walking speed with the object in hand (m/s).
     pub carry_speed: f32,
     /// Frames from arriving at the stance to the wrist at the object.
     pub reach_frames: usize,
@@ -36,8 +37,11 @@ pub struct TaskPlannerConfig {
     pub place_frames: usize,
     /// Frames standing after the release, after arriving, or after standing up.
     pub idle_frames: usize,
+    /// Frames from arriving at the chair's front to seated.
     pub sit_down_frames: usize,
+    /// Frames sitting after sitting down (the end of a sit task).
     pub sit_frames: usize,
+    /// Frames from seated to standing (with a step forward of `stand_up_step`).
     pub stand_up_frames: usize,
     /// Frames over which the object blends from resting into the hand and from the hand onto its target.
     pub attach_blend_frames: usize,
@@ -50,8 +54,11 @@ pub struct TaskPlannerConfig {
     /// Bend the generated root onto the planned pelvis anchors (horizontally), so that the character
     /// arrives where the navigator planned even when the model drifts.
     pub root_correction: bool,
+    /// The route search's settings.
     pub planner: PlannerConfig,
+    /// How the searched path becomes waypoints.
     pub path: PathConfig,
+    /// The grasp optimizer's settings (used without SGAP, or when SGAP finds nothing).
     pub optimizer: OptimizerConfig,
     /// The sampler's guidance. Its scene term stays off in tasks: it can only move the root there
     /// (the played body comes from rotation features), and the root already follows a clear route.
@@ -61,10 +68,28 @@ pub struct TaskPlannerConfig {
     pub scene_guidance: bool,
     /// `None`: right hand first, then left.
     pub hand: Option<Hand>,
+    /// SGAP candidates sampled per hand (the optimizer ignores it).
     pub grasp_candidates: usize,
+    /// Seed of the grasp search (the place grasp uses `seed + 1`) and of the sampling noise.
     pub seed: u64,
     /// A surface sample of the target pose deeper than this inside the scene makes the target invalid (m).
     pub inside_tolerance: f32,
+}
+
+impl TaskPlannerConfig {
+    /// Walking speeds the motion can follow (m/s): the corpus walks span about 0.5 to 1.8.
+    pub const SPEED_RANGE: std::ops::RangeInclusive<f32> = 0.3..=2.5;
+
+    /// Both speeds are finite and within [`Self::SPEED_RANGE`].
+    pub fn check_speeds(&self) -> Result<(), TaskFailure> {
+        for (name, v) in [("walk_speed", self.walk_speed), ("carry_speed", self.carry_speed)] {
+            if !Self::SPEED_RANGE.contains(&v) {
+                let (lo, hi) = (Self::SPEED_RANGE.start(), Self::SPEED_RANGE.end());
+                return Err(TaskFailure::InvalidSettings(format!("{name} {v} m/s is outside {lo}..={hi}")));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for TaskPlannerConfig {
@@ -100,44 +125,61 @@ impl Default for TaskPlannerConfig {
 /// Frames `start..end` belong to `phase`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FrameSpan {
+    /// First frame of the span.
     pub start: usize,
+    /// Frame after the span's last (exclusive).
     pub end: usize,
+    /// The phase of those frames.
     pub phase: TaskPhase,
 }
 
 /// One walk of a plan: frames `start..end` follow the floor polyline `points` at constant speed.
 #[derive(Clone, Debug, PartialEq)]
 pub struct WalkLeg {
+    /// The plan frame the walk starts at.
     pub start: usize,
+    /// The frame after the walk's last (exclusive).
     pub end: usize,
+    /// The floor polyline (world x, z, metres), from the start of the leg to its end.
     pub points: Vec<Vec2>,
 }
 
 /// Everything a task needs to be generated and played.
 #[derive(Clone, Debug)]
 pub struct TaskPlan {
+    /// The task planned.
     pub task: Task,
     /// The route through the key points (none for standing up).
     pub route: Option<Route>,
+    /// The route's key points: where the character starts, then the goal, the stances or the chair's front
+    /// (for standing up, where it ends).
     pub key_points: Vec<KeyPoint>,
+    /// What the motion generator follows: per-frame labels, pelvis and hand anchors, finger holds.
     pub motion: MotionPlan,
     /// Phases over the frames, in order, covering every frame.
     pub spans: Vec<FrameSpan>,
     /// The walks, in order (to check the route that remains when the map changes).
     pub walks: Vec<WalkLeg>,
+    /// The grasp at the pick-up (relocations only).
     pub pick: Option<GraspOutcome>,
+    /// The grasp at the place pose, same hand (relocations only).
     pub place: Option<GraspOutcome>,
+    /// How the handled object moves (`None` when the task moves no object).
     pub object: Option<ObjectTrackRule>,
     /// The last planned pelvis anchor (world), where the character ends.
     pub final_pelvis: Vec3,
+    /// Whether the runner bends the generated root onto the pelvis anchors
+    /// ([`TaskPlannerConfig::root_correction`]).
     pub root_correction: bool,
     /// The scene without the handled object, for the scene guidance of the played hands (`None`
     /// when it is off or nothing is handled).
     pub scene: Option<Arc<SceneSdf>>,
+    /// Wall time spent planning (ms).
     pub planning_ms: f64,
 }
 
 impl TaskPlan {
+    /// Frames the plan asks for (one per label).
     pub fn total_frames(&self) -> usize {
         self.motion.labels.len()
     }
@@ -150,6 +192,7 @@ impl TaskPlan {
 
 /// Turns tasks into plans. Cheap to share (`Arc`) between planning tasks.
 pub struct TaskPlanner {
+    /// Timing and behaviour of the plans.
     pub config: TaskPlannerConfig,
     /// The SGAP model; without it (or when it finds nothing) the grasp optimizer answers.
     pub sgap: Option<Arc<SgapModel>>,
@@ -268,10 +311,12 @@ fn yaw_of(q: Quat) -> f32 {
 }
 
 impl TaskPlanner {
+    /// A planner without SGAP: grasps come from the optimizer.
     pub fn new(config: TaskPlannerConfig) -> Self {
         Self { config, sgap: None }
     }
 
+    /// The same planner with grasps proposed by `model` (the optimizer still answers when it finds none).
     pub fn with_sgap(mut self, model: Arc<SgapModel>) -> Self {
         self.sgap = Some(model);
         self
@@ -283,6 +328,7 @@ impl TaskPlanner {
         if !start.is_finite() {
             return Err(TaskFailure::NonFinite("the character's current pose".into()));
         }
+        self.config.check_speeds()?;
         let floor = nav.map().floor();
         let here = Vec2::new(start.root_translation.x, start.root_translation.z);
         let draft = Draft { task, start, nav, started, here, floor, walk_height: floor + WALK_PELVIS_HEIGHT };
@@ -355,9 +401,10 @@ impl TaskPlanner {
             .collect();
         // Both stances where the character can walk from where it stands.
         let standing = StandingFloor::reachable_from(nav.map(), here);
-        let p = self.grasp(&shape, from, &env, &cloud, floor, c.hand, c.seed, &standing)?;
+        let around = GraspSurroundings { env: &env, cloud: &cloud, floor, standing: &standing };
+        let p = self.grasp(&shape, from, &around, c.hand, c.seed)?;
         // The object is put down by the hand that holds it.
-        let q = self.grasp(&shape, *target, &env, &cloud, floor, Some(p.hand), c.seed.wrapping_add(1), &standing)?;
+        let q = self.grasp(&shape, *target, &around, Some(p.hand), c.seed.wrapping_add(1))?;
         let stance = |g: &GraspOutcome| Vec2::new(g.anchors.pelvis[0], g.anchors.pelvis[2]);
         key_points.push(KeyPoint { position: stance(&p), height: None });
         key_points.push(KeyPoint { position: stance(&q), height: None });
@@ -634,13 +681,11 @@ impl TaskPlanner {
         &self,
         object: &GraspObject,
         pose: ObjectPose,
-        env: &SceneSdf,
-        cloud: &[Vec3],
-        floor: f32,
+        around: &GraspSurroundings<'_>,
         hand: Option<Hand>,
         seed: u64,
-        standing: &StandingFloor,
     ) -> Result<GraspOutcome, TaskFailure> {
+        let GraspSurroundings { env, cloud, floor, standing } = *around;
         let context = context_points(cloud, pose.position, floor);
         let req = GraspRequest {
             object,
@@ -661,6 +706,16 @@ impl TaskPlanner {
         };
         outcome.map_err(|e| TaskFailure::NoGrasp(e.to_string()))
     }
+}
+
+/// The scene a grasp is planned in: its distance field, its points without the handled object,
+/// the floor height and where the character can stand.
+#[derive(Clone, Copy)]
+struct GraspSurroundings<'a> {
+    env: &'a SceneSdf,
+    cloud: &'a [Vec3],
+    floor: f32,
+    standing: &'a StandingFloor<'a>,
 }
 
 /// What every task kind's plan starts from.

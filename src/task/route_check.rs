@@ -18,6 +18,7 @@ pub const ROUTE_MIN_CLEARANCE: f32 = 0.15;
 pub struct RouteSample {
     /// The frame (of the plan) at which the character passes it.
     pub frame: usize,
+    /// The point on the floor (world x, z, metres).
     pub position: Vec2,
     /// Its clearance when planned, capped at [`ROUTE_MIN_CLEARANCE`].
     pub clearance: f32,

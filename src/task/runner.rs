@@ -28,6 +28,7 @@ pub enum RunnerState {
     Sampling,
     /// Every frame is ready.
     Finished,
+    /// Planning or generation failed, or the task was cancelled.
     Failed(TaskFailure),
 }
 
@@ -101,18 +102,22 @@ impl TaskRunner {
         Ok(())
     }
 
+    /// The task this runner runs.
     pub fn task(&self) -> &Task {
         &self.task
     }
 
+    /// The plan being generated (`None` until planned).
     pub fn plan_ref(&self) -> Option<&TaskPlan> {
         self.plan.as_ref()
     }
 
+    /// Where the runner is.
     pub fn state(&self) -> &RunnerState {
         &self.state
     }
 
+    /// Why the runner failed (`None` unless it is [`RunnerState::Failed`]).
     pub fn failure(&self) -> Option<TaskFailure> {
         match &self.state {
             RunnerState::Failed(e) => Some(e.clone()),
@@ -120,6 +125,7 @@ impl TaskRunner {
         }
     }
 
+    /// Whether every frame is ready.
     pub fn is_finished(&self) -> bool {
         self.state == RunnerState::Finished
     }
@@ -150,6 +156,7 @@ impl TaskRunner {
         &self.objects
     }
 
+    /// Sampling time of each segment generated so far (empty before planning).
     pub fn timings(&self) -> &[SegmentTiming] {
         self.generator.as_ref().map_or(&[], |g| g.timings())
     }

@@ -122,6 +122,12 @@ fn failures_are_typed() {
     assert!(matches!(p.plan(&nav, &start, &nan), Err(TaskFailure::NonFinite(_))));
     let chair = Task::SitOn { chair: ChairRef::Id("chair_9".into()) };
     assert!(matches!(p.plan(&nav, &start, &chair), Err(TaskFailure::ChairMissing(_))));
+    for speed in [0.0, -1.0, f32::NAN, 9.0] {
+        let mut slow = planner();
+        slow.config.walk_speed = speed;
+        let r = slow.plan(&nav, &start, &Task::GoTo { target: Vec2::new(2.5, 2.0) });
+        assert!(matches!(r, Err(TaskFailure::InvalidSettings(_))), "speed {speed}: {r:?}");
+    }
     // A failed plan leaves the runner failed, not half-started.
     let mut runner = TaskRunner::new(Task::GoTo { target: TEST_CLOSED }, start);
     assert!(runner.plan(&p, &nav, tiny_random_model().unwrap()).is_err());
@@ -183,7 +189,7 @@ fn root_correction_interpolates_residuals_and_waits_for_the_next_anchor() {
     assert_eq!(c.finalizable(15, true), 15);
     assert!((c.offset(5) - Vec2::new(0.5, 0.0)).length() < 1e-6);
     assert!((c.offset(10) - Vec2::new(1.0, 0.0)).length() < 1e-6);
-    c.observe(&vec![Vec2::ZERO; 25]);
+    c.observe(&[Vec2::ZERO; 25]);
     assert_eq!(c.finalizable(25, false), 25);
     assert!((c.offset(15) - Vec2::new(1.5, 0.5)).length() < 1e-6);
     assert!((c.offset(24) - Vec2::new(2.0, 1.0)).length() < 1e-6, "held after the last anchor");

@@ -24,6 +24,7 @@ use crate::skeleton::Pose;
 pub struct TaskTimeline {
     /// Ready frames (world poses) and the object's pose at each.
     pub frames: Vec<Pose>,
+    /// The object's pose (base centre, rotation; world) at each ready frame; empty when no object is moved.
     pub object_poses: Vec<(Vec3, Quat)>,
     /// The task's frame count once every frame is generated.
     pub total_frames: usize,
@@ -37,12 +38,14 @@ pub struct TaskTimeline {
     pub planned_pelvis: Vec3,
     /// The task frame at which the object is let go, and where it is put down.
     pub release_frame: Option<usize>,
+    /// The object's target pose (`None` when the task moves no object).
     pub target: Option<ObjectPose>,
     /// The phases over the task's frames.
     pub spans: Vec<FrameSpan>,
     /// The plan being played (route, waypoints, grasps; `None` while planning) and the task frame
     /// of its frame 0.
     pub plan: Option<Arc<TaskPlan>>,
+    /// The task frame of the current plan's frame 0 (0 until a re-plan).
     pub plan_offset: usize,
     /// Where the frames appended after playback started begin, and whether playback had to wait for them.
     boundaries: VecDeque<(usize, bool)>,
@@ -56,13 +59,19 @@ pub struct TaskTimeline {
 pub struct PlaybackFrame {
     /// The frame playing and the blend weight towards the next one.
     pub frame: usize,
+    /// Blend weight towards the next frame (0..=1).
     pub weight: f32,
+    /// The pose blended between the frame and the next (world).
     pub pose: Pose,
+    /// The object's blended pose (base centre, rotation); `None` when there is no object pose at the frame.
     pub object: Option<(Vec3, Quat)>,
+    /// The phase of the frame playing.
     pub phase: TaskPhase,
     /// Playback waited this step (the sampler or a re-plan was behind).
     pub stalled: bool,
+    /// Segment switches passed this step.
     pub segment_switches: u64,
+    /// Of those, the ones whose frames were ready before playback reached them.
     pub segment_switches_ready: u64,
     /// The last frame of a fully generated task is playing.
     pub finished: bool,
@@ -226,6 +235,7 @@ impl TaskTimeline {
 /// wrist) applied to the hand bone's frame in each frame, with the rule's blends into and out of the
 /// hand kept. For our humanoid the hand bone is the canonical wrist and nothing changes.
 pub struct HeldObject<'a> {
+    /// The plan's object rule (its offset, grasp and release frames, blends).
     pub rule: &'a ObjectTrackRule,
 }
 

@@ -26,6 +26,8 @@ impl RootCorrection {
         self.enabled
     }
 
+    /// A correction onto the floor positions of `anchors` (any order; of anchors sharing a frame the last
+    /// is kept). With `enabled` false every offset is zero and every generated frame is final at once.
     pub fn new(anchors: &[PelvisAnchor], enabled: bool) -> Self {
         let mut a: Vec<(usize, Vec2)> =
             anchors.iter().map(|p| (p.frame, Vec2::new(p.position.x, p.position.z))).collect();
@@ -108,17 +110,27 @@ pub fn finger_hold_weight(hold: &FingerHold, frame: usize) -> f32 {
 /// `blend_frames` before the release, so it never jumps and always ends exactly on its target.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ObjectTrackRule {
+    /// The handled object in the scene.
     pub id: ObjectId,
+    /// Its kind (bottle, cup, mouse, book, bowl, can).
     pub kind: String,
+    /// Its bounding size in its own frame (x, y, z, metres).
     pub size: Vec3,
+    /// Where it rests until the grasp (for a re-plan while carrying: its pose at the switch).
     pub start: ObjectPose,
+    /// Where it is put down and rests after the release.
     pub target: ObjectPose,
+    /// The hand that holds it.
     pub hand: Hand,
+    /// First plan frame attached to the wrist (0 for a re-plan while carrying).
     pub grasp_frame: usize,
+    /// First plan frame resting at `target` again.
     pub release_frame: usize,
+    /// Frames of the blends into and out of the hand (0: no blends).
     pub blend_frames: usize,
     /// The object's base centre and rotation in the wrist's frame.
     pub offset_position: Vec3,
+    /// The object's rotation in the wrist's frame.
     pub offset_rotation: Quat,
 }
 

@@ -302,7 +302,7 @@ pub fn eval(a: EvalArgs) -> Result<(), String> {
             last = (done, total, failed);
             if !quiet {
                 let width = 30usize;
-                let filled = if total == 0 { 0 } else { (done * width / total).min(width) };
+                let filled = (done * width).checked_div(total).map_or(0, |f| f.min(width));
                 eprint!(
                     "\reval [{}{}] {done}/{total} cases, {failed} failed, {:.0} s ",
                     "#".repeat(filled),

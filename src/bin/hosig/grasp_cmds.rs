@@ -328,8 +328,11 @@ fn write_grasp_png(
     use bevy_hosig::motion::ObjectTrack;
     use bevy_hosig::motion::{ActionLabel, MotionClip};
 
-    let mut clip =
-        CorpusClip::synthetic(MotionClip::from_poses(format!("grasp {kind}"), &[pose.clone()], ActionLabel::Grasp));
+    let mut clip = CorpusClip::synthetic(MotionClip::from_poses(
+        format!("grasp {kind}"),
+        std::slice::from_ref(pose),
+        ActionLabel::Grasp,
+    ));
     clip.object = Some(ObjectTrack {
         kind: kind.to_string(),
         size: object.size,

@@ -64,6 +64,8 @@ enum Command {
     Generate(eval_cmds::GenerateArgs),
     /// The paper's evaluation on evaluation-seed scenes (cases in parallel, tables in JSON/Markdown).
     Eval(eval_cmds::EvalArgs),
+    /// Rewrite model weights files with f16 tensors (how models are shipped; older files are f32).
+    ModelF16(models::ModelF16Args),
     /// Train a model.
     #[command(subcommand)]
     Train(TrainCommand),
@@ -87,6 +89,7 @@ fn main() {
         Command::MotionEval(a) => diffusion_cmds::motion_eval(a),
         Command::Generate(a) => eval_cmds::generate(a),
         Command::Eval(a) => eval_cmds::eval(a),
+        Command::ModelF16(a) => models::model_f16(a),
         Command::Train(TrainCommand::Scomogen(a)) => diffusion_cmds::train_scomogen(a),
         Command::Train(TrainCommand::Sgap(a)) => grasp_cmds::train_sgap(a),
         Command::Corpus(CorpusCommand::Build(a)) => corpus_cmds::build(a),

@@ -54,3 +54,19 @@ pub fn realism_reference() -> Option<RealismReference> {
         }
     }
 }
+
+/// `hosig model-f16 FILE.safetensors...`
+#[derive(clap::Args)]
+pub struct ModelF16Args {
+    /// Weights files, rewritten in place (their `.json` and `.stats.json` stay as they are).
+    #[arg(required = true)]
+    pub weights: Vec<std::path::PathBuf>,
+}
+
+pub fn model_f16(args: ModelF16Args) -> Result<(), String> {
+    for path in &args.weights {
+        let (before, after) = bevy_hosig::nn::model_file::rewrite_weights_f16(path).map_err(|e| e.to_string())?;
+        println!("{}: {before} -> {after} bytes", path.display());
+    }
+    Ok(())
+}

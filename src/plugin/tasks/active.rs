@@ -5,10 +5,12 @@ use std::sync::Arc;
 
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
-use bevy::tasks::{AsyncComputeTaskPool, Task as BgTask};
+use bevy::tasks::Task as BgTask;
 
 use super::api::{HosigCharacter, HosigTask, TaskCompleted, TaskFailed, TaskId};
+use super::report::TaskReports;
 use crate::grasp::ObjectPose;
+use crate::plugin::HosigWorkers;
 use crate::plugin::scene::{Carried, HosigObject};
 use crate::scene::ObjectId;
 use crate::task::{RouteSample, TaskFailure, TaskPhase, TaskPlan, TaskRunner, TaskTimeline};
@@ -40,8 +42,11 @@ pub(super) struct Replan {
 /// The task a character is running, for playback and debug views.
 #[derive(Component)]
 pub struct ActiveTask {
+    /// The task's id.
     pub id: TaskId,
+    /// What the task is.
     pub task: HosigTask,
+    /// The phase being played.
     pub phase: TaskPhase,
     /// The object moved (entity, scene id, where it stood when the task started).
     pub object: Option<(Entity, ObjectId, ObjectPose)>,
@@ -55,23 +60,28 @@ pub struct ActiveTask {
     pub(super) checked_revision: Option<u64>,
     pub(super) check: Option<(u64, BgTask<Option<RouteSample>>)>,
     pub(super) replan: Option<Replan>,
+    /// The plugin's workers, which free the task's frames when it ends.
+    pub(super) workers: HosigWorkers,
 }
 
-/// A finished task's frames, runner and plan are freed on the async compute pool: thousands of
+/// A finished task's frames, runner and plan are freed on the plugin's workers: thousands of
 /// pose allocations and the scene distance field of a relocation would otherwise be freed inside
 /// the frame that ends the task (measured: 4-6 ms spikes of main-thread CPU in the crowd benchmark).
 impl Drop for ActiveTask {
     fn drop(&mut self) {
         let heavy = (std::mem::take(&mut self.timeline), self.slot.take(), self.replan.take());
-        match AsyncComputeTaskPool::try_get() {
-            Some(pool) => pool.spawn(async move { drop(heavy) }).detach(),
-            None => drop(heavy),
-        }
+        self.workers.spawn(async move { drop(heavy) }).detach();
     }
 }
 
 impl ActiveTask {
-    pub(super) fn new(id: TaskId, task: HosigTask, object: Option<(Entity, ObjectId, ObjectPose)>, slot: Slot) -> Self {
+    pub(super) fn new(
+        id: TaskId,
+        task: HosigTask,
+        object: Option<(Entity, ObjectId, ObjectPose)>,
+        slot: Slot,
+        workers: HosigWorkers,
+    ) -> Self {
         Self {
             id,
             task,
@@ -84,6 +94,19 @@ impl ActiveTask {
             checked_revision: None,
             check: None,
             replan: None,
+            workers,
+        }
+    }
+
+    /// Where the task's generation is: `planning`, `ready` (waiting for a worker), `stepping` (on a
+    /// worker) or `idle` (finished, or waiting for a re-plan).
+    pub fn sampler_state(&self) -> &'static str {
+        match &self.slot {
+            Some(Slot::Planning(_)) => "planning",
+            Some(Slot::Ready(r)) if !r.is_finished() => "ready",
+            Some(Slot::Ready(_)) => "finished",
+            Some(Slot::Stepping(_)) => "stepping",
+            None => "idle",
         }
     }
 
@@ -115,15 +138,13 @@ pub(crate) struct TaskRegistry {
     pub running: HashMap<Entity, (TaskId, Option<(Entity, ObjectPose)>)>,
 }
 
-/// Everything ending a task touches: the object comes to rest at a valid place, the message is
-/// sent, the task component (and with it the background work) is dropped.
+/// Everything ending a task touches: the object comes to rest at a valid place, the result is
+/// reported, the task component (and with it the background work) is dropped.
 #[derive(SystemParam)]
 pub(super) struct TaskEnds<'w, 's> {
-    pub commands: Commands<'w, 's>,
+    pub reports: TaskReports<'w, 's>,
     pub registry: ResMut<'w, TaskRegistry>,
     pub objects: Query<'w, 's, &'static mut Transform, (With<HosigObject>, Without<HosigCharacter>)>,
-    pub completed: MessageWriter<'w, TaskCompleted>,
-    pub failed: MessageWriter<'w, TaskFailed>,
 }
 
 impl TaskEnds<'_, '_> {
@@ -132,14 +153,14 @@ impl TaskEnds<'_, '_> {
         if let Some((e, _, start)) = active.object {
             self.rest_object(e, active.timeline.resting_object(result.is_ok(), start));
         }
-        self.commands.entity(character).remove::<(ActiveTask, CancelRequested)>();
+        self.reports.commands.entity(character).remove::<(ActiveTask, CancelRequested)>();
         match result {
             Ok(()) => {
                 let planned_pelvis = active.timeline.planned_pelvis;
-                self.completed.write(TaskCompleted { character, task: active.id, planned_pelvis });
+                self.reports.completed(TaskCompleted { character, task: active.id, planned_pelvis });
             }
             Err(reason) => {
-                self.failed.write(TaskFailed { character, task: active.id, reason });
+                self.reports.failed(TaskFailed { character, task: active.id, reason });
             }
         }
     }
@@ -149,7 +170,7 @@ impl TaskEnds<'_, '_> {
         if let Ok(mut tr) = self.objects.get_mut(object) {
             tr.translation = rest.position;
             tr.rotation = Quat::from_rotation_y(rest.yaw);
-            self.commands.entity(object).remove::<Carried>();
+            self.reports.commands.entity(object).remove::<Carried>();
         }
     }
 }

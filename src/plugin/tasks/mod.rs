@@ -1,14 +1,15 @@
 //! Task commands for game code, run in the background ([`HosigTasksPlugin`]): planning and sampling
 //! on the async compute pool, playback interpolated to the frame time, the object following its
 //! track, root motion moving the character. Every way a task can end (done, failed, cancelled,
-//! replaced, its object or character despawned) reports one message and drops its background work.
+//! replaced, its object or character despawned) reports one result and drops its background work.
 //!
 //! The engine-free core does the work: [`crate::task::TaskPlanner`] plans, [`crate::task::TaskRunner`]
 //! generates, [`crate::task::TaskTimeline`] holds the frames, splices re-plans and interpolates. These
 //! systems only move data between the ECS and it.
 //!
-//! - [`api`]: what game code uses: [`HosigCharacter`], [`IssueTask`], [`CancelTask`], [`TaskQueue`],
-//!   the messages.
+//! - [`api`]: what game code uses: [`HosigCharacter`], [`CharacterSettings`], the commands
+//!   ([`IssueTask`], [`CancelTask`], [`ClearQueue`]), [`TaskQueue`], [`TaskStatus`] and the results.
+//! - `report`: results sent both as entity events on the character and as messages.
 //! - `active`: [`ActiveTask`], the per-character state of a running task, and how a task ends.
 //! - `start`: commands in, tasks started and planned, despawned characters noticed.
 //! - `routes`: route closures checked and re-planned around.
@@ -26,6 +27,7 @@
 mod active;
 pub mod api;
 mod playback;
+mod report;
 mod routes;
 mod sampling;
 mod start;
@@ -37,27 +39,33 @@ use bevy::prelude::*;
 
 pub use active::ActiveTask;
 pub use api::{
-    CancelTask, HosigCharacter, HosigTask, IssueTask, TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue,
-    TaskStarted,
+    CancelTask, CharacterSettings, ClearQueue, HosigCharacter, HosigTask, IssueTask, RootMotion, RootMotionMode,
+    TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted, TaskStatus,
 };
 
-use super::priority::BackgroundPriority;
+use super::workers::{BackgroundPriority, HosigWorkers};
 use super::{HosigPosePlugin, HosigSystems, configure_hosig_sets};
 use crate::diffusion::sampler::GuidanceConfig;
 use crate::task::TaskPlannerConfig;
 
 /// Tasks for characters: planning, sampling, playback (adds [`HosigPosePlugin`] when missing).
 pub struct HosigTasksPlugin {
+    /// The schedule the task systems run in.
     pub schedule: InternedScheduleLabel,
-    /// Sampling time per character per frame, spent on the async compute pool (ms).
+    /// Sampling time per character per step, spent on the plugin's workers (ms).
     pub sampling_budget_ms: f32,
+    /// The sampler's guidance (waypoints, hand anchors).
     pub guidance: GuidanceConfig,
+    /// The task planner's settings (speeds, frame counts, grasp candidates, ...); per character,
+    /// [`CharacterSettings`] overrides some of them.
     pub planner: TaskPlannerConfig,
-    /// How far the async compute threads running the plugin's background work are lowered, so that
-    /// where cores are few they give way to the main thread whenever it wakes for a frame instead
-    /// of holding its core for milliseconds (Linux; [`BackgroundPriority::Idle`] by default). Inserted
-    /// as a resource, which the scene plugin's background work reads too.
+    /// How far the plugin's own worker threads ([`HosigWorkers`]) are lowered, so that where cores
+    /// are few they give way to the main thread whenever it wakes for a frame instead of holding its
+    /// core for milliseconds (Linux; [`BackgroundPriority::Idle`] by default). Bevy's shared pools
+    /// are never touched.
     pub background_priority: BackgroundPriority,
+    /// Worker threads (`None`: a quarter of the cores, 1 to 4, as Bevy sizes its async compute pool).
+    pub worker_threads: Option<usize>,
 }
 
 impl Default for HosigTasksPlugin {
@@ -68,6 +76,7 @@ impl Default for HosigTasksPlugin {
             guidance: GuidanceConfig::default(),
             planner: TaskPlannerConfig::default(),
             background_priority: BackgroundPriority::default(),
+            worker_threads: None,
         }
     }
 }
@@ -75,6 +84,7 @@ impl Default for HosigTasksPlugin {
 /// Settings the task systems read (from [`HosigTasksPlugin`]).
 #[derive(Resource, Clone)]
 pub struct TaskSettings {
+    /// Sampling time per character per step.
     pub sampling_budget: Duration,
     /// The planner's settings, guidance included.
     pub planner: TaskPlannerConfig,
@@ -90,13 +100,17 @@ pub struct TaskSettings {
 /// there before playback reached the end of the previous ones.
 #[derive(Resource, Clone, Debug, Default, PartialEq)]
 pub struct HosigStats {
+    /// Segment switches played.
     pub segment_switches: u64,
+    /// Segment switches whose frames were there in time.
     pub segment_switches_ready: u64,
     /// Frames on which a character's playback waited for the sampler (or a re-plan).
     pub stalled_frames: u64,
     /// Route checks run after the obstacle map changed, and the re-plans they started.
     pub route_checks: u64,
+    /// Re-plans started after a route closed.
     pub replans: u64,
+    /// Tasks taken from a queue and planned.
     pub tasks_started: u64,
 }
 
@@ -127,7 +141,7 @@ impl Plugin for HosigTasksPlugin {
             planner,
             replan_lead_frames: 10,
         })
-        .insert_resource(self.background_priority)
+        .insert_resource(HosigWorkers::new(self.background_priority, self.worker_threads))
         .init_resource::<super::HosigModels>()
         .init_resource::<HosigStats>()
         .init_resource::<active::TaskRegistry>()
@@ -135,8 +149,15 @@ impl Plugin for HosigTasksPlugin {
         .add_message::<TaskProgress>()
         .add_message::<TaskCompleted>()
         .add_message::<TaskFailed>()
+        .register_type::<HosigCharacter>()
+        .register_type::<TaskStatus>()
+        .register_type::<CharacterSettings>()
+        .register_type::<RootMotion>()
+        .register_type::<RootMotionMode>()
         .add_observer(start::on_issue_task)
-        .add_observer(start::on_cancel_task);
+        .add_observer(start::on_cancel_task)
+        .add_observer(start::on_clear_queue)
+        .add_observer(start::on_queue_removed);
         configure_hosig_sets(app, self.schedule);
         app.add_systems(
             self.schedule,
@@ -152,7 +173,7 @@ impl Plugin for HosigTasksPlugin {
                     .chain()
                     .in_set(HosigSystems::Plan),
                 sampling::step_sampling.in_set(HosigSystems::Sample),
-                playback::play_tasks.in_set(HosigSystems::Apply),
+                (playback::play_tasks, playback::publish_status).chain().in_set(HosigSystems::Apply),
             ),
         );
     }

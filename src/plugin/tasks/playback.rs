@@ -5,7 +5,7 @@ use bevy::prelude::*;
 
 use super::HosigStats;
 use super::active::{ActiveTask, TaskEnds};
-use super::api::{HosigCharacter, TaskProgress};
+use super::api::{HosigCharacter, RootMotion, RootMotionMode, TaskProgress, TaskQueue, TaskStatus};
 use crate::plugin::CurrentPose;
 use crate::skeleton::rotation::heading_of;
 use crate::skeleton::{PELVIS, Pose, Skeleton, standing_pose};
@@ -35,16 +35,22 @@ pub(super) fn world_pose(t: &Transform, current: &CurrentPose) -> Pose {
     pose
 }
 
-type PlayingCharacters<'a> = (Entity, &'a mut ActiveTask, &'a mut Transform, &'a mut CurrentPose);
+type PlayingCharacters<'a> = (
+    Entity,
+    &'a mut ActiveTask,
+    &'a mut Transform,
+    &'a mut CurrentPose,
+    &'a mut RootMotion,
+    Option<&'a RootMotionMode>,
+);
 
 pub(super) fn play_tasks(
     mut ends: TaskEnds,
     mut stats: ResMut<HosigStats>,
     time: Res<Time>,
     mut characters: Query<PlayingCharacters, With<HosigCharacter>>,
-    mut progress: MessageWriter<TaskProgress>,
 ) {
-    for (e, mut active, mut transform, mut current) in &mut characters {
+    for (e, mut active, mut transform, mut current, mut motion, mode) in &mut characters {
         let active = &mut *active;
         if let Some((obj, _, _)) = active.object
             && ends.objects.get(obj).is_err()
@@ -59,21 +65,63 @@ pub(super) fn play_tasks(
         stats.segment_switches += frame.segment_switches;
         stats.segment_switches_ready += frame.segment_switches_ready;
         let (root, local) = pose_to_transform(&frame.pose, transform.translation.y);
-        transform.translation = root.translation;
-        transform.rotation = root.rotation;
+        let dt = time.delta_secs();
+        let first = motion.planned == Transform::default();
+        let (delta, yaw_delta) = if first {
+            (Vec3::ZERO, 0.0)
+        } else {
+            let d = root.translation - motion.planned.translation;
+            (Vec3::new(d.x, 0.0, d.z), heading_of(root.rotation * motion.planned.rotation.inverse()))
+        };
+        *motion =
+            RootMotion { delta, yaw_delta, velocity: if dt > 0.0 { delta / dt } else { Vec3::ZERO }, planned: root };
+        if mode.copied().unwrap_or_default() == RootMotionMode::Transform {
+            transform.translation = root.translation;
+            transform.rotation = root.rotation;
+        }
         current.0 = Some(local);
         if let (Some((obj, _, _)), Some((p, q))) = (active.object, frame.object)
             && let Ok(mut ot) = ends.objects.get_mut(obj)
         {
-            ot.translation = p;
-            ot.rotation = q;
+            // The object is planned in the plan's world; it goes where the body actually is (the
+            // identity when the plugin moves the transform).
+            let to_actual = Transform::from_isometry(transform.to_isometry() * root.to_isometry().inverse());
+            ot.translation = to_actual.transform_point(p);
+            ot.rotation = (to_actual.rotation * q).normalize();
         }
         if frame.phase != active.phase && frame.phase != TaskPhase::Done {
             active.phase = frame.phase;
-            progress.write(TaskProgress { character: e, task: active.id, phase: frame.phase });
+            ends.reports.progress(TaskProgress { character: e, task: active.id, phase: frame.phase });
         }
         if frame.finished {
             ends.end(e, active, Ok(()));
         }
+    }
+}
+
+/// Keeps each character's [`TaskStatus`] in step with its task and queue, and its [`RootMotion`] at
+/// rest when no task runs (written only when they change, so change detection means something).
+pub(super) fn publish_status(
+    mut characters: Query<(&mut TaskStatus, &mut RootMotion, &TaskQueue, Option<&ActiveTask>)>,
+) {
+    for (mut status, mut motion, queue, active) in &mut characters {
+        // At rest once idle; the last frame's motion stays for one frame, for the controller.
+        if active.is_none() && !motion.is_changed() {
+            motion.set_if_neq(RootMotion::default());
+        }
+        let now = match active {
+            Some(a) => TaskStatus {
+                current: Some(a.id),
+                phase: Some(a.phase),
+                progress: if a.timeline.total_frames > 0 {
+                    (a.current_frame() as f32 / a.timeline.total_frames as f32).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                },
+                queued: queue.tasks.len(),
+            },
+            None => TaskStatus { queued: queue.tasks.len(), ..Default::default() },
+        };
+        status.set_if_neq(now);
     }
 }

@@ -3,14 +3,13 @@
 use std::sync::Arc;
 
 use bevy::prelude::*;
-use bevy::tasks::AsyncComputeTaskPool;
 use bevy::tasks::futures::check_ready;
 
 use super::active::{ActiveTask, Planned, Replan, TaskEnds};
 use super::{HosigStats, TaskSettings};
 use crate::grasp::ObjectPose;
 use crate::plugin::HosigModels;
-use crate::plugin::priority::{BackgroundPriority, lower_current_thread};
+use crate::plugin::HosigWorkers;
 use crate::plugin::scene::SceneNav;
 use crate::task::{TaskFailure, TaskPhase, TaskPlanner, TaskRunner, first_blocked, route_samples};
 
@@ -24,15 +23,14 @@ fn walking(phase: TaskPhase) -> bool {
 /// ahead of playback (the frames up to there keep playing while the new plan is made).
 pub(super) fn check_routes(
     settings: Res<TaskSettings>,
-    priority: Res<BackgroundPriority>,
+    workers: Res<HosigWorkers>,
     models: Res<HosigModels>,
     mut stats: ResMut<HosigStats>,
     scenes: Query<&SceneNav>,
     mut tasks: Query<(Entity, &mut ActiveTask)>,
 ) {
     let Some(scene) = scenes.iter().next() else { return };
-    let pool = AsyncComputeTaskPool::get();
-    let nice = *priority;
+    let pool = &*workers;
     for (character, mut active) in &mut tasks {
         let active = &mut *active;
         if active.timeline.plan.is_none() || active.replan.is_some() || active.timeline.frames.is_empty() {
@@ -46,7 +44,6 @@ pub(super) fn check_routes(
         if active.check.is_none() && active.checked_revision != Some(scene.revision) {
             let (nav, route) = (Arc::clone(&scene.nav), Arc::clone(&active.route));
             let task = pool.spawn(async move {
-                lower_current_thread(nice);
                 let nav = nav.read().ok()?;
                 first_blocked(&route, nav.map(), now)
             });
@@ -86,7 +83,6 @@ pub(super) fn check_routes(
         let planner = TaskPlanner { config: settings.planner.clone(), sgap: models.sgap.ready() };
         let core = old.task.clone();
         let task = pool.spawn(async move {
-            lower_current_thread(nice);
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
             let plan = planner.replan(&nav, &start, &old, local, object_id, object_now)?;
             let route = route_samples(&plan, nav.map(), after + 1).into();

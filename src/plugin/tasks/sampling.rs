@@ -1,7 +1,6 @@
 //! The samplers stepped on the async compute pool, earliest deadline first.
 
 use bevy::prelude::*;
-use bevy::tasks::AsyncComputeTaskPool;
 use bevy::tasks::futures::check_ready;
 
 use super::TaskSettings;
@@ -9,7 +8,7 @@ use super::active::{ActiveTask, Slot, TaskEnds};
 use super::api::HosigCharacter;
 use super::playback::pose_to_transform;
 use crate::plugin::BoundRig;
-use crate::plugin::priority::{BackgroundPriority, lower_current_thread};
+use crate::plugin::HosigWorkers;
 use crate::rig::Retargeter;
 use crate::skeleton::Pose;
 use crate::task::{HeldObject, earliest_deadline_first};
@@ -19,12 +18,12 @@ use crate::task::{HeldObject, earliest_deadline_first};
 /// first ([`earliest_deadline_first`]). Finished steps hand their new frames to the timeline.
 pub(super) fn step_sampling(
     mut ends: TaskEnds,
-    (settings, priority): (Res<TaskSettings>, Res<BackgroundPriority>),
+    (settings, workers): (Res<TaskSettings>, Res<HosigWorkers>),
     mut tasks: Query<(Entity, &mut ActiveTask)>,
     rigs: Query<(&BoundRig, &Transform), With<HosigCharacter>>,
     mut waiting: Local<Vec<(f32, Entity)>>,
 ) {
-    let pool = AsyncComputeTaskPool::get();
+    let pool = &*workers;
     let mut in_flight = 0usize;
     waiting.clear();
     for (e, mut active) in &mut tasks {
@@ -65,13 +64,12 @@ pub(super) fn step_sampling(
     }
     // Two per thread: when a step ends the next is already queued, so no thread idles until the
     // next frame spawns more.
-    let free = (2 * pool.thread_num().max(1)).saturating_sub(in_flight);
-    let (budget, nice) = (settings.sampling_budget, *priority);
+    let free = (2 * pool.threads().max(1)).saturating_sub(in_flight);
+    let budget = settings.sampling_budget;
     for e in earliest_deadline_first(&mut waiting, free) {
         let Ok((_, mut active)) = tasks.get_mut(e) else { continue };
         if let Some(Slot::Ready(mut runner)) = active.slot.take() {
             active.slot = Some(Slot::Stepping(pool.spawn(async move {
-                lower_current_thread(nice);
                 let r = runner.step_for(budget);
                 (runner, r)
             })));

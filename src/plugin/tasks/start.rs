@@ -1,18 +1,21 @@
-//! Commands in, tasks started and planned on the async pool, despawned characters noticed.
+//! Commands in, tasks started and planned on the plugin's workers, despawned characters noticed.
 
 use std::sync::Arc;
 
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
-use bevy::tasks::AsyncComputeTaskPool;
 use bevy::tasks::futures::check_ready;
 
 use super::active::{ActiveTask, CancelRequested, Planned, Slot, TaskEnds, TaskRegistry};
-use super::api::{CancelTask, HosigCharacter, IssueTask, TaskFailed, TaskProgress, TaskQueue, TaskStarted};
+use super::api::{
+    CancelTask, CharacterSettings, ClearQueue, HosigCharacter, IssueTask, TaskFailed, TaskId, TaskProgress, TaskQueue,
+    TaskStarted,
+};
 use super::playback::world_pose;
+use super::report::TaskReports;
 use super::{HosigStats, TaskSettings};
 use crate::grasp::ObjectPose;
-use crate::plugin::priority::{BackgroundPriority, lower_current_thread};
+use crate::plugin::HosigWorkers;
 use crate::plugin::scene::{Carried, HosigObject, SceneBuild, SceneEdits, SceneNav};
 use crate::plugin::{CurrentPose, HosigModels};
 use crate::skeleton::rotation::heading_of;
@@ -20,26 +23,74 @@ use crate::task::{ObjectRef, Task, TaskFailure, TaskPhase, TaskPlanner, TaskRunn
 
 pub(super) fn on_issue_task(
     ev: On<IssueTask>,
-    mut commands: Commands,
+    mut reports: TaskReports,
     mut queues: Query<&mut TaskQueue>,
     active: Query<(), With<ActiveTask>>,
 ) {
     let Ok(mut q) = queues.get_mut(ev.character) else {
         warn!("bevy_hosig: task for {} which is not a HosigCharacter", ev.character);
+        reports.failed(TaskFailed {
+            character: ev.character,
+            task: ev.id,
+            reason: TaskFailure::CharacterMissing(format!("{} is not a HosigCharacter", ev.character)),
+        });
         return;
     };
     if ev.replace {
-        q.tasks.clear();
+        drop_queued(&mut reports, ev.character, &mut q, |_| true);
         if active.contains(ev.character) {
-            commands.entity(ev.character).insert(CancelRequested);
+            reports.commands.entity(ev.character).insert(CancelRequested);
         }
     }
     q.tasks.push_back((ev.id, ev.task.clone()));
 }
 
-pub(super) fn on_cancel_task(ev: On<CancelTask>, mut commands: Commands, active: Query<(), With<ActiveTask>>) {
-    if active.contains(ev.character) {
-        commands.entity(ev.character).insert(CancelRequested);
+/// Removes the queued tasks `which` selects; each reports that it was cancelled.
+fn drop_queued(reports: &mut TaskReports, character: Entity, queue: &mut TaskQueue, which: impl Fn(TaskId) -> bool) {
+    let (dropped, kept) = std::mem::take(&mut queue.tasks).into_iter().partition(|(id, _)| which(*id));
+    queue.tasks = kept;
+    let dropped: std::collections::VecDeque<_> = dropped;
+    for (task, _) in dropped {
+        reports.failed(TaskFailed { character, task, reason: TaskFailure::Cancelled });
+    }
+}
+
+pub(super) fn on_cancel_task(
+    ev: On<CancelTask>,
+    mut reports: TaskReports,
+    active: Query<&ActiveTask>,
+    mut queues: Query<&mut TaskQueue>,
+) {
+    let running = active.get(ev.character).ok().map(|a| a.id);
+    match ev.task {
+        None if running.is_some() => {
+            reports.commands.entity(ev.character).insert(CancelRequested);
+        }
+        Some(id) if running == Some(id) => {
+            reports.commands.entity(ev.character).insert(CancelRequested);
+        }
+        Some(id) => {
+            if let Ok(mut q) = queues.get_mut(ev.character) {
+                drop_queued(&mut reports, ev.character, &mut q, |t| t == id);
+            }
+        }
+        None => {}
+    }
+}
+
+pub(super) fn on_clear_queue(ev: On<ClearQueue>, mut reports: TaskReports, mut queues: Query<&mut TaskQueue>) {
+    if let Ok(mut q) = queues.get_mut(ev.character) {
+        drop_queued(&mut reports, ev.character, &mut q, |_| true);
+    }
+}
+
+/// A character despawned (or its queue removed) with tasks still queued: each reports that its
+/// character is missing (the running one reports through [`detect_despawned`]).
+pub(super) fn on_queue_removed(ev: On<Remove, TaskQueue>, queues: Query<&TaskQueue>, mut reports: TaskReports) {
+    let Ok(queue) = queues.get(ev.entity) else { return };
+    for (task, _) in &queue.tasks {
+        let reason = TaskFailure::CharacterMissing(format!("character {} went away with the task queued", ev.entity));
+        reports.failed(TaskFailed { character: ev.entity, task: *task, reason });
     }
 }
 
@@ -52,7 +103,7 @@ pub(super) fn detect_despawned(mut ends: TaskEnds, characters: Query<(), With<Ac
         if let Some((e, rest)) = object {
             ends.rest_object(e, rest);
         }
-        ends.failed.write(TaskFailed {
+        ends.reports.failed(TaskFailed {
             character,
             task,
             reason: TaskFailure::CharacterMissing(format!("character {character} was despawned (or its task removed)")),
@@ -70,34 +121,26 @@ pub(super) fn cancel_requested(mut ends: TaskEnds, cancelled: Query<(Entity, &Ac
 #[derive(SystemParam)]
 pub(super) struct PlanningInputs<'w, 's> {
     pub settings: Res<'w, TaskSettings>,
-    pub priority: Res<'w, BackgroundPriority>,
+    pub workers: Res<'w, HosigWorkers>,
     pub models: Res<'w, HosigModels>,
     pub scenes: Query<'w, 's, (&'static SceneNav, &'static SceneEdits)>,
     pub building: Query<'w, 's, (), With<SceneBuild>>,
     pub object_poses: Query<'w, 's, &'static Transform, (With<HosigObject>, Without<HosigCharacter>)>,
+    pub carried: Query<'w, 's, (), With<Carried>>,
 }
 
-/// The messages a task's start sends.
-#[derive(SystemParam)]
-pub(super) struct StartMessages<'w> {
-    pub started: MessageWriter<'w, TaskStarted>,
-    pub progress: MessageWriter<'w, TaskProgress>,
-    pub failed: MessageWriter<'w, TaskFailed>,
-}
-
-type IdleCharacters<'a> = (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose);
+type IdleCharacters<'a> = (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose, Option<&'a CharacterSettings>);
 
 /// Starts the next queued task of each idle character: the model and the scene must be there (a task
-/// fails with a typed reason when they never will be), then planning runs on the async pool.
+/// fails with a typed reason when they never will be), then planning runs on the plugin's workers.
 pub(super) fn start_tasks(
-    mut commands: Commands,
     mut registry: ResMut<TaskRegistry>,
     mut stats: ResMut<HosigStats>,
     inputs: PlanningInputs,
     mut characters: Query<IdleCharacters, (With<HosigCharacter>, Without<ActiveTask>)>,
-    mut messages: StartMessages,
+    mut messages: TaskReports,
 ) {
-    for (character, mut queue, transform, current) in &mut characters {
+    for (character, mut queue, transform, current, own) in &mut characters {
         let Some((id, _)) = queue.tasks.front() else { continue };
         let id = *id;
         let model = match inputs.models.motion.ready() {
@@ -106,7 +149,7 @@ pub(super) fn start_tasks(
             None => {
                 queue.tasks.pop_front();
                 let reason = inputs.models.motion.problem().unwrap_or_default();
-                messages.failed.write(TaskFailed { character, task: id, reason: TaskFailure::ModelError(reason) });
+                messages.failed(TaskFailed { character, task: id, reason: TaskFailure::ModelError(reason) });
                 continue;
             }
         };
@@ -114,7 +157,7 @@ pub(super) fn start_tasks(
             if inputs.building.is_empty() {
                 queue.tasks.pop_front();
                 let reason = TaskFailure::NoScene("no HosigScene has been built".into());
-                messages.failed.write(TaskFailed { character, task: id, reason });
+                messages.failed(TaskFailed { character, task: id, reason });
             }
             continue;
         };
@@ -128,26 +171,33 @@ pub(super) fn start_tasks(
         let (id, task) = queue.tasks.pop_front().expect("front exists");
         let mut object = None;
         let core = task.clone().try_map_object(|e| match (scene.objects.get(&e), inputs.object_poses.get(e)) {
+            _ if inputs.carried.contains(e) => {
+                Err(TaskFailure::ObjectInUse(format!("object {e} is being carried by another task")))
+            }
             (Some(oid), Ok(t)) => {
                 object = Some((e, *oid, ObjectPose::new(t.translation, heading_of(t.rotation))));
                 Ok(ObjectRef::Id(*oid))
             }
             _ => Err(TaskFailure::ObjectMissing(format!("entity {e} is not an object of the scene"))),
         });
-        messages.started.write(TaskStarted { character, task: id });
+        messages.started(TaskStarted { character, task: id });
         let core = match core {
             Ok(c) => c,
             Err(reason) => {
-                messages.failed.write(TaskFailed { character, task: id, reason });
+                messages.failed(TaskFailed { character, task: id, reason });
                 continue;
             }
         };
         let start = world_pose(transform, current);
         let nav = Arc::clone(&scene.nav);
-        let planner = TaskPlanner { config: inputs.settings.planner.clone(), sgap: inputs.models.sgap.ready() };
-        let nice = *inputs.priority;
-        let bg = AsyncComputeTaskPool::get().spawn(async move {
-            lower_current_thread(nice);
+        let mut config = inputs.settings.planner.clone();
+        if let Some(own) = own {
+            config.walk_speed = own.walk_speed.unwrap_or(config.walk_speed);
+            config.carry_speed = own.carry_speed.unwrap_or(config.carry_speed);
+            config.hand = own.hand.or(config.hand);
+        }
+        let planner = TaskPlanner { config, sgap: inputs.models.sgap.ready() };
+        let bg = inputs.workers.spawn(async move {
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
             let mut runner = TaskRunner::new(core, start);
             runner.plan(&planner, &nav, model)?;
@@ -155,17 +205,17 @@ pub(super) fn start_tasks(
             let route = route_samples(&plan, nav.map(), 0).into();
             Ok(Planned { runner: Box::new(runner), plan: Arc::new(plan), route })
         });
-        messages.progress.write(TaskProgress { character, task: id, phase: TaskPhase::Planning });
+        messages.progress(TaskProgress { character, task: id, phase: TaskPhase::Planning });
         stats.tasks_started += 1;
         registry.running.insert(character, (id, object.map(|(e, _, p)| (e, p))));
         if let Some((e, _, p)) = object {
             let resting = Transform::from_translation(p.position).with_rotation(Quat::from_rotation_y(p.yaw));
-            commands.entity(e).insert(Carried { resting });
+            messages.commands.entity(e).insert(Carried { resting });
         }
-        let mut active = ActiveTask::new(id, task, object, Slot::Planning(bg));
+        let mut active = ActiveTask::new(id, task, object, Slot::Planning(bg), inputs.workers.clone());
         // The plan reads the scene as it is now; later changes are checked against its route.
         active.checked_revision = Some(scene.revision);
-        commands.entity(character).insert(active);
+        messages.commands.entity(character).insert(active);
     }
 }
 
