@@ -12,11 +12,15 @@
 //! - the same span's thread CPU time (wall time minus the time the OS gave the core to other
 //!   threads: the async pool, candle, anything else on the machine);
 //! - the whole `app.update()` for reference;
-//! - from [`HosigStats`]: the segment switches and how many had the next segment ready.
+//! - from [`HosigStats`]: the segment switches and how many had the next segment ready;
+//! - pelvis overlaps: frames on which two NPCs' pelvises (their `Transform`s) are closer than
+//!   0.35 m, with the closest distance seen, and the re-plans avoidance made.
 //!
 //! `cargo bench --bench crowd` (release) runs 60 s of play; `cargo test --benches` runs 2 s.
 //! `CROWD_SECONDS=N` overrides the length; `CROWD_PRIORITY=idle|normal|nice:N` the plugin's
-//! `background_priority` (normal: the background threads at the main thread's priority). Frames whose plugin span goes over 4 ms are
+//! `background_priority` (normal: the background threads at the main thread's priority);
+//! `CROWD_NPCS=N` the number of NPCs (16); `CROWD_AVOIDANCE=off` turns avoidance off (the before
+//! row); `CROWD_JSON=PATH` also writes the figures as one JSON object. Frames whose plugin span goes over 4 ms are
 //! listed with their wall time split into CPU time, time waiting for a core (the thread's run-queue
 //! delay) and the rest.
 
@@ -40,6 +44,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 const NPCS: usize = 16;
+/// Two pelvises closer than this overlap (m).
+const OVERLAP_M: f32 = 0.35;
 const FPS: f64 = 60.0;
 const SEED: u64 = 7;
 const SPIKE_MS: f64 = 4.0;
@@ -335,14 +341,18 @@ fn main() {
         Ok(s) => panic!("CROWD_PRIORITY={s}: expected idle, normal or nice:N"),
         Err(_) => HosigTasksPlugin::default().background_priority,
     };
+    let npcs: usize = std::env::var("CROWD_NPCS").ok().and_then(|s| s.parse().ok()).unwrap_or(NPCS);
+    let avoidance = std::env::var("CROWD_AVOIDANCE").as_deref() != Ok("off");
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
         AssetPlugin { file_path: assets.into(), ..Default::default() },
         TransformPlugin,
-        HosigPlugins::default()
-            .build()
-            .set(HosigTasksPlugin { background_priority: priority, ..HosigTasksPlugin::default() }),
+        HosigPlugins::default().build().set(HosigTasksPlugin {
+            background_priority: priority,
+            avoidance,
+            ..HosigTasksPlugin::default()
+        }),
     ))
     .insert_resource(TimeUpdateStrategy::ManualDuration(Duration::from_secs_f64(1.0 / FPS)))
     .init_resource::<Probe>()
@@ -388,13 +398,16 @@ fn main() {
         at.insert(w.spawn((HosigObject { kind: o.kind.clone() }, t)).id(), Some(k));
     }
     w.resource_mut::<Driver>().at = at;
-    for k in 0..NPCS {
+    for k in 0..npcs {
         let p = metadata.free_points[(k * 7) % metadata.free_points.len()];
-        w.spawn((HosigCharacter, Npc, Transform::from_xyz(p[0], metadata.floor_height, p[1])));
+        // Free points repeat past their count: a little apart, so no two NPCs start in one place.
+        let ring = (k * 7 / metadata.free_points.len()) as f32 * 0.8;
+        w.spawn((HosigCharacter, Npc, Transform::from_xyz(p[0] + ring, metadata.floor_height, p[1])));
     }
     println!(
-        "crowd: {NPCS} NPCs, {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps, \
+        "crowd: {npcs} NPCs (avoidance {}), {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps, \
          background threads at priority {priority:?}",
+        if avoidance { "on" } else { "off" },
         app.world().resource::<Driver>().at.len(),
         spots.len(),
         b.max[0] - b.min[0],
@@ -431,6 +444,7 @@ fn main() {
     let mut update_spikes: Vec<(usize, f64, f64, f64)> = Vec::new();
     // The plugin span of frames over SPIKE_MS: (frame, wall, CPU, waiting for a core) in ms.
     let mut spikes: Vec<(usize, f64, f64, f64)> = Vec::new();
+    let (mut overlap_frames, mut closest) = (0usize, f32::INFINITY);
     let start = Instant::now();
     for k in 0..frames {
         *app.world_mut().resource_mut::<Probe>() = Probe::default();
@@ -440,6 +454,20 @@ fn main() {
         update_cpu_ms.push(thread_cpu().saturating_sub(c).as_secs_f64() * 1e3);
         let w = app.world_mut();
         busy_sum += w.query::<&ActiveTask>().iter(w).filter(|a| !a.timeline.frames.is_empty()).count();
+        let pelvises: Vec<Vec2> = w
+            .query_filtered::<&Transform, With<Npc>>()
+            .iter(w)
+            .map(|t| Vec2::new(t.translation.x, t.translation.z))
+            .collect();
+        let mut overlapping = false;
+        for (i, a) in pelvises.iter().enumerate() {
+            for b in &pelvises[i + 1..] {
+                let d = a.distance(*b);
+                closest = closest.min(d);
+                overlapping |= d < OVERLAP_M;
+            }
+        }
+        overlap_frames += usize::from(overlapping);
         let p = app.world().resource::<Probe>();
         plugin_ms.push(p.wall.as_secs_f64() * 1e3);
         plugin_cpu_ms.push(p.cpu.as_secs_f64() * 1e3);
@@ -514,5 +542,27 @@ fn main() {
     );
     for e in &driver.examples {
         println!("    e.g. {e}");
+    }
+    let avoidance_replans = after.avoidance_replans - before.avoidance_replans;
+    println!(
+        "  pelvis overlaps (< {OVERLAP_M} m): {overlap_frames} of {frames} frames, closest {closest:.3} m; avoidance re-plans {avoidance_replans}"
+    );
+    if let Ok(path) = std::env::var("CROWD_JSON") {
+        let plugin = summarize(&plugin_ms);
+        let json = serde_json::json!({
+            "npcs": npcs,
+            "frames": frames,
+            "avoidance": avoidance,
+            "pelvis_overlap_frames": overlap_frames,
+            "closest_pelvis_m": closest,
+            "avoidance_replans": avoidance_replans,
+            "segments_ready_fraction": if switches == 0 { 1.0 } else { ready_switches as f64 / switches as f64 },
+            "main_thread_median_ms": plugin.median,
+            "main_thread_p99_ms": plugin.p99,
+            "tasks_started": after.tasks_started - before.tasks_started,
+            "tasks_completed": driver.completed,
+        });
+        std::fs::write(&path, serde_json::to_string_pretty(&json).expect("JSON")).expect("CROWD_JSON is writable");
+        println!("  figures written to {path}");
     }
 }

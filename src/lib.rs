@@ -56,9 +56,9 @@ pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};
     pub use crate::plugin::{
         BackgroundPriority, CancelTask, CharacterSettings, ClearQueue, EMBEDDED_HUMANOID, HosigCharacter, HosigModels,
-        HosigModelsPlugin, HosigObject, HosigPlugins, HosigScene, HosigScenePlugin, HosigSystems, HosigTask,
-        HosigTasksPlugin, IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed, TaskId, TaskProgress,
-        TaskQueue, TaskStarted, TaskStatus,
+        HosigModelsPlugin, HosigObject, HosigObstacle, HosigPlugins, HosigScene, HosigScenePlugin, HosigSystems,
+        HosigTask, HosigTasksPlugin, IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed, TaskId,
+        TaskProgress, TaskQueue, TaskStarted, TaskStatus,
     };
     pub use crate::plugin::{
         BodyMask, BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PoseBlend, PosePlayback, PoseSystems,

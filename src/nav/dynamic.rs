@@ -20,6 +20,25 @@ pub enum DynamicError {
     Nav(#[from] NavError),
 }
 
+/// Points filling each disc at chest height, one per map cell, for [`ObstacleMap::add_points`].
+fn body_points(map: &ObstacleMap, bodies: &[(Vec2, f32)]) -> Vec<Vec3> {
+    let step = map.cell_size() * 0.5;
+    let y = map.floor() + 1.0;
+    let mut out = Vec::new();
+    for &(c, r) in bodies {
+        let n = (r / step).ceil() as i32;
+        for i in -n..=n {
+            for j in -n..=n {
+                let p = c + Vec2::new(i as f32, j as f32) * step;
+                if p.distance(c) <= r {
+                    out.push(Vec3::new(p.x, y, p.y));
+                }
+            }
+        }
+    }
+    out
+}
+
 /// A scene, its point cloud and its obstacle map, updated together. The map keeps the extent and
 /// floor it was built with; points that leave the extent stop counting.
 pub struct NavScene {
@@ -87,6 +106,29 @@ impl NavScene {
     /// Plans a route on the current map.
     pub fn plan(&self, key_points: &[KeyPoint], planner: &PlannerConfig, path: &PathConfig) -> Result<Route, NavError> {
         plan_route(&self.map, key_points, planner, path)
+    }
+
+    /// Plans a route on the current map with `bodies` (floor centre and radius, metres: other
+    /// characters, the player) added as obstacles, on a copy of the map. A body that covers a key
+    /// point is left out, so a character standing at a goal never makes the goal unreachable.
+    pub fn plan_avoiding(
+        &self,
+        bodies: &[(Vec2, f32)],
+        key_points: &[KeyPoint],
+        planner: &PlannerConfig,
+        path: &PathConfig,
+    ) -> Result<Route, NavError> {
+        let keep: Vec<(Vec2, f32)> = bodies
+            .iter()
+            .copied()
+            .filter(|&(c, r)| r > 0.0 && c.is_finite() && key_points.iter().all(|k| k.position.distance(c) > r + 0.1))
+            .collect();
+        if keep.is_empty() {
+            return self.plan(key_points, planner, path);
+        }
+        let mut map = self.map.clone();
+        map.add_points(&body_points(&map, &keep));
+        plan_route(&map, key_points, planner, path)
     }
 
     /// Re-plans from where the character is now through the key points it has still to reach.

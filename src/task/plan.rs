@@ -188,14 +188,42 @@ impl TaskPlan {
     pub fn phase_at(&self, frame: usize) -> TaskPhase {
         self.spans.iter().find(|s| frame >= s.start && frame < s.end).map_or(TaskPhase::Done, |s| s.phase)
     }
+
+    /// Where the plan has the pelvis on the floor (world x, z) at plan frame `frame`: along a walk
+    /// leg at its constant speed, at the end of the last leg before `frame` between and after legs,
+    /// at the first leg's start before it. `None` for a plan without walks (standing up).
+    pub fn planned_floor_at(&self, frame: usize) -> Option<Vec2> {
+        let first = self.walks.first()?;
+        if frame < first.start {
+            return first.points.first().copied();
+        }
+        let leg = self.walks.iter().rev().find(|w| w.start <= frame)?;
+        if frame >= leg.end || leg.points.len() < 2 {
+            return leg.points.last().copied();
+        }
+        let length: f32 = leg.points.windows(2).map(|w| w[0].distance(w[1])).sum();
+        let mut left = length * (frame - leg.start) as f32 / (leg.end - leg.start).max(1) as f32;
+        for w in leg.points.windows(2) {
+            let d = w[0].distance(w[1]);
+            if left <= d {
+                return Some(w[0].lerp(w[1], if d > 0.0 { left / d } else { 0.0 }));
+            }
+            left -= d;
+        }
+        leg.points.last().copied()
+    }
 }
 
 /// Turns tasks into plans. Cheap to share (`Arc`) between planning tasks.
+#[derive(Clone)]
 pub struct TaskPlanner {
     /// Timing and behaviour of the plans.
     pub config: TaskPlannerConfig,
     /// The SGAP model; without it (or when it finds nothing) the grasp optimizer answers.
     pub sgap: Option<Arc<SgapModel>>,
+    /// Other bodies to walk around (floor centre and radius, metres): characters standing or
+    /// about to be where the route goes, the player ([`NavScene::plan_avoiding`]).
+    pub avoid: Vec<(Vec2, f32)>,
 }
 
 /// The scene without object `id` (and without despawned objects): what the handled object's
@@ -313,7 +341,7 @@ fn yaw_of(q: Quat) -> f32 {
 impl TaskPlanner {
     /// A planner without SGAP: grasps come from the optimizer.
     pub fn new(config: TaskPlannerConfig) -> Self {
-        Self { config, sgap: None }
+        Self { config, sgap: None, avoid: Vec::new() }
     }
 
     /// The same planner with grasps proposed by `model` (the optimizer still answers when it finds none).
@@ -349,7 +377,7 @@ impl TaskPlanner {
             return Err(TaskFailure::NonFinite("the goal".into()));
         }
         key_points.push(KeyPoint { position: *target, height: None });
-        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+        let r = nav.plan_avoiding(&self.avoid, &key_points, &c.planner, &c.path).map_err(nav_failure)?;
         let pts = r.floor_points();
         t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
         let end = pts.last().copied().unwrap_or(here);
@@ -408,7 +436,7 @@ impl TaskPlanner {
         let stance = |g: &GraspOutcome| Vec2::new(g.anchors.pelvis[0], g.anchors.pelvis[2]);
         key_points.push(KeyPoint { position: stance(&p), height: None });
         key_points.push(KeyPoint { position: stance(&q), height: None });
-        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+        let r = nav.plan_avoiding(&self.avoid, &key_points, &c.planner, &c.path).map_err(nav_failure)?;
 
         let leg1 = leg_points(&r, 0, 1);
         t.walk(&leg1, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
@@ -500,7 +528,7 @@ impl TaskPlanner {
         let facing = Vec2::new(yaw.sin(), yaw.cos());
         let front = Vec2::new(seat.x, seat.z) + facing * c.chair_front;
         key_points.push(KeyPoint { position: front, height: None });
-        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+        let r = nav.plan_avoiding(&self.avoid, &key_points, &c.planner, &c.path).map_err(nav_failure)?;
         let pts = r.floor_points();
         t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
         let (_, sat) = t.push(c.sit_down_frames, ActionLabel::SitDown, TaskPhase::Sitting);
@@ -585,7 +613,7 @@ impl TaskPlanner {
         let here = Vec2::new(start.root_translation.x, start.root_translation.z);
         let stance = Vec2::new(place.anchors.pelvis[0], place.anchors.pelvis[2]);
         let key_points = vec![KeyPoint { position: here, height: None }, KeyPoint { position: stance, height: None }];
-        let r = nav.plan(&key_points, &c.planner, &c.path).map_err(nav_failure)?;
+        let r = nav.plan_avoiding(&self.avoid, &key_points, &c.planner, &c.path).map_err(nav_failure)?;
         let mut t = Timeline::default();
         t.walk(&leg_points(&r, 0, 1), c.carry_speed, walk_height, ActionLabel::Carry, TaskPhase::Carrying);
         let (_, place_end) = t.push(c.place_frames, ActionLabel::Place, TaskPhase::Placing);

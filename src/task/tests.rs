@@ -36,6 +36,16 @@ fn go_to_walks_the_route_and_ends_on_the_goal_anchor() {
     let last = plan.motion.pelvis.last().unwrap();
     assert_eq!(last.frame, n - 1);
     assert!(plan.motion.pelvis.windows(2).all(|w| w[0].frame < w[1].frame));
+    // The planned floor position walks the route at constant speed and stands at its end.
+    let at = |f: usize| plan.planned_floor_at(f).unwrap();
+    assert!(at(0).distance(Vec2::new(-2.5, -2.0)) < 0.15);
+    assert!(at(n + 50).distance(Vec2::new(2.5, 2.0)) < 0.15);
+    let leg = &plan.walks[0];
+    let speed = at(leg.start + 30).distance(at(leg.start + 60));
+    assert!((speed - 1.1).abs() < 0.1, "{speed} m in a second");
+    for anchor in plan.motion.pelvis.iter().filter(|a| a.frame > leg.start && a.frame < leg.end) {
+        assert!(at(anchor.frame).distance(xz(anchor.position)) < 0.1, "frame {}", anchor.frame);
+    }
 
     let mut runner = TaskRunner::new(task, start);
     runner.plan(&planner(), &nav, tiny_random_model().unwrap()).unwrap();

@@ -13,7 +13,7 @@ use crate::grasp::ObjectPose;
 use crate::plugin::HosigWorkers;
 use crate::plugin::scene::{Carried, HosigObject};
 use crate::scene::ObjectId;
-use crate::task::{RouteSample, TaskFailure, TaskPhase, TaskPlan, TaskRunner, TaskTimeline};
+use crate::task::{RouteSample, TaskFailure, TaskPhase, TaskPlan, TaskPlannerConfig, TaskRunner, TaskTimeline};
 
 /// A plan ready to run, made on the async compute pool: the runner, a copy of its plan (for debug
 /// views and re-plans) and the samples of its route (for closure checks).
@@ -52,8 +52,14 @@ pub struct ActiveTask {
     pub object: Option<(Entity, ObjectId, ObjectPose)>,
     /// The frames, phases and playback time (engine-free; see [`TaskTimeline`]).
     pub timeline: TaskTimeline,
-    /// Re-plans after route closures.
+    /// Re-plans after route closures and to walk around other bodies.
     pub replans: usize,
+    /// The planner settings this task was planned with (the plugin's, with the character's own
+    /// [`super::CharacterSettings`]); re-plans use them too.
+    pub config: TaskPlannerConfig,
+    /// Playback time before which no re-plan around another body starts (s), so one encounter
+    /// re-plans once.
+    pub(super) avoid_after_s: f32,
     pub(super) slot: Option<Slot>,
     pub(super) route: Arc<[RouteSample]>,
     /// The scene revision the route was last checked against.
@@ -80,6 +86,7 @@ impl ActiveTask {
         task: HosigTask,
         object: Option<(Entity, ObjectId, ObjectPose)>,
         slot: Slot,
+        config: TaskPlannerConfig,
         workers: HosigWorkers,
     ) -> Self {
         Self {
@@ -89,6 +96,8 @@ impl ActiveTask {
             object,
             timeline: TaskTimeline::default(),
             replans: 0,
+            config,
+            avoid_after_s: 0.0,
             slot: Some(slot),
             route: Arc::from(Vec::new()),
             checked_revision: None,

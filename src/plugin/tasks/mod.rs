@@ -13,6 +13,7 @@
 //! - `active`: [`ActiveTask`], the per-character state of a running task, and how a task ends.
 //! - `start`: commands in, tasks started and planned, despawned characters noticed.
 //! - `routes`: route closures checked and re-planned around.
+//! - `avoid`: characters walk around each other and [`HosigObstacle`]s (re-planned detours).
 //! - `sampling`: the samplers stepped, earliest deadline first.
 //! - `playback`: frames played into [`super::CurrentPose`], the character's and the object's transforms.
 //!
@@ -26,6 +27,7 @@
 
 mod active;
 pub mod api;
+mod avoid;
 mod playback;
 mod report;
 mod routes;
@@ -42,6 +44,7 @@ pub use api::{
     CancelTask, CharacterSettings, ClearQueue, HosigCharacter, HosigTask, IssueTask, RootMotion, RootMotionMode,
     TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted, TaskStatus,
 };
+pub use avoid::{BODY_RADIUS, CONTACT, HORIZON_S, HosigObstacle, YIELD_COOLDOWN_S};
 
 use super::workers::{BackgroundPriority, HosigWorkers};
 use super::{HosigPosePlugin, HosigSystems, configure_hosig_sets};
@@ -66,6 +69,8 @@ pub struct HosigTasksPlugin {
     pub background_priority: BackgroundPriority,
     /// Worker threads (`None`: a quarter of the cores, 1 to 4, as Bevy sizes its async compute pool).
     pub worker_threads: Option<usize>,
+    /// Characters walk around each other and [`HosigObstacle`]s (see `avoid`; on by default).
+    pub avoidance: bool,
 }
 
 impl Default for HosigTasksPlugin {
@@ -77,6 +82,7 @@ impl Default for HosigTasksPlugin {
             planner: TaskPlannerConfig::default(),
             background_priority: BackgroundPriority::default(),
             worker_threads: None,
+            avoidance: true,
         }
     }
 }
@@ -91,6 +97,8 @@ pub struct TaskSettings {
     /// A re-plan takes over this many frames after the frame playing when a closure is found, so
     /// playback goes on while the new plan is made.
     pub replan_lead_frames: usize,
+    /// Whether characters walk around each other and [`HosigObstacle`]s.
+    pub avoidance: bool,
 }
 
 /// Counters of the pipeline, for benchmarks and the debug view.
@@ -110,6 +118,8 @@ pub struct HosigStats {
     pub route_checks: u64,
     /// Re-plans started after a route closed.
     pub replans: u64,
+    /// Re-plans started to walk around another body.
+    pub avoidance_replans: u64,
     /// Tasks taken from a queue and planned.
     pub tasks_started: u64,
 }
@@ -140,6 +150,7 @@ impl Plugin for HosigTasksPlugin {
             sampling_budget: Duration::from_secs_f32(self.sampling_budget_ms.max(0.1) / 1e3),
             planner,
             replan_lead_frames: 10,
+            avoidance: self.avoidance,
         })
         .insert_resource(HosigWorkers::new(self.background_priority, self.worker_threads))
         .init_resource::<super::HosigModels>()
@@ -154,6 +165,7 @@ impl Plugin for HosigTasksPlugin {
         .register_type::<CharacterSettings>()
         .register_type::<RootMotion>()
         .register_type::<RootMotionMode>()
+        .register_type::<HosigObstacle>()
         .add_observer(start::on_issue_task)
         .add_observer(start::on_cancel_task)
         .add_observer(start::on_clear_queue)
@@ -169,6 +181,7 @@ impl Plugin for HosigTasksPlugin {
                     start::poll_planning,
                     routes::check_routes,
                     routes::poll_replans,
+                    avoid::avoid_bodies,
                 )
                     .chain()
                     .in_set(HosigSystems::Plan),

@@ -7,14 +7,15 @@ use bevy::tasks::futures::check_ready;
 
 use super::active::{ActiveTask, Planned, Replan, TaskEnds};
 use super::{HosigStats, TaskSettings};
+use crate::diffusion::sampler::ScoMoGen;
 use crate::grasp::ObjectPose;
 use crate::plugin::HosigModels;
 use crate::plugin::HosigWorkers;
 use crate::plugin::scene::SceneNav;
-use crate::task::{TaskFailure, TaskPhase, TaskPlanner, TaskRunner, first_blocked, route_samples};
+use crate::task::{TaskFailure, TaskPhase, TaskPlan, TaskPlanner, TaskRunner, first_blocked, route_samples};
 
 /// Whether the phase at a frame walks a route (the only time a closure is acted on).
-fn walking(phase: TaskPhase) -> bool {
+pub(super) fn walking(phase: TaskPhase) -> bool {
     matches!(phase, TaskPhase::Approaching | TaskPhase::Carrying)
 }
 
@@ -65,35 +66,61 @@ pub(super) fn check_routes(
             active.checked_revision = None;
             continue;
         };
-        let local = after - active.timeline.plan_offset;
         debug!(
             "bevy_hosig: the route of {character} is blocked at ({:.2}, {:.2}): re-planning from frame {after}",
             blocked.position.x, blocked.position.y
         );
-        let object_id = active.object.and_then(|(e, _, _)| scene.objects.get(&e).copied());
-        if let (Some(o), Some(id)) = (active.object.as_mut(), object_id) {
-            o.1 = id;
-        }
-        // The old plan's sampling stops (dropping its task cancels it) and its frames past the
-        // switch are dropped: the new plan continues from the switch frame's pose.
-        active.slot = None;
-        let (start, object_now) = active.timeline.splice_after(after);
-        let object_now = object_now.unwrap_or_else(|| active.object.map_or(ObjectPose::new(Vec3::ZERO, 0.0), |o| o.2));
-        let nav = Arc::clone(&scene.nav);
-        let planner = TaskPlanner { config: settings.planner.clone(), sgap: models.sgap.ready() };
-        let core = old.task.clone();
-        let task = pool.spawn(async move {
-            let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
-            let plan = planner.replan(&nav, &start, &old, local, object_id, object_now)?;
-            let route = route_samples(&plan, nav.map(), after + 1).into();
-            let mut runner = TaskRunner::new(core, start);
-            runner.start_plan(plan.clone(), model)?;
-            Ok(Planned { runner: Box::new(runner), plan: Arc::new(plan), route })
-        });
-        active.replan = Some(Replan { after, revision, task });
-        active.replans += 1;
+        let planner = TaskPlanner { config: active.config.clone(), sgap: models.sgap.ready(), avoid: Vec::new() };
+        start_replan(active, scene, ReplanJob { after, revision, planner, model, old }, pool);
         stats.replans += 1;
     }
+}
+
+/// What a re-plan needs besides the task: where it switches, on which map, how it plans.
+pub(super) struct ReplanJob {
+    /// The task frame after which the new plan's frames follow.
+    pub after: usize,
+    /// The scene revision it plans on.
+    pub revision: u64,
+    pub planner: TaskPlanner,
+    pub model: Arc<ScoMoGen>,
+    /// The plan the task follows now.
+    pub old: Arc<TaskPlan>,
+}
+
+/// Re-plans `active` from task frame `job.after` (the frames up to there keep playing; playback
+/// waits there if the new plan is late) on the workers. When a re-plan around other bodies finds
+/// no route, it plans again without them: the scene alone decides whether a task is unreachable.
+pub(super) fn start_replan(active: &mut ActiveTask, scene: &SceneNav, job: ReplanJob, pool: &HosigWorkers) {
+    let ReplanJob { after, revision, planner, model, old } = job;
+    let local = after - active.timeline.plan_offset;
+    let object_id = active.object.and_then(|(e, _, _)| scene.objects.get(&e).copied());
+    if let (Some(o), Some(id)) = (active.object.as_mut(), object_id) {
+        o.1 = id;
+    }
+    // The old plan's sampling stops (dropping its task cancels it) and its frames past the
+    // switch are dropped: the new plan continues from the switch frame's pose.
+    active.slot = None;
+    let (start, object_now) = active.timeline.splice_after(after);
+    let object_now = object_now.unwrap_or_else(|| active.object.map_or(ObjectPose::new(Vec3::ZERO, 0.0), |o| o.2));
+    let nav = Arc::clone(&scene.nav);
+    let core = old.task.clone();
+    let task = pool.spawn(async move {
+        let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
+        let plan = match planner.replan(&nav, &start, &old, local, object_id, object_now) {
+            Err(TaskFailure::Unreachable(_)) if !planner.avoid.is_empty() => {
+                let alone = TaskPlanner { avoid: Vec::new(), ..planner };
+                alone.replan(&nav, &start, &old, local, object_id, object_now)?
+            }
+            other => other?,
+        };
+        let route = route_samples(&plan, nav.map(), after + 1).into();
+        let mut runner = TaskRunner::new(core, start);
+        runner.start_plan(plan.clone(), model)?;
+        Ok(Planned { runner: Box::new(runner), plan: Arc::new(plan), route })
+    });
+    active.replan = Some(Replan { after, revision, task });
+    active.replans += 1;
 }
 
 /// Adopts finished re-plans; when no route exists any more the task fails (unreachable) and the

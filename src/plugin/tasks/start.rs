@@ -11,6 +11,7 @@ use super::api::{
     CancelTask, CharacterSettings, ClearQueue, HosigCharacter, IssueTask, TaskFailed, TaskId, TaskProgress, TaskQueue,
     TaskStarted,
 };
+use super::avoid::{HosigObstacle, standing_bodies};
 use super::playback::world_pose;
 use super::report::TaskReports;
 use super::{HosigStats, TaskSettings};
@@ -127,6 +128,8 @@ pub(super) struct PlanningInputs<'w, 's> {
     pub building: Query<'w, 's, (), With<SceneBuild>>,
     pub object_poses: Query<'w, 's, &'static Transform, (With<HosigObject>, Without<HosigCharacter>)>,
     pub carried: Query<'w, 's, (), With<Carried>>,
+    pub bodies: Query<'w, 's, (Entity, &'static Transform, Option<&'static ActiveTask>), With<HosigCharacter>>,
+    pub obstacles: Query<'w, 's, (&'static Transform, &'static HosigObstacle), Without<HosigCharacter>>,
 }
 
 type IdleCharacters<'a> = (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose, Option<&'a CharacterSettings>);
@@ -190,13 +193,18 @@ pub(super) fn start_tasks(
         };
         let start = world_pose(transform, current);
         let nav = Arc::clone(&scene.nav);
+        let bodies = if inputs.settings.avoidance {
+            standing_bodies(character, inputs.bodies.iter(), inputs.obstacles.iter())
+        } else {
+            Vec::new()
+        };
         let mut config = inputs.settings.planner.clone();
         if let Some(own) = own {
             config.walk_speed = own.walk_speed.unwrap_or(config.walk_speed);
             config.carry_speed = own.carry_speed.unwrap_or(config.carry_speed);
             config.hand = own.hand.or(config.hand);
         }
-        let planner = TaskPlanner { config, sgap: inputs.models.sgap.ready() };
+        let planner = TaskPlanner { config: config.clone(), sgap: inputs.models.sgap.ready(), avoid: bodies };
         let bg = inputs.workers.spawn(async move {
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
             let mut runner = TaskRunner::new(core, start);
@@ -212,7 +220,7 @@ pub(super) fn start_tasks(
             let resting = Transform::from_translation(p.position).with_rotation(Quat::from_rotation_y(p.yaw));
             messages.commands.entity(e).insert(Carried { resting });
         }
-        let mut active = ActiveTask::new(id, task, object, Slot::Planning(bg), inputs.workers.clone());
+        let mut active = ActiveTask::new(id, task, object, Slot::Planning(bg), config, inputs.workers.clone());
         // The plan reads the scene as it is now; later changes are checked against its route.
         active.checked_revision = Some(scene.revision);
         messages.commands.entity(character).insert(active);
