@@ -19,8 +19,8 @@
 //! `cargo bench --bench crowd` (release) runs 60 s of play; `cargo test --benches` runs 2 s.
 //! `CROWD_SECONDS=N` overrides the length; `CROWD_PRIORITY=idle|normal|nice:N` the plugin's
 //! `background_priority` (normal: the background threads at the main thread's priority);
-//! `CROWD_NPCS=N` the number of NPCs (16); `CROWD_AVOIDANCE=off` turns avoidance off (the before
-//! row); `CROWD_JSON=PATH` also writes the figures as one JSON object. Frames whose plugin span goes over 4 ms are
+//! `CROWD_NPCS=N` the number of NPCs (16); `CROWD_AVOIDANCE=off|plan|replan` the plugin's
+//! `avoidance` (plan: `PlanAround`, the default); `CROWD_JSON=PATH` also writes the figures as one JSON object. Frames whose plugin span goes over 4 ms are
 //! listed with their wall time split into CPU time, time waiting for a core (the thread's run-queue
 //! delay) and the rest.
 
@@ -342,7 +342,12 @@ fn main() {
         Err(_) => HosigTasksPlugin::default().background_priority,
     };
     let npcs: usize = std::env::var("CROWD_NPCS").ok().and_then(|s| s.parse().ok()).unwrap_or(NPCS);
-    let avoidance = std::env::var("CROWD_AVOIDANCE").as_deref() != Ok("off");
+    let avoidance = match std::env::var("CROWD_AVOIDANCE").as_deref() {
+        Ok("off") => Avoidance::Off,
+        Ok("plan") | Err(_) => Avoidance::PlanAround,
+        Ok("replan") => Avoidance::Replan,
+        Ok(s) => panic!("CROWD_AVOIDANCE={s}: expected off, plan or replan"),
+    };
     let mut app = App::new();
     app.add_plugins((
         MinimalPlugins,
@@ -400,14 +405,12 @@ fn main() {
     w.resource_mut::<Driver>().at = at;
     for k in 0..npcs {
         let p = metadata.free_points[(k * 7) % metadata.free_points.len()];
-        // Free points repeat past their count: a little apart, so no two NPCs start in one place.
-        let ring = (k * 7 / metadata.free_points.len()) as f32 * 0.8;
-        w.spawn((HosigCharacter, Npc, Transform::from_xyz(p[0] + ring, metadata.floor_height, p[1])));
+        w.spawn((HosigCharacter, Npc, Transform::from_xyz(p[0], metadata.floor_height, p[1])));
     }
     println!(
-        "crowd: {npcs} NPCs (avoidance {}), {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps, \
+        "crowd: {npcs} NPCs (avoidance {:?}), {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps, \
          background threads at priority {priority:?}",
-        if avoidance { "on" } else { "off" },
+        avoidance,
         app.world().resource::<Driver>().at.len(),
         spots.len(),
         b.max[0] - b.min[0],
@@ -552,7 +555,7 @@ fn main() {
         let json = serde_json::json!({
             "npcs": npcs,
             "frames": frames,
-            "avoidance": avoidance,
+            "avoidance": format!("{avoidance:?}"),
             "pelvis_overlap_frames": overlap_frames,
             "closest_pelvis_m": closest,
             "avoidance_replans": avoidance_replans,

@@ -18,7 +18,7 @@ fn collect(mut r: ResMut<Results>, mut done: MessageReader<TaskCompleted>, mut f
     r.0.extend(failed.read().map(|m| (m.task, Err(m.reason.clone()))));
 }
 
-fn app(avoidance: bool) -> App {
+fn app(avoidance: Avoidance) -> App {
     let mut app = headless_app(20.0, 1.0 / 30.0);
     app.world_mut().resource_mut::<TaskSettings>().avoidance = avoidance;
     app.init_resource::<Results>().add_systems(Last, collect);
@@ -56,7 +56,7 @@ fn walk(app: &mut App, ids: &[TaskId], walker: Entity, others: &[Entity]) -> (Ve
 
 /// Two characters walk head-on through the gap between the tables; returns the closest their
 /// pelvises came and the avoidance re-plans.
-fn head_on(avoidance: bool) -> (f32, u64) {
+fn head_on(avoidance: Avoidance) -> (f32, u64) {
     let mut app = app(avoidance);
     let w = spawn_test_level(app.world_mut());
     app.world_mut().entity_mut(w.character).insert(Transform::from_xyz(0.0, 0.0, -3.0));
@@ -65,22 +65,22 @@ fn head_on(avoidance: bool) -> (f32, u64) {
     let b = issue(&mut app, other, Vec2::new(0.0, -3.0));
     let (closest, outcomes) = walk(&mut app, &[a, b], w.character, &[other]);
     assert!(outcomes.iter().all(Result::is_ok), "{outcomes:?}");
-    println!("head-on, avoidance {avoidance}: pelvises {:.3} m apart at the closest", closest[0]);
+    println!("head-on, avoidance {avoidance:?}: pelvises {:.3} m apart at the closest", closest[0]);
     (closest[0], app.world().resource::<HosigStats>().avoidance_replans)
 }
 
 #[test]
 fn characters_walking_head_on_go_around_each_other() {
-    let (apart, replans) = head_on(true);
+    let (apart, replans) = head_on(Avoidance::Replan);
     assert!(replans >= 1 && apart > 0.35, "with avoidance: {apart:.3} m apart at the closest, {replans} re-plans");
     // The same walks without it run into each other: the measure sees the difference.
-    let (through, _) = head_on(false);
+    let (through, _) = head_on(Avoidance::Off);
     assert!(through < 0.35, "without avoidance: {through:.3} m");
 }
 
 #[test]
 fn a_standing_character_and_an_obstacle_are_planned_around() {
-    let mut app = app(true);
+    let mut app = app(Avoidance::PlanAround);
     let w = spawn_test_level(app.world_mut());
     app.world_mut().entity_mut(w.character).insert(Transform::from_xyz(0.0, 0.0, -3.0));
     let idle = app.world_mut().spawn((HosigCharacter, Transform::from_xyz(0.0, 0.0, 0.0))).id();

@@ -109,8 +109,9 @@ impl NavScene {
     }
 
     /// Plans a route on the current map with `bodies` (floor centre and radius, metres: other
-    /// characters, the player) added as obstacles, on a copy of the map. A body that covers a key
-    /// point is left out, so a character standing at a goal never makes the goal unreachable.
+    /// characters, the player) added as obstacles, on a copy of the map. Bodies never make a goal
+    /// unreachable: one that covers a key point is left out, and when no route goes around them
+    /// (a body in a doorway) the route is planned without them.
     pub fn plan_avoiding(
         &self,
         bodies: &[(Vec2, f32)],
@@ -128,7 +129,7 @@ impl NavScene {
         }
         let mut map = self.map.clone();
         map.add_points(&body_points(&map, &keep));
-        plan_route(&map, key_points, planner, path)
+        plan_route(&map, key_points, planner, path).or_else(|_| self.plan(key_points, planner, path))
     }
 
     /// Re-plans from where the character is now through the key points it has still to reach.
@@ -140,5 +141,48 @@ impl NavScene {
         path: &PathConfig,
     ) -> Result<Route, NavError> {
         super::path::replan_from(&self.map, position, remaining, planner, path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::task::testing::test_nav_scene;
+
+    fn route_near(nav: &NavScene, bodies: &[(Vec2, f32)], from: Vec2, to: Vec2) -> (Route, f32) {
+        let kp = |p: Vec2| KeyPoint { position: p, height: None };
+        let r = nav
+            .plan_avoiding(bodies, &[kp(from), kp(to)], &PlannerConfig::default(), &PathConfig::default())
+            .expect("a route");
+        let closest = bodies
+            .iter()
+            .map(|(c, _)| {
+                r.dense.windows(2).map(|w| segment_point_distance(w[0], w[1], *c)).fold(f32::INFINITY, f32::min)
+            })
+            .fold(f32::INFINITY, f32::min);
+        (r, closest)
+    }
+
+    fn segment_point_distance(a: Vec2, b: Vec2, p: Vec2) -> f32 {
+        let t = ((p - a).dot(b - a) / (b - a).length_squared().max(1e-9)).clamp(0.0, 1.0);
+        (a + (b - a) * t).distance(p)
+    }
+
+    #[test]
+    fn routes_go_around_bodies_and_bodies_never_make_a_goal_unreachable() {
+        let nav = test_nav_scene(false).unwrap();
+        let (from, to) = (Vec2::new(0.0, -3.0), Vec2::new(0.0, 3.0));
+        let body = (Vec2::new(0.0, 0.0), 0.45);
+        let (_, straight) = route_near(&nav, &[body], from, to);
+        assert!(straight > 0.45, "the route passes {straight} m from the body's centre");
+        let (alone, _) = route_near(&nav, &[], from, to);
+        assert!(alone.length < 6.5, "{}", alone.length);
+        // A wall of bodies across the room (no way around): planned without them.
+        let wall: Vec<(Vec2, f32)> = (-8..=8).map(|i| (Vec2::new(i as f32 * 0.5, 1.5), 0.45)).collect();
+        let (blocked, _) = route_near(&nav, &wall, from, to);
+        assert!((blocked.length - alone.length).abs() < 0.3, "{} vs {}", blocked.length, alone.length);
+        // A body standing on the goal is left out (the route still ends there).
+        let (on_goal, _) = route_near(&nav, &[(to, 0.45)], from, to);
+        assert!(on_goal.dense.last().unwrap().distance(to) < 0.1);
     }
 }

@@ -105,9 +105,9 @@ pub use pose::{
 };
 pub use scene::{Carried, HosigObject, HosigScene, HosigScenePlugin, HosigSceneSource, SceneNav};
 pub use tasks::{
-    ActiveTask, CancelTask, CharacterSettings, ClearQueue, HosigCharacter, HosigObstacle, HosigStats, HosigTask,
-    HosigTasksPlugin, IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed, TaskId, TaskProgress,
-    TaskQueue, TaskSettings, TaskStarted, TaskStatus,
+    ActiveTask, Avoidance, CancelTask, CharacterSettings, ClearQueue, HosigCharacter, HosigObstacle, HosigStats,
+    HosigTask, HosigTasksPlugin, IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed, TaskId,
+    TaskProgress, TaskQueue, TaskSettings, TaskStarted, TaskStatus,
 };
 pub use workers::{BackgroundPriority, HosigWorkers};
 

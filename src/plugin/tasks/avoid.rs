@@ -1,21 +1,23 @@
-//! Characters walk around each other and around [`HosigObstacle`]s (the player, say).
+//! Characters walk around each other and around [`HosigObstacle`]s (the player, say), as far as
+//! [`Avoidance`] says.
 //!
 //! - **Standing bodies** (idle characters, characters grasping, placing or sitting, obstacles) are
-//!   planned around: a task's route is planned with them as discs on a copy of the obstacle map
-//!   ([`crate::nav::NavScene::plan_avoiding`]).
-//! - **Moving bodies**: every frame, each walking character's next [`HORIZON_S`] seconds (its own
-//!   planned frames, which the plugin already holds) are compared with every other body's (a walking
-//!   character's planned frames, a standing body where it is). When two would come closer than
-//!   [`CONTACT`], one of them yields: the one walking into a standing body, or of two walking ones
-//!   the one with the larger entity id. It re-plans from a few frames ahead (the route-closure
-//!   re-plan), around the other's path for that horizon, at most once per [`YIELD_COOLDOWN_S`].
-//!   When no route goes around, it plans again without the bodies: only the scene makes a task
-//!   unreachable.
+//!   planned around (`PlanAround`, the default): a task's route is planned with them as discs on a
+//!   copy of the obstacle map ([`crate::nav::NavScene::plan_avoiding`]; when no route goes around
+//!   them it is planned without them: only the scene makes a task unreachable).
+//! - **Moving bodies** (`Replan`): every frame, each walking character's next [`HORIZON_S`]
+//!   seconds (its generated frames, then its plan's walk) are compared with every other body's (a
+//!   walking character's the same way, a standing body where it is). When two would come closer
+//!   than [`CONTACT`], one of them yields: the one walking into a standing body, or of two walking
+//!   ones the one with the larger entity id. It re-plans from a few frames ahead (the route-closure
+//!   re-plan), around the other's path for that horizon: one re-plan at a time, at most once per
+//!   [`YIELD_COOLDOWN_S`] per character.
 //!
 //! This is planning, not steering: the motion model generates the detour as it generates any walk,
 //! so the body never slides sideways. What it cannot do is react faster than a re-plan (one
 //! planning job, a fraction of a second), or avoid a body that moves in ways nobody planned
-//! (the player): an obstacle is taken as standing where it is, and checked again every frame.
+//! (the player): an obstacle is taken as standing where it is, and checked again every frame. Each
+//! re-plan also throws away sampled frames, which in a crowd starves the sampler (docs/RESULTS.md).
 
 use bevy::ecs::system::SystemParam;
 use bevy::prelude::*;
@@ -29,6 +31,21 @@ use crate::plugin::scene::SceneNav;
 use crate::plugin::{HosigModels, HosigWorkers};
 use crate::task::TaskPlanner;
 
+/// How characters keep out of each other's way ([`super::HosigTasksPlugin::avoidance`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Reflect)]
+#[reflect(Default, Debug, PartialEq)]
+pub enum Avoidance {
+    /// Characters walk through each other.
+    Off,
+    /// Routes are planned around the bodies standing when a task starts (no extra re-plans).
+    #[default]
+    PlanAround,
+    /// Also: walkers about to meet re-plan around each other. Each such re-plan throws away
+    /// sampled frames; in a crowd on 2 cores it starves the sampler (docs/RESULTS.md), so it is
+    /// for a few characters.
+    Replan,
+}
+
 /// Radius of a character's body for avoidance (m).
 pub const BODY_RADIUS: f32 = 0.3;
 /// Two bodies closer than this (centre to centre, m) are in each other's way.
@@ -36,7 +53,7 @@ pub const CONTACT: f32 = 0.7;
 /// How far ahead walks are compared (s).
 pub const HORIZON_S: f32 = 1.5;
 /// A character re-plans around another body at most this often (s of its playback).
-pub const YIELD_COOLDOWN_S: f32 = 2.0;
+pub const YIELD_COOLDOWN_S: f32 = 4.0;
 /// Radius of the discs a re-plan walks around (m): the other body and some room.
 const AVOID_RADIUS: f32 = 0.6;
 /// Frames between compared positions (0.1 s at 30 fps).
@@ -151,7 +168,7 @@ pub(super) fn avoid_bodies(
     obstacles: Query<Obstacles, Without<HosigCharacter>>,
 ) {
     let AvoidInputs { settings, workers, models, mut stats, scenes } = inputs;
-    if !settings.avoidance {
+    if settings.avoidance != Avoidance::Replan {
         return;
     }
     let (Some(scene), Some(model)) = (scenes.iter().next(), models.motion.ready()) else { return };
@@ -176,6 +193,11 @@ pub(super) fn avoid_bodies(
         replanning: false,
         radius: o.radius,
     }));
+    // One re-plan at a time: each throws away sampled frames and plans again on the workers, and
+    // a crowd re-planning at once starves the sampler (measured: `cargo bench --bench crowd`).
+    if bodies.iter().any(|b| b.replanning) {
+        return;
+    }
     let mut yields: Vec<(Entity, Vec<(Vec2, f32)>)> = Vec::new();
     for me in bodies.iter().filter(|b| b.walking) {
         let Ok((_, active, _)) = tasks.get(me.entity) else { continue };
@@ -207,6 +229,7 @@ pub(super) fn avoid_bodies(
                 .map(|b| (b.path[0], b.radius + AVOID_RADIUS - BODY_RADIUS)),
         );
         yields.push((me.entity, discs));
+        break;
     }
     for (e, discs) in yields {
         let Ok((_, mut active, _)) = tasks.get_mut(e) else { continue };

@@ -44,7 +44,7 @@ pub use api::{
     CancelTask, CharacterSettings, ClearQueue, HosigCharacter, HosigTask, IssueTask, RootMotion, RootMotionMode,
     TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted, TaskStatus,
 };
-pub use avoid::{BODY_RADIUS, CONTACT, HORIZON_S, HosigObstacle, YIELD_COOLDOWN_S};
+pub use avoid::{Avoidance, BODY_RADIUS, CONTACT, HORIZON_S, HosigObstacle, YIELD_COOLDOWN_S};
 
 use super::workers::{BackgroundPriority, HosigWorkers};
 use super::{HosigPosePlugin, HosigSystems, configure_hosig_sets};
@@ -69,8 +69,8 @@ pub struct HosigTasksPlugin {
     pub background_priority: BackgroundPriority,
     /// Worker threads (`None`: a quarter of the cores, 1 to 4, as Bevy sizes its async compute pool).
     pub worker_threads: Option<usize>,
-    /// Characters walk around each other and [`HosigObstacle`]s (see `avoid`; on by default).
-    pub avoidance: bool,
+    /// How characters walk around each other and [`HosigObstacle`]s (see `avoid`).
+    pub avoidance: Avoidance,
 }
 
 impl Default for HosigTasksPlugin {
@@ -82,7 +82,7 @@ impl Default for HosigTasksPlugin {
             planner: TaskPlannerConfig::default(),
             background_priority: BackgroundPriority::default(),
             worker_threads: None,
-            avoidance: true,
+            avoidance: Avoidance::default(),
         }
     }
 }
@@ -97,8 +97,8 @@ pub struct TaskSettings {
     /// A re-plan takes over this many frames after the frame playing when a closure is found, so
     /// playback goes on while the new plan is made.
     pub replan_lead_frames: usize,
-    /// Whether characters walk around each other and [`HosigObstacle`]s.
-    pub avoidance: bool,
+    /// How characters walk around each other and [`HosigObstacle`]s.
+    pub avoidance: Avoidance,
 }
 
 /// Counters of the pipeline, for benchmarks and the debug view.
@@ -166,6 +166,7 @@ impl Plugin for HosigTasksPlugin {
         .register_type::<RootMotion>()
         .register_type::<RootMotionMode>()
         .register_type::<HosigObstacle>()
+        .register_type::<Avoidance>()
         .add_observer(start::on_issue_task)
         .add_observer(start::on_cancel_task)
         .add_observer(start::on_clear_queue)

@@ -89,8 +89,7 @@ pub(super) struct ReplanJob {
 }
 
 /// Re-plans `active` from task frame `job.after` (the frames up to there keep playing; playback
-/// waits there if the new plan is late) on the workers. When a re-plan around other bodies finds
-/// no route, it plans again without them: the scene alone decides whether a task is unreachable.
+/// waits there if the new plan is late) on the workers.
 pub(super) fn start_replan(active: &mut ActiveTask, scene: &SceneNav, job: ReplanJob, pool: &HosigWorkers) {
     let ReplanJob { after, revision, planner, model, old } = job;
     let local = after - active.timeline.plan_offset;
@@ -107,13 +106,7 @@ pub(super) fn start_replan(active: &mut ActiveTask, scene: &SceneNav, job: Repla
     let core = old.task.clone();
     let task = pool.spawn(async move {
         let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
-        let plan = match planner.replan(&nav, &start, &old, local, object_id, object_now) {
-            Err(TaskFailure::Unreachable(_)) if !planner.avoid.is_empty() => {
-                let alone = TaskPlanner { avoid: Vec::new(), ..planner };
-                alone.replan(&nav, &start, &old, local, object_id, object_now)?
-            }
-            other => other?,
-        };
+        let plan = planner.replan(&nav, &start, &old, local, object_id, object_now)?;
         let route = route_samples(&plan, nav.map(), after + 1).into();
         let mut runner = TaskRunner::new(core, start);
         runner.start_plan(plan.clone(), model)?;

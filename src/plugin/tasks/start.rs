@@ -11,7 +11,7 @@ use super::api::{
     CancelTask, CharacterSettings, ClearQueue, HosigCharacter, IssueTask, TaskFailed, TaskId, TaskProgress, TaskQueue,
     TaskStarted,
 };
-use super::avoid::{HosigObstacle, standing_bodies};
+use super::avoid::{Avoidance, HosigObstacle, standing_bodies};
 use super::playback::world_pose;
 use super::report::TaskReports;
 use super::{HosigStats, TaskSettings};
@@ -193,7 +193,7 @@ pub(super) fn start_tasks(
         };
         let start = world_pose(transform, current);
         let nav = Arc::clone(&scene.nav);
-        let bodies = if inputs.settings.avoidance {
+        let bodies = if inputs.settings.avoidance != Avoidance::Off {
             standing_bodies(character, inputs.bodies.iter(), inputs.obstacles.iter())
         } else {
             Vec::new()
