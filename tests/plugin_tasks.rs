@@ -458,6 +458,38 @@ fn published_root_motion_leaves_the_transform_to_the_game() {
 }
 
 #[test]
+fn a_task_waits_for_a_level_that_is_still_loading() {
+    let mut app = app();
+    // A level whose meshes have not spawned yet (a glTF level loading): no scene is built.
+    let level = app.world_mut().spawn(HosigScene::from_meshes()).id();
+    let character = app.world_mut().spawn((HosigCharacter, Transform::from_xyz(0.0, 0.0, -1.5))).id();
+    let id = issue(&mut app, IssueTask::new(character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
+    for _ in 0..60 {
+        app.update();
+    }
+    assert!(!finished(&app, id), "the task waits: {:?}", failure(&app, id));
+    // The level finishes loading: the task runs on it.
+    let mut scene = HosigScene::from_triangles(test_scene(false).unwrap());
+    scene.map = test_map_config();
+    app.world_mut().entity_mut(level).insert(scene);
+    assert!(run_until(&mut app, 3000, |a| finished(a, id)));
+    assert_eq!(failure(&app, id), None);
+
+    // A level that never loads fails the task, typed, after LEVEL_WAIT_S of game time.
+    let mut app = app_with(20.0, 0.5);
+    app.world_mut().spawn(HosigScene::from_meshes());
+    let character = app.world_mut().spawn((HosigCharacter, Transform::default())).id();
+    let id = issue(&mut app, IssueTask::new(character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
+    // (Virtual time advances at most 0.25 s per update.)
+    assert!(run_until(&mut app, (LEVEL_WAIT_S / 0.25) as usize + 20, |a| finished(a, id)));
+    assert!(
+        matches!(failure(&app, id), Some(TaskFailure::NoScene(m)) if m.contains("loading")),
+        "{:?}",
+        failure(&app, id)
+    );
+}
+
+#[test]
 fn segment_switches_that_playback_waits_for_are_counted() {
     // One denoising step per sampling task and half a second per update: the sampler is slower than
     // playback, which runs out of frames at every segment.

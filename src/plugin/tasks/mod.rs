@@ -45,6 +45,7 @@ pub use api::{
     TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted, TaskStatus,
 };
 pub use avoid::{Avoidance, BODY_RADIUS, CONTACT, HORIZON_S, HosigObstacle, YIELD_COOLDOWN_S};
+pub use start::LEVEL_WAIT_S;
 
 use super::workers::{BackgroundPriority, HosigWorkers};
 use super::{HosigPosePlugin, HosigSystems, configure_hosig_sets};

@@ -1,5 +1,6 @@
 //! Commands in, tasks started and planned on the plugin's workers, despawned characters noticed.
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
 use bevy::ecs::system::SystemParam;
@@ -17,7 +18,7 @@ use super::report::TaskReports;
 use super::{HosigStats, TaskSettings};
 use crate::grasp::ObjectPose;
 use crate::plugin::HosigWorkers;
-use crate::plugin::scene::{Carried, HosigObject, SceneBuild, SceneEdits, SceneNav};
+use crate::plugin::scene::{Carried, HosigObject, HosigScene, SceneBuild, SceneEdits, SceneNav};
 use crate::plugin::{CurrentPose, HosigModels};
 use crate::skeleton::rotation::heading_of;
 use crate::task::{ObjectRef, Task, TaskFailure, TaskPhase, TaskPlanner, TaskRunner, route_samples};
@@ -126,11 +127,17 @@ pub(super) struct PlanningInputs<'w, 's> {
     pub models: Res<'w, HosigModels>,
     pub scenes: Query<'w, 's, (&'static SceneNav, &'static SceneEdits)>,
     pub building: Query<'w, 's, (), With<SceneBuild>>,
+    /// Levels, built or not (one still loading its meshes has no [`SceneNav`] yet).
+    pub levels: Query<'w, 's, (), With<HosigScene>>,
+    pub time: Res<'w, Time>,
     pub object_poses: Query<'w, 's, &'static Transform, (With<HosigObject>, Without<HosigCharacter>)>,
     pub carried: Query<'w, 's, (), With<Carried>>,
     pub bodies: Query<'w, 's, (Entity, &'static Transform, Option<&'static ActiveTask>), With<HosigCharacter>>,
     pub obstacles: Query<'w, 's, (&'static Transform, &'static HosigObstacle), Without<HosigCharacter>>,
 }
+
+/// How long a task waits for a level that is still loading before it fails (s of game time).
+pub const LEVEL_WAIT_S: f64 = 30.0;
 
 type IdleCharacters<'a> = (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose, Option<&'a CharacterSettings>);
 
@@ -142,10 +149,14 @@ pub(super) fn start_tasks(
     inputs: PlanningInputs,
     mut characters: Query<IdleCharacters, (With<HosigCharacter>, Without<ActiveTask>)>,
     mut messages: TaskReports,
+    mut waiting_for_level: Local<HashMap<TaskId, f64>>,
 ) {
+    let now = inputs.time.elapsed_secs_f64();
+    let mut fronts = Vec::new();
     for (character, mut queue, transform, current, own) in &mut characters {
         let Some((id, _)) = queue.tasks.front() else { continue };
         let id = *id;
+        fronts.push(id);
         let model = match inputs.models.motion.ready() {
             Some(m) => m,
             None if inputs.models.motion.is_loading() => continue,
@@ -157,13 +168,23 @@ pub(super) fn start_tasks(
             }
         };
         let Some((scene, edits)) = inputs.scenes.iter().next() else {
-            if inputs.building.is_empty() {
+            // A level that is loading (its meshes not spawned yet) or being built is waited for,
+            // up to LEVEL_WAIT_S; with no level at all the task fails at once.
+            let since = *waiting_for_level.entry(id).or_insert(now);
+            let loading = !inputs.levels.is_empty() || !inputs.building.is_empty();
+            if !loading || now - since > LEVEL_WAIT_S {
+                waiting_for_level.remove(&id);
                 queue.tasks.pop_front();
-                let reason = TaskFailure::NoScene("no HosigScene has been built".into());
+                let reason = TaskFailure::NoScene(if loading {
+                    format!("the level has not finished loading after {LEVEL_WAIT_S} s")
+                } else {
+                    "no HosigScene in the world".into()
+                });
                 messages.failed(TaskFailed { character, task: id, reason });
             }
             continue;
         };
+        waiting_for_level.remove(&id);
         // An object spawned a moment ago is still being added to the scene: the task waits for it.
         if let Some((_, Task::Relocate { object, .. })) = queue.tasks.front()
             && inputs.object_poses.contains(*object)
@@ -225,6 +246,8 @@ pub(super) fn start_tasks(
         active.checked_revision = Some(scene.revision);
         messages.commands.entity(character).insert(active);
     }
+    // Tasks no longer at the front of a queue (cancelled, cleared, despawned) stop waiting.
+    waiting_for_level.retain(|id, _| fronts.contains(id));
 }
 
 /// Adopts finished plans; a plan that failed ends its task with the typed reason.
