@@ -194,13 +194,20 @@ fn drive(
     used.extend(d.busy.values().map(|b| b.1));
     let mut free_objects: Vec<Entity> = d.at.keys().filter(|e| !held.contains(e)).copied().collect();
     free_objects.sort();
-    let mut free_spots: Vec<usize> = (0..d.spots.len()).filter(|s| !used.contains(s)).collect();
+    // No two NPCs are sent to spots within 1 m of each other at once (their stances would meet):
+    // the driver's job, as a game's job system's; the plugin does not reserve spots.
+    let targets: Vec<Vec3> = d.busy.values().map(|b| d.spots[b.1].position).collect();
+    let mut free_spots: Vec<usize> = (0..d.spots.len())
+        .filter(|s| !used.contains(s) && targets.iter().all(|t| t.distance(d.spots[*s].position) >= 1.0))
+        .collect();
     for (npc, queue, active) in &npcs {
         if active || !queue.tasks.is_empty() || free_objects.is_empty() || free_spots.is_empty() {
             continue;
         }
         let object = free_objects.swap_remove(d.rng.random_range(0..free_objects.len()));
         let spot = free_spots.swap_remove(d.rng.random_range(0..free_spots.len()));
+        let taken = d.spots[spot].position;
+        free_spots.retain(|s| d.spots[*s].position.distance(taken) >= 1.0);
         let mut target = d.spots[spot];
         target.yaw += d.rng.random_range(-0.5..0.5);
         let event = IssueTask::new(npc, HosigTask::Relocate { object, target });
@@ -221,6 +228,18 @@ fn level() -> (Apartment, SceneMetadata) {
     let apartment = generate_apartment(SEED, &config).expect("a procedural apartment");
     let metadata = apartment.metadata.clone();
     (apartment, metadata)
+}
+
+/// Where the NPCs start: the generator's free points, each at least 1 m from the others picked
+/// while any is left (then the points again, spread as far as they go).
+fn start_points(free: &[[f32; 2]], npcs: usize) -> Vec<Vec2> {
+    let points: Vec<Vec2> = free.iter().map(|p| Vec2::new(p[0], p[1])).collect();
+    let mut picked: Vec<Vec2> = Vec::with_capacity(npcs);
+    for k in 0..npcs {
+        let apart = points.iter().copied().find(|p| picked.iter().all(|q| q.distance(*p) >= 1.0));
+        picked.push(apart.unwrap_or(points[(k * 7) % points.len()]));
+    }
+    picked
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -403,9 +422,8 @@ fn main() {
         at.insert(w.spawn((HosigObject { kind: o.kind.clone() }, t)).id(), Some(k));
     }
     w.resource_mut::<Driver>().at = at;
-    for k in 0..npcs {
-        let p = metadata.free_points[(k * 7) % metadata.free_points.len()];
-        w.spawn((HosigCharacter, Npc, Transform::from_xyz(p[0], metadata.floor_height, p[1])));
+    for p in start_points(&metadata.free_points, npcs) {
+        w.spawn((HosigCharacter, Npc, Transform::from_xyz(p.x, metadata.floor_height, p.y)));
     }
     println!(
         "crowd: {npcs} NPCs (avoidance {:?}), {} objects on {} spots, apartment {:.0} x {:.0} m, {seconds:.0} s at {FPS} fps, \

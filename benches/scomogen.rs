@@ -1,8 +1,15 @@
 //! SCoMoGen speed: one denoiser call (main branch; main + control), one full segment (all steps, both
 //! branches, guidance with hints and scene points), and the peak memory of a sampler.
-//! `cargo bench --bench scomogen` (release). Weights are random: the cost does not depend on them.
-//! Prints medians, GFLOP/s and the ratio to this machine's nominal peak (2 cores x 2 AVX-512 FMA
-//! units x 16 lanes x 2 flops x 2.6 GHz = 333 GFLOP/s).
+//! `cargo bench --bench scomogen` (release), candle single-threaded (as the plugin runs it). Weights
+//! are random for the timings: the cost does not depend on them. Prints medians, GFLOP/s and the
+//! ratio to this machine's nominal peak (2 cores x 2 AVX-512 FMA units x 16 lanes x 2 flops x 2.6 GHz
+//! = 333 GFLOP/s).
+//!
+//! Then, on the shipped weights (when `assets/models/scomogen.safetensors` is there), the same walk
+//! sampled two ways: the product's sampler and the paper's (1000 DDPM steps, classifier-free
+//! guidance, 14,900 guidance iterations per segment), with the time per segment, their ratio and
+//! the network's quality under each (`SCOMOGEN_PAPER=0` skips the paper run, which takes minutes;
+//! the quality half needs `--features training`).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
@@ -59,6 +66,8 @@ fn median_ms(runs: usize, mut f: impl FnMut()) -> f64 {
 fn main() {
     // `cargo bench` passes `--bench`; `cargo test --benches` runs us too: keep that short.
     let quick = !std::env::args().any(|a| a == "--bench");
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { bevy_hosig::single_threaded_candle() };
     let runs = if quick { 1 } else { 15 };
     let cfg = ScoMoGenConfig::default();
     let dev = Device::Cpu;
@@ -144,4 +153,65 @@ fn main() {
         seconds_of_motion * 1e3 / segment_ms
     );
     println!("sampler peak heap above the loaded model: {peak_mb:.1} MB");
+    paper_against_fast(quick);
+}
+
+/// The quality half needs the evaluation code (feature `training`).
+#[cfg(not(feature = "training"))]
+fn paper_against_fast(_quick: bool) {
+    println!("paper sampler: not compared (needs --features training for the quality measures)");
+}
+
+/// The shipped weights on one walk under the product's sampler and the paper's.
+#[cfg(feature = "training")]
+fn paper_against_fast(quick: bool) {
+    use bevy::math::Vec2;
+    use bevy_hosig::diffusion::autoregress::{WalkOptions, walk_along};
+    use bevy_hosig::diffusion::sampler::SamplerKind;
+    use bevy_hosig::eval::motion_quality::{add_walk, finish_blocks};
+    use bevy_hosig::eval::realism::RealismReference;
+
+    let path = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/scomogen.safetensors"));
+    let model = match ScoMoGen::load(path) {
+        Ok(m) => Arc::new(m),
+        Err(e) => return println!("paper sampler: not compared ({e})"),
+    };
+    if quick || std::env::var("SCOMOGEN_PAPER").is_ok_and(|v| v == "0") {
+        return println!("paper sampler: skipped (cargo bench --bench scomogen runs it)");
+    }
+    let reference = RealismReference::load_cmu().ok();
+    let points = [Vec2::ZERO, Vec2::new(1.5, 0.5), Vec2::new(3.0, 2.0), Vec2::new(3.5, 4.0)];
+    let mut ms = Vec::new();
+    let samplers = [
+        ("product (8 DDIM steps)", SamplerKind::Fast),
+        ("paper (1000 DDPM steps, CFG 2.5)", SamplerKind::Paper { cfg_scale: 2.5 }),
+    ];
+    for (name, sampler) in samplers {
+        let opts = WalkOptions {
+            speed: 1.1,
+            label: ActionLabel::Walk,
+            seed: 7,
+            scene_points: Vec::new(),
+            guidance: GuidanceConfig { sampler, ..GuidanceConfig::default() },
+        };
+        let walk = walk_along(Arc::clone(&model), &points, &opts).unwrap();
+        let mut blocks = Default::default();
+        add_walk(&mut blocks, &walk);
+        let q = finish_blocks(blocks, reference.as_ref()).network;
+        println!(
+            "{name}: {:.0} ms per segment ({} segments); network: foot skating {:.3}, pelvis accel p95 {:.1} m/s^2, \
+             pelvis jumps {}, feet below floor {:.3}, joint-limit frames {}, waypoint error {:.3} m, realism FD {}",
+            walk.sample_ms_per_segment,
+            walk.segments,
+            q.foot_skating_ratio,
+            q.pelvis_accel_p95_ms2,
+            q.pelvis_jump_frames,
+            q.feet_below_floor_rate,
+            q.joint_limit_frames,
+            q.waypoint_error_m.unwrap_or(f64::NAN),
+            q.realism_fd.map_or("-".into(), |v| format!("{v:.2}")),
+        );
+        ms.push(walk.sample_ms_per_segment);
+    }
+    println!("paper sampler / product sampler, time per segment: {:.0}x", ms[1] / ms[0].max(1e-9));
 }

@@ -671,6 +671,43 @@ fn cancelling_mid_carry_leaves_the_object_resting_where_it_was() {
     assert!(app.world().get::<Transform>(w.bottle).unwrap().translation.distance(TEST_PLACE) < 0.05);
 }
 
+#[test]
+fn idle_characters_move_on_their_spot_and_a_cancelled_walk_ends_in_generated_motion() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    app.update();
+    // Never the bind pose: a character stands before any motion is ready.
+    assert!(app.world().get::<CurrentPose>(w.character).unwrap().0.is_some());
+    let playing = |a: &App| a.world().get::<IdleMotion>(w.character).is_some_and(|i| i.is_playing());
+    assert!(run_until(&mut app, 600, playing), "an idle is generated");
+    let spot = *app.world().get::<Transform>(w.character).unwrap();
+    let pose_now = |a: &App| a.world().get::<CurrentPose>(w.character).unwrap().0.clone().unwrap();
+    let first = pose_now(&app);
+    for _ in 0..30 {
+        app.update();
+    }
+    let later = pose_now(&app);
+    let moved = first.local_rotations.iter().zip(&later.local_rotations).map(|(a, b)| a.angle_between(*b)).sum::<f32>();
+    assert!(moved > 1e-3, "the idle moves the body ({moved} rad over 30 frames)");
+    assert_eq!(*app.world().get::<Transform>(w.character).unwrap(), spot, "on its spot");
+
+    // A walk cancelled half-way: the idle takes over from the pose the walk was in.
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
+    assert!(!playing(&app) || run_until(&mut app, 5, |a| !playing(a)), "a task stops the idle");
+    assert!(run_until(&mut app, 3000, |a| half_way_through(a, w.character, TaskPhase::Approaching)));
+    app.world_mut().commands().trigger(CancelTask::current(w.character));
+    assert!(run_until(&mut app, 10, |a| finished(a, id)));
+    let stopped_at = *app.world().get::<Transform>(w.character).unwrap();
+    let held = pose_now(&app);
+    assert!(run_until(&mut app, 600, playing), "an idle follows the cancel");
+    let idle_start = app.world().get::<IdleMotion>(w.character).unwrap();
+    assert!(idle_start.is_playing());
+    assert_eq!(*app.world().get::<Transform>(w.character).unwrap(), stopped_at);
+    // (Whether its first frame continues the held pose is the model's to earn: tests/scomogen_quality.rs.)
+    assert!(pose_now(&app).root_translation.is_finite() && held.root_translation.is_finite());
+    assert_eq!(app.world().resource::<HosigWorkers>().jobs_in_flight(), 0, "nothing left running once it plays");
+}
+
 // ---- models as assets --------------------------------------------------------------------------
 
 fn asset_app(root: PathBuf, motion: Option<&str>, sgap: Option<&str>) -> App {

@@ -67,3 +67,64 @@ fn the_shipped_network_beats_random_weights_on_its_own_frames() {
     // The same comparison fails for random weights: this test can fail.
     assert!(beats(&other_random, &random).is_err(), "random weights passed: {other_random:?}");
 }
+
+/// Mean horizontal speed (m/s) of joint `j` over frames `range` of a clip.
+fn mean_speed(clip: &bevy_hosig::motion::MotionClip, j: usize, range: std::ops::Range<usize>) -> f32 {
+    let sk = bevy_hosig::skeleton::Skeleton::canonical();
+    let at = |f: usize| {
+        let p = sk.forward_kinematics(&clip.pose(f)).positions[j];
+        Vec2::new(p.x, p.z)
+    };
+    let n = range.len().saturating_sub(1).max(1);
+    range.clone().zip(range.skip(1)).map(|(a, b)| at(a).distance(at(b))).sum::<f32>() / n as f32 * clip.fps
+}
+
+/// How an idle generated from mid-stride goes, for the network's frames and the played loop:
+/// (pelvis speed, foot speed) over its last two seconds (m/s), the pelvis' distance from where the
+/// idle started and its first frame's pelvis step (m).
+fn idle_after_a_walk(model: ScoMoGen) -> [(f32, f32, f32, f32); 2] {
+    use bevy_hosig::diffusion::idle::{IdleGenerator, idle_plan};
+    use bevy_hosig::skeleton::{LEFT_FOOT, PELVIS, RIGHT_FOOT};
+    let model = Arc::new(model);
+    let points = [Vec2::ZERO, Vec2::new(0.0, 6.0)];
+    let opts = WalkOptions {
+        speed: 1.1,
+        label: ActionLabel::Walk,
+        seed: 5,
+        scene_points: Vec::new(),
+        guidance: GuidanceConfig::default(),
+    };
+    let walk = walk_along(Arc::clone(&model), &points, &opts).unwrap().network;
+    let f = 70; // mid-stride, about 2.3 m along
+    let (here, before) = (walk.pose(f), walk.pose(f - 1));
+    let d = (here.root_translation - before.root_translation) * walk.fps;
+    let plan = idle_plan(&here, Vec2::new(d.x, d.z), 11, GuidanceConfig::default());
+    let mut g = IdleGenerator::new(model, plan).unwrap();
+    while !g.step().unwrap() {}
+    let played = g.finish().unwrap().clip;
+    [g.network_clip(), (*played).clone()].map(|idle| {
+        let n = idle.frame_count();
+        let tail = n - 60..n;
+        let pelvis = mean_speed(&idle, PELVIS, tail.clone());
+        let feet = 0.5 * (mean_speed(&idle, LEFT_FOOT, tail.clone()) + mean_speed(&idle, RIGHT_FOOT, tail));
+        let end = idle.pose(n - 1).root_translation;
+        let travel = Vec2::new(end.x - here.root_translation.x, end.z - here.root_translation.z).length();
+        let jump = idle.pose(0).root_translation.distance(here.root_translation);
+        (pelvis, feet, travel, jump)
+    })
+}
+
+#[test]
+fn an_idle_from_mid_stride_stops_and_stands() {
+    let [network, played] = idle_after_a_walk(ScoMoGen::load(Path::new(MODEL)).unwrap());
+    for (name, (pelvis, feet, travel, jump)) in [("network", network), ("played", played)] {
+        eprintln!("{name}: pelvis {pelvis} m/s, feet {feet} m/s at the end; travelled {travel} m; first step {jump} m");
+    }
+    let (pelvis, _, travel, _) = network;
+    assert!(pelvis < 0.15, "the network stands still at the end: pelvis {pelvis} m/s");
+    assert!(travel > 0.1 && travel < 1.0, "it stops a short way ahead, not at once and not far: {travel} m");
+    let (pelvis, feet, _, jump) = played;
+    assert!(pelvis < 0.15 && feet < 0.15, "the played idle stands still: pelvis {pelvis}, feet {feet} m/s");
+    // A walk at 1.1 m/s moves the pelvis 3.7 cm per frame.
+    assert!(jump < 0.07, "the first frame continues the walk: {jump} m");
+}

@@ -88,6 +88,21 @@ fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
     assert!(seg.features.iter().all(|v| v.is_finite()));
     assert_eq!(req.controls.len(), cfg.window() * CONTROL_DIM);
 
+    // Fine-tuning: a main stage started from the finished model, with the leg kinematics losses on.
+    let fine = RunPaths { dir: tmp.join("fine") };
+    let mut tc3 = TrainConfig::new(Stage::Main);
+    (tc3.steps, tc3.batch, tc3.log_every, tc3.holdout_every) = (1, 4, 1, 5);
+    (tc3.leg_weight, tc3.leg_contact_weight) = (1.0, 1.0);
+    tc3.init = Some(model_out.clone());
+    let r = train(&corpus, &fine, &model_out, &cfg, &tc3, false).unwrap();
+    assert!(r.final_loss.is_finite());
+    let log = std::fs::read_to_string(fine.stage_dir(Stage::Main).join("loss.csv")).unwrap();
+    let row: Vec<f64> = log.lines().nth(1).unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    assert!(row[6] > 0.0 && row[6].is_finite(), "the leg loss is computed: {log}");
+    // A missing init file is an error.
+    tc3.init = Some(tmp.join("missing.safetensors"));
+    assert!(train(&corpus, &fine, &model_out, &cfg, &tc3, false).is_err());
+
     // A truncated weights file is an error naming it, not a panic.
     std::fs::write(&model_out, b"not safetensors").unwrap();
     let err = ScoMoGen::load(&model_out).err().expect("corrupt weights must fail").to_string();

@@ -11,6 +11,7 @@
 //! - [`sampler`]: the loaded model ([`sampler::ScoMoGen`]) and a steppable sampler of one segment.
 //! - [`plan`]: what a generation is asked to do ([`plan::MotionPlan`]: waypoints, anchors, holds).
 //! - [`autoregress`]: segment after segment, features to poses ([`autoregress::MotionGenerator`]).
+//! - [`idle`]: motion between tasks, generated from the current pose and looped.
 //! - [`cleanup`]: the one clean-up from network frames to played frames (foot locks, arm IK onto anchors, key-pose
 //!   blends, hands out of the scene).
 //!
@@ -25,6 +26,7 @@ pub mod decode;
 #[cfg(feature = "training")]
 pub mod evaluate;
 pub mod guidance;
+pub mod idle;
 pub mod layout;
 pub mod model;
 pub mod plan;

@@ -139,6 +139,32 @@ impl ScoMoGen {
     }
 }
 
+/// Which sampler runs a segment's denoising steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum SamplerKind {
+    /// What the product runs: the model's `sample_steps` strided DDIM steps over its training
+    /// schedule, one pass per step, [`GuidanceConfig::iterations`] guidance iterations per step and
+    /// [`GuidanceConfig::final_iterations`] on the last.
+    #[default]
+    Fast,
+    /// The paper's sampler (its authors' settings, REFERENCE.md): 1000 DDPM (ancestral) steps on the
+    /// cosine schedule, each at the model's time scaled to its own schedule; classifier-free guidance
+    /// on the hints (two passes per step when there are hints: with the control branch and without
+    /// it, mixed at `cfg_scale`); 10 guidance iterations per step, 500 on each of the last 10 steps
+    /// (14,900 per segment). An offline reference, not for games.
+    Paper {
+        /// Classifier-free guidance scale (the authors use 2.5).
+        cfg_scale: f32,
+    },
+}
+
+/// The paper sampler's step count and guidance iterations (REFERENCE.md).
+pub const PAPER_STEPS: usize = 1000;
+/// Guidance iterations per paper step, and on each of its last [`PAPER_FINAL_STEPS`] steps.
+pub const PAPER_ITERATIONS: (usize, usize) = (10, 500);
+/// The paper steps that take the larger iteration count.
+pub const PAPER_FINAL_STEPS: usize = 10;
+
 /// Guidance weights. Each term can be switched off for ablations.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GuidanceConfig {
@@ -156,6 +182,9 @@ pub struct GuidanceConfig {
     pub final_iterations: usize,
     /// Joints closer than this to a scene point are pushed away (m).
     pub scene_radius: f32,
+    /// The sampler the guidance runs in.
+    #[serde(default)]
+    pub sampler: SamplerKind,
 }
 
 impl Default for GuidanceConfig {
@@ -170,6 +199,7 @@ impl Default for GuidanceConfig {
             iterations: 1,
             final_iterations: 30,
             scene_radius: 0.3,
+            sampler: SamplerKind::Fast,
         }
     }
 }
@@ -346,10 +376,13 @@ pub struct Sampler {
     has_hints: bool,
     scene: SceneRepulsion,
     guidance: GuidanceConfig,
-    steps: Vec<usize>,
+    /// The denoising steps: the model time each is run at and its signal level.
+    steps: Vec<(f32, f64)>,
     next: usize,
     state: SamplerState,
     output: Option<Segment>,
+    /// The ancestral noise of the paper sampler.
+    rng: NoiseRng,
 }
 
 impl Sampler {
@@ -386,7 +419,20 @@ impl Sampler {
         let hints = Tensor::from_vec(hint_input(cfg, &req.controls, &req.mask), (1, l, cfg.hint_input()), dev)?;
         let mut rng = NoiseRng::new(req.seed);
         let x_t = rng.normal((1, l, FEATURE_DIM), dev)?;
-        let steps = model.schedule.sampling_steps(cfg.sample_steps);
+        let steps: Vec<(f32, f64)> = match req.guidance.sampler {
+            SamplerKind::Fast => model
+                .schedule
+                .sampling_steps(cfg.sample_steps)
+                .into_iter()
+                .map(|t| (t as f32, model.schedule.alpha_bar[t] as f64))
+                .collect(),
+            SamplerKind::Paper { .. } => {
+                // The same cosine curve at 1000 points; the model sees each at its own time scale.
+                let fine = NoiseSchedule::cosine(PAPER_STEPS);
+                let scale = model.schedule.steps() as f32 / PAPER_STEPS as f32;
+                (0..PAPER_STEPS).rev().map(|t| (t as f32 * scale, fine.alpha_bar[t] as f64)).collect()
+            }
+        };
         let scene = SceneRepulsion::new(&req.scene_points, req.guidance.scene_radius);
         Ok(Self {
             state: SamplerState::Running { step: 0, of: steps.len() },
@@ -404,6 +450,7 @@ impl Sampler {
             steps,
             next: 0,
             output: None,
+            rng,
         })
     }
 
@@ -451,21 +498,30 @@ impl Sampler {
     fn step_inner(&mut self) -> Result<SamplerState, SampleError> {
         let model = Arc::clone(&self.model);
         let cfg = &model.config;
-        let t = self.steps[self.next];
+        let (t, ab) = self.steps[self.next];
         let frames = Tensor::cat(&[&self.with_prefix(&self.x_t)?, &self.known], 2)?;
-        let time = timestep_embedding(&[t as f32], cfg.d_model, &model.device)?;
-        let mut x0 = model.denoiser.forward(
-            &DenoiserInput {
-                frames: &frames,
-                time: &time,
-                labels: &self.labels,
-                hints: model.has_control().then_some(&self.hints),
-            },
-            Mode::Infer,
-        )?;
+        let time = timestep_embedding(&[t], cfg.d_model, &model.device)?;
+        let pass = |hints: Option<&Tensor>| {
+            model
+                .denoiser
+                .forward(&DenoiserInput { frames: &frames, time: &time, labels: &self.labels, hints }, Mode::Infer)
+        };
+        let mut x0 = pass(model.has_control().then_some(&self.hints))?;
+        if let SamplerKind::Paper { cfg_scale } = self.guidance.sampler
+            && model.has_control()
+            && self.has_hints
+        {
+            let unconditional = pass(None)?;
+            x0 = (&unconditional + ((&x0 - &unconditional)? * cfg_scale as f64)?)?;
+        }
         x0 = self.with_prefix(&x0)?;
         let last = self.next + 1 == self.steps.len();
-        let iterations = if last { self.guidance.final_iterations } else { self.guidance.iterations };
+        let iterations = match self.guidance.sampler {
+            SamplerKind::Fast if last => self.guidance.final_iterations,
+            SamplerKind::Fast => self.guidance.iterations,
+            SamplerKind::Paper { .. } if self.steps.len() - self.next <= PAPER_FINAL_STEPS => PAPER_ITERATIONS.1,
+            SamplerKind::Paper { .. } => PAPER_ITERATIONS.0,
+        };
         x0 = self.guide(&x0, iterations)?;
         if x0.abs()?.max_all()?.to_scalar::<f32>()?.is_nan() || !x0.sum_all()?.to_scalar::<f32>()?.is_finite() {
             return Err(SampleError::NonFinite { step: self.next });
@@ -480,10 +536,24 @@ impl Sampler {
             self.output = Some(Segment { features, frames: cfg.window() });
             self.state = SamplerState::Done;
         } else {
-            let ab = model.schedule.alpha_bar[t] as f64;
-            let ab_next = model.schedule.alpha_bar[self.steps[self.next]] as f64;
-            let eps = ((&self.x_t - (&x0 * ab.sqrt())?)? / (1.0 - ab).sqrt())?;
-            self.x_t = ((&x0 * ab_next.sqrt())? + (eps * (1.0 - ab_next).sqrt())?)?;
+            let ab_next = self.steps[self.next].1;
+            self.x_t = match self.guidance.sampler {
+                SamplerKind::Fast => {
+                    // DDIM (deterministic): the same noise direction at the next level.
+                    let eps = ((&self.x_t - (&x0 * ab.sqrt())?)? / (1.0 - ab).sqrt())?;
+                    ((&x0 * ab_next.sqrt())? + (eps * (1.0 - ab_next).sqrt())?)?
+                }
+                SamplerKind::Paper { .. } => {
+                    // DDPM: a draw from the posterior q(x_next | x_t, x0).
+                    let alpha = ab / ab_next;
+                    let beta = 1.0 - alpha;
+                    let c0 = ab_next.sqrt() * beta / (1.0 - ab);
+                    let ct = alpha.sqrt() * (1.0 - ab_next) / (1.0 - ab);
+                    let sigma = (beta * (1.0 - ab_next) / (1.0 - ab)).max(0.0).sqrt();
+                    let z = self.rng.normal(x0.shape(), x0.device())?;
+                    (((&x0 * c0)? + (&self.x_t * ct)?)? + (z * sigma)?)?
+                }
+            };
             self.state = SamplerState::Running { step: self.next, of: self.steps.len() };
         }
         Ok(self.state)
@@ -702,6 +772,20 @@ mod tests {
         let (off, on) = (error(GuidanceConfig::off()), error(GuidanceConfig::default()));
         // The model issue's bar: 2 cm (1.4 cm here with the default 30 final iterations).
         assert!(on < 0.02 && off > 0.5, "wrist {on} m from its anchor guided, {off} m unguided");
+    }
+
+    #[test]
+    fn the_paper_sampler_takes_a_thousand_ddpm_steps_and_is_seeded() {
+        let model = tiny_model(true);
+        let mut r = request(&model, 4);
+        r.guidance.sampler = SamplerKind::Paper { cfg_scale: 2.5 };
+        let mut s = Sampler::new(Arc::clone(&model), r.clone()).unwrap();
+        assert_eq!(s.state(), SamplerState::Running { step: 0, of: PAPER_STEPS });
+        let a = s.run_to_end().unwrap();
+        assert!(a.features.iter().all(|v| v.is_finite()));
+        // Seeded: the ancestral noise repeats too.
+        let b = Sampler::new(model, r).unwrap().run_to_end().unwrap();
+        assert_eq!(a.features, b.features);
     }
 
     #[test]

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::corpus::windows::{CorpusData, CorpusError, Window};
 use crate::diffusion::config::ScoMoGenConfig;
-use crate::diffusion::decode::decode_window;
+use crate::diffusion::decode::{LEG_JOINTS, decode_window, leg_positions};
 use crate::diffusion::layout::{
     CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
     MASK_LEFT, MASK_PELVIS, MASK_RIGHT, MODEL_NAME, hint_input, token_labels,
@@ -22,9 +22,9 @@ use crate::diffusion::schedule::NoiseSchedule;
 use crate::learn::{
     AdamW, AdamWParams, CheckpointMeta, LearnError, LossLog, Progress, resume_or_start, save_checkpoint,
 };
-use crate::motion::{FEATURE_DIM, FOOT_CONTACT, FeatureStats, JOINT_VEL};
+use crate::motion::{FEATURE_DIM, FOOT_CONTACT, FeatureStats, JOINT_VEL, LOCAL_POS};
 use crate::nn::{ModelFile, ModelFileError, NoiseRng, save_model_file};
-use crate::skeleton::{LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT};
+use crate::skeleton::{LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT, Skeleton};
 
 /// Which of the two training stages runs (`--stage`); each keeps its checkpoints in its own directory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -64,10 +64,24 @@ pub struct TrainConfig {
     pub acceleration_weight: f32,
     /// Weight of the foot-contact loss: squared velocity of the feet in ground-truth contact ((cm/frame)^2).
     pub foot_weight: f32,
+    /// Weight of the leg kinematics loss: hips, knees, ankles and feet placed by forward kinematics
+    /// of the predicted rotations against the ground truth's positions, in units of each position
+    /// feature's standard deviation (so it weighs like the diffusion loss). Why: a character plays the
+    /// rotations; the position and velocity blocks alone let the two disagree, and the feet slide.
+    #[serde(default)]
+    pub leg_weight: f32,
+    /// Weight of the kinematic foot-contact loss: squared window-frame velocity ((cm/frame)^2) of the
+    /// ankles and balls placed by the rotations and the root, where the ground truth has contact.
+    #[serde(default)]
+    pub leg_contact_weight: f32,
     /// Weight of the control loss ([`control_error`]), stage `control` only.
     pub control_weight: f32,
     /// Every `holdout_every`-th clip is held out for validation (and the quality report).
     pub holdout_every: usize,
+    /// A model file whose tensors start the trained variables (fine-tuning; ignored on resume): every
+    /// variable the stage trains must be in it, with its shape, and its config must be the run's.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
 }
 
 impl TrainConfig {
@@ -89,8 +103,12 @@ impl TrainConfig {
             velocity_weight: 1.0,
             acceleration_weight: 1.0,
             foot_weight: 2.0,
+            // Off: tried on the shipped weights and not kept (docs/MODELS.md, "Leg kinematics loss").
+            leg_weight: 0.0,
+            leg_contact_weight: 0.0,
             control_weight: 1.0,
             holdout_every: 20,
+            init: None,
         }
     }
 }
@@ -270,6 +288,8 @@ pub struct StatTensors {
     pub mean: Tensor,
     /// `[1, 1, FEATURE_DIM]` standard deviation of each feature.
     pub std: Tensor,
+    /// The skeleton the features were encoded with (for the leg kinematics loss).
+    pub skeleton: Skeleton,
 }
 
 impl StatTensors {
@@ -278,6 +298,7 @@ impl StatTensors {
         Ok(Self {
             mean: Tensor::from_vec(stats.mean.clone(), (1, 1, FEATURE_DIM), device)?,
             std: Tensor::from_vec(stats.std.clone(), (1, 1, FEATURE_DIM), device)?,
+            skeleton: Skeleton::canonical(),
         })
     }
 
@@ -299,6 +320,10 @@ pub struct Losses {
     pub acceleration: f64,
     /// Mean squared velocity of the predicted feet where the ground truth has contact ((cm/frame)^2).
     pub foot: f64,
+    /// Leg kinematics error ([`TrainConfig::leg_weight`]); 0 when its weight is 0.
+    pub leg: f64,
+    /// Kinematic foot velocity at ground-truth contacts ([`TrainConfig::leg_contact_weight`]).
+    pub leg_contact: f64,
     /// Control error of the decoded pelvis and wrists ([`control_error`]); 0 without a control branch.
     pub control: f64,
 }
@@ -378,6 +403,35 @@ fn batch_losses(
     let mut total = (((&diff + (&velocity * tc.velocity_weight as f64)?)?
         + (&acceleration * tc.acceleration_weight as f64)?)?
         + (&foot * tc.foot_weight as f64)?)?;
+    let (mut leg_value, mut leg_contact_value) = (0.0, 0.0);
+    if tc.leg_weight > 0.0 || tc.leg_contact_weight > 0.0 {
+        let (local, window) = leg_positions(&den, &stats.skeleton)?;
+        // The ground truth's positions of the same joints, and their deviations, `[.., 8, 3]`.
+        let (b, l, _) = den.dims3()?;
+        let pick = |x: &Tensor| -> candle_core::Result<Tensor> {
+            let cols: Vec<Tensor> = LEG_JOINTS
+                .iter()
+                .map(|j| x.narrow(2, LOCAL_POS.start + 3 * (j - 1), 3))
+                .collect::<candle_core::Result<_>>()?;
+            Tensor::stack(&cols, 2)
+        };
+        let truth = pick(&stats.denormalize(&batch.clean)?)?;
+        let std = pick(&stats.std.broadcast_as((b, l, FEATURE_DIM))?)?;
+        let leg = generated(cfg, &((local - truth)? / std)?)?.sqr()?.mean_all()?;
+        // LEG_JOINTS[4..8] are left ankle, right ankle, left ball, right ball; contacts are stored
+        // left ankle, left ball, right ankle, right ball.
+        let feet = window.narrow(2, 4, 4)?;
+        let step = (feet.narrow(1, 1, l - 1)? - feet.narrow(1, 0, l - 1)?)?.sqr()?.sum(3)?.pad_with_zeros(1, 1, 0)?;
+        let c = &batch.contacts;
+        let contact =
+            Tensor::cat(&[c.narrow(2, 0, 1)?, c.narrow(2, 2, 1)?, c.narrow(2, 1, 1)?, c.narrow(2, 3, 1)?], 2)?;
+        let (step, contact) = (generated(cfg, &step)?, generated(cfg, &contact)?);
+        let leg_contact =
+            (((step * &contact)?.sum_all()? / (contact.sum_all()?.to_scalar::<f32>()? as f64 + 1.0))? * 1e4)?;
+        leg_value = leg.to_scalar::<f32>()? as f64;
+        leg_contact_value = leg_contact.to_scalar::<f32>()? as f64;
+        total = ((total + (leg * tc.leg_weight as f64)?)? + (leg_contact * tc.leg_contact_weight as f64)?)?;
+    }
     let mut control_value = 0.0;
     if with_control {
         let decoded = decode_window(&den)?;
@@ -390,6 +444,8 @@ fn batch_losses(
         velocity: velocity.to_scalar::<f32>()? as f64,
         acceleration: acceleration.to_scalar::<f32>()? as f64,
         foot: foot.to_scalar::<f32>()? as f64,
+        leg: leg_value,
+        leg_contact: leg_contact_value,
         control: control_value,
         total,
     })
@@ -467,6 +523,16 @@ pub fn train(
             (model, Some(main_file))
         }
     };
+    if let (Some(init), false) = (&tc.init, resume) {
+        let file = ModelFile::<ScoMoGenConfig>::load(init, MODEL_NAME, &device)?;
+        if file.config != *cfg {
+            return Err(file.config_mismatch("the --init model has another config").into());
+        }
+        let vars = varmap.data().lock().expect("varmap lock").clone();
+        for (name, var) in &vars {
+            var.set(&file.tensor(name, var.dims())?.to_dtype(var.dtype())?)?;
+        }
+    }
     let parameters = varmap.all_vars().iter().map(|v| v.elem_count()).sum::<usize>()
         + frozen.as_ref().map_or(0, |f| f.tensor_map().values().map(|t| t.elem_count()).sum());
     let mut optimizer = AdamW::new(
@@ -480,7 +546,8 @@ pub fn train(
         Some(m) => m.step,
         None => 0,
     };
-    let columns = ["loss", "diffusion", "velocity", "acceleration", "foot", "control", "validation"];
+    let columns =
+        ["loss", "diffusion", "velocity", "acceleration", "foot", "leg", "leg_contact", "control", "validation"];
     let log_path = stage_dir.join("loss.csv");
     std::fs::create_dir_all(&stage_dir).map_err(|source| LearnError::Io { path: stage_dir.clone(), source })?;
     let mut log =
@@ -544,7 +611,17 @@ pub fn train(
             }
             log.append(
                 step,
-                &[loss, losses.diffusion, losses.velocity, losses.acceleration, losses.foot, losses.control, last_val],
+                &[
+                    loss,
+                    losses.diffusion,
+                    losses.velocity,
+                    losses.acceleration,
+                    losses.foot,
+                    losses.leg,
+                    losses.leg_contact,
+                    losses.control,
+                    last_val,
+                ],
             )?;
         }
         progress.tick(step, &[("loss", loss), ("val", last_val)]);

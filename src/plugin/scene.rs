@@ -40,13 +40,18 @@ impl Default for HosigScenePlugin {
 impl Plugin for HosigScenePlugin {
     fn build(&self, app: &mut App) {
         configure_hosig_sets(app, self.schedule);
-        app.init_resource::<HosigWorkers>();
         app.add_systems(
             self.schedule,
             (poll_scene_builds, start_scene_builds, mark_changed_scenes, sync_objects)
                 .chain()
                 .in_set(HosigSystems::Perceive),
         );
+    }
+
+    fn finish(&self, app: &mut App) {
+        // After every build: the tasks plugin's workers (with its priority) when it is there, so
+        // no second pool is made; normal-priority workers of its own when used alone.
+        app.init_resource::<HosigWorkers>();
     }
 }
 

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use crate::models::{load_scomogen, realism_reference};
 use bevy_hosig::diffusion::ScoMoGenConfig;
 use bevy_hosig::diffusion::autoregress::{WalkOptions, walk_along};
-use bevy_hosig::diffusion::sampler::{GuidanceConfig, SCENE_WEIGHT};
+use bevy_hosig::diffusion::sampler::{GuidanceConfig, SCENE_WEIGHT, SamplerKind};
 use bevy_hosig::diffusion::train::{RunPaths, Stage, TrainConfig, train};
 use bevy_hosig::eval::motion_quality::{add_walk, finish_blocks};
 use bevy_hosig::export::animated_glb;
@@ -48,6 +48,15 @@ pub struct TrainScomogenArgs {
     /// Continue from the stage's checkpoint in the run directory.
     #[arg(long)]
     resume: bool,
+    /// Start the stage's variables from this model file (fine-tuning) instead of fresh ones.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Weight of the leg kinematics loss (0 turns it off).
+    #[arg(long)]
+    leg_weight: Option<f32>,
+    /// Weight of the kinematic foot-contact loss (0 turns it off).
+    #[arg(long)]
+    leg_contact_weight: Option<f32>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -71,6 +80,13 @@ pub fn train_scomogen(a: TrainScomogenArgs) -> Result<(), String> {
     if let Some(lr) = a.lr {
         tc.lr = lr;
     }
+    if let Some(w) = a.leg_weight {
+        tc.leg_weight = w;
+    }
+    if let Some(w) = a.leg_contact_weight {
+        tc.leg_contact_weight = w;
+    }
+    tc.init = a.init;
     let run = RunPaths { dir: a.run };
     let report = train(&a.corpus, &run, &a.out, &cfg, &tc, a.resume).map_err(|e| e.to_string())?;
     if a.json {
@@ -110,6 +126,13 @@ pub struct MotionArgs {
     /// Turn scene guidance off (ablation).
     #[arg(long)]
     no_scene_guidance: bool,
+    /// Turn all gradient guidance off (ablation: the control branch alone follows the waypoints).
+    #[arg(long)]
+    no_guidance: bool,
+    /// Sample with the paper's settings (1000 DDPM steps, classifier-free guidance 2.5, 14,900
+    /// guidance iterations per segment): minutes per segment, an offline reference.
+    #[arg(long)]
+    paper_sampler: bool,
     /// Model weights, or `random` (the shipped shapes with random weights: the ablation).
     #[arg(long, default_value = "assets/models/scomogen.safetensors")]
     model: PathBuf,
@@ -150,9 +173,14 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
             label,
             seed: a.seed,
             scene_points,
-            guidance: GuidanceConfig {
-                scene_weight: if a.no_scene_guidance { 0.0 } else { SCENE_WEIGHT },
-                ..GuidanceConfig::default()
+            guidance: if a.no_guidance {
+                GuidanceConfig::off()
+            } else {
+                GuidanceConfig {
+                    scene_weight: if a.no_scene_guidance { 0.0 } else { SCENE_WEIGHT },
+                    sampler: if a.paper_sampler { SamplerKind::Paper { cfg_scale: 2.5 } } else { SamplerKind::Fast },
+                    ..GuidanceConfig::default()
+                }
             },
         },
     )

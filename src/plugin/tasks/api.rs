@@ -19,7 +19,15 @@ use crate::task::{Task, TaskFailure, TaskPhase};
 /// during tasks, or by the game from [`RootMotion`] ([`RootMotionMode::Publish`]).
 #[derive(Component, Clone, Debug, Default, Reflect)]
 #[reflect(Component, Default, Debug)]
-#[require(super::super::HosigRig, super::super::CurrentPose, TaskQueue, TaskStatus, RootMotion, Transform)]
+#[require(
+    super::super::HosigRig,
+    super::super::CurrentPose,
+    TaskQueue,
+    TaskStatus,
+    RootMotion,
+    Transform,
+    super::IdleMotion
+)]
 pub struct HosigCharacter;
 
 /// Identifies one issued task in the events and messages.

@@ -15,6 +15,7 @@
 //! - `routes`: route closures checked and re-planned around.
 //! - `avoid`: characters walk around each other and [`HosigObstacle`]s (re-planned detours).
 //! - `sampling`: the samplers stepped, earliest deadline first.
+//! - `idle`: between tasks, motion generated from the current pose and looped ([`IdleMotion`]).
 //! - `playback`: frames played into [`super::CurrentPose`], the character's and the object's transforms.
 //!
 //! Route closures: when the obstacle map changes ([`super::SceneNav::revision`]: an object moved, added
@@ -28,6 +29,7 @@
 mod active;
 pub mod api;
 mod avoid;
+mod idle;
 mod playback;
 mod report;
 mod routes;
@@ -45,6 +47,7 @@ pub use api::{
     TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted, TaskStatus,
 };
 pub use avoid::{Avoidance, BODY_RADIUS, CONTACT, HORIZON_S, HosigObstacle, YIELD_COOLDOWN_S};
+pub use idle::IdleMotion;
 pub use start::LEVEL_WAIT_S;
 
 use super::workers::{BackgroundPriority, HosigWorkers};
@@ -72,6 +75,9 @@ pub struct HosigTasksPlugin {
     pub worker_threads: Option<usize>,
     /// How characters walk around each other and [`HosigObstacle`]s (see `avoid`).
     pub avoidance: Avoidance,
+    /// Between tasks, characters stand with motion the model generates from their pose (`false`:
+    /// they hold their last pose).
+    pub idle_motion: bool,
 }
 
 impl Default for HosigTasksPlugin {
@@ -84,6 +90,7 @@ impl Default for HosigTasksPlugin {
             background_priority: BackgroundPriority::default(),
             worker_threads: None,
             avoidance: Avoidance::default(),
+            idle_motion: true,
         }
     }
 }
@@ -100,6 +107,8 @@ pub struct TaskSettings {
     pub replan_lead_frames: usize,
     /// How characters walk around each other and [`HosigObstacle`]s.
     pub avoidance: Avoidance,
+    /// Whether idle characters get generated motion ([`HosigTasksPlugin::idle_motion`]).
+    pub idle_motion: bool,
 }
 
 /// Counters of the pipeline, for benchmarks and the debug view.
@@ -152,6 +161,7 @@ impl Plugin for HosigTasksPlugin {
             planner,
             replan_lead_frames: 10,
             avoidance: self.avoidance,
+            idle_motion: self.idle_motion,
         })
         .insert_resource(HosigWorkers::new(self.background_priority, self.worker_threads))
         .init_resource::<super::HosigModels>()
@@ -179,6 +189,8 @@ impl Plugin for HosigTasksPlugin {
                 start::detect_despawned.in_set(HosigSystems::Perceive),
                 (
                     start::cancel_requested,
+                    idle::start_idle,
+                    idle::poll_idle,
                     start::start_tasks,
                     start::poll_planning,
                     routes::check_routes,
@@ -188,7 +200,9 @@ impl Plugin for HosigTasksPlugin {
                     .chain()
                     .in_set(HosigSystems::Plan),
                 sampling::step_sampling.in_set(HosigSystems::Sample),
-                (playback::play_tasks, playback::publish_status).chain().in_set(HosigSystems::Apply),
+                (idle::play_idle, playback::play_tasks, idle::track_tasks, playback::publish_status)
+                    .chain()
+                    .in_set(HosigSystems::Apply),
             ),
         );
     }

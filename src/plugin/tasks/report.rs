@@ -16,24 +16,30 @@ pub(super) struct TaskReports<'w, 's> {
     failed: MessageWriter<'w, TaskFailed>,
 }
 
+/// Triggers `ev` on its character and writes it as a message.
+fn both<E>(commands: &mut Commands, messages: &mut MessageWriter<E>, ev: E)
+where
+    E: Message + EntityEvent + Clone,
+    for<'t> E::Trigger<'t>: Default,
+{
+    commands.trigger(ev.clone());
+    messages.write(ev);
+}
+
 impl TaskReports<'_, '_> {
     pub fn started(&mut self, ev: TaskStarted) {
-        self.commands.trigger(ev.clone());
-        self.started.write(ev);
+        both(&mut self.commands, &mut self.started, ev);
     }
 
     pub fn progress(&mut self, ev: TaskProgress) {
-        self.commands.trigger(ev.clone());
-        self.progress.write(ev);
+        both(&mut self.commands, &mut self.progress, ev);
     }
 
     pub fn completed(&mut self, ev: TaskCompleted) {
-        self.commands.trigger(ev.clone());
-        self.completed.write(ev);
+        both(&mut self.commands, &mut self.completed, ev);
     }
 
     pub fn failed(&mut self, ev: TaskFailed) {
-        self.commands.trigger(ev.clone());
-        self.failed.write(ev);
+        both(&mut self.commands, &mut self.failed, ev);
     }
 }
