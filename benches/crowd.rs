@@ -216,13 +216,15 @@ fn drive(
     }
 }
 
-fn level() -> (Apartment, SceneMetadata) {
+/// The apartment; larger crowds get more free points per room (16 NPCs: the generator's 4), so
+/// that every NPC can start on a point of its own.
+fn level(npcs: usize) -> (Apartment, SceneMetadata) {
     let config = ApartmentConfig {
         width: Some(14.0),
         depth: Some(12.0),
         rooms: Some(6),
         objects_per_room: [5, 7],
-        free_points_per_room: 4,
+        free_points_per_room: (npcs / 6 + 2).max(4),
         ..Default::default()
     };
     let apartment = generate_apartment(SEED, &config).expect("a procedural apartment");
@@ -283,7 +285,8 @@ fn main() {
         return;
     }
 
-    let (apartment, metadata) = level();
+    let npcs: usize = std::env::var("CROWD_NPCS").ok().and_then(|s| s.parse().ok()).unwrap_or(NPCS);
+    let (apartment, metadata) = level(npcs);
     let mut structure = apartment.clone();
     structure.parts.retain(|p| !p.name.starts_with("object:"));
     let triangles = structure.to_scene().expect("the apartment's triangles");
@@ -360,7 +363,6 @@ fn main() {
         Ok(s) => panic!("CROWD_PRIORITY={s}: expected idle, normal or nice:N"),
         Err(_) => HosigTasksPlugin::default().background_priority,
     };
-    let npcs: usize = std::env::var("CROWD_NPCS").ok().and_then(|s| s.parse().ok()).unwrap_or(NPCS);
     let avoidance = match std::env::var("CROWD_AVOIDANCE").as_deref() {
         Ok("off") => Avoidance::Off,
         Ok("plan") | Err(_) => Avoidance::PlanAround,
