@@ -1,5 +1,6 @@
 //! The sampler: a steppable state machine (the plugin advances it within a frame budget, on a task
-//! pool), strided DDIM over the training schedule with the prefix in-painted, and gradient guidance on
+//! pool), strided DDIM over the training schedule with the prefix in-painted (or, for comparison,
+//! the paper's 1000 DDPM steps with classifier-free guidance: [`SamplerKind`]), and gradient guidance on
 //! each step's clean-motion prediction:
 //! `x0 -= tau * grad(l_root * L_root + l_hand * L_hand + l_scene * L_scene)`, the gradient taken
 //! through the feature-to-joint decoding ([`guidance`], analytic), not through the network.
