@@ -20,7 +20,8 @@
 //! `CROWD_SECONDS=N` overrides the length; `CROWD_PRIORITY=idle|normal|nice:N` the plugin's
 //! `background_priority` (normal: the background threads at the main thread's priority);
 //! `CROWD_NPCS=N` the number of NPCs (16); `CROWD_AVOIDANCE=off|plan|replan` the plugin's
-//! `avoidance` (plan: `PlanAround`, the default); `CROWD_JSON=PATH` also writes the figures as one JSON object. Frames whose plugin span goes over 4 ms are
+//! `avoidance` (plan: `PlanAround`, the default); `CROWD_IDLE=off` turns the plugin's idle motion
+//! off; `CROWD_JSON=PATH` also writes the figures as one JSON object. Frames whose plugin span goes over 4 ms are
 //! listed with their wall time split into CPU time, time waiting for a core (the thread's run-queue
 //! delay) and the rest.
 
@@ -377,6 +378,7 @@ fn main() {
         HosigPlugins::default().build().set(HosigTasksPlugin {
             background_priority: priority,
             avoidance,
+            idle_motion: std::env::var("CROWD_IDLE").map_or(true, |v| v != "off"),
             ..HosigTasksPlugin::default()
         }),
     ))

@@ -528,10 +528,7 @@ pub fn train(
         if file.config != *cfg {
             return Err(file.config_mismatch("the --init model has another config").into());
         }
-        let vars = varmap.data().lock().expect("varmap lock").clone();
-        for (name, var) in &vars {
-            var.set(&file.tensor(name, var.dims())?.to_dtype(var.dtype())?)?;
-        }
+        file.load_part_into(&varmap)?;
     }
     let parameters = varmap.all_vars().iter().map(|v| v.elem_count()).sum::<usize>()
         + frozen.as_ref().map_or(0, |f| f.tensor_map().values().map(|t| t.elem_count()).sum());

@@ -278,10 +278,18 @@ impl<C> ModelFile<C> {
     /// Copies the file's tensors into the variables the model created in `varmap`. Every variable
     /// must be in the file with its shape, and the file may hold nothing else.
     pub fn load_into(&self, varmap: &VarMap) -> Result<(), ModelFileError> {
-        let data = varmap.data().lock().map_err(|_| ModelFileError::ConfigMismatch {
-            path: self.weights_path.clone(),
-            reason: "variable store lock poisoned".into(),
-        })?;
+        self.load_part_into(varmap)?;
+        let data = self.lock(varmap)?;
+        if let Some(extra) = self.tensor_names().into_iter().find(|n| !data.contains_key(*n)) {
+            return Err(ModelFileError::UnexpectedTensor { path: self.weights_path.clone(), name: extra.into() });
+        }
+        Ok(())
+    }
+
+    /// Like [`load_into`](Self::load_into), but the file may hold more tensors than `varmap` has
+    /// variables (one branch of a model, fine-tuning from a complete model).
+    pub fn load_part_into(&self, varmap: &VarMap) -> Result<(), ModelFileError> {
+        let data = self.lock(varmap)?;
         let mut names: Vec<&String> = data.keys().collect();
         names.sort();
         for name in &names {
@@ -290,10 +298,17 @@ impl<C> ModelFile<C> {
             let t = t.to_dtype(var.dtype()).and_then(|t| t.to_device(var.device())).and_then(|t| var.set(&t));
             t.map_err(|e| ModelFileError::Safetensors { path: self.weights_path.clone(), reason: e.to_string() })?;
         }
-        if let Some(extra) = self.tensor_names().into_iter().find(|n| !data.contains_key(*n)) {
-            return Err(ModelFileError::UnexpectedTensor { path: self.weights_path.clone(), name: extra.into() });
-        }
         Ok(())
+    }
+
+    fn lock<'a>(
+        &self,
+        varmap: &'a VarMap,
+    ) -> Result<std::sync::MutexGuard<'a, HashMap<String, candle_core::Var>>, ModelFileError> {
+        varmap.data().lock().map_err(|_| ModelFileError::ConfigMismatch {
+            path: self.weights_path.clone(),
+            reason: "variable store lock poisoned".into(),
+        })
     }
 
     /// A [`VarBuilder`] over the file's tensors (for models built straight from it; shape errors
