@@ -152,6 +152,13 @@ fn main() {
         cfg.sample_steps,
         seconds_of_motion * 1e3 / segment_ms
     );
+    // The budget is for 5 s of motion, however many segments that takes.
+    let per_5s = 150usize.div_ceil(cfg.frames);
+    println!(
+        "5 s of motion = {per_5s} segments: {:.1} ms with guidance ({:.1} ms without)",
+        per_5s as f64 * segment_ms,
+        per_5s as f64 * unguided_ms
+    );
     println!("sampler peak heap above the loaded model: {peak_mb:.1} MB");
     paper_against_fast(quick);
 }

@@ -128,3 +128,61 @@ fn an_idle_from_mid_stride_stops_and_stands() {
     // A walk at 1.1 m/s moves the pelvis 3.7 cm per frame.
     assert!(jump < 0.07, "the first frame continues the walk: {jump} m");
 }
+
+/// Real CMU walking windows (both conversions, mirrored copies included), each sampled from its
+/// real prefix with its own pelvis hints, beside what the capture did next; `None` without the data.
+fn real_gait(model: ScoMoGen) -> Option<bevy_hosig::diffusion::evaluate::GaitReport> {
+    use bevy_hosig::corpus::real::{default_cmu_root, load_real_clips};
+    use bevy_hosig::corpus::windows::{WindowSpec, save_corpus};
+    let clips = match load_real_clips(&default_cmu_root()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("skipped, no CMU capture: {e}");
+            return None;
+        }
+    };
+    let spec = WindowSpec { prefix: model.config.prefix, frames: model.config.frames, ..WindowSpec::default() };
+    let dir = std::env::temp_dir().join(format!("bevy_hosig_real_gait_{}", std::process::id()));
+    save_corpus(&dir, &clips, &spec, 1, &bevy_hosig::skeleton::Skeleton::canonical()).unwrap();
+    // Every window is held out (the trainer's split is of its own corpus); every 4th is sampled.
+    let report = bevy_hosig::diffusion::evaluate::evaluate_walk_windows(Arc::new(model), &dir, 60, 4, 1);
+    std::fs::remove_dir_all(&dir).ok();
+    Some(report.unwrap())
+}
+
+const GAIT_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/scomogen_gait.safetensors");
+
+#[test]
+fn from_a_real_walking_prefix_the_gait_weights_keep_stepping_and_random_ones_do_not() {
+    let Some(gait) = real_gait(ScoMoGen::load(Path::new(GAIT_MODEL)).unwrap()) else { return };
+    let shipped = real_gait(ScoMoGen::load(Path::new(MODEL)).unwrap()).unwrap();
+    let random = real_gait(ScoMoGen::load_random(Path::new(GAIT_MODEL), 16).unwrap()).unwrap();
+    let steps = |r: &bevy_hosig::diffusion::evaluate::GaitReport| -> Result<(), String> {
+        // As shares of what the capture did after the same prefixes: a shuffle has almost no stride,
+        // random legs too much, and neither puts a foot down.
+        let planted = r.network.planted_while_walking_ratio.unwrap_or(0.0)
+            / r.ground_truth.planted_while_walking_ratio.unwrap_or(1.0);
+        let stride = r.network_stride_m / r.ground_truth_stride_m;
+        if r.windows >= 20 && stride > 0.5 && stride < 1.5 && planted > 0.2 {
+            Ok(())
+        } else {
+            Err(format!("{} windows, stride {stride:.2} and planted frames {planted:.2} of the capture's", r.windows))
+        }
+    };
+    for (name, r) in [("gait", &gait), ("shipped", &shipped), ("random", &random)] {
+        eprintln!(
+            "{name}: {} windows; stride {:.3} m (capture {:.3}); first step {:.3} m (capture {:.3}); planted while walking {:?} (capture {:?}); skating {:.3}; {:?}",
+            r.windows,
+            r.network_stride_m,
+            r.ground_truth_stride_m,
+            r.network_first_step_m,
+            r.ground_truth_first_step_m,
+            r.network.planted_while_walking_ratio,
+            r.ground_truth.planted_while_walking_ratio,
+            r.network.foot_skating_ratio,
+            steps(r)
+        );
+    }
+    steps(&gait).unwrap();
+    assert!(steps(&random).is_err(), "random weights passed");
+}

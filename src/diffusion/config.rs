@@ -8,6 +8,30 @@ use crate::motion::{ActionLabel, FEATURE_DIM};
 /// Hint groups with one mask bit each: pelvis, left hand, right hand.
 pub const HINT_GROUPS: usize = 3;
 
+/// How the noisy frames enter the denoiser (the trainer and the sampler both build the input with
+/// [`crate::diffusion::model::denoiser_frames`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoisyInput {
+    /// As they are (the weights shipped before 2026-12-20). At high noise a generated token is a
+    /// projection of pure noise, and measured, the first generated frame ignored the prefix: it
+    /// left the prefix' foot positions by up to 0.9 m (docs/MODELS.md, "Why the feet skate").
+    #[default]
+    Unscaled,
+    /// `s x_t + (1 - s) p` with `s = sqrt(alpha_bar)` and `p` the last prefix frame: where the
+    /// frames hold no signal yet they hold the pose and velocities the prefix ended with, so each
+    /// generated token starts from where the body is and how it moves, and continuing the prefix is
+    /// a local step rather than one the attention must find through the noise.
+    TowardPrefix,
+}
+
+/// The position embedding's initial deviation of the shipped weights (and of files without the field).
+pub const LEGACY_POSITION_INIT_STD: f32 = 0.02;
+
+fn legacy_position_init_std() -> f32 {
+    LEGACY_POSITION_INIT_STD
+}
+
 /// Size and schedule of a SCoMoGen model. See docs/MODELS.md for the cost model behind the defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ScoMoGenConfig {
@@ -37,6 +61,15 @@ pub struct ScoMoGenConfig {
     pub sample_steps: usize,
     /// Scale of hint positions before the hint encoder (m).
     pub hint_position_scale: f32,
+    /// How the noisy frames are scaled before the denoiser (files without the field predate it:
+    /// [`NoisyInput::Unscaled`]).
+    #[serde(default)]
+    pub noisy_input: NoisyInput,
+    /// Standard deviation of the position embedding at initialization (training only; files
+    /// without the field were trained with [`LEGACY_POSITION_INIT_STD`]). The gait recipe uses 1.0,
+    /// the label embedding's scale, so a token knows where it is before its frames carry signal.
+    #[serde(default = "legacy_position_init_std")]
+    pub position_init_std: f32,
 }
 
 impl Default for ScoMoGenConfig {
@@ -55,6 +88,8 @@ impl Default for ScoMoGenConfig {
             diffusion_steps: 100,
             sample_steps: 8,
             hint_position_scale: 2.0,
+            noisy_input: NoisyInput::Unscaled,
+            position_init_std: LEGACY_POSITION_INIT_STD,
         }
     }
 }

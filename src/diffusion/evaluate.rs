@@ -1,6 +1,8 @@
 //! The model's quality report (docs/MODELS.md): walks along routes planned in evaluation-seed scenes
 //! (pelvis error at waypoint frames, foot skating, joints inside the scene with scene guidance on and
-//! off), and hand anchors on held-out grasp windows of the corpus (wrist position and rotation error).
+//! off), hand anchors on held-out grasp windows of the corpus (wrist position and rotation error), and
+//! gait on held-out walking windows: each sampled from its own real prefix with its own pelvis hints,
+//! beside the ground truth that followed that prefix.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -17,7 +19,9 @@ use crate::diffusion::layout::{CONTROL_DIM, MASK_LEFT, MASK_RIGHT, hand_control,
 use crate::diffusion::plan::HandAnchor;
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, SegmentRequest};
 use crate::diffusion::train::split_windows;
-use crate::eval::motion_quality::{MotionQuality, QualityAccumulator, add_walk, finish_blocks};
+use crate::eval::motion_quality::{
+    MotionQuality, QualityAccumulator, QualityInput, add_walk, finish_blocks, world_positions,
+};
 use crate::eval::realism::RealismReference;
 use crate::motion::{ActionLabel, FEATURE_DIM, MotionClip, RootState};
 use crate::nav::{KeyPoint, MapConfig, ObstacleMap, PathConfig, PlannerConfig, plan_route};
@@ -169,6 +173,103 @@ pub fn evaluate_paths(
         inside_rate_unguided: mean(&inside_off),
         sample_ms_per_segment: ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN),
         realtime_factor: rt.get(rt.len() / 2).copied().unwrap_or(f64::NAN),
+    })
+}
+
+/// Held-out walking windows, each sampled from its real prefix with its pelvis hints.
+#[derive(Clone, Debug, Serialize)]
+pub struct GaitReport {
+    /// Windows sampled: held-out windows labelled walk or turn throughout, every `stride`-th of them.
+    pub windows: usize,
+    /// The network's generated frames (after guidance, before the clean-up).
+    pub network: MotionQuality,
+    /// The ground truth's generated frames: what the same prefixes were followed by.
+    pub ground_truth: MotionQuality,
+    /// Mean stride, the network's: the spread (90th less 10th percentile) of the horizontal
+    /// distance between the balls of the feet over each window's generated frames (m).
+    pub network_stride_m: f32,
+    /// The same of the ground truth (m).
+    pub ground_truth_stride_m: f32,
+    /// Mean distance the balls of the feet move from the last prefix frame to the first generated
+    /// one, the network's (m): a network that ignores its prefix jumps here.
+    pub network_first_step_m: f32,
+    /// The same of the ground truth (m).
+    pub ground_truth_first_step_m: f32,
+}
+
+fn stride_and_first_step(pos: &[Vec3], prefix: usize) -> (f32, f32) {
+    use crate::skeleton::{JOINT_COUNT, LEFT_FOOT, RIGHT_FOOT};
+    let n = pos.len() / JOINT_COUNT;
+    let at = |f: usize, j: usize| pos[f * JOINT_COUNT + j];
+    let mut gap: Vec<f32> = (prefix..n).map(|f| (at(f, LEFT_FOOT) - at(f, RIGHT_FOOT)).with_y(0.0).length()).collect();
+    gap.sort_by(f32::total_cmp);
+    let spread = gap[gap.len() * 9 / 10] - gap[gap.len() / 10];
+    let step = [LEFT_FOOT, RIGHT_FOOT].iter().map(|&j| at(prefix, j).distance(at(prefix - 1, j))).sum::<f32>() / 2.0;
+    (spread, step)
+}
+
+/// Samples every `stride`-th held-out walking window (at most `count`) from its real prefix with its
+/// pelvis hints, and measures the gait of the network's frames beside the ground truth's.
+pub fn evaluate_walk_windows(
+    model: Arc<ScoMoGen>,
+    corpus: &Path,
+    count: usize,
+    stride: usize,
+    holdout_every: usize,
+) -> Result<GaitReport, EvalError> {
+    let data = CorpusData::load(corpus)?;
+    let skeleton = Skeleton::canonical();
+    let (_, held_out) = split_windows(&data, holdout_every);
+    let cfg = &model.config;
+    let (mut network, mut truth) = (QualityAccumulator::default(), QualityAccumulator::default());
+    let (mut strides, mut steps) = ([0.0f32; 2], [0.0f32; 2]);
+    let mut windows = 0;
+    let walking =
+        |l: &u8| matches!(ActionLabel::from_index(*l as usize), Some(ActionLabel::Walk) | Some(ActionLabel::Turn));
+    for w in held_out.iter().filter(|w| data.window_labels(w).iter().all(walking)).step_by(stride.max(1)) {
+        if windows >= count {
+            break;
+        }
+        windows += 1;
+        let raw = data.window_features(w);
+        let labels: Vec<ActionLabel> =
+            data.window_labels(w).iter().map(|l| ActionLabel::from_index(*l as usize).unwrap_or_default()).collect();
+        let (controls, mask) = data.window_controls(w);
+        let req = SegmentRequest {
+            prefix: raw[..cfg.prefix * FEATURE_DIM].to_vec(),
+            labels: labels.clone(),
+            controls,
+            mask,
+            scene_points: Vec::new(),
+            seed: windows as u64,
+            guidance: GuidanceConfig::default(),
+        };
+        let seg = Sampler::new(model.clone(), req)?.run_to_end()?;
+        for (k, (features, acc)) in [(&seg.features[..], &mut network), (raw, &mut truth)].into_iter().enumerate() {
+            let poses = features_to_poses(features, RootState::default(), &skeleton);
+            let (stride, step) = stride_and_first_step(&world_positions(&skeleton, &poses), cfg.prefix);
+            strides[k] += stride;
+            steps[k] += step;
+            acc.add(&QualityInput {
+                poses: &poses[cfg.prefix..],
+                fps: crate::motion::FPS,
+                floor_y: 0.0,
+                labels: Some(&labels[cfg.prefix..]),
+                pelvis_anchors: &[],
+                hand_anchors: &[],
+                network: None,
+            });
+        }
+    }
+    let n = windows.max(1) as f32;
+    Ok(GaitReport {
+        windows,
+        network: network.finish(None),
+        ground_truth: truth.finish(None),
+        network_stride_m: strides[0] / n,
+        ground_truth_stride_m: strides[1] / n,
+        network_first_step_m: steps[0] / n,
+        ground_truth_first_step_m: steps[1] / n,
     })
 }
 

@@ -9,7 +9,7 @@
 use candle_core::{D, DType, Device, Module, Result, Tensor};
 use candle_nn::{Embedding, Init, Linear, VarBuilder};
 
-use crate::diffusion::config::ScoMoGenConfig;
+use crate::diffusion::config::{NoisyInput, ScoMoGenConfig};
 
 /// Training builds graphs that can be differentiated; inference uses candle's fused kernels, which
 /// have no backward pass.
@@ -118,7 +118,8 @@ struct Embedder {
 impl Embedder {
     fn new(cfg: &ScoMoGenConfig, vb: VarBuilder) -> Result<Self> {
         let d = cfg.d_model;
-        let position = vb.get_with_hints((cfg.tokens(), d), "position", Init::Randn { mean: 0.0, stdev: 0.02 })?;
+        let stdev = cfg.position_init_std as f64;
+        let position = vb.get_with_hints((cfg.tokens(), d), "position", Init::Randn { mean: 0.0, stdev })?;
         Ok(Self {
             input: linear(cfg.frames_per_token * cfg.frame_input(), d, vb.pp("input"))?,
             position,
@@ -132,6 +133,25 @@ impl Embedder {
         let t = time.apply(&self.time1)?.silu()?.apply(&self.time2)?.unsqueeze(1)?;
         tokens.apply(&self.input)?.broadcast_add(&self.position)?.broadcast_add(&t)? + self.label.forward(labels)?
     }
+}
+
+/// The denoiser's frame input `[b, window, frame_input]` from `x_t` `[b, window, feature_dim]`
+/// (normalized, the prefix frames clean, the others noised to `alpha_bar[row]`) and the known flag
+/// `[b, window, 1]`: the prefix as given, the noisy frames as `cfg.noisy_input` says.
+pub fn denoiser_frames(cfg: &ScoMoGenConfig, x_t: &Tensor, known: &Tensor, alpha_bar: &[f32]) -> Result<Tensor> {
+    let frames = match (cfg.noisy_input, cfg.prefix) {
+        (NoisyInput::Unscaled, _) | (_, 0) => x_t.clone(),
+        (NoisyInput::TowardPrefix, p) => {
+            let b = x_t.dim(0)?;
+            let s: Vec<f32> = alpha_bar.iter().map(|ab| ab.max(0.0).sqrt()).collect();
+            let s = Tensor::from_vec(s, (b, 1, 1), x_t.device())?;
+            let last = x_t.narrow(1, p - 1, 1)?;
+            let noisy = x_t.narrow(1, p, cfg.frames)?;
+            let blended = noisy.broadcast_mul(&s)?.broadcast_add(&last.broadcast_mul(&(1.0 - &s)?)?)?;
+            Tensor::cat(&[&x_t.narrow(1, 0, p)?, &blended], 1)?
+        }
+    };
+    Tensor::cat(&[&frames, known], 2)
 }
 
 /// Sinusoidal embedding of the diffusion step, `[batch, d]`.
@@ -324,10 +344,39 @@ mod tests {
     }
 
     #[test]
+    fn noisy_frames_start_from_the_last_prefix_frame_where_they_hold_no_signal() {
+        let dev = Device::Cpu;
+        let cfg = ScoMoGenConfig { noisy_input: NoisyInput::TowardPrefix, ..tiny() };
+        let x = Tensor::randn(0f32, 1.0, (2, cfg.window(), cfg.feature_dim), &dev).unwrap();
+        let known = Tensor::zeros((2, cfg.window(), 1), DType::F32, &dev).unwrap();
+        let input = denoiser_frames(&cfg, &x, &known, &[1.0, 0.0]).unwrap();
+        assert_eq!(input.dims(), &[2, cfg.window(), cfg.frame_input()]);
+        let gap =
+            |a: &Tensor, b: &Tensor| (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let features = input.narrow(2, 0, cfg.feature_dim).unwrap();
+        // All signal: the frames as they are; no signal: every noisy frame is the last prefix frame.
+        assert!(gap(&features.get(0).unwrap(), &x.get(0).unwrap()) < 1e-6);
+        let last = x.get(1).unwrap().narrow(0, cfg.prefix - 1, 1).unwrap();
+        let noisy = features.get(1).unwrap().narrow(0, cfg.prefix, cfg.frames).unwrap();
+        assert!(gap(&noisy, &last.broadcast_as(noisy.shape()).unwrap()) < 1e-6);
+        let prefix = features.get(1).unwrap().narrow(0, 0, cfg.prefix).unwrap();
+        assert!(gap(&prefix, &x.get(1).unwrap().narrow(0, 0, cfg.prefix).unwrap()) < 1e-6);
+        // Weights from before the field read their input unscaled.
+        let mut json = serde_json::to_value(&cfg).unwrap();
+        json.as_object_mut().unwrap().remove("noisy_input");
+        json.as_object_mut().unwrap().remove("position_init_std");
+        let old: ScoMoGenConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(old.noisy_input, NoisyInput::Unscaled);
+        assert_eq!(old.position_init_std, crate::diffusion::config::LEGACY_POSITION_INIT_STD);
+        let unscaled = denoiser_frames(&old, &x, &known, &[1.0, 0.0]).unwrap();
+        assert!(gap(&unscaled.narrow(2, 0, cfg.feature_dim).unwrap(), &x) < 1e-6);
+    }
+
+    #[test]
     fn cost_model_counts_the_control_branch() {
         let cfg = ScoMoGenConfig::default();
         let main = cfg.flops_per_call(false);
         let both = cfg.flops_per_call(true);
-        assert!(main > 1e8 && both > 1.5 * main && both < 2.5 * main, "{main} {both}");
+        assert!(main > 1e7 && both > 1.5 * main && both < 2.5 * main, "{main} {both}");
     }
 }

@@ -16,7 +16,7 @@ use crate::diffusion::config::ScoMoGenConfig;
 use crate::diffusion::guidance;
 use crate::diffusion::layout::CONTROL_DIM;
 use crate::diffusion::layout::{MODEL_NAME, hint_input, token_labels};
-use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, timestep_embedding};
+use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, denoiser_frames, timestep_embedding};
 use crate::diffusion::schedule::NoiseSchedule;
 use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats, ROOT_LIN_VEL};
 use crate::nn::{ModelFile, ModelFileError, NoiseRng};
@@ -500,12 +500,11 @@ impl Sampler {
         let model = Arc::clone(&self.model);
         let cfg = &model.config;
         let (t, ab) = self.steps[self.next];
-        let frames = Tensor::cat(&[&self.with_prefix(&self.x_t)?, &self.known], 2)?;
+        let frames = denoiser_frames(cfg, &self.with_prefix(&self.x_t)?, &self.known, &[ab as f32])?;
         let time = timestep_embedding(&[t], cfg.d_model, &model.device)?;
         let pass = |hints: Option<&Tensor>| {
-            model
-                .denoiser
-                .forward(&DenoiserInput { frames: &frames, time: &time, labels: &self.labels, hints }, Mode::Infer)
+            let input = DenoiserInput { frames: &frames, time: &time, labels: &self.labels, hints };
+            model.denoiser.forward(&input, Mode::Infer)
         };
         let mut x0 = pass(model.has_control().then_some(&self.hints))?;
         if let SamplerKind::Paper { cfg_scale } = self.guidance.sampler

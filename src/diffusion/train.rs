@@ -17,7 +17,9 @@ use crate::diffusion::layout::{
     CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
     MASK_LEFT, MASK_PELVIS, MASK_RIGHT, MODEL_NAME, hint_input, token_labels,
 };
-use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, control_copy_name, timestep_embedding};
+use crate::diffusion::model::{
+    DTYPE, Denoiser, DenoiserInput, Mode, control_copy_name, denoiser_frames, timestep_embedding,
+};
 use crate::diffusion::schedule::NoiseSchedule;
 use crate::learn::{
     AdamW, AdamWParams, CheckpointMeta, LearnError, LossLog, Progress, resume_or_start, save_checkpoint,
@@ -216,7 +218,9 @@ impl<'a> BatchMaker<'a> {
         let (l, fdim) = (cfg.window(), FEATURE_DIM);
         let b = windows.len();
         let mut clean = Vec::with_capacity(b * l * fdim);
-        let mut noisy = Vec::with_capacity(b * l * cfg.frame_input());
+        let mut noisy = Vec::with_capacity(b * l * fdim);
+        let mut known = Vec::with_capacity(b * l);
+        let mut alpha_bar = Vec::with_capacity(b);
         let mut steps = Vec::with_capacity(b);
         let mut labels = Vec::with_capacity(b * cfg.tokens());
         let mut hints = Vec::with_capacity(b * l * cfg.hint_input());
@@ -235,14 +239,14 @@ impl<'a> BatchMaker<'a> {
                 clean.extend_from_slice(row);
                 if f < cfg.prefix {
                     noisy.extend_from_slice(row);
-                    noisy.push(1.0);
                 } else {
                     noisy.extend(row.iter().map(|v| sa * v + sn * rng.standard_normal()));
-                    noisy.push(0.0);
                 }
+                known.push((f < cfg.prefix) as u8 as f32);
                 contacts.extend_from_slice(&raw[f * fdim + FOOT_CONTACT.start..f * fdim + FOOT_CONTACT.end]);
             }
             steps.push(t as f32);
+            alpha_bar.push(ab);
             labels.extend(token_labels(cfg, self.data.window_labels(w)));
             let (controls, mut mask) = self.data.window_controls(w);
             if augment {
@@ -271,7 +275,12 @@ impl<'a> BatchMaker<'a> {
         let dev = &self.device;
         Ok(Batch {
             clean: Tensor::from_vec(clean, (b, l, fdim), dev)?,
-            noisy: Tensor::from_vec(noisy, (b, l, cfg.frame_input()), dev)?,
+            noisy: denoiser_frames(
+                cfg,
+                &Tensor::from_vec(noisy, (b, l, fdim), dev)?,
+                &Tensor::from_vec(known, (b, l, 1), dev)?,
+                &alpha_bar,
+            )?,
             time: timestep_embedding(&steps, cfg.d_model, dev)?,
             labels: Tensor::from_vec(labels, (b, cfg.tokens()), dev)?,
             hints: Tensor::from_vec(hints, (b, l, cfg.hint_input()), dev)?,

@@ -6,6 +6,12 @@
 //! - **Accelerations** of the pelvis, the head and the wrists: second differences of world positions
 //!   times fps squared (m/s^2), 95th percentile and maximum over every frame. Real CMU walks: about
 //!   5-11 (p95) and under 17 (max) for the pelvis.
+//! - **Planted while walking** (gait): of the frames whose pelvis moves faster than
+//!   [`WALKING_SPEED`], the share with a foot planted: a foot joint below the corpus's contact
+//!   height above the floor and slower than its contact speed
+//!   ([`crate::motion::features::CONTACT_HEIGHT`], [`crate::motion::features::CONTACT_SPEED`]).
+//!   Walking puts a foot down in almost every frame; feet that glide with the body (a shuffle) or
+//!   float (random weights) do not, so this is the gait measure that foot skating is not.
 //! - **Pelvis jumps**: frames whose pelvis moves more than [`PELVIS_JUMP_M`] vertically from the frame before.
 //! - **Feet below the floor** (the lowest foot joint more than [`FOOT_BELOW_M`] under its standing
 //!   height) and **floating** (both feet more than [`FOOT_FLOAT_M`] above it), as shares of frames.
@@ -23,6 +29,7 @@ use super::realism::{RealismReference, realism_features};
 use crate::diffusion::autoregress::WalkResult;
 use crate::diffusion::plan::{HandAnchor, PelvisAnchor};
 use crate::motion::ActionLabel;
+use crate::motion::features::{CONTACT_HEIGHT, CONTACT_SPEED};
 use crate::motion::metrics::foot_skating_ratio;
 use crate::skeleton::limits::limit_violations;
 use crate::skeleton::{
@@ -36,6 +43,8 @@ pub const PELVIS_JUMP_M: f32 = 0.03;
 pub const FOOT_BELOW_M: f32 = 0.03;
 /// Both feet this far above their standing height float (m).
 pub const FOOT_FLOAT_M: f32 = 0.05;
+/// A pelvis moving faster than this horizontally counts as walking for the planted-foot measure (m/s).
+pub const WALKING_SPEED: f32 = 0.5;
 /// A joint beyond its limit by more than this counts (rad), as in the corpus checks.
 pub const LIMIT_TOLERANCE: f32 = 0.05;
 /// Frames on each side of a hand anchor where the clean-up is expected to move the arm.
@@ -50,6 +59,11 @@ pub struct MotionQuality {
     pub frames: usize,
     /// Share of frames in which a grounded foot skates, clips weighted by their frames (0 to 1).
     pub foot_skating_ratio: f64,
+    /// Of the frames whose pelvis moves faster than [`WALKING_SPEED`], the share with a foot planted
+    /// (0 to 1; see the module docs); `None` when no frame walks.
+    pub planted_while_walking_ratio: Option<f64>,
+    /// Frames whose pelvis moves faster than [`WALKING_SPEED`].
+    pub walking_frames: usize,
     /// 95th percentile of the pelvis acceleration over the frames (m/s^2).
     pub pelvis_accel_p95_ms2: f64,
     /// Largest pelvis acceleration (m/s^2).
@@ -118,6 +132,8 @@ pub struct QualityInput<'a> {
 pub struct QualityAccumulator {
     frames: usize,
     skating_frames: f64,
+    walking: usize,
+    planted: usize,
     pelvis_acc: Vec<f32>,
     head_acc: Vec<f32>,
     wrist_acc: Vec<f32>,
@@ -161,6 +177,8 @@ impl QualityAccumulator {
         }
         let pos = world_positions(&skeleton, input.poses);
         let at = |f: usize, j: usize| pos[f * JOINT_COUNT + j];
+        // The standing pose stands on y = 0: its foot joints' heights are those of planted feet.
+        let rest = skeleton.forward_kinematics(&standing_pose(&skeleton)).positions;
         self.frames += n;
         self.skating_frames += foot_skating_ratio(&pos, input.fps, input.floor_y) as f64 * n as f64;
         let fps2 = input.fps * input.fps;
@@ -171,9 +189,19 @@ impl QualityAccumulator {
             self.wrist_acc.push(acc(LEFT_WRIST));
             self.wrist_acc.push(acc(RIGHT_WRIST));
         }
+        for f in 1..n {
+            let planar = |j: usize| (at(f, j) - at(f - 1, j)).with_y(0.0).length() * input.fps;
+            if planar(PELVIS) <= WALKING_SPEED {
+                continue;
+            }
+            self.walking += 1;
+            let planted = FOOT_JOINTS
+                .iter()
+                .zip([0, 1, 0, 1])
+                .any(|(&j, k)| at(f, j).y - input.floor_y < CONTACT_HEIGHT[k] && planar(j) < CONTACT_SPEED);
+            self.planted += planted as usize;
+        }
         self.pelvis_jumps += (1..n).filter(|&f| (at(f, PELVIS).y - at(f - 1, PELVIS).y).abs() > PELVIS_JUMP_M).count();
-        // The standing pose stands on y = 0: its foot joints' heights are those of planted feet.
-        let rest = skeleton.forward_kinematics(&standing_pose(&skeleton)).positions;
         for f in 0..n {
             let lift = FOOT_JOINTS.map(|j| at(f, j).y - input.floor_y - rest[j].y);
             if lift.iter().any(|d| *d < -FOOT_BELOW_M) {
@@ -232,6 +260,8 @@ impl QualityAccumulator {
         MotionQuality {
             frames: self.frames,
             foot_skating_ratio: r(self.skating_frames / frames, 4),
+            planted_while_walking_ratio: (self.walking > 0).then(|| r(self.planted as f64 / self.walking as f64, 4)),
+            walking_frames: self.walking,
             pelvis_accel_p95_ms2: r(percentile(&mut self.pelvis_acc, 0.95), 2),
             pelvis_accel_max_ms2: r(percentile(&mut self.pelvis_acc, 1.0), 2),
             head_accel_p95_ms2: r(percentile(&mut self.head_acc, 0.95), 2),
@@ -364,6 +394,11 @@ mod tests {
         // Frame 10 is 10 cm from its waypoint (0.40 vs 0.50 m along z).
         assert!((smooth.waypoint_error_m.unwrap() - 0.1).abs() < 1e-3);
         assert!(smooth.cleanup_displacement_mean_m.is_none());
+        // 1.2 m/s with the feet gliding along: walking in every frame, never a foot planted.
+        assert_eq!(smooth.walking_frames, 59);
+        assert_eq!(smooth.planted_while_walking_ratio, Some(0.0));
+        let standing = measure(&vec![walk(1, None)[0].clone(); 30], None);
+        assert_eq!((standing.walking_frames, standing.planted_while_walking_ratio), (0, None));
         let popped = measure(&walk(60, Some(30)), None);
         assert_eq!(popped.pelvis_jump_frames, 2, "up and down again");
         assert!(popped.pelvis_accel_max_ms2 > 100.0);

@@ -25,6 +25,13 @@ pub struct CorpusBuildArgs {
     /// Minutes of sit-down / stand-up episodes.
     #[arg(long, default_value_t = 20.0)]
     sit_minutes: f32,
+    /// Frames the model generates per training window (after the 20-frame prefix): 160 for the
+    /// shipped SCoMoGen, 40 for the gait recipe (docs/MODELS.md).
+    #[arg(long, default_value_t = 160)]
+    window_frames: usize,
+    /// Frames between successive window starts.
+    #[arg(long, default_value_t = 30)]
+    window_stride: usize,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -36,6 +43,8 @@ pub fn build(a: CorpusBuildArgs) -> Result<(), String> {
     opts.locomotion_minutes = a.locomotion_minutes;
     opts.pick_place_minutes = a.pick_place_minutes;
     opts.sit_minutes = a.sit_minutes;
+    opts.spec.frames = a.window_frames;
+    opts.spec.stride = a.window_stride.max(1);
     let summary = build_corpus(&opts, &a.out).map_err(|e| e.to_string())?;
     let text = serde_json::to_string(&summary).map_err(|e| e.to_string())?;
     if a.json {

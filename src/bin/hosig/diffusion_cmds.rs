@@ -51,6 +51,9 @@ pub struct TrainScomogenArgs {
     /// Start the stage's variables from this model file (fine-tuning) instead of fresh ones.
     #[arg(long)]
     init: Option<PathBuf>,
+    /// Weight of the foot-contact loss on the velocity features (0 turns it off).
+    #[arg(long)]
+    foot_weight: Option<f32>,
     /// Weight of the leg kinematics loss (0 turns it off).
     #[arg(long)]
     leg_weight: Option<f32>,
@@ -79,6 +82,9 @@ pub fn train_scomogen(a: TrainScomogenArgs) -> Result<(), String> {
     }
     if let Some(lr) = a.lr {
         tc.lr = lr;
+    }
+    if let Some(w) = a.foot_weight {
+        tc.foot_weight = w;
     }
     if let Some(w) = a.leg_weight {
         tc.leg_weight = w;
@@ -220,7 +226,7 @@ pub struct MotionEvalArgs {
     /// Model weights, or `random`.
     #[arg(long, default_value = "assets/models/scomogen.safetensors")]
     model: PathBuf,
-    /// Corpus (for the held-out hand-anchor windows); without it only paths are measured.
+    /// Corpus (for the held-out hand-anchor and walking windows); without it only paths are measured.
     #[arg(long)]
     corpus: Option<PathBuf>,
     /// Evaluation-seed scenes to walk through.
@@ -232,27 +238,34 @@ pub struct MotionEvalArgs {
     /// Held-out grasp windows.
     #[arg(long, default_value_t = 100)]
     hands: usize,
+    /// Held-out walking windows sampled from their real prefix for the gait measures.
+    #[arg(long, default_value_t = 100)]
+    walks: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     #[arg(long)]
     json: bool,
 }
 
+/// Every how many held-out walking windows one is sampled (neighbours overlap by most of their frames).
+const GAIT_STRIDE: usize = 4;
+
 pub fn motion_eval(a: MotionEvalArgs) -> Result<(), String> {
     single_threaded_candle();
-    use bevy_hosig::diffusion::evaluate::{evaluate_hand_anchors, evaluate_paths};
+    use bevy_hosig::diffusion::evaluate::{evaluate_hand_anchors, evaluate_paths, evaluate_walk_windows};
     let model = load_scomogen(&a.model)?;
     let reference = realism_reference();
     let paths =
         evaluate_paths(model.clone(), a.scenes, a.paths, a.seed, reference.as_ref()).map_err(|e| e.to_string())?;
-    let hands = match &a.corpus {
-        Some(c) => Some(
-            evaluate_hand_anchors(model, c, a.hands, TrainConfig::new(Stage::Main).holdout_every)
-                .map_err(|e| e.to_string())?,
+    let holdout = TrainConfig::new(Stage::Main).holdout_every;
+    let (hands, gait) = match &a.corpus {
+        Some(c) => (
+            Some(evaluate_hand_anchors(model.clone(), c, a.hands, holdout).map_err(|e| e.to_string())?),
+            Some(evaluate_walk_windows(model, c, a.walks, GAIT_STRIDE, holdout).map_err(|e| e.to_string())?),
         ),
-        None => None,
+        None => (None, None),
     };
-    let report = json!({ "paths": paths, "hands": hands });
+    let report = json!({ "paths": paths, "hands": hands, "gait": gait });
     if a.json {
         println!("{report}");
     } else {
