@@ -17,7 +17,7 @@ use crate::motion::looping::LoopedClip;
 use crate::motion::{ActionLabel, FPS, MotionClip};
 use crate::skeleton::{Pose, Skeleton};
 
-/// Frames generated per idle period: eight segments of the shipped model (10.7 s).
+/// Frames generated per idle period: two segments of the shipped model (10.7 s).
 pub const IDLE_FRAMES: usize = 320;
 /// Frames before the pelvis is held: time to stop walking.
 pub const IDLE_SETTLE_FRAMES: usize = 30;

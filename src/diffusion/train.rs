@@ -80,6 +80,10 @@ pub struct TrainConfig {
     pub control_weight: f32,
     /// Every `holdout_every`-th clip is held out for validation (and the quality report).
     pub holdout_every: usize,
+    /// Diffusion steps are drawn from `min_noise_step..` (0: all). Hints matter where the noise
+    /// hides the motion: at low noise the noisy frames already carry the hinted path, so the
+    /// control loss is met with the control branch doing nothing.
+    pub min_noise_step: usize,
     /// A model file whose tensors start the trained variables (fine-tuning; ignored on resume): every
     /// variable the stage trains must be in it, with its shape, and its config must be the run's.
     #[serde(default)]
@@ -110,6 +114,7 @@ impl TrainConfig {
             leg_contact_weight: 0.0,
             control_weight: 1.0,
             holdout_every: 20,
+            min_noise_step: 0,
             init: None,
         }
     }
@@ -199,16 +204,19 @@ struct BatchMaker<'a> {
     data: &'a CorpusData,
     normalized: Vec<f32>,
     schedule: NoiseSchedule,
+    min_step: usize,
     device: Device,
 }
 
 impl<'a> BatchMaker<'a> {
-    fn new(cfg: &'a ScoMoGenConfig, data: &'a CorpusData) -> Self {
+    fn new(cfg: &'a ScoMoGenConfig, data: &'a CorpusData, min_step: usize) -> Self {
         let mut normalized = data.features.clone();
         for frame in normalized.chunks_exact_mut(FEATURE_DIM) {
             data.stats.normalize(frame);
         }
-        Self { cfg, data, normalized, schedule: NoiseSchedule::cosine(cfg.diffusion_steps), device: Device::Cpu }
+        let schedule = NoiseSchedule::cosine(cfg.diffusion_steps);
+        let min_step = min_step.min(schedule.steps() - 1);
+        Self { cfg, data, normalized, schedule, min_step, device: Device::Cpu }
     }
 
     /// A batch of `windows` with noise levels and noise from `rng`. `augment` drops hint groups at
@@ -231,7 +239,7 @@ impl<'a> BatchMaker<'a> {
             let first = self.data.manifest.clips[w.clip as usize].frame_offset + w.start as usize;
             let x0 = &self.normalized[first * fdim..(first + l) * fdim];
             let raw = self.data.window_features(w);
-            let t = rng.below(self.schedule.steps());
+            let t = self.min_step + rng.below(self.schedule.steps() - self.min_step);
             let ab = self.schedule.alpha_bar[t];
             let (sa, sn) = (ab.sqrt(), (1.0 - ab).sqrt());
             for f in 0..l {
@@ -504,7 +512,7 @@ pub fn train(
         return Err(TrainError::Invalid("the corpus has no training windows".into()));
     }
     let device = Device::Cpu;
-    let maker = BatchMaker::new(cfg, &data);
+    let maker = BatchMaker::new(cfg, &data, tc.min_noise_step);
     let stats = StatTensors::new(&data.stats, &device)?;
 
     // Variables: stage 1 trains `main.*`; stage 2 holds the stage-1 weights as constants and trains `control.*`.

@@ -51,6 +51,9 @@ pub struct TrainScomogenArgs {
     /// Start the stage's variables from this model file (fine-tuning) instead of fresh ones.
     #[arg(long)]
     init: Option<PathBuf>,
+    /// Train on diffusion steps from this one up (0: all; see `TrainConfig::min_noise_step`).
+    #[arg(long)]
+    min_noise_step: Option<usize>,
     /// Weight of the foot-contact loss on the velocity features (0 turns it off).
     #[arg(long)]
     foot_weight: Option<f32>,
@@ -82,6 +85,9 @@ pub fn train_scomogen(a: TrainScomogenArgs) -> Result<(), String> {
     }
     if let Some(lr) = a.lr {
         tc.lr = lr;
+    }
+    if let Some(t) = a.min_noise_step {
+        tc.min_noise_step = t;
     }
     if let Some(w) = a.foot_weight {
         tc.foot_weight = w;
