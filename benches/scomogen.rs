@@ -155,7 +155,7 @@ fn main() {
     // The budget is for 5 s of motion, however many segments that takes.
     let per_5s = 150usize.div_ceil(cfg.frames);
     println!(
-        "5 s of motion = {per_5s} segments: {:.1} ms with guidance ({:.1} ms without)",
+        "5 s of motion = {per_5s} segment(s): {:.1} ms with guidance ({:.1} ms without)",
         per_5s as f64 * segment_ms,
         per_5s as f64 * unguided_ms
     );

@@ -14,8 +14,9 @@ pub const HINT_GROUPS: usize = 3;
 #[serde(rename_all = "snake_case")]
 pub enum NoisyInput {
     /// As they are (the weights shipped before 2026-12-20). At high noise a generated token is a
-    /// projection of pure noise, and measured, the first generated frame ignored the prefix: it
-    /// left the prefix' foot positions by up to 0.9 m (docs/MODELS.md, "Why the feet skate").
+    /// projection of pure noise, and measured, the first generated frame ignored the prefix: the
+    /// left foot's lead over the right went from 0.83 m to -0.13 m between the last prefix frame
+    /// and the first generated one (docs/MODELS.md, "Why it did not step").
     #[default]
     Unscaled,
     /// `s x_t + (1 - s) p` with `s = sqrt(alpha_bar)` and `p` the last prefix frame: where the

@@ -12,9 +12,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::corpus::windows::CorpusData;
+use crate::corpus::windows::{CorpusData, Window};
 use crate::diffusion::autoregress::{WalkOptions, features_to_poses, walk_along};
 use crate::diffusion::cleanup::reach_hand_anchors;
+use crate::diffusion::config::ScoMoGenConfig;
 use crate::diffusion::layout::{CONTROL_DIM, MASK_LEFT, MASK_RIGHT, hand_control, hand_mask};
 use crate::diffusion::plan::HandAnchor;
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, SegmentRequest};
@@ -197,6 +198,24 @@ pub struct GaitReport {
     pub ground_truth_first_step_m: f32,
 }
 
+/// The request that samples corpus window `w` from its real prefix with its own hints and labels.
+fn window_request(data: &CorpusData, w: &Window, cfg: &ScoMoGenConfig, seed: u64) -> SegmentRequest {
+    let (controls, mask) = data.window_controls(w);
+    SegmentRequest {
+        prefix: data.window_features(w)[..cfg.prefix * FEATURE_DIM].to_vec(),
+        labels: data
+            .window_labels(w)
+            .iter()
+            .map(|l| ActionLabel::from_index(*l as usize).unwrap_or_default())
+            .collect(),
+        controls,
+        mask,
+        scene_points: Vec::new(),
+        seed,
+        guidance: GuidanceConfig::default(),
+    }
+}
+
 fn stride_and_first_step(pos: &[Vec3], prefix: usize) -> (f32, f32) {
     use crate::skeleton::{JOINT_COUNT, LEFT_FOOT, RIGHT_FOOT};
     let n = pos.len() / JOINT_COUNT;
@@ -204,7 +223,8 @@ fn stride_and_first_step(pos: &[Vec3], prefix: usize) -> (f32, f32) {
     let mut gap: Vec<f32> = (prefix..n).map(|f| (at(f, LEFT_FOOT) - at(f, RIGHT_FOOT)).with_y(0.0).length()).collect();
     gap.sort_by(f32::total_cmp);
     let spread = gap[gap.len() * 9 / 10] - gap[gap.len() / 10];
-    let step = [LEFT_FOOT, RIGHT_FOOT].iter().map(|&j| at(prefix, j).distance(at(prefix - 1, j))).sum::<f32>() / 2.0;
+    let before = prefix.saturating_sub(1);
+    let step = [LEFT_FOOT, RIGHT_FOOT].iter().map(|&j| at(prefix, j).distance(at(before, j))).sum::<f32>() / 2.0;
     (spread, step)
 }
 
@@ -232,18 +252,8 @@ pub fn evaluate_walk_windows(
         }
         windows += 1;
         let raw = data.window_features(w);
-        let labels: Vec<ActionLabel> =
-            data.window_labels(w).iter().map(|l| ActionLabel::from_index(*l as usize).unwrap_or_default()).collect();
-        let (controls, mask) = data.window_controls(w);
-        let req = SegmentRequest {
-            prefix: raw[..cfg.prefix * FEATURE_DIM].to_vec(),
-            labels: labels.clone(),
-            controls,
-            mask,
-            scene_points: Vec::new(),
-            seed: windows as u64,
-            guidance: GuidanceConfig::default(),
-        };
+        let req = window_request(&data, w, cfg, windows as u64);
+        let labels = req.labels.clone();
         let seg = Sampler::new(model.clone(), req)?.run_to_end()?;
         for (k, (features, acc)) in [(&seg.features[..], &mut network), (raw, &mut truth)].into_iter().enumerate() {
             let poses = features_to_poses(features, RootState::default(), &skeleton);
@@ -318,19 +328,7 @@ pub fn evaluate_hand_anchors(
             continue;
         }
         windows += 1;
-        let raw = data.window_features(w);
-        let labels =
-            data.window_labels(w).iter().map(|l| ActionLabel::from_index(*l as usize).unwrap_or_default()).collect();
-        let req = SegmentRequest {
-            prefix: raw[..cfg.prefix * FEATURE_DIM].to_vec(),
-            labels,
-            controls: controls.clone(),
-            mask: mask.clone(),
-            scene_points: Vec::new(),
-            seed: windows as u64,
-            guidance: GuidanceConfig::default(),
-        };
-        let seg = Sampler::new(model.clone(), req)?.run_to_end()?;
+        let seg = Sampler::new(model.clone(), window_request(&data, w, cfg, windows as u64))?.run_to_end()?;
         let poses = features_to_poses(&seg.features, RootState::default(), &skeleton);
         // The played poses: the same, with the arms bent onto this window's hand anchors.
         let anchors: Vec<HandAnchor> = mask
