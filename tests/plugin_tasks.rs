@@ -800,7 +800,7 @@ fn loaded_models(app: &mut App) -> &HosigModels {
     assert!(loaded, "the models finish loading");
     let models = app.world().resource::<HosigModels>();
     let motion = models.motion.ready().unwrap_or_else(|| panic!("{:?}", models.motion.problem()));
-    assert!(motion.has_control());
+    assert!(motion.takes_hints());
     models
 }
 

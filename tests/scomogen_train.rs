@@ -68,7 +68,7 @@ fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
     assert!(model_out.is_file());
 
     let model = Arc::new(ScoMoGen::load(&model_out).unwrap());
-    assert!(model.has_control());
+    assert!(model.takes_hints());
     let data = CorpusData::load(&corpus).unwrap();
     let w = data.manifest.windows[0];
     let raw = data.window_features(&w);

@@ -26,6 +26,22 @@ pub enum NoisyInput {
     TowardPrefix,
 }
 
+/// Where the hints (pelvis waypoints, wrist anchors) enter the denoiser.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HintEntry {
+    /// The paper's ControlNet: a trainable copy of the main branch, fed the hints, trained in a
+    /// second stage with the main branch frozen, its blocks' outputs added through zero-initialised
+    /// layers. Measured on our budget (1,500 steps), it learned nothing: scaling every pelvis hint of
+    /// a held-out window by 0 or 2 moved the generated pelvis by 1 cm (docs/MODELS.md, "The control
+    /// branch that did not steer").
+    #[default]
+    ControlBranch,
+    /// A hint encoder in the main branch, added to each token's embedding and trained with the rest
+    /// of the denoiser in one stage, hint groups dropped at random so it also runs without them.
+    Main,
+}
+
 /// The position embedding's initial deviation of the shipped weights (and of files without the field).
 pub const LEGACY_POSITION_INIT_STD: f32 = 0.02;
 
@@ -71,6 +87,9 @@ pub struct ScoMoGenConfig {
     /// the label embedding's scale, so a token knows where it is before its frames carry signal.
     #[serde(default = "legacy_position_init_std")]
     pub position_init_std: f32,
+    /// Where the hints enter (files without the field: [`HintEntry::ControlBranch`]).
+    #[serde(default)]
+    pub hint_entry: HintEntry,
 }
 
 impl Default for ScoMoGenConfig {
@@ -91,6 +110,7 @@ impl Default for ScoMoGenConfig {
             hint_position_scale: 2.0,
             noisy_input: NoisyInput::Unscaled,
             position_init_std: LEGACY_POSITION_INIT_STD,
+            hint_entry: HintEntry::ControlBranch,
         }
     }
 }
@@ -111,9 +131,14 @@ impl ScoMoGenConfig {
         self.feature_dim + 1
     }
 
-    /// Values per frame entering the hint encoder: controls plus one mask per group.
+    /// Values per frame entering the hint encoder: controls plus one mask per group (and with
+    /// [`HintEntry::Main`] the dense pelvis path, [`crate::diffusion::layout::pelvis_path`]).
     pub fn hint_input(&self) -> usize {
-        self.control_dim + HINT_GROUPS
+        let path = match self.hint_entry {
+            HintEntry::Main => crate::diffusion::layout::PELVIS_PATH_DIM,
+            HintEntry::ControlBranch => 0,
+        };
+        self.control_dim + HINT_GROUPS + path
     }
 
     /// Checks the invariants the model relies on.
@@ -141,20 +166,23 @@ impl ScoMoGenConfig {
         Ok(())
     }
 
-    /// Multiply-adds x 2 of one denoiser call of one branch at batch 1 (the cost model in docs/MODELS.md).
-    pub fn flops_per_call(&self, with_control: bool) -> f64 {
+    /// Multiply-adds x 2 of one denoiser call at batch 1 (the cost model in docs/MODELS.md), with the
+    /// hint path when `with_hints` (the control branch, or the main branch's hint encoder).
+    pub fn flops_per_call(&self, with_hints: bool) -> f64 {
         let t = self.tokens() as f64;
         let d = self.d_model as f64;
         let k = self.frames_per_token as f64;
         let layer = t * (4.0 * d * d + 2.0 * d * self.ff as f64) + 2.0 * t * t * d;
         let main =
             t * k * self.frame_input() as f64 * d + self.layers as f64 * layer + t * d * k * self.feature_dim as f64;
-        let control = if with_control {
-            t * k * (self.frame_input() + self.hint_input()) as f64 * d
-                + t * d * d
-                + self.layers as f64 * (layer + t * d * d)
-        } else {
-            0.0
+        let control = match (with_hints, self.hint_entry) {
+            (false, _) => 0.0,
+            (true, HintEntry::Main) => t * k * self.hint_input() as f64 * d + t * d * d,
+            (true, HintEntry::ControlBranch) => {
+                t * k * (self.frame_input() + self.hint_input()) as f64 * d
+                    + t * d * d
+                    + self.layers as f64 * (layer + t * d * d)
+            }
         };
         2.0 * (main + control)
     }

@@ -16,8 +16,10 @@ use crate::corpus::windows::{CorpusData, Window};
 use crate::diffusion::autoregress::{WalkOptions, features_to_poses, walk_along};
 use crate::diffusion::cleanup::reach_hand_anchors;
 use crate::diffusion::config::ScoMoGenConfig;
-use crate::diffusion::layout::{CONTROL_DIM, MASK_LEFT, MASK_RIGHT, hand_control, hand_mask};
-use crate::diffusion::plan::HandAnchor;
+use crate::diffusion::layout::{
+    CONTROL_DIM, CONTROL_PELVIS, MASK_LEFT, MASK_PELVIS, MASK_RIGHT, hand_control, hand_mask,
+};
+use crate::diffusion::plan::{HandAnchor, PelvisAnchor};
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, SegmentRequest};
 use crate::diffusion::train::split_windows;
 use crate::eval::motion_quality::{
@@ -182,8 +184,14 @@ pub fn evaluate_paths(
 pub struct GaitReport {
     /// Windows sampled: held-out windows labelled walk or turn throughout, every `stride`-th of them.
     pub windows: usize,
-    /// The network's generated frames (after guidance, before the clean-up).
+    /// The network's generated frames (after guidance, before the clean-up). Its
+    /// `waypoint_error_m` is the pelvis's horizontal distance from its hints at the hinted frames.
     pub network: MotionQuality,
+    /// The same windows sampled with their hints but no guidance: what the control branch earns.
+    pub unguided: MotionQuality,
+    /// The same windows sampled with every hint removed (mask 0, so no guidance either): what the
+    /// network does from the prefix and labels alone.
+    pub unhinted: MotionQuality,
     /// The ground truth's generated frames: what the same prefixes were followed by.
     pub ground_truth: MotionQuality,
     /// Mean stride, the network's: the spread (90th less 10th percentile) of the horizontal
@@ -196,6 +204,15 @@ pub struct GaitReport {
     pub network_first_step_m: f32,
     /// The same of the ground truth (m).
     pub ground_truth_first_step_m: f32,
+    /// Mean horizontal distance the pelvis travels over each window's generated frames, the
+    /// network's with its hints (m): the pace it walks at.
+    pub network_travel_m: f32,
+    /// The same, sampled with hints and no guidance (m).
+    pub unguided_travel_m: f32,
+    /// The same, sampled without hints (m).
+    pub unhinted_travel_m: f32,
+    /// The same of the ground truth (m).
+    pub ground_truth_travel_m: f32,
 }
 
 /// The request that samples corpus window `w` from its real prefix with its own hints and labels.
@@ -241,8 +258,8 @@ pub fn evaluate_walk_windows(
     let skeleton = Skeleton::canonical();
     let (_, held_out) = split_windows(&data, holdout_every);
     let cfg = &model.config;
-    let (mut network, mut truth) = (QualityAccumulator::default(), QualityAccumulator::default());
-    let (mut strides, mut steps) = ([0.0f32; 2], [0.0f32; 2]);
+    let mut acc: [QualityAccumulator; 4] = Default::default();
+    let (mut strides, mut steps, mut travel) = ([0.0f32; 4], [0.0f32; 4], [0.0f32; 4]);
     let mut windows = 0;
     let walking =
         |l: &u8| matches!(ActionLabel::from_index(*l as usize), Some(ActionLabel::Walk) | Some(ActionLabel::Turn));
@@ -254,32 +271,54 @@ pub fn evaluate_walk_windows(
         let raw = data.window_features(w);
         let req = window_request(&data, w, cfg, windows as u64);
         let labels = req.labels.clone();
+        let anchors: Vec<PelvisAnchor> = (cfg.prefix..req.mask.len())
+            .filter(|&f| req.mask[f] & MASK_PELVIS != 0)
+            .map(|f| PelvisAnchor {
+                frame: f - cfg.prefix,
+                position: Vec3::from_slice(&req.controls[f * CONTROL_DIM + CONTROL_PELVIS.start..][..3]),
+            })
+            .collect();
+        let unguided_req = SegmentRequest { guidance: GuidanceConfig::off(), ..req.clone() };
+        let unhinted_req = SegmentRequest { mask: vec![0; req.mask.len()], ..req.clone() };
         let seg = Sampler::new(model.clone(), req)?.run_to_end()?;
-        for (k, (features, acc)) in [(&seg.features[..], &mut network), (raw, &mut truth)].into_iter().enumerate() {
+        let unguided = Sampler::new(model.clone(), unguided_req)?.run_to_end()?;
+        let unhinted = Sampler::new(model.clone(), unhinted_req)?.run_to_end()?;
+        let sampled = [&seg.features[..], &unguided.features[..], &unhinted.features[..], raw];
+        for (k, features) in sampled.into_iter().enumerate() {
             let poses = features_to_poses(features, RootState::default(), &skeleton);
-            let (stride, step) = stride_and_first_step(&world_positions(&skeleton, &poses), cfg.prefix);
+            let pos = world_positions(&skeleton, &poses);
+            let (stride, step) = stride_and_first_step(&pos, cfg.prefix);
             strides[k] += stride;
             steps[k] += step;
-            acc.add(&QualityInput {
+            let pelvis = |f: usize| pos[f * crate::skeleton::JOINT_COUNT + crate::skeleton::PELVIS].with_y(0.0);
+            travel[k] += pelvis(poses.len() - 1).distance(pelvis(cfg.prefix - 1));
+            acc[k].add(&QualityInput {
                 poses: &poses[cfg.prefix..],
                 fps: crate::motion::FPS,
                 floor_y: 0.0,
                 labels: Some(&labels[cfg.prefix..]),
-                pelvis_anchors: &[],
+                pelvis_anchors: &anchors,
                 hand_anchors: &[],
                 network: None,
             });
         }
     }
     let n = windows.max(1) as f32;
+    let [network, unguided, unhinted, truth] = acc;
     Ok(GaitReport {
         windows,
         network: network.finish(None),
+        unguided: unguided.finish(None),
+        unhinted: unhinted.finish(None),
         ground_truth: truth.finish(None),
         network_stride_m: strides[0] / n,
-        ground_truth_stride_m: strides[1] / n,
+        ground_truth_stride_m: strides[3] / n,
         network_first_step_m: steps[0] / n,
-        ground_truth_first_step_m: steps[1] / n,
+        ground_truth_first_step_m: steps[3] / n,
+        network_travel_m: travel[0] / n,
+        unguided_travel_m: travel[1] / n,
+        unhinted_travel_m: travel[2] / n,
+        ground_truth_travel_m: travel[3] / n,
     })
 }
 

@@ -17,7 +17,7 @@
 
 use bevy::math::{Quat, Vec3};
 
-use crate::diffusion::config::{HINT_GROUPS, ScoMoGenConfig};
+use crate::diffusion::config::{HINT_GROUPS, HintEntry, ScoMoGenConfig};
 use crate::motion::{MotionClip, RootState};
 use crate::skeleton::rotation::{heading_of, quat_to_6d};
 use crate::skeleton::{Hand, JOINT_COUNT, PELVIS, Skeleton};
@@ -104,9 +104,47 @@ pub fn window_to_world(root: RootState) -> (Quat, Vec3) {
     (Quat::from_rotation_y(root.heading), Vec3::new(root.position[0], 0.0, root.position[1]))
 }
 
-/// Turns window controls and masks into the hint encoder's input: masked groups only, positions scaled.
+/// Values per frame of the dense pelvis path ([`pelvis_path`]): position x, z (scaled), velocity
+/// x, z (m/s), and 1 where the path is known.
+pub const PELVIS_PATH_DIM: usize = 5;
+
+/// The pelvis path between the hinted pelvis positions, at every frame: the position interpolated
+/// linearly, the velocity of the leg it lies on, frames before the first hint on the first leg
+/// extended back. Why: a waypoint says where the pelvis is at one frame, and the pace it implies is
+/// the difference of two waypoints some 15 frames apart; measured, a denoiser fed sparse waypoints
+/// ignored them (scaling them by 0 or 2 moved the generated pelvis 2-4 cm). Each token here reads
+/// its own position and pace. Frames after the last hint, or every frame with fewer than two
+/// hints, are unknown (zeros).
+pub fn pelvis_path(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f32> {
+    let mut out = vec![0.0f32; mask.len() * PELVIS_PATH_DIM];
+    let hinted: Vec<usize> = (0..mask.len()).filter(|&f| mask[f] & MASK_PELVIS != 0).collect();
+    let at = |f: usize| {
+        [controls[f * CONTROL_DIM + CONTROL_PELVIS.start], controls[f * CONTROL_DIM + CONTROL_PELVIS.start + 2]]
+    };
+    for (k, leg) in hinted.windows(2).enumerate() {
+        let (fa, fb) = (leg[0], leg[1]);
+        let (a, b) = (at(fa), at(fb));
+        let span = (fb - fa) as f32;
+        let v = [(b[0] - a[0]) / span, (b[1] - a[1]) / span];
+        let from = if k == 0 { 0 } else { fa + 1 };
+        for f in from..=fb {
+            let d = f as f32 - fa as f32;
+            let row = &mut out[f * PELVIS_PATH_DIM..(f + 1) * PELVIS_PATH_DIM];
+            row[0] = (a[0] + v[0] * d) / cfg.hint_position_scale;
+            row[1] = (a[1] + v[1] * d) / cfg.hint_position_scale;
+            row[2] = v[0] * crate::motion::FPS;
+            row[3] = v[1] * crate::motion::FPS;
+            row[4] = 1.0;
+        }
+    }
+    out
+}
+
+/// Turns window controls and masks into the hint encoder's input: masked groups only, positions
+/// scaled, and with [`HintEntry::Main`] the dense [`pelvis_path`] after them.
 pub fn hint_input(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f32> {
     let mut out = Vec::with_capacity(mask.len() * cfg.hint_input());
+    let path = (cfg.hint_entry == HintEntry::Main).then(|| pelvis_path(cfg, controls, mask));
     for (f, m) in mask.iter().enumerate() {
         let c = &controls[f * CONTROL_DIM..(f + 1) * CONTROL_DIM];
         let mut row = [0.0f32; CONTROL_DIM + HINT_GROUPS];
@@ -127,6 +165,9 @@ pub fn hint_input(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f3
             }
         }
         out.extend_from_slice(&row);
+        if let Some(path) = &path {
+            out.extend_from_slice(&path[f * PELVIS_PATH_DIM..(f + 1) * PELVIS_PATH_DIM]);
+        }
     }
     out
 }
@@ -134,4 +175,40 @@ pub fn hint_input(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f3
 /// Per-token labels: the label of each token's middle frame.
 pub fn token_labels(cfg: &ScoMoGenConfig, frame_labels: &[u8]) -> Vec<u32> {
     (0..cfg.tokens()).map(|t| frame_labels[t * cfg.frames_per_token + cfg.frames_per_token / 2] as u32).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::diffusion::config::HintEntry;
+
+    #[test]
+    fn the_pelvis_path_reads_position_and_pace_at_every_frame_between_hints() {
+        let cfg = ScoMoGenConfig { prefix: 5, frames: 15, hint_entry: HintEntry::Main, ..Default::default() };
+        let l = cfg.window();
+        let mut controls = vec![0.0f32; l * CONTROL_DIM];
+        let mut mask = vec![0u8; l];
+        // Hints at frames 8 (z = 1) and 18 (z = 2): 0.1 m per frame, 3 m/s.
+        for (f, z) in [(8usize, 1.0f32), (18, 2.0)] {
+            controls[f * CONTROL_DIM + 2] = z;
+            mask[f] = MASK_PELVIS;
+        }
+        let path = pelvis_path(&cfg, &controls, &mask);
+        let row = |f: usize| &path[f * PELVIS_PATH_DIM..(f + 1) * PELVIS_PATH_DIM];
+        // Before the first hint the first leg goes on backwards; between hints, interpolated.
+        assert!((row(4)[1] * cfg.hint_position_scale - 0.6).abs() < 1e-5);
+        assert!((row(13)[1] * cfg.hint_position_scale - 1.5).abs() < 1e-5);
+        assert!((row(13)[3] - 3.0).abs() < 1e-4 && row(13)[2].abs() < 1e-6 && row(13)[4] == 1.0);
+        // After the last hint, unknown.
+        assert_eq!(row(19), &[0.0; PELVIS_PATH_DIM]);
+        let input = hint_input(&cfg, &controls, &mask);
+        assert_eq!(input.len(), l * cfg.hint_input());
+        assert_eq!(&input[13 * cfg.hint_input() + CONTROL_DIM + HINT_GROUPS..][..PELVIS_PATH_DIM], row(13));
+        // One hint gives no pace: nothing is known.
+        mask[18] = 0;
+        assert!(pelvis_path(&cfg, &controls, &mask).iter().all(|v| *v == 0.0));
+        // The control-branch layout has no path columns.
+        let old = ScoMoGenConfig { hint_entry: HintEntry::ControlBranch, ..cfg };
+        assert_eq!(hint_input(&old, &controls, &mask).len(), l * (CONTROL_DIM + HINT_GROUPS));
+    }
 }

@@ -4,12 +4,14 @@
 //! the main branch's embedding and blocks, fed the hints too, whose per-block outputs enter the frozen
 //! main branch through zero-initialised linear layers.
 //!
-//! Variables: `main.*` (stage 1) and `control.*` (stage 2), one safetensors file holds both.
+//! Variables: `main.*` (stage 1) and `control.*` (stage 2), one safetensors file holds both. With
+//! [`HintEntry::Main`] there is no control branch: a hint encoder (`main.hint1`, `main.hint2`) adds
+//! the hints to the main branch's token embedding, and one stage trains it all.
 
 use candle_core::{D, DType, Device, Module, Result, Tensor};
 use candle_nn::{Embedding, Init, Linear, VarBuilder};
 
-use crate::diffusion::config::{NoisyInput, ScoMoGenConfig};
+use crate::diffusion::config::{HintEntry, NoisyInput, ScoMoGenConfig};
 
 /// Training builds graphs that can be differentiated; inference uses candle's fused kernels, which
 /// have no backward pass.
@@ -172,10 +174,32 @@ pub fn timestep_embedding(steps: &[f32], d: usize, device: &Device) -> Result<Te
     Tensor::from_vec(out, (steps.len(), d), device)
 }
 
-struct ControlBranch {
-    embed: Embedder,
+/// Hints per frame, folded into tokens, to a token embedding: two layers.
+struct HintEncoder {
     hint1: Linear,
     hint2: Linear,
+}
+
+impl HintEncoder {
+    fn new(cfg: &ScoMoGenConfig, vb: &VarBuilder) -> Result<Self> {
+        let d = cfg.d_model;
+        Ok(Self {
+            hint1: linear(cfg.frames_per_token * cfg.hint_input(), d, vb.pp("hint1"))?,
+            hint2: linear(d, d, vb.pp("hint2"))?,
+        })
+    }
+
+    /// `hints` `[b, window, hint_input]` -> `[b, tokens, d_model]`.
+    fn forward(&self, cfg: &ScoMoGenConfig, hints: &Tensor) -> Result<Tensor> {
+        let b = hints.dim(0)?;
+        let tokens = hints.reshape((b, cfg.tokens(), cfg.frames_per_token * cfg.hint_input()))?;
+        tokens.apply(&self.hint1)?.silu()?.apply(&self.hint2)
+    }
+}
+
+struct ControlBranch {
+    embed: Embedder,
+    hint: HintEncoder,
     blocks: Vec<Block>,
     zero: Vec<Linear>,
 }
@@ -188,7 +212,8 @@ pub struct DenoiserInput<'a> {
     pub time: &'a Tensor,
     /// `[batch, tokens]` u32 action label per token.
     pub labels: &'a Tensor,
-    /// `[batch, window, hint_input]`, when the control branch runs.
+    /// `[batch, window, hint_input]`, when the hint path runs (none: the control branch is skipped,
+    /// the main branch's hint encoder sees no hints).
     pub hints: Option<&'a Tensor>,
 }
 
@@ -200,6 +225,8 @@ pub struct Denoiser {
     blocks: Vec<Block>,
     final_norm: Norm,
     output: Linear,
+    /// The main branch's hint encoder ([`HintEntry::Main`]).
+    hint: Option<HintEncoder>,
     control: Option<ControlBranch>,
 }
 
@@ -212,15 +239,14 @@ impl Denoiser {
         let main = main.pp("main");
         let blocks =
             (0..config.layers).map(|i| Block::new(config, main.pp(format!("blocks.{i}")))).collect::<Result<_>>()?;
-        let control = match control {
-            None => None,
-            Some(vb) => {
+        let control = match (control, config.hint_entry) {
+            (None, _) | (_, HintEntry::Main) => None,
+            (Some(vb), HintEntry::ControlBranch) => {
                 let vb = vb.pp("control");
                 let d = config.d_model;
                 Some(ControlBranch {
                     embed: Embedder::new(config, vb.pp("embed"))?,
-                    hint1: linear(config.frames_per_token * config.hint_input(), d, vb.pp("hint1"))?,
-                    hint2: linear(d, d, vb.pp("hint2"))?,
+                    hint: HintEncoder::new(config, &vb)?,
                     blocks: (0..config.layers)
                         .map(|i| Block::new(config, vb.pp(format!("blocks.{i}"))))
                         .collect::<Result<_>>()?,
@@ -236,13 +262,18 @@ impl Denoiser {
             blocks,
             final_norm: Norm::new(config.d_model, main.pp("final_norm"))?,
             output: linear(config.d_model, config.frames_per_token * config.feature_dim, main.pp("output"))?,
+            hint: match config.hint_entry {
+                HintEntry::Main => Some(HintEncoder::new(config, &main)?),
+                HintEntry::ControlBranch => None,
+            },
             control,
         })
     }
 
-    /// Whether the control branch was built (hints in [`DenoiserInput::hints`] are ignored without it).
-    pub fn has_control(&self) -> bool {
-        self.control.is_some()
+    /// Whether the denoiser takes hints: it has the control branch or the main branch's hint
+    /// encoder (hints in [`DenoiserInput::hints`] are ignored otherwise).
+    pub fn takes_hints(&self) -> bool {
+        self.control.is_some() || self.hint.is_some()
     }
 
     /// Predicts the clean normalized features `[batch, window, feature_dim]`.
@@ -251,10 +282,21 @@ impl Denoiser {
         let (b, l, _) = input.frames.dims3()?;
         let tokens = input.frames.reshape((b, cfg.tokens(), cfg.frames_per_token * cfg.frame_input()))?;
         let mut h = self.embed.forward(&tokens, input.time, input.labels)?;
+        if let Some(encoder) = &self.hint {
+            // No hints is all groups masked, as the training's dropped rows are.
+            let none;
+            let hints = match input.hints {
+                Some(h) => h,
+                None => {
+                    none = Tensor::zeros((b, l, cfg.hint_input()), input.frames.dtype(), input.frames.device())?;
+                    &none
+                }
+            };
+            h = (h + encoder.forward(cfg, hints)?)?;
+        }
         let mut c = match (&self.control, input.hints) {
             (Some(ctrl), Some(hints)) => {
-                let hint_tokens = hints.reshape((b, cfg.tokens(), cfg.frames_per_token * cfg.hint_input()))?;
-                let hint = hint_tokens.apply(&ctrl.hint1)?.silu()?.apply(&ctrl.hint2)?;
+                let hint = ctrl.hint.forward(cfg, hints)?;
                 Some((ctrl, (ctrl.embed.forward(&tokens, input.time, input.labels)? + hint)?))
             }
             _ => None,
@@ -370,6 +412,35 @@ mod tests {
         assert_eq!(old.position_init_std, crate::diffusion::config::LEGACY_POSITION_INIT_STD);
         let unscaled = denoiser_frames(&old, &x, &known, &[1.0, 0.0]).unwrap();
         assert!(gap(&unscaled.narrow(2, 0, cfg.feature_dim).unwrap(), &x) < 1e-6);
+    }
+
+    #[test]
+    fn hints_in_the_main_branch_need_no_control_branch_and_change_the_output() {
+        let dev = Device::Cpu;
+        let cfg = ScoMoGenConfig { hint_entry: HintEntry::Main, ..tiny() };
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DTYPE, &dev);
+        // The control builder is ignored: the file holds `main.*` only, the hint encoder among them.
+        let model = Denoiser::new(&cfg, vb.clone(), Some(vb)).unwrap();
+        assert!(model.takes_hints());
+        let names: Vec<String> = vm.data().lock().unwrap().keys().cloned().collect();
+        assert!(names.iter().all(|n| n.starts_with("main.")), "{names:?}");
+        assert!(names.iter().any(|n| n == "main.hint1.weight"));
+        let (frames, time, labels, hints) = inputs(&cfg, &dev);
+        let run = |hints: Option<&Tensor>| {
+            model.forward(&DenoiserInput { frames: &frames, time: &time, labels: &labels, hints }, Mode::Infer).unwrap()
+        };
+        let gap =
+            |a: &Tensor, b: &Tensor| (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(gap(&run(Some(&hints)), &run(None)) > 1e-3);
+        // No hints is the all-masked input the training's dropped rows get.
+        let zeros = hints.zeros_like().unwrap();
+        assert!(gap(&run(Some(&zeros)), &run(None)) < 1e-6);
+        // Files from before the field keep the control branch.
+        let mut json = serde_json::to_value(&cfg).unwrap();
+        json.as_object_mut().unwrap().remove("hint_entry");
+        let old: ScoMoGenConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(old.hint_entry, HintEntry::ControlBranch);
     }
 
     #[test]

@@ -112,9 +112,10 @@ impl ScoMoGen {
         Ok(Self { schedule: NoiseSchedule::cosine(config.diffusion_steps), config, stats, denoiser, device })
     }
 
-    /// Whether the model has the control branch (hints need it; loaded files always have one).
-    pub fn has_control(&self) -> bool {
-        self.denoiser.has_control()
+    /// Whether the model takes hints (the control branch or the main branch's hint encoder;
+    /// loaded files always do).
+    pub fn takes_hints(&self) -> bool {
+        self.denoiser.takes_hints()
     }
 
     /// A model with random weights and a tiny configuration (5-frame prefix, 15-frame segments, 4
@@ -404,8 +405,8 @@ impl Sampler {
         {
             return bad("non-finite values in the request".into());
         }
-        if req.mask.iter().any(|m| *m != 0) && !model.has_control() {
-            return bad("hints given but the model has no control branch".into());
+        if req.mask.iter().any(|m| *m != 0) && !model.takes_hints() {
+            return bad("hints given but the model takes none (no control branch)".into());
         }
         let dev = &model.device;
         let mut prefix = req.prefix.clone();
@@ -506,9 +507,9 @@ impl Sampler {
             let input = DenoiserInput { frames: &frames, time: &time, labels: &self.labels, hints };
             model.denoiser.forward(&input, Mode::Infer)
         };
-        let mut x0 = pass(model.has_control().then_some(&self.hints))?;
+        let mut x0 = pass(model.takes_hints().then_some(&self.hints))?;
         if let SamplerKind::Paper { cfg_scale } = self.guidance.sampler
-            && model.has_control()
+            && model.takes_hints()
             && self.has_hints
         {
             let unconditional = pass(None)?;

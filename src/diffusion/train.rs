@@ -11,7 +11,7 @@ use candle_nn::{VarBuilder, VarMap};
 use serde::{Deserialize, Serialize};
 
 use crate::corpus::windows::{CorpusData, CorpusError, Window};
-use crate::diffusion::config::ScoMoGenConfig;
+use crate::diffusion::config::{HintEntry, ScoMoGenConfig};
 use crate::diffusion::decode::{LEG_JOINTS, decode_window, leg_positions};
 use crate::diffusion::layout::{
     CONTROL_DIM, CONTROL_LEFT_ROT, CONTROL_LEFT_WRIST, CONTROL_PELVIS, CONTROL_RIGHT_ROT, CONTROL_RIGHT_WRIST,
@@ -32,7 +32,8 @@ use crate::skeleton::{LEFT_ANKLE, LEFT_FOOT, RIGHT_ANKLE, RIGHT_FOOT, Skeleton};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Stage {
-    /// Stage 1: the denoiser's main branch, without hints.
+    /// Stage 1: the denoiser's main branch (with its hint encoder when the config's `hint_entry` is
+    /// `main`, and then the whole model).
     Main,
     /// Stage 2: the control branch, initialised as a copy of the frozen stage-1 main branch.
     Control,
@@ -388,7 +389,7 @@ fn batch_losses(
     batch: &Batch,
     mode: Mode,
 ) -> candle_core::Result<Losses> {
-    let with_control = model.has_control();
+    let with_control = model.takes_hints();
     let pred = model.forward(
         &DenoiserInput {
             frames: &batch.noisy,
@@ -489,7 +490,8 @@ impl RunPaths {
     }
 }
 
-/// Trains one stage. Stage `main` writes `run/scomogen_main.safetensors`; stage `control` reads it
+/// Trains one stage. Stage `main` writes `run/scomogen_main.safetensors` (with `hint_entry: main`,
+/// the complete model to `model_out`); stage `control` reads it
 /// and writes the complete model to `model_out` (with its config and normalization statistics).
 pub fn train(
     corpus: &Path,
@@ -520,6 +522,12 @@ pub fn train(
     let trained_vb = VarBuilder::from_varmap(&varmap, DTYPE, &device);
     let (model, frozen) = match tc.stage {
         Stage::Main => (Denoiser::new(cfg, trained_vb, None)?, None),
+        Stage::Control if cfg.hint_entry == HintEntry::Main => {
+            return Err(TrainError::Invalid(
+                "this config takes its hints in the main branch (hint_entry: main): stage main trains the whole model"
+                    .into(),
+            ));
+        }
         Stage::Control => {
             let main_file = ModelFile::<ScoMoGenConfig>::load(&run.main_weights(), MODEL_NAME, &device)?;
             if main_file.config != *cfg {
@@ -610,7 +618,7 @@ pub fn train(
         };
         optimizer.set_learning_rate(lr);
         let picks: Vec<Window> = (0..tc.batch).map(|_| train_windows[rng.below(train_windows.len())]).collect();
-        let batch = maker.make(&picks, &mut rng, tc.stage == Stage::Control)?;
+        let batch = maker.make(&picks, &mut rng, model.takes_hints())?;
         let losses = batch_losses(&model, cfg, tc, &stats, &batch, Mode::Train)?;
         let loss = losses.total.to_scalar::<f32>()? as f64;
         if !loss.is_finite() {
@@ -650,14 +658,13 @@ pub fn train(
     // The stage's product.
     let weights = match tc.stage {
         Stage::Main => {
-            save_model_file(
-                &run.main_weights(),
-                MODEL_NAME,
-                &varmap,
-                cfg,
-                Some(&serde_json::to_value(&data.stats).unwrap()),
-            )?;
-            run.main_weights()
+            // With the hints in the main branch this stage makes the whole model.
+            let out = match cfg.hint_entry {
+                HintEntry::Main => model_out.to_path_buf(),
+                HintEntry::ControlBranch => run.main_weights(),
+            };
+            save_model_file(&out, MODEL_NAME, &varmap, cfg, Some(&serde_json::to_value(&data.stats).unwrap()))?;
+            out
         }
         Stage::Control => {
             let frozen = frozen.expect("stage 2 has the frozen main branch");

@@ -63,6 +63,9 @@ pub struct TrainScomogenArgs {
     /// Weight of the kinematic foot-contact loss (0 turns it off).
     #[arg(long)]
     leg_contact_weight: Option<f32>,
+    /// Weight of the control loss, stage `control` (see `TrainConfig::control_weight`).
+    #[arg(long)]
+    control_weight: Option<f32>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -97,6 +100,9 @@ pub fn train_scomogen(a: TrainScomogenArgs) -> Result<(), String> {
     }
     if let Some(w) = a.leg_contact_weight {
         tc.leg_contact_weight = w;
+    }
+    if let Some(w) = a.control_weight {
+        tc.control_weight = w;
     }
     tc.init = a.init;
     let run = RunPaths { dir: a.run };
