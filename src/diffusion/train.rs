@@ -399,6 +399,13 @@ fn batch_losses(
         },
         mode,
     )?;
+    // The sampler puts the real prefix in place of the network's own prefix frames
+    // (`Sampler::with_prefix`), so every term that reaches across the seam (the velocity and
+    // acceleration at the first generated frames, the root integrated into the decoded pelvis) sees
+    // it here too. Before 2026-12-20 they saw the network's prefix output, which no loss ties to the
+    // real prefix: the generated frames continued that, and the feet jumped 10 cm at every seam.
+    let p = cfg.prefix;
+    let pred = Tensor::cat(&[batch.clean.narrow(1, 0, p)?, pred.narrow(1, p, cfg.frames)?], 1)?;
     let diff = generated(cfg, &(&pred - &batch.clean)?)?.sqr()?.mean_all()?;
     let vel = |x: &Tensor| -> candle_core::Result<Tensor> {
         let l = x.dim(1)?;
