@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use bevy::math::Vec2;
 use bevy_hosig::diffusion::autoregress::{WalkOptions, walk_along};
+use bevy_hosig::diffusion::evaluate::GaitReport;
 use bevy_hosig::diffusion::sampler::{GuidanceConfig, ScoMoGen};
 use bevy_hosig::eval::motion_quality::{MotionQuality, add_walk, finish_blocks};
 use bevy_hosig::eval::realism::RealismReference;
@@ -131,7 +132,7 @@ fn an_idle_from_mid_stride_stops_and_stands() {
 
 /// Real CMU walking windows (both conversions, mirrored copies included), each sampled from its
 /// real prefix with its own pelvis hints, beside what the capture did next; `None` without the data.
-fn real_gait(model: ScoMoGen) -> Option<bevy_hosig::diffusion::evaluate::GaitReport> {
+fn real_gait(model: ScoMoGen) -> Option<GaitReport> {
     use bevy_hosig::corpus::real::{default_cmu_root, load_real_clips};
     use bevy_hosig::corpus::windows::{WindowSpec, save_corpus};
     let clips = match load_real_clips(&default_cmu_root()) {
@@ -150,28 +151,49 @@ fn real_gait(model: ScoMoGen) -> Option<bevy_hosig::diffusion::evaluate::GaitRep
     Some(report.unwrap())
 }
 
+/// The gait weights: 40-frame segments that start from the prefix, hints through the paper's ControlNet.
 const GAIT_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/scomogen_gait.safetensors");
+/// The path weights: the gait recipe with the hints in the main branch and a dense pelvis path.
+const PATH_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/scomogen_path.safetensors");
+
+/// Steps like the capture did after the same prefixes, as shares of it: a shuffle has almost no
+/// stride, random legs too much, and neither puts a foot down.
+fn steps(r: &GaitReport) -> Result<(), String> {
+    let planted = r.network.planted_while_walking_ratio.unwrap_or(0.0)
+        / r.ground_truth.planted_while_walking_ratio.unwrap_or(1.0);
+    let stride = r.network_stride_m / r.ground_truth_stride_m;
+    if r.windows >= 20 && stride > 0.5 && stride < 1.5 && planted > 0.2 {
+        Ok(())
+    } else {
+        Err(format!("{} windows, stride {stride:.2} and planted frames {planted:.2} of the capture's", r.windows))
+    }
+}
+
+/// Follows its pelvis hints with the guidance off: a fifth nearer them than with no hint at all,
+/// within a fifth of the distance the capture covered, and covering that distance within a quarter.
+fn follows_hints(r: &GaitReport) -> Result<(), String> {
+    let hinted = r.unguided.waypoint_error_m.unwrap_or(f64::INFINITY);
+    let unhinted = r.unhinted.waypoint_error_m.unwrap_or(0.0);
+    let travel = r.unguided_travel_m / r.ground_truth_travel_m;
+    if hinted < 0.8 * unhinted && hinted < 0.2 * r.ground_truth_travel_m as f64 && (0.75..1.25).contains(&travel) {
+        Ok(())
+    } else {
+        Err(format!(
+            "waypoint error {hinted:.3} m with hints, {unhinted:.3} m without; travel {travel:.2} of the capture's"
+        ))
+    }
+}
 
 #[test]
-fn from_a_real_walking_prefix_the_gait_weights_keep_stepping_and_random_ones_do_not() {
-    let Some(gait) = real_gait(ScoMoGen::load(Path::new(GAIT_MODEL)).unwrap()) else { return };
+fn from_a_real_walking_prefix_the_40_frame_weights_step_the_path_weights_follow_their_hints_and_random_ones_do_neither()
+{
+    let Some(path) = real_gait(ScoMoGen::load(Path::new(PATH_MODEL)).unwrap()) else { return };
+    let gait = real_gait(ScoMoGen::load(Path::new(GAIT_MODEL)).unwrap()).unwrap();
     let shipped = real_gait(ScoMoGen::load(Path::new(MODEL)).unwrap()).unwrap();
-    let random = real_gait(ScoMoGen::load_random(Path::new(GAIT_MODEL), 16).unwrap()).unwrap();
-    let steps = |r: &bevy_hosig::diffusion::evaluate::GaitReport| -> Result<(), String> {
-        // As shares of what the capture did after the same prefixes: a shuffle has almost no stride,
-        // random legs too much, and neither puts a foot down.
-        let planted = r.network.planted_while_walking_ratio.unwrap_or(0.0)
-            / r.ground_truth.planted_while_walking_ratio.unwrap_or(1.0);
-        let stride = r.network_stride_m / r.ground_truth_stride_m;
-        if r.windows >= 20 && stride > 0.5 && stride < 1.5 && planted > 0.2 {
-            Ok(())
-        } else {
-            Err(format!("{} windows, stride {stride:.2} and planted frames {planted:.2} of the capture's", r.windows))
-        }
-    };
-    for (name, r) in [("gait", &gait), ("shipped", &shipped), ("random", &random)] {
+    let random = real_gait(ScoMoGen::load_random(Path::new(PATH_MODEL), 16).unwrap()).unwrap();
+    for (name, r) in [("path", &path), ("gait", &gait), ("shipped", &shipped), ("random", &random)] {
         eprintln!(
-            "{name}: {} windows; stride {:.3} m (capture {:.3}); first step {:.3} m (capture {:.3}); planted while walking {:?} (capture {:?}); skating {:.3}; {:?}",
+            "{name}: {} windows; stride {:.3} m (capture {:.3}); first step {:.3} m (capture {:.3}); planted while walking {:?} (capture {:?}); skating {:.3}; unguided waypoint error {:?} m (no hints {:?}), travel {:.3} m (capture {:.3}); {:?}; {:?}",
             r.windows,
             r.network_stride_m,
             r.ground_truth_stride_m,
@@ -180,9 +202,18 @@ fn from_a_real_walking_prefix_the_gait_weights_keep_stepping_and_random_ones_do_
             r.network.planted_while_walking_ratio,
             r.ground_truth.planted_while_walking_ratio,
             r.network.foot_skating_ratio,
-            steps(r)
+            r.unguided.waypoint_error_m,
+            r.unhinted.waypoint_error_m,
+            r.unguided_travel_m,
+            r.ground_truth_travel_m,
+            steps(r),
+            follows_hints(r)
         );
     }
+    steps(&path).unwrap();
     steps(&gait).unwrap();
-    assert!(steps(&random).is_err(), "random weights passed");
+    follows_hints(&path).unwrap();
+    // The gait and shipped weights' hint following is printed, not asserted: their ControlNet
+    // does not steer (docs/MODELS.md, "The control branch that did not steer").
+    assert!(steps(&random).is_err() && follows_hints(&random).is_err(), "random weights passed");
 }

@@ -109,3 +109,68 @@ fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
     assert!(err.contains("scomogen.safetensors"), "{err}");
     std::fs::remove_dir_all(&tmp).ok();
 }
+
+#[test]
+fn hints_in_the_main_branch_train_in_one_stage_and_steer_the_loaded_model() {
+    use bevy_hosig::diffusion::config::HintEntry;
+    let root = default_cmu_root();
+    if !root.is_dir() {
+        eprintln!("skipping: CMU mocap not found at {}", root.display());
+        return;
+    }
+    let tmp = std::env::temp_dir().join(format!("hosig_scomogen_main_hints_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    let corpus = tmp.join("corpus");
+    let clips: Vec<_> = load_real_clips(&root).unwrap().into_iter().take(6).collect();
+    let spec = WindowSpec { prefix: 10, frames: 40, stride: 25, min_interval: 10, max_interval: 20 };
+    save_corpus(&corpus, &clips, &spec, 3, &Skeleton::canonical()).unwrap();
+    let cfg = ScoMoGenConfig {
+        prefix: 10,
+        frames: 40,
+        d_model: 32,
+        heads: 2,
+        ff: 64,
+        layers: 2,
+        diffusion_steps: 20,
+        sample_steps: 4,
+        hint_entry: HintEntry::Main,
+        ..Default::default()
+    };
+    let run = RunPaths { dir: tmp.join("run") };
+    let model_out = tmp.join("model/scomogen.safetensors");
+    let mut tc = TrainConfig::new(Stage::Main);
+    (tc.steps, tc.batch, tc.log_every, tc.holdout_every) = (2, 4, 1, 5);
+    let r = train(&corpus, &run, &model_out, &cfg, &tc, false).unwrap();
+    // The one stage makes the whole model, and the control loss is part of it.
+    assert_eq!(r.weights, model_out);
+    let log = std::fs::read_to_string(run.stage_dir(Stage::Main).join("loss.csv")).unwrap();
+    let row: Vec<f64> = log.lines().nth(1).unwrap().split(',').map(|v| v.parse().unwrap()).collect();
+    assert!(row[8] > 0.0 && row[8].is_finite(), "the control loss is computed: {log}");
+    // There is no control stage to run.
+    let mut tc2 = TrainConfig::new(Stage::Control);
+    (tc2.steps, tc2.batch) = (1, 4);
+    assert!(matches!(train(&corpus, &run, &model_out, &cfg, &tc2, false), Err(TrainError::Invalid(_))));
+
+    let model = Arc::new(ScoMoGen::load(&model_out).unwrap());
+    assert!(model.takes_hints());
+    let data = CorpusData::load(&corpus).unwrap();
+    let w = data.manifest.windows[0];
+    let (controls, mask) = data.window_controls(&w);
+    let req = SegmentRequest {
+        prefix: data.window_features(&w)[..cfg.prefix * FEATURE_DIM].to_vec(),
+        labels: vec![ActionLabel::Walk; cfg.window()],
+        controls,
+        mask: mask.clone(),
+        scene_points: Vec::new(),
+        seed: 5,
+        guidance: GuidanceConfig::off(),
+    };
+    let hinted = Sampler::new(model.clone(), req.clone()).unwrap().run_to_end().unwrap();
+    let unhinted =
+        Sampler::new(model, SegmentRequest { mask: vec![0; mask.len()], ..req }).unwrap().run_to_end().unwrap();
+    assert!(hinted.features.iter().all(|v| v.is_finite()));
+    // Without guidance the hints reach the motion through the network alone.
+    let moved = hinted.features.iter().zip(&unhinted.features).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(moved > 1e-4, "the hints changed nothing: {moved}");
+    std::fs::remove_dir_all(&tmp).ok();
+}
