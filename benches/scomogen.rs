@@ -69,12 +69,27 @@ fn main() {
     // SAFETY: first thing in main, before any other thread exists.
     unsafe { bevy_hosig::single_threaded_candle() };
     let runs = if quick { 1 } else { 15 };
-    let cfg = ScoMoGenConfig::default();
+    time_config("shipped", &ScoMoGenConfig::default(), runs);
+    // The other recipes' shapes, from the configs shipped beside their weights (skipped without them).
+    for name in ["scomogen_gait", "scomogen_path"] {
+        let path = format!("{}/assets/models/{name}.json", env!("CARGO_MANIFEST_DIR"));
+        let config = std::fs::read(&path).ok().and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok());
+        match config.and_then(|v| serde_json::from_value::<ScoMoGenConfig>(v["config"].clone()).ok()) {
+            Some(cfg) if !quick => time_config(name, &cfg, runs),
+            Some(_) => {}
+            None => println!("{name}: not timed ({path} missing or unreadable)"),
+        }
+    }
+    paper_against_fast(quick);
+}
+
+/// Times one denoiser call, one segment and 5 s of motion of a model shaped like `cfg` (random weights).
+fn time_config(name: &str, cfg: &ScoMoGenConfig, runs: usize) {
     let dev = Device::Cpu;
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DTYPE, &dev);
-    let model = Denoiser::new(&cfg, vb.clone(), Some(vb.clone())).unwrap();
-    let main_only = Denoiser::new(&cfg, vb, None).unwrap();
+    let model = Denoiser::new(cfg, vb.clone(), Some(vb.clone())).unwrap();
+    let main_only = Denoiser::new(cfg, vb, None).unwrap();
     let params: usize = vm.all_vars().iter().map(|v| v.elem_count()).sum();
 
     let frames = Tensor::randn(0f32, 1.0, (1, cfg.window(), cfg.frame_input()), &dev).unwrap();
@@ -125,12 +140,13 @@ fn main() {
     });
     let seconds_of_motion = cfg.frames as f64 / 30.0;
     println!(
-        "scomogen config: d={} layers={} tokens={} ({} frames/token), {} steps; {:.2} M parameters ({:.1} MB f32)",
+        "{name} config: d={} layers={} tokens={} ({} frames/token), {} steps, hints {:?}; {:.2} M parameters ({:.1} MB f32)",
         cfg.d_model,
         cfg.layers,
         cfg.tokens(),
         cfg.frames_per_token,
         cfg.sample_steps,
+        cfg.hint_entry,
         params as f64 / 1e6,
         params as f64 * 4.0 / 1e6
     );
@@ -141,13 +157,13 @@ fn main() {
         100.0 * f_main / main_ms / 1e6 / PEAK_GFLOPS
     );
     println!(
-        "denoiser call, main + control:     {both_ms:7.2} ms median, {:.3} GFLOP, {:5.1} GFLOP/s ({:.1}% of peak)",
+        "denoiser call, with the hint path: {both_ms:7.2} ms median, {:.3} GFLOP, {:5.1} GFLOP/s ({:.1}% of peak)",
         f_both / 1e9,
         f_both / both_ms / 1e6,
         100.0 * f_both / both_ms / 1e6 / PEAK_GFLOPS
     );
     println!(
-        "segment ({} frames, {} steps, both branches, guidance): {segment_ms:.1} ms median = {:.0}x real time; without guidance {unguided_ms:.1} ms",
+        "segment ({} frames, {} steps, hints, guidance): {segment_ms:.1} ms median = {:.0}x real time; without guidance {unguided_ms:.1} ms",
         cfg.frames,
         cfg.sample_steps,
         seconds_of_motion * 1e3 / segment_ms
@@ -160,7 +176,6 @@ fn main() {
         per_5s as f64 * unguided_ms
     );
     println!("sampler peak heap above the loaded model: {peak_mb:.1} MB");
-    paper_against_fast(quick);
 }
 
 /// The quality half needs the evaluation code (feature `training`).
