@@ -693,7 +693,9 @@ fn idle_characters_move_on_their_spot_and_a_cancelled_walk_ends_in_generated_mot
 
     // A walk cancelled half-way: the idle takes over from the pose the walk was in.
     let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
-    assert!(!playing(&app) || run_until(&mut app, 5, |a| !playing(a)), "a task stops the idle");
+    // Planning runs on the workers, in wall time: on a loaded machine it can take more than a few
+    // frames (this waited 5 frames once and failed once in a full test run).
+    assert!(!playing(&app) || run_until(&mut app, 600, |a| !playing(a)), "a task stops the idle");
     assert!(run_until(&mut app, 3000, |a| half_way_through(a, w.character, TaskPhase::Approaching)));
     app.world_mut().commands().trigger(CancelTask::current(w.character));
     assert!(run_until(&mut app, 10, |a| finished(a, id)));
