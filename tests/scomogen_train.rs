@@ -1,6 +1,7 @@
 //! SCoMoGen end to end on real capture: corpus -> stage 1 (with resume) -> stage 2 -> load the shipped
 //! file format -> sample a guided segment. A small model keeps it fast; skips without the CMU data.
 
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use bevy_hosig::corpus::real::{default_cmu_root, load_real_clips};
@@ -12,21 +13,26 @@ use bevy_hosig::diffusion::train::{RunPaths, Stage, TrainConfig, TrainError, tra
 use bevy_hosig::motion::{ActionLabel, FEATURE_DIM};
 use bevy_hosig::skeleton::Skeleton;
 
-#[test]
-fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
+/// A fresh temporary folder `name` holding a corpus of the first `clips` real CMU clips in 10 + 40
+/// frame windows; `None` (printed) without the capture.
+fn small_corpus(name: &str, clips: usize) -> Option<(PathBuf, PathBuf)> {
     let root = default_cmu_root();
     if !root.is_dir() {
         eprintln!("skipping: CMU mocap not found at {}", root.display());
-        return;
+        return None;
     }
-    let tmp = std::env::temp_dir().join(format!("hosig_scomogen_train_{}", std::process::id()));
+    let tmp = std::env::temp_dir().join(format!("{name}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
     let corpus = tmp.join("corpus");
-    // Ten real clips are plenty to exercise the pipeline.
-    let clips: Vec<_> = load_real_clips(&root).unwrap().into_iter().take(10).collect();
+    let clips: Vec<_> = load_real_clips(&root).unwrap().into_iter().take(clips).collect();
     let spec = WindowSpec { prefix: 10, frames: 40, stride: 25, min_interval: 10, max_interval: 20 };
     save_corpus(&corpus, &clips, &spec, 3, &Skeleton::canonical()).unwrap();
-    let cfg = ScoMoGenConfig {
+    Some((tmp, corpus))
+}
+
+/// A model small enough to train in a test, shaped for [`small_corpus`].
+fn small_config() -> ScoMoGenConfig {
+    ScoMoGenConfig {
         prefix: 10,
         frames: 40,
         d_model: 32,
@@ -36,7 +42,14 @@ fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
         diffusion_steps: 20,
         sample_steps: 4,
         ..Default::default()
-    };
+    }
+}
+
+#[test]
+fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
+    // Ten real clips are plenty to exercise the pipeline.
+    let Some((tmp, corpus)) = small_corpus("hosig_scomogen_train", 10) else { return };
+    let cfg = small_config();
     let run = RunPaths { dir: tmp.join("run") };
     let model_out = tmp.join("model/scomogen.safetensors");
     let mut tc = TrainConfig::new(Stage::Main);
@@ -113,29 +126,8 @@ fn trains_both_stages_resumes_and_samples_from_the_saved_model() {
 #[test]
 fn hints_in_the_main_branch_train_in_one_stage_and_steer_the_loaded_model() {
     use bevy_hosig::diffusion::config::HintEntry;
-    let root = default_cmu_root();
-    if !root.is_dir() {
-        eprintln!("skipping: CMU mocap not found at {}", root.display());
-        return;
-    }
-    let tmp = std::env::temp_dir().join(format!("hosig_scomogen_main_hints_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&tmp);
-    let corpus = tmp.join("corpus");
-    let clips: Vec<_> = load_real_clips(&root).unwrap().into_iter().take(6).collect();
-    let spec = WindowSpec { prefix: 10, frames: 40, stride: 25, min_interval: 10, max_interval: 20 };
-    save_corpus(&corpus, &clips, &spec, 3, &Skeleton::canonical()).unwrap();
-    let cfg = ScoMoGenConfig {
-        prefix: 10,
-        frames: 40,
-        d_model: 32,
-        heads: 2,
-        ff: 64,
-        layers: 2,
-        diffusion_steps: 20,
-        sample_steps: 4,
-        hint_entry: HintEntry::Main,
-        ..Default::default()
-    };
+    let Some((tmp, corpus)) = small_corpus("hosig_scomogen_main_hints", 6) else { return };
+    let cfg = ScoMoGenConfig { hint_entry: HintEntry::Main, ..small_config() };
     let run = RunPaths { dir: tmp.join("run") };
     let model_out = tmp.join("model/scomogen.safetensors");
     let mut tc = TrainConfig::new(Stage::Main);

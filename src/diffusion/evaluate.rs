@@ -187,7 +187,8 @@ pub struct GaitReport {
     /// The network's generated frames (after guidance, before the clean-up). Its
     /// `waypoint_error_m` is the pelvis's horizontal distance from its hints at the hinted frames.
     pub network: MotionQuality,
-    /// The same windows sampled with their hints but no guidance: what the control branch earns.
+    /// The same windows sampled with their hints but no guidance: what the network makes of the
+    /// hints (through the control branch or the main branch's hint encoder).
     pub unguided: MotionQuality,
     /// The same windows sampled with every hint removed (mask 0, so no guidance either): what the
     /// network does from the prefix and labels alone.

@@ -77,7 +77,8 @@ pub struct TrainConfig {
     /// ankles and balls placed by the rotations and the root, where the ground truth has contact.
     #[serde(default)]
     pub leg_contact_weight: f32,
-    /// Weight of the control loss ([`control_error`]), stage `control` only.
+    /// Weight of the control loss ([`control_error`]): wherever the model takes hints (stage `control`,
+    /// or stage `main` with `hint_entry: main`).
     pub control_weight: f32,
     /// Every `holdout_every`-th clip is held out for validation (and the quality report).
     pub holdout_every: usize,
@@ -389,13 +390,13 @@ fn batch_losses(
     batch: &Batch,
     mode: Mode,
 ) -> candle_core::Result<Losses> {
-    let with_control = model.takes_hints();
+    let with_hints = model.takes_hints();
     let pred = model.forward(
         &DenoiserInput {
             frames: &batch.noisy,
             time: &batch.time,
             labels: &batch.labels,
-            hints: with_control.then_some(&batch.hints),
+            hints: with_hints.then_some(&batch.hints),
         },
         mode,
     )?;
@@ -403,7 +404,8 @@ fn batch_losses(
     // (`Sampler::with_prefix`), so every term that reaches across the seam (the velocity and
     // acceleration at the first generated frames, the root integrated into the decoded pelvis) sees
     // it here too. Before 2026-12-20 they saw the network's prefix output, which no loss ties to the
-    // real prefix: the generated frames continued that, and the feet jumped 10 cm at every seam.
+    // real prefix. (Measured on the path weights, trained with this: the first generated frame
+    // still moves the feet 8.5-11 cm, the capture 2-4 cm; the seam has another cause too.)
     let p = cfg.prefix;
     let pred = Tensor::cat(&[batch.clean.narrow(1, 0, p)?, pred.narrow(1, p, cfg.frames)?], 1)?;
     let diff = generated(cfg, &(&pred - &batch.clean)?)?.sqr()?.mean_all()?;
@@ -458,7 +460,7 @@ fn batch_losses(
         total = ((total + (leg * tc.leg_weight as f64)?)? + (leg_contact * tc.leg_contact_weight as f64)?)?;
     }
     let mut control_value = 0.0;
-    if with_control {
+    if with_hints {
         let decoded = decode_window(&den)?;
         let control = control_error(&decoded, &batch.targets, &batch.target_mask)?;
         control_value = control.to_scalar::<f32>()? as f64;

@@ -63,7 +63,8 @@ pub struct TrainScomogenArgs {
     /// Weight of the kinematic foot-contact loss (0 turns it off).
     #[arg(long)]
     leg_contact_weight: Option<f32>,
-    /// Weight of the control loss, stage `control` (see `TrainConfig::control_weight`).
+    /// Weight of the control loss: stage `control`, or stage `main` of a config with
+    /// `hint_entry: main` (see `TrainConfig::control_weight`).
     #[arg(long)]
     control_weight: Option<f32>,
     /// Print the report as JSON.
