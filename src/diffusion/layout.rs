@@ -112,7 +112,7 @@ pub const PELVIS_PATH_DIM: usize = 5;
 /// linearly, the velocity of the leg it lies on, frames before the first hint on the first leg
 /// extended back. Why: a waypoint says where the pelvis is at one frame, and the pace it implies is
 /// the difference of two waypoints some 15 frames apart; measured, a denoiser fed sparse waypoints
-/// ignored them (scaling them by 0 or 2 moved the generated pelvis 2-4 cm). Each token here reads
+/// ignored them (scaling them by 0 or 2 moved the predicted end of the pelvis 1-4 cm). Each token here reads
 /// its own position and pace. Frames after the last hint, or every frame with fewer than two
 /// hints, are unknown (zeros).
 pub fn pelvis_path(cfg: &ScoMoGenConfig, controls: &[f32], mask: &[u8]) -> Vec<f32> {
