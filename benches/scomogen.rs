@@ -122,6 +122,7 @@ fn time_config(name: &str, cfg: &ScoMoGenConfig, runs: usize) {
         labels: vec![ActionLabel::Walk; l],
         controls,
         mask,
+        headings: Vec::new(),
         scene_points,
         seed: 1,
         guidance: GuidanceConfig::default(),

@@ -672,6 +672,37 @@ fn cancelling_mid_carry_leaves_the_object_resting_where_it_was() {
 }
 
 #[test]
+fn a_put_down_cancel_mid_carry_carries_the_object_back_and_sets_it_down_there() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 3000, |a| half_way_through(a, w.character, TaskPhase::Carrying)));
+    app.world_mut().commands().trigger(CancelTask::put_down(w.character));
+    app.update();
+    assert!(!finished(&app, id), "the task goes on while the object is carried back");
+    assert!(app.world().get::<ActiveTask>(w.character).is_some_and(|a| a.is_putting_back()));
+    // Where the played frames hold the object in the last frame before the task ends: the hand
+    // sets it down there, so ending the task moves nothing (the test model's hand motion is
+    // noise, but the clean-up puts the wrist on the release anchor).
+    let mut before_end = Vec3::ZERO;
+    let done = run_until(&mut app, 4000, |a| {
+        let ended = finished(a, id);
+        if !ended {
+            before_end = a.world().get::<Transform>(w.bottle).unwrap().translation;
+        }
+        ended
+    });
+    assert!(done, "the put-back ends");
+    assert_eq!(failure(&app, id), Some(TaskFailure::Cancelled), "it is still a cancel");
+    assert!(reached(&app, id, TaskPhase::Placing));
+    assert!(before_end.distance(TEST_BOTTLE) < 0.05, "set down by the hand at {before_end}");
+    let t = app.world().get::<Transform>(w.bottle).unwrap();
+    assert!(t.translation.distance(TEST_BOTTLE) < 0.05, "back where it was taken from: {}", t.translation);
+    assert!(app.world().get::<Carried>(w.bottle).is_none());
+}
+
+#[test]
 fn idle_characters_move_on_their_spot_and_a_cancelled_walk_ends_in_generated_motion() {
     let mut app = app();
     let w = spawn(&mut app);

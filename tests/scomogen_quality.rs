@@ -82,8 +82,9 @@ fn mean_speed(clip: &bevy_hosig::motion::MotionClip, j: usize, range: std::ops::
 
 /// How an idle generated from mid-stride goes, for the network's frames and the played loop:
 /// (pelvis speed, foot speed) over its last two seconds (m/s), the pelvis' distance from where the
-/// idle started and its first frame's pelvis step (m).
-fn idle_after_a_walk(model: ScoMoGen) -> [(f32, f32, f32, f32); 2] {
+/// idle started and its first frame's pelvis step (m), and the largest turn away from the heading
+/// it started with (degrees).
+fn idle_after_a_walk(model: ScoMoGen) -> [(f32, f32, f32, f32, f32); 2] {
     use bevy_hosig::diffusion::idle::{IdleGenerator, idle_plan};
     use bevy_hosig::skeleton::{LEFT_FOOT, PELVIS, RIGHT_FOOT};
     let model = Arc::new(model);
@@ -111,20 +112,31 @@ fn idle_after_a_walk(model: ScoMoGen) -> [(f32, f32, f32, f32); 2] {
         let end = idle.pose(n - 1).root_translation;
         let travel = Vec2::new(end.x - here.root_translation.x, end.z - here.root_translation.z).length();
         let jump = idle.pose(0).root_translation.distance(here.root_translation);
-        (pelvis, feet, travel, jump)
+        let heading =
+            |p: &bevy_hosig::skeleton::Pose| bevy_hosig::skeleton::rotation::heading_of(p.local_rotations[PELVIS]);
+        let turn = (0..n)
+            .map(|f| bevy_hosig::skeleton::rotation::wrap_angle(heading(&idle.pose(f)) - heading(&here)).abs())
+            .fold(0.0f32, f32::max)
+            .to_degrees();
+        (pelvis, feet, travel, jump, turn)
     })
 }
 
 #[test]
 fn an_idle_from_mid_stride_stops_and_stands() {
     let [network, played] = idle_after_a_walk(ScoMoGen::load(Path::new(MODEL)).unwrap());
-    for (name, (pelvis, feet, travel, jump)) in [("network", network), ("played", played)] {
-        eprintln!("{name}: pelvis {pelvis} m/s, feet {feet} m/s at the end; travelled {travel} m; first step {jump} m");
+    for (name, (pelvis, feet, travel, jump, turn)) in [("network", network), ("played", played)] {
+        eprintln!(
+            "{name}: pelvis {pelvis} m/s, feet {feet} m/s at the end; travelled {travel} m; first step {jump} m; \
+             turned up to {turn} deg"
+        );
     }
-    let (pelvis, _, travel, _) = network;
+    let (pelvis, _, travel, _, turn) = network;
+    // The heading anchors hold where it faced (it drifted 45 degrees over the idle before them).
+    assert!(turn < 15.0, "the idle keeps facing where it walked: it turned {turn} deg");
     assert!(pelvis < 0.15, "the network stands still at the end: pelvis {pelvis} m/s");
     assert!(travel > 0.1 && travel < 1.0, "it stops a short way ahead, not at once and not far: {travel} m");
-    let (pelvis, feet, _, jump) = played;
+    let (pelvis, feet, _, jump, _) = played;
     assert!(pelvis < 0.15 && feet < 0.15, "the played idle stands still: pelvis {pelvis}, feet {feet} m/s");
     // A walk at 1.1 m/s moves the pelvis 3.7 cm per frame.
     assert!(jump < 0.07, "the first frame continues the walk: {jump} m");
@@ -216,4 +228,43 @@ fn from_a_real_walking_prefix_the_40_frame_weights_step_the_path_weights_follow_
     // The gait and shipped weights' hint following is printed, not asserted: their ControlNet
     // does not steer (docs/MODELS.md, "The control branch that did not steer").
     assert!(steps(&random).is_err() && follows_hints(&random).is_err(), "random weights passed");
+}
+
+/// The network's heading error to the route's first direction at the frame the walk starts, and how
+/// far its pelvis moved before then, for a character facing away from its goal.
+fn turn_before_walking(model: Arc<ScoMoGen>, turn_on_spot_above_deg: f32) -> (f32, f32, usize) {
+    use bevy_hosig::skeleton::rotation::{heading_of, wrap_angle};
+    use bevy_hosig::task::testing::test_nav_scene;
+    use bevy_hosig::task::{Task, TaskPlanner, TaskPlannerConfig, TaskRunner};
+    let nav = test_nav_scene(false).unwrap();
+    let from = Vec2::new(-2.5, -2.0);
+    let skeleton = bevy_hosig::skeleton::Skeleton::canonical();
+    let start = bevy_hosig::diffusion::autoregress::start_pose_facing(&[from, from + Vec2::NEG_X], &skeleton);
+    let planner = TaskPlanner::new(TaskPlannerConfig { turn_on_spot_above_deg, ..Default::default() });
+    let mut runner = TaskRunner::new(Task::GoTo { target: Vec2::new(2.5, 2.0) }, start).with_cleanup(false);
+    runner.plan(&planner, &nav, model).unwrap();
+    runner.run_to_end().unwrap();
+    let plan = runner.plan_ref().unwrap();
+    let walk = &plan.walks[0];
+    let ahead = *walk.points.iter().find(|p| p.distance(from) > 0.4).unwrap();
+    let dir = (ahead - from).x.atan2((ahead - from).y);
+    // Where the walk starts (the turn's end), and 10 frames into the walk without a turn.
+    let at = walk.start.max(10);
+    let pose = &runner.generated_frames()[at];
+    let pelvis = pose.root_translation;
+    let error = wrap_angle(heading_of(pose.local_rotations[bevy_hosig::skeleton::PELVIS]) - dir).abs().to_degrees();
+    (error, Vec2::new(pelvis.x, pelvis.z).distance(from), at)
+}
+
+#[test]
+fn a_character_facing_away_turns_on_the_spot_to_face_its_route() {
+    let model = Arc::new(ScoMoGen::load(Path::new(MODEL)).unwrap());
+    let (error, moved, frame) = turn_before_walking(model.clone(), 50.0);
+    let (error_without, moved_without, frame_without) = turn_before_walking(model, 180.0);
+    println!(
+        "facing error {error:.1} deg after moving {moved:.2} m (frame {frame}); without the turn \
+         {error_without:.1} deg after {moved_without:.2} m (frame {frame_without})"
+    );
+    assert!(error < 20.0, "after the turn the body faces its route: {error:.1} deg off");
+    assert!(moved < 0.3, "it turned on the spot: the pelvis moved {moved:.2} m");
 }

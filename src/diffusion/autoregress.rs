@@ -21,7 +21,7 @@ use crate::diffusion::sampler::{GuidanceConfig, SampleError, Sampler, ScoMoGen, 
 use crate::motion::{
     ActionLabel, FEATURE_DIM, MotionClip, MotionFeatures, ROOT_ANG_VEL, RootState, decode_clip, encode_clip, hand_range,
 };
-use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_two_bone};
+use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_arm_hinge};
 use crate::skeleton::rotation::{heading_of, quat_from_6d, quat_to_6d};
 use crate::skeleton::{Hand, JOINT_COUNT, PELVIS, Pose, Skeleton};
 
@@ -60,7 +60,7 @@ pub fn features_to_poses(features: &[f32], root: RootState, skeleton: &Skeleton)
             // Only where rotations and positions disagree: a solve of a straight arm would bend it a little.
             if w.positions[hand.wrist()].distance(target) > 0.005 {
                 lean_towards(skeleton, &mut pose, hand, target);
-                solve_two_bone(skeleton, &mut pose, chain, target, pole);
+                solve_arm_hinge(skeleton, &mut pose, hand, target, pole);
             }
             let w = skeleton.forward_kinematics(&pose);
             let r = hand_range(hand).start;
@@ -211,6 +211,12 @@ impl MotionGenerator {
             }
         }
         controls_to_window_frame(&mut controls, root);
+        let headings = self
+            .plan
+            .headings
+            .iter()
+            .filter_map(|a| window_index(a.frame).map(|i| (i, a.heading - root.heading)))
+            .collect();
         // Scene points: 0.2-1.8 m high, within reach of this window's part of the route.
         let inv = Quat::from_rotation_y(-root.heading);
         let origin = Vec3::new(root.position[0], 0.0, root.position[1]);
@@ -230,6 +236,7 @@ impl MotionGenerator {
             labels,
             controls,
             mask,
+            headings,
             scene_points,
             seed: self.plan.seed.wrapping_add(k as u64 * 0x9E37_79B9),
             guidance: self.plan.guidance.clone(),
@@ -390,6 +397,7 @@ pub fn walk_along(model: Arc<ScoMoGen>, points: &[Vec2], opts: &WalkOptions) -> 
         start: start_pose_facing(points, &skeleton),
         labels,
         pelvis: anchors.clone(),
+        headings: Vec::new(),
         hands: Vec::new(),
         finger_holds: Vec::new(),
         scene_points: opts.scene_points.clone(),

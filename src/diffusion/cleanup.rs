@@ -27,7 +27,7 @@ use bevy::math::{Quat, Vec3};
 use crate::diffusion::plan::HandAnchor;
 use crate::grasp::SceneField;
 use crate::grasp::hand::rest_frame;
-use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_leg_hinge, solve_two_bone};
+use crate::skeleton::ik::{TwoBoneChain, lean_towards, set_world_rotation, solve_arm_hinge, solve_leg_hinge};
 use crate::skeleton::rotation::heading_of;
 use crate::skeleton::{BODY_JOINTS, Hand, LEFT_ANKLE, LEFT_FOOT, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT, Skeleton};
 
@@ -276,7 +276,7 @@ pub fn reach_hand_anchors(skeleton: &Skeleton, poses: &mut [Pose], first: usize,
             let heading = Quat::from_rotation_y(heading_of(pose.local_rotations[PELVIS]));
             let pole = world.positions[chain.mid] + heading * Vec3::new(0.0, -0.001, -0.002);
             lean_towards(skeleton, pose, hand, target);
-            solve_two_bone(skeleton, pose, chain, target, pole);
+            solve_arm_hinge(skeleton, pose, hand, target, pole);
             let solved = skeleton.forward_kinematics(pose);
             let rotation = world.rotations[hand.wrist()].slerp(anchor.wrist_rotation, w).normalize();
             set_world_rotation(pose, &solved.rotations, hand.wrist(), rotation);
@@ -378,7 +378,7 @@ fn push_hand(skeleton: &Skeleton, pose: &mut Pose, hand: Hand, shift: Vec3) {
     let rotation = world.rotations[hand.wrist()];
     let heading = Quat::from_rotation_y(heading_of(pose.local_rotations[PELVIS]));
     let pole = world.positions[chain.mid] + heading * Vec3::new(0.0, -0.001, -0.002);
-    solve_two_bone(skeleton, pose, chain, world.positions[hand.wrist()] + shift, pole);
+    solve_arm_hinge(skeleton, pose, hand, world.positions[hand.wrist()] + shift, pole);
     let solved = skeleton.forward_kinematics(pose);
     set_world_rotation(pose, &solved.rotations, hand.wrist(), rotation);
 }

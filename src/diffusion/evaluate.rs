@@ -228,6 +228,7 @@ fn window_request(data: &CorpusData, w: &Window, cfg: &ScoMoGenConfig, seed: u64
             .collect(),
         controls,
         mask,
+        headings: Vec::new(),
         scene_points: Vec::new(),
         seed,
         guidance: GuidanceConfig::default(),

@@ -27,6 +27,8 @@ pub struct WindowDecode {
     sin: Vec<f32>,
     /// Per-frame root displacement rotated into the window frame.
     world_vel: Vec<[f32; 2]>,
+    /// Per-frame heading (rad, window frame, unwrapped: the running sum of the heading rates).
+    pub headings: Vec<f32>,
     /// `frames x 22` joint positions (pelvis first), window frame.
     pub joints: Vec<Vec3>,
     /// `frames x 2 hands x 2 columns` wrist rotation columns, window frame.
@@ -47,6 +49,7 @@ pub fn decode(x: &[f32]) -> WindowDecode {
     let mut cos = Vec::with_capacity(frames);
     let mut sin = Vec::with_capacity(frames);
     let mut world_vel = Vec::with_capacity(frames);
+    let mut headings = Vec::with_capacity(frames);
     let mut joints = Vec::with_capacity(frames * BODY_JOINTS);
     let mut wrist_columns = Vec::with_capacity(frames * 4);
     let (mut h, mut px, mut pz) = (0.0f32, 0.0f32, 0.0f32);
@@ -78,8 +81,9 @@ pub fn decode(x: &[f32]) -> WindowDecode {
         cos.push(c);
         sin.push(s);
         world_vel.push(w);
+        headings.push(h);
     }
-    WindowDecode { frames, cos, sin, world_vel, joints, wrist_columns }
+    WindowDecode { frames, cos, sin, world_vel, headings, joints, wrist_columns }
 }
 
 /// A Gauss-Newton step for the root's horizontal velocities towards the pelvis anchors: changes to
@@ -113,6 +117,25 @@ pub fn pelvis_velocity_step(
             let (cs, sn) = (d.cos[k], d.sin[k]);
             *o = [dw[0] * cs - dw[1] * sn, dw[0] * sn + dw[1] * cs];
         }
+        (last_frame, last_shift) = (f, shift);
+    }
+    out
+}
+
+/// A Gauss-Newton step for the heading rates towards the heading anchors (`(frame, heading)`, window
+/// frame, frame order): changes to the per-frame heading rate that turn the body at every anchor at or
+/// after frame `first` by `fraction` of its error (wrapped, so it turns the short way), spread evenly
+/// over the frames since the anchor before it. The heading is a running sum of the rates, so this is
+/// exact, and frames after the last anchor keep its heading.
+pub fn heading_step(d: &WindowDecode, anchors: &[(usize, f32)], first: usize, fraction: f32) -> Vec<f32> {
+    let n = d.frames;
+    let mut out = vec![0.0f32; n];
+    let first = first.max(1);
+    let (mut last_frame, mut last_shift) = (first - 1, 0.0f32);
+    for &(f, target) in anchors.iter().filter(|(f, _)| *f >= first && *f < n) {
+        let shift = fraction * crate::skeleton::rotation::wrap_angle(target - d.headings[f]);
+        let rate = (shift - last_shift) / (f - last_frame) as f32;
+        out[last_frame + 1..=f].iter_mut().for_each(|o| *o = rate);
         (last_frame, last_shift) = (f, shift);
     }
     out
@@ -304,6 +327,31 @@ mod tests {
         }
         // Frames of the prefix stay where they were.
         assert!(after.joints[4 * BODY_JOINTS].distance(before.joints[4 * BODY_JOINTS]) < 1e-6);
+    }
+
+    #[test]
+    fn one_full_heading_step_faces_every_heading_anchor_the_short_way() {
+        let frames = 40;
+        let mut x = random_window(frames);
+        let before = decode(&x);
+        // From the window's own headings: a quarter turn left by frame 15, then three quarters right
+        // of the start by frame 35 (wrapped: the short way, a quarter turn further on).
+        let anchors = [(15usize, before.headings[15] + 1.5), (35, before.headings[35] + 4.0)];
+        let step = heading_step(&before, &anchors, 5, 1.0);
+        assert!(step[..5].iter().all(|v| *v == 0.0), "the prefix keeps its rates");
+        // Spread evenly between anchors: one rate per stretch.
+        assert!(step[5..=15].windows(2).all(|w| (w[0] - w[1]).abs() < 1e-6));
+        assert!(step[16..=35].windows(2).all(|w| (w[0] - w[1]).abs() < 1e-6));
+        assert!(step[36..].iter().all(|v| *v == 0.0), "after the last anchor the heading is kept");
+        for (f, v) in step.iter().enumerate() {
+            x[f * FEATURE_DIM + ROOT_ANG_VEL] += v;
+        }
+        let after = decode(&x);
+        let wrapped = |a: f32| crate::skeleton::rotation::wrap_angle(a);
+        assert!(wrapped(after.headings[15] - anchors[0].1).abs() < 1e-4);
+        assert!(wrapped(after.headings[35] - anchors[1].1).abs() < 1e-4);
+        let turned = after.headings[35] - before.headings[35];
+        assert!((turned - (4.0 - std::f32::consts::TAU)).abs() < 1e-4, "the short way: {turned}");
     }
 
     #[test]

@@ -11,11 +11,12 @@ use bevy::math::{Vec2, Vec3};
 
 use crate::diffusion::autoregress::{MotionGenerator, WALK_PELVIS_HEIGHT};
 use crate::diffusion::cleanup::{Cleanup, CleanupInputs};
-use crate::diffusion::plan::{MotionPlan, PelvisAnchor};
+use crate::diffusion::plan::{HeadingAnchor, MotionPlan, PelvisAnchor};
 use crate::diffusion::sampler::{GuidanceConfig, SampleError, ScoMoGen};
 use crate::motion::looping::LoopedClip;
 use crate::motion::{ActionLabel, FPS, MotionClip};
-use crate::skeleton::{Pose, Skeleton};
+use crate::skeleton::rotation::heading_of;
+use crate::skeleton::{PELVIS, Pose, Skeleton};
 
 /// Frames generated per idle period: two segments of the shipped model (10.7 s).
 pub const IDLE_FRAMES: usize = 320;
@@ -40,15 +41,23 @@ pub fn idle_plan(start: &Pose, velocity: Vec2, seed: u64, guidance: GuidanceConf
     let (label, height) = if seated { (ActionLabel::Sit, root.y) } else { (ActionLabel::Idle, WALK_PELVIS_HEIGHT) };
     let velocity = if velocity.is_finite() { velocity.clamp_length_max(2.0) } else { Vec2::ZERO };
     let rest = Vec2::new(root.x, root.z) + if seated { Vec2::ZERO } else { velocity * STOPPING_S };
-    let pelvis = (IDLE_SETTLE_FRAMES..IDLE_FRAMES)
-        .step_by(IDLE_ANCHOR_EVERY)
-        .chain(std::iter::once(IDLE_FRAMES - 1))
-        .map(|frame| PelvisAnchor { frame, position: Vec3::new(rest.x, height, rest.y) })
-        .collect();
+    let frames: Vec<usize> =
+        (IDLE_SETTLE_FRAMES..IDLE_FRAMES).step_by(IDLE_ANCHOR_EVERY).chain(std::iter::once(IDLE_FRAMES - 1)).collect();
+    let pelvis =
+        frames.iter().map(|&frame| PelvisAnchor { frame, position: Vec3::new(rest.x, height, rest.y) }).collect();
+    // The body keeps facing where it faced: nothing else holds the network's heading, and an idle
+    // that drifts a few degrees a second has turned away after a minute.
+    let heading = heading_of(start.local_rotations[PELVIS]);
+    let headings = if heading.is_finite() {
+        frames.iter().map(|&frame| HeadingAnchor { frame, heading }).collect()
+    } else {
+        Vec::new()
+    };
     MotionPlan {
         start: start.clone(),
         labels: vec![label; IDLE_FRAMES],
         pelvis,
+        headings,
         hands: Vec::new(),
         finger_holds: Vec::new(),
         scene_points: Vec::new(),

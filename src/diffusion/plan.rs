@@ -19,6 +19,18 @@ pub struct PelvisAnchor {
     pub position: Vec3,
 }
 
+/// A heading the body must face at a frame (world yaw about +Y, radians, 0 facing +Z, as
+/// [`crate::skeleton::rotation::heading_of`]). The guidance turns the root to it the short way, the
+/// turn spread evenly over the frames since the heading anchor before it; the network gets no hint
+/// of it. For turning on the spot before a walk, and for holding an idle's facing.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HeadingAnchor {
+    /// Output frame (30 fps, 0 = first generated frame) the body must face `heading`.
+    pub frame: usize,
+    /// World yaw (rad).
+    pub heading: f32,
+}
+
 /// A wrist placement at a frame (world), for grasping and releasing.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HandAnchor {
@@ -57,6 +69,8 @@ pub struct MotionPlan {
     pub labels: Vec<ActionLabel>,
     /// Pelvis waypoints; one past the last frame but inside the last segment's window still steers it.
     pub pelvis: Vec<PelvisAnchor>,
+    /// Headings to face, in frame order (guidance only).
+    pub headings: Vec<HeadingAnchor>,
     /// Wrist placements for grasps and releases.
     pub hands: Vec<HandAnchor>,
     /// Grasps whose finger rotations replace the network's, blended over [`FINGER_HOLD_MARGIN`] frames.

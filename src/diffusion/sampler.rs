@@ -18,7 +18,7 @@ use crate::diffusion::layout::CONTROL_DIM;
 use crate::diffusion::layout::{MODEL_NAME, hint_input, token_labels};
 use crate::diffusion::model::{DTYPE, Denoiser, DenoiserInput, Mode, denoiser_frames, timestep_embedding};
 use crate::diffusion::schedule::NoiseSchedule;
-use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats, ROOT_LIN_VEL};
+use crate::motion::{ActionLabel, FEATURE_DIM, FeatureStats, ROOT_ANG_VEL, ROOT_LIN_VEL};
 use crate::nn::{ModelFile, ModelFileError, NoiseRng};
 use crate::skeleton::BODY_JOINTS;
 
@@ -231,6 +231,9 @@ pub struct SegmentRequest {
     pub controls: Vec<f32>,
     /// Hinted groups per window frame (`layout::MASK_*` bits, 0 for none); any bit set needs the control branch.
     pub mask: Vec<u8>,
+    /// Headings to face: (window frame, heading in the window frame, rad), frame order; the
+    /// guidance's root step turns to them (no hint reaches the network).
+    pub headings: Vec<(usize, f32)>,
     /// Scene points in the window frame (already cropped to the corridor and 0.2-1.8 m height).
     pub scene_points: Vec<Vec3>,
     /// Seed of the initial noise: the same request with the same seed gives the same segment.
@@ -375,6 +378,7 @@ pub struct Sampler {
     hints: Tensor,
     controls: Vec<f32>,
     mask: Vec<u8>,
+    headings: Vec<(usize, f32)>,
     has_hints: bool,
     scene: SceneRepulsion,
     guidance: GuidanceConfig,
@@ -402,8 +406,12 @@ impl Sampler {
         }
         if req.prefix.iter().chain(&req.controls).any(|v| !v.is_finite())
             || req.scene_points.iter().any(|q| !q.is_finite())
+            || req.headings.iter().any(|(_, h)| !h.is_finite())
         {
             return bad("non-finite values in the request".into());
+        }
+        if req.headings.iter().any(|(f, _)| *f < p || *f >= l) || req.headings.windows(2).any(|w| w[0].0 >= w[1].0) {
+            return bad(format!("heading anchors must be on generated frames {p}..{l}, in frame order"));
         }
         if req.mask.iter().any(|m| *m != 0) && !model.takes_hints() {
             return bad("hints given but the model takes none (no control branch)".into());
@@ -447,6 +455,7 @@ impl Sampler {
             has_hints: req.mask.iter().any(|m| *m != 0),
             controls: req.controls,
             mask: req.mask,
+            headings: req.headings,
             scene,
             guidance: req.guidance,
             steps,
@@ -569,7 +578,8 @@ impl Sampler {
         let cfg = &self.model.config;
         let use_hints = self.has_hints && (g.root_weight > 0.0 || g.hand_weight > 0.0);
         let use_scene = g.scene_weight > 0.0 && !self.scene.is_empty();
-        if iterations == 0 || !(use_hints || use_scene) {
+        let use_headings = g.root_weight > 0.0 && !self.headings.is_empty();
+        if iterations == 0 || !(use_hints || use_scene || use_headings) {
             return Ok(x0.clone());
         }
         let stats = &self.model.stats;
@@ -650,6 +660,12 @@ impl Sampler {
                     x[f * FEATURE_DIM + ROOT_LIN_VEL.start + 1] += dv[1];
                 }
             }
+            if use_headings {
+                let turn = guidance::heading_step(&d, &self.headings, cfg.prefix, ROOT_STEP_FRACTION);
+                for (f, dh) in turn.iter().enumerate().skip(cfg.prefix) {
+                    x[f * FEATURE_DIM + ROOT_ANG_VEL] += dh;
+                }
+            }
             // The prefix is given: it never moves.
             for (i, (v, gr)) in x.iter_mut().zip(&grad).enumerate().skip(cfg.prefix * FEATURE_DIM) {
                 // Per-group steps (a diagonal preconditioner). A heading change swings every later
@@ -704,6 +720,7 @@ mod tests {
             labels: vec![ActionLabel::Walk; l],
             controls,
             mask,
+            headings: Vec::new(),
             scene_points: vec![Vec3::new(0.0, 1.0, 0.5)],
             seed,
             guidance: GuidanceConfig::default(),

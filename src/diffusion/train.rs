@@ -90,6 +90,13 @@ pub struct TrainConfig {
     /// variable the stage trains must be in it, with its shape, and its config must be the run's.
     #[serde(default)]
     pub init: Option<PathBuf>,
+    /// Largest standard deviation (normalized feature units) of the noise put on the prefix the
+    /// network is given, in half the training windows (each such window draws its own level up to
+    /// this; 0 turns it off). Why: in the product the prefix is the network's own last frames, never
+    /// as clean as capture, and a network that only ever saw clean prefixes steps from a real
+    /// prefix and glides from its own (docs/MODELS.md). The losses still see the clean prefix.
+    #[serde(default)]
+    pub prefix_noise: f32,
 }
 
 impl TrainConfig {
@@ -118,6 +125,7 @@ impl TrainConfig {
             holdout_every: 20,
             min_noise_step: 0,
             init: None,
+            prefix_noise: 0.0,
         }
     }
 }
@@ -207,23 +215,32 @@ struct BatchMaker<'a> {
     normalized: Vec<f32>,
     schedule: NoiseSchedule,
     min_step: usize,
+    prefix_noise: f32,
     device: Device,
 }
 
 impl<'a> BatchMaker<'a> {
-    fn new(cfg: &'a ScoMoGenConfig, data: &'a CorpusData, min_step: usize) -> Self {
+    fn new(cfg: &'a ScoMoGenConfig, data: &'a CorpusData, min_step: usize, prefix_noise: f32) -> Self {
         let mut normalized = data.features.clone();
         for frame in normalized.chunks_exact_mut(FEATURE_DIM) {
             data.stats.normalize(frame);
         }
         let schedule = NoiseSchedule::cosine(cfg.diffusion_steps);
         let min_step = min_step.min(schedule.steps() - 1);
-        Self { cfg, data, normalized, schedule, min_step, device: Device::Cpu }
+        Self { cfg, data, normalized, schedule, min_step, prefix_noise, device: Device::Cpu }
     }
 
     /// A batch of `windows` with noise levels and noise from `rng`. `augment` drops hint groups at
-    /// random so the control branch learns every combination (including none).
-    fn make(&self, windows: &[Window], rng: &mut NoiseRng, augment: bool) -> candle_core::Result<Batch> {
+    /// random so the control branch learns every combination (including none); `noise_prefix`
+    /// noises the prefixes ([`TrainConfig::prefix_noise`]; no draws when that is 0, so runs without
+    /// it repeat exactly).
+    fn make(
+        &self,
+        windows: &[Window],
+        rng: &mut NoiseRng,
+        augment: bool,
+        noise_prefix: bool,
+    ) -> candle_core::Result<Batch> {
         let cfg = self.cfg;
         let (l, fdim) = (cfg.window(), FEATURE_DIM);
         let b = windows.len();
@@ -244,11 +261,20 @@ impl<'a> BatchMaker<'a> {
             let t = self.min_step + rng.below(self.schedule.steps() - self.min_step);
             let ab = self.schedule.alpha_bar[t];
             let (sa, sn) = (ab.sqrt(), (1.0 - ab).sqrt());
+            let prefix_sigma = if noise_prefix && self.prefix_noise > 0.0 && rng.uniform01() < 0.5 {
+                self.prefix_noise * rng.uniform01()
+            } else {
+                0.0
+            };
             for f in 0..l {
                 let row = &x0[f * fdim..(f + 1) * fdim];
                 clean.extend_from_slice(row);
                 if f < cfg.prefix {
-                    noisy.extend_from_slice(row);
+                    if prefix_sigma > 0.0 {
+                        noisy.extend(row.iter().map(|v| v + prefix_sigma * rng.standard_normal()));
+                    } else {
+                        noisy.extend_from_slice(row);
+                    }
                 } else {
                     noisy.extend(row.iter().map(|v| sa * v + sn * rng.standard_normal()));
                 }
@@ -523,7 +549,7 @@ pub fn train(
         return Err(TrainError::Invalid("the corpus has no training windows".into()));
     }
     let device = Device::Cpu;
-    let maker = BatchMaker::new(cfg, &data, tc.min_noise_step);
+    let maker = BatchMaker::new(cfg, &data, tc.min_noise_step, tc.prefix_noise);
     let stats = StatTensors::new(&data.stats, &device)?;
 
     // Variables: stage 1 trains `main.*`; stage 2 holds the stage-1 weights as constants and trains `control.*`.
@@ -591,7 +617,7 @@ pub fn train(
         let mut vr = NoiseRng::new(tc.seed ^ 0x5eed);
         let pick: Vec<Window> =
             (0..tc.batch.min(val_windows.len())).map(|_| val_windows[vr.below(val_windows.len())]).collect();
-        Some(maker.make(&pick, &mut vr, false)?)
+        Some(maker.make(&pick, &mut vr, false, false)?)
     };
     let started = Instant::now();
     let mut progress = Progress::new(
@@ -627,7 +653,7 @@ pub fn train(
         };
         optimizer.set_learning_rate(lr);
         let picks: Vec<Window> = (0..tc.batch).map(|_| train_windows[rng.below(train_windows.len())]).collect();
-        let batch = maker.make(&picks, &mut rng, model.takes_hints())?;
+        let batch = maker.make(&picks, &mut rng, model.takes_hints(), true)?;
         let losses = batch_losses(&model, cfg, tc, &stats, &batch, Mode::Train)?;
         let loss = losses.total.to_scalar::<f32>()? as f64;
         if !loss.is_finite() {

@@ -632,11 +632,11 @@ pub fn markdown(title: &str, summary: &Summary, reports: &[CaseReport]) -> Strin
 pub fn quality_table(network: &super::MotionQuality, played: &super::MotionQuality) -> String {
     let opt = |v: Option<f64>, d: usize| v.map_or("-".to_string(), |x| format!("{x:.d$}"));
     let mut s = String::from(
-        "\n| motion, all completed cases | foot skating | planted while walking | pelvis acc. p95 / max (m/s^2) | head acc. p95 | wrist acc. p95 | pelvis jumps > 3 cm | feet below / floating | frames beyond limits | wrist at anchors (m) | pelvis at waypoints (m) | realism FD (floor) | clean-up moved (mean / p95 / outside contacts, m) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "\n| motion, all completed cases | foot skating | planted while walking | pelvis acc. p95 / max (m/s^2) | head acc. p95 | wrist acc. p95 | pelvis jumps > 3 cm | feet below / floating | frames beyond limits (body joints) | wrist at anchors (m) | pelvis at waypoints (m) | realism FD (floor) | clean-up moved (mean / p95 / outside contacts, m) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, q) in [("network", network), ("played", played)] {
         s.push_str(&format!(
-            "| {name} | {:.3} | {} | {:.1} / {:.1} | {:.1} | {:.1} | {} of {} | {:.3} / {:.3} | {} | {} | {} | {} ({}) | {} |\n",
+            "| {name} | {:.3} | {} | {:.1} / {:.1} | {:.1} | {:.1} | {} of {} | {:.3} / {:.3} | {} ({}) | {} | {} | {} ({}) | {} |\n",
             q.foot_skating_ratio,
             opt(q.planted_while_walking_ratio, 3),
             q.pelvis_accel_p95_ms2,
@@ -648,6 +648,7 @@ pub fn quality_table(network: &super::MotionQuality, played: &super::MotionQuali
             q.feet_below_floor_rate,
             q.feet_floating_rate,
             q.joint_limit_frames,
+            q.joint_limit_body_frames,
             opt(q.wrist_error_m, 3),
             opt(q.waypoint_error_m, 3),
             opt(q.realism_fd, 2),

@@ -15,7 +15,8 @@
 //! - **Pelvis jumps**: frames whose pelvis moves more than [`PELVIS_JUMP_M`] vertically from the frame before.
 //! - **Feet below the floor** (the lowest foot joint more than [`FOOT_BELOW_M`] under its standing
 //!   height) and **floating** (both feet more than [`FOOT_FLOAT_M`] above it), as shares of frames.
-//! - **Joint limits**: frames with a joint beyond its canonical limit by more than 0.05 rad.
+//! - **Joint limits**: frames with a joint beyond its canonical limit by more than 0.05 rad, and of
+//!   those the frames where a body joint (not a finger) is.
 //! - **Anchor errors**: wrist distance at hand-anchor frames, horizontal pelvis distance at waypoint frames.
 //! - **Realism** ([`super::realism`]): a Fréchet distance to real capture, beside its real-vs-real floor.
 //! - **Clean-up displacement** (`played` only): how far the clean-up moved each body joint from the
@@ -33,7 +34,7 @@ use crate::motion::features::{CONTACT_HEIGHT, CONTACT_SPEED};
 use crate::motion::metrics::foot_skating_ratio;
 use crate::skeleton::limits::limit_violations;
 use crate::skeleton::{
-    BODY_JOINTS, HEAD, JOINT_COUNT, LEFT_ANKLE, LEFT_FOOT, LEFT_WRIST, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT,
+    BODY_JOINTS, HEAD, JOINT_COUNT, JointId, LEFT_ANKLE, LEFT_FOOT, LEFT_WRIST, PELVIS, Pose, RIGHT_ANKLE, RIGHT_FOOT,
     RIGHT_WRIST, Skeleton, standing_pose,
 };
 
@@ -84,6 +85,10 @@ pub struct MotionQuality {
     pub feet_floating_rate: f64,
     /// Frames with a joint beyond its canonical limit by more than [`LIMIT_TOLERANCE`].
     pub joint_limit_frames: usize,
+    /// Of those, frames with a body joint (pelvis to wrists, fingers left out) beyond its limit: the
+    /// fingers are most of the rest, and they are checked against a tight curl-only range.
+    #[serde(default)]
+    pub joint_limit_body_frames: usize,
     /// Mean wrist distance to its anchor at hand-anchor frames (m); `None` without hand anchors.
     pub wrist_error_m: Option<f64>,
     /// Mean horizontal pelvis distance to its waypoints at their frames (m); `None` without waypoints.
@@ -141,6 +146,7 @@ pub struct QualityAccumulator {
     below: usize,
     floating: usize,
     limit_frames: usize,
+    limit_body_frames: usize,
     wrist_err: Vec<f32>,
     waypoint_err: Vec<f32>,
     realism: Vec<Vec<f32>>,
@@ -211,9 +217,13 @@ impl QualityAccumulator {
             if side(0, 1) > FOOT_FLOAT_M && side(2, 3) > FOOT_FLOAT_M {
                 self.floating += 1;
             }
-            if limit_violations(&input.poses[f]).iter().any(|(_, over)| *over > LIMIT_TOLERANCE) {
-                self.limit_frames += 1;
-            }
+            let over: Vec<JointId> = limit_violations(&input.poses[f])
+                .into_iter()
+                .filter(|(_, over)| *over > LIMIT_TOLERANCE)
+                .map(|(j, _)| j)
+                .collect();
+            self.limit_frames += !over.is_empty() as usize;
+            self.limit_body_frames += over.iter().any(|&j| j < BODY_JOINTS) as usize;
         }
         for a in input.hand_anchors.iter().filter(|a| a.frame < n) {
             self.wrist_err.push(at(a.frame, a.hand.wrist()).distance(a.wrist_position));
@@ -272,6 +282,7 @@ impl QualityAccumulator {
             feet_below_floor_rate: r(self.below as f64 / frames, 4),
             feet_floating_rate: r(self.floating as f64 / frames, 4),
             joint_limit_frames: self.limit_frames,
+            joint_limit_body_frames: self.limit_body_frames,
             wrist_error_m: mean(&self.wrist_err).map(|x| r(x, 4)),
             waypoint_error_m: mean(&self.waypoint_err).map(|x| r(x, 4)),
             realism_fd: fd,

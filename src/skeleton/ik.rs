@@ -200,6 +200,22 @@ pub fn solve_leg_hinge(sk: &Skeleton, pose: &mut Pose, chain: TwoBoneChain, targ
     solve_hinge(sk, pose, chain, h, 1.0, hip, parent, target, pole);
 }
 
+/// Two-bone arm IK with the elbow a hinge about its joint-limit flex axis (elbows flex negatively), the
+/// elbow bulging towards `pole`. Why not [`solve_two_bone`]: its shortest-arc turn of the forearm can
+/// bend an elbow sideways or twist it, which a decoded pose whose wrist must move a few centimetres
+/// turns into elbows outside their limits. Falls back to [`solve_two_bone`] when the limits have no
+/// elbow axis.
+pub fn solve_arm_hinge(sk: &Skeleton, pose: &mut Pose, hand: Hand, target: Vec3, pole: Vec3) {
+    let chain = TwoBoneChain::arm(hand);
+    let Some(h) = joint_limits().flex_axis(chain.mid).and_then(|a| a.try_normalize()) else {
+        solve_two_bone(sk, pose, chain, target, pole);
+        return;
+    };
+    let w = sk.forward_kinematics(pose);
+    let parent = PARENTS[chain.root].map_or(Quat::IDENTITY, |p| w.rotations[p]);
+    solve_hinge(sk, pose, chain, h, -1.0, w.positions[chain.root], parent, target, pole);
+}
+
 /// [`solve_leg_hinge`] whose result stays inside the joint limits: where the solve needs a hip rotation
 /// outside its limit (a planted foot that the body has turned or moved across, so the leg would have to
 /// cross under the body), the hip is clamped into its limit and the knee re-aimed, within its own

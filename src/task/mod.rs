@@ -26,7 +26,9 @@ mod runner;
 mod timeline;
 mod track;
 
-pub use plan::{FrameSpan, TaskPlan, TaskPlanner, TaskPlannerConfig, WalkLeg, resolve_object};
+pub use plan::{
+    FrameSpan, MIN_TURN_FRAMES, TURN_ANCHOR_EVERY, TaskPlan, TaskPlanner, TaskPlannerConfig, WalkLeg, resolve_object,
+};
 pub use route_check::{ROUTE_MIN_CLEARANCE, RouteSample, first_blocked, route_samples};
 pub use runner::{RunnerState, TaskRunner};
 pub use timeline::{HeldObject, PlaybackFrame, TaskTimeline, earliest_deadline_first, playback_position};
@@ -164,6 +166,9 @@ pub enum TaskFailure {
     /// The object is being carried by another character's task.
     #[error("the object is in use: {0}")]
     ObjectInUse(String),
+    /// Putting an object back needs it in the hand, and the task holds none at that frame.
+    #[error("nothing in the hand: {0}")]
+    NothingInHand(String),
 }
 
 /// The object's resting pose before a task, after it, or where a failed task left it.

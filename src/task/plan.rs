@@ -8,7 +8,7 @@ use bevy::math::{Quat, Vec2, Vec3};
 use super::track::ObjectTrackRule;
 use super::{ChairRef, ObjectRef, Task, TaskFailure, TaskPhase};
 use crate::diffusion::autoregress::{ARRIVAL_IDLE_FRAMES, WALK_PELVIS_HEIGHT, WAYPOINT_SPACING};
-use crate::diffusion::plan::{FingerHold, HandAnchor, MotionPlan, PelvisAnchor, walk_anchors};
+use crate::diffusion::plan::{FingerHold, HandAnchor, HeadingAnchor, MotionPlan, PelvisAnchor, walk_anchors};
 use crate::diffusion::sampler::GuidanceConfig;
 use crate::grasp::body::BodyModel;
 use crate::grasp::select::{
@@ -19,7 +19,7 @@ use crate::motion::ActionLabel;
 use crate::nav::{KeyPoint, NavError, NavScene, PathConfig, PlannerConfig, Route, StandingFloor};
 use crate::scene::sdf::SceneSdf;
 use crate::scene::{ObjectId, TriangleScene};
-use crate::skeleton::rotation::{heading_of, quat_from_6d};
+use crate::skeleton::rotation::{heading_of, quat_from_6d, wrap_angle};
 use crate::skeleton::{FINGER_JOINTS_PER_HAND, Hand, PELVIS, Pose};
 
 /// Timing and behaviour of the plans. Frame counts are at 30 fps.
@@ -74,7 +74,20 @@ pub struct TaskPlannerConfig {
     pub seed: u64,
     /// A surface sample of the target pose deeper than this inside the scene makes the target invalid (m).
     pub inside_tolerance: f32,
+    /// A plan whose first walk leaves at more than this angle (degrees) from where the character
+    /// faces starts by turning on the spot to face it (a `Turn` span with heading anchors); at or
+    /// under it the character turns while it walks. 180 turns it off.
+    pub turn_on_spot_above_deg: f32,
+    /// Frames a half turn (180 degrees) on the spot takes; smaller turns take proportionally fewer,
+    /// and never fewer than [`MIN_TURN_FRAMES`].
+    pub half_turn_frames: usize,
 }
+
+/// The shortest turn on the spot (frames).
+pub const MIN_TURN_FRAMES: usize = 12;
+/// Heading anchors of a turn on the spot are this many frames apart (and one at its end), so every
+/// segment that a turn reaches into holds some.
+pub const TURN_ANCHOR_EVERY: usize = 6;
 
 impl TaskPlannerConfig {
     /// Walking speeds the motion can follow (m/s): the corpus walks span about 0.5 to 1.8.
@@ -118,6 +131,8 @@ impl Default for TaskPlannerConfig {
             grasp_candidates: 10,
             seed: 0,
             inside_tolerance: 0.01,
+            turn_on_spot_above_deg: 50.0,
+            half_turn_frames: 36,
         }
     }
 }
@@ -187,6 +202,11 @@ impl TaskPlan {
     /// The phase of a frame (`Done` past the end).
     pub fn phase_at(&self, frame: usize) -> TaskPhase {
         self.spans.iter().find(|s| frame >= s.start && frame < s.end).map_or(TaskPhase::Done, |s| s.phase)
+    }
+
+    /// The rule of the object in the hand at plan frame `frame` (from its grasp to its release).
+    pub fn object_in_hand(&self, frame: usize) -> Option<&ObjectTrackRule> {
+        self.object.as_ref().filter(|r| frame >= r.grasp_frame && frame < r.release_frame)
     }
 
     /// Where the plan has the pelvis on the floor (world x, z) at plan frame `frame`: along a walk
@@ -263,8 +283,12 @@ fn nav_failure(e: NavError) -> TaskFailure {
 /// Builds labels, anchors and phase spans frame by frame.
 #[derive(Default)]
 struct Timeline {
+    /// Where the character faces before frame 0 and when a first walk turns on the spot
+    /// (`turn_on_spot_above_deg` in radians, half-turn frames); `None`: it never turns first.
+    turn_first: Option<(f32, f32, usize)>,
     labels: Vec<ActionLabel>,
     pelvis: Vec<PelvisAnchor>,
+    headings: Vec<HeadingAnchor>,
     hands: Vec<HandAnchor>,
     spans: Vec<FrameSpan>,
     walks: Vec<WalkLeg>,
@@ -293,6 +317,11 @@ impl Timeline {
         if points.len() < 2 || length < 0.05 {
             return self.frame();
         }
+        if self.frame() == 0
+            && let Some((heading, above, half_turn)) = self.turn_first
+        {
+            self.turn_on_spot(points, heading, above, half_turn, height, phase);
+        }
         let (anchors, frames) = walk_anchors(points, speed, WAYPOINT_SPACING, height, 0);
         let arrive = frames.saturating_sub(1).max(1);
         let base = self.frame();
@@ -305,6 +334,39 @@ impl Timeline {
         self.push(arrive, label, phase);
         self.walks.push(WalkLeg { start: base, end: self.frame(), points: points.to_vec() });
         self.frame()
+    }
+
+    /// Turns on the spot at `points[0]` to face along the walk's first 0.4 m, when that direction
+    /// is more than `above` (rad) from `heading`: a `Turn` span whose heading anchors ease from
+    /// `heading` to the walk's direction, the pelvis held where it stands.
+    fn turn_on_spot(
+        &mut self,
+        points: &[Vec2],
+        heading: f32,
+        above: f32,
+        half_turn: usize,
+        height: f32,
+        phase: TaskPhase,
+    ) {
+        let Some(ahead) = points.iter().find(|p| p.distance(points[0]) > 0.4) else { return };
+        let d = *ahead - points[0];
+        let target = d.x.atan2(d.y);
+        let turn = wrap_angle(target - heading);
+        if !turn.is_finite() || turn.abs() <= above {
+            return;
+        }
+        let frames = ((turn.abs() / std::f32::consts::PI * half_turn as f32).round() as usize).max(MIN_TURN_FRAMES);
+        let (_, end) = self.push(frames, ActionLabel::Turn, phase);
+        let ease = |t: f32| t * t * (3.0 - 2.0 * t);
+        for frame in (TURN_ANCHOR_EVERY..end).step_by(TURN_ANCHOR_EVERY).chain(std::iter::once(end - 1)) {
+            let t = (frame + 1) as f32 / end as f32;
+            if self.headings.last().is_none_or(|h| h.frame < frame) {
+                self.headings.push(HeadingAnchor { frame, heading: heading + turn * ease(t) });
+            }
+        }
+        let at = Vec3::new(points[0].x, height, points[0].y);
+        self.anchor(end / 2, at);
+        self.anchor(end - 1, at);
     }
 
     fn anchor(&mut self, frame: usize, position: Vec3) {
@@ -371,7 +433,7 @@ impl TaskPlanner {
     /// Walk the route to `target`, then stand.
     fn plan_go_to(&self, d: Draft, target: &Vec2) -> Result<TaskPlan, TaskFailure> {
         let (c, here, walk_height) = (&self.config, d.here, d.walk_height);
-        let (nav, mut t, mut key_points) = (d.nav, Timeline::default(), d.key_points());
+        let (nav, mut t, mut key_points) = (d.nav, d.timeline(&self.config), d.key_points());
         let (route, final_pelvis);
         if !target.is_finite() {
             return Err(TaskFailure::NonFinite("the goal".into()));
@@ -391,7 +453,7 @@ impl TaskPlanner {
     /// Walk to the pick-up stance, reach, grasp, carry to the place stance, put down, let go, stand.
     fn plan_relocate(&self, d: Draft, which: &ObjectRef, target: &ObjectPose) -> Result<TaskPlan, TaskFailure> {
         let (c, here, floor, walk_height) = (&self.config, d.here, d.floor, d.walk_height);
-        let (nav, mut t, mut key_points) = (d.nav, Timeline::default(), d.key_points());
+        let (nav, mut t, mut key_points) = (d.nav, d.timeline(&self.config), d.key_points());
         let (route, pick, place, object, exclude, final_pelvis);
         if !target.position.is_finite() || !target.yaw.is_finite() {
             return Err(TaskFailure::NonFinite("the target pose".into()));
@@ -503,7 +565,7 @@ impl TaskPlanner {
     /// Walk to the chair's front, sit down, sit.
     fn plan_sit_on(&self, d: Draft, chair: &ChairRef) -> Result<TaskPlan, TaskFailure> {
         let (c, walk_height) = (&self.config, d.walk_height);
-        let (nav, mut t, mut key_points) = (d.nav, Timeline::default(), d.key_points());
+        let (nav, mut t, mut key_points) = (d.nav, d.timeline(&self.config), d.key_points());
         let (route, final_pelvis);
         let (seat, facing_deg) = match chair {
             ChairRef::Seat { position, facing_deg } => (*position, *facing_deg),
@@ -575,8 +637,7 @@ impl TaskPlanner {
         object: Option<ObjectId>,
         object_now: ObjectPose,
     ) -> Result<TaskPlan, TaskFailure> {
-        let carrying = old.object.as_ref().filter(|r| from_frame >= r.grasp_frame && from_frame < r.release_frame);
-        match (&old.task, carrying, &old.pick, &old.place) {
+        match (&old.task, old.object_in_hand(from_frame), &old.pick, &old.place) {
             (Task::Relocate { .. }, Some(rule), Some(pick), Some(place)) => {
                 let id = object.unwrap_or(rule.id);
                 self.plan_carry(nav, start, &old.task, rule, pick, place, id, object_now)
@@ -590,6 +651,30 @@ impl TaskPlanner {
             }
             (task, _, _, _) => self.plan(nav, start, task),
         }
+    }
+
+    /// Plans putting back the object of relocation `old`, in the hand at `old`'s frame `from_frame`,
+    /// where the task took it from, for a character standing in `start` there: a carry to the
+    /// pick-up stance, the pick-up grasp played as a placing, the idle frames. For a cancel that
+    /// must not drop or teleport the object: that place is always valid (the object stood there).
+    /// `object` and `object_now` as in [`TaskPlanner::replan`]. Fails with
+    /// [`TaskFailure::NothingInHand`] when the object is not in the hand at `from_frame`.
+    pub fn put_back(
+        &self,
+        nav: &NavScene,
+        start: &Pose,
+        old: &TaskPlan,
+        from_frame: usize,
+        object: Option<ObjectId>,
+        object_now: ObjectPose,
+    ) -> Result<TaskPlan, TaskFailure> {
+        let (Some(rule), Some(pick)) = (old.object_in_hand(from_frame), &old.pick) else {
+            return Err(TaskFailure::NothingInHand(format!("frame {from_frame} of the task holds no object")));
+        };
+        let id = object.unwrap_or(rule.id);
+        let task = Task::Relocate { object: ObjectRef::Id(id), target: rule.start };
+        let back = ObjectTrackRule { target: rule.start, ..rule.clone() };
+        self.plan_carry(nav, start, &task, &back, pick, pick, id, object_now)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -681,6 +766,7 @@ impl TaskPlanner {
             start: a.start.clone(),
             labels: t.labels,
             pelvis: t.pelvis,
+            headings: t.headings,
             hands: t.hands,
             finger_holds: a.holds,
             scene_points,
@@ -763,6 +849,15 @@ impl<'a> Draft<'a> {
     /// The route's key points so far: where the character stands.
     fn key_points(&self) -> Vec<KeyPoint> {
         vec![KeyPoint { position: self.here, height: None }]
+    }
+
+    /// An empty timeline whose first walk may start by turning on the spot.
+    fn timeline(&self, c: &TaskPlannerConfig) -> Timeline {
+        let heading = heading_of(self.start.local_rotations[PELVIS]);
+        Timeline {
+            turn_first: Some((heading, c.turn_on_spot_above_deg.to_radians(), c.half_turn_frames)),
+            ..Timeline::default()
+        }
     }
 
     /// A plan without an object: no grasps, no holds, no scene field.

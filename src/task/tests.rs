@@ -64,6 +64,40 @@ fn go_to_walks_the_route_and_ends_on_the_goal_anchor() {
 }
 
 #[test]
+fn a_character_facing_away_turns_on_the_spot_before_it_walks() {
+    let nav = test_nav_scene(false).unwrap();
+    let (from, goal) = (Vec2::new(-2.5, -2.0), Vec2::new(2.5, 2.0));
+    let task = Task::GoTo { target: goal };
+    // Facing away from the goal (-X; the route leaves towards +X+Z): a turn on the spot first.
+    let plan = planner().plan(&nav, &standing_at(from, Vec2::NEG_X), &task).unwrap();
+    // The turn and the walk share the `Approaching` phase; the walk leg starts where the turn ends.
+    let turn_end = plan.walks[0].start;
+    assert!((MIN_TURN_FRAMES..=36).contains(&turn_end), "a {turn_end} frame turn");
+    assert!(plan.motion.labels[..turn_end].iter().all(|l| *l == crate::motion::ActionLabel::Turn));
+    assert_eq!(plan.motion.labels[turn_end], crate::motion::ActionLabel::Walk);
+    let headings = &plan.motion.headings;
+    assert!(headings.len() >= 3 && headings.windows(2).all(|w| w[0].frame < w[1].frame));
+    let route = plan.walks[0].points.iter().find(|p| p.distance(from) > 0.4).unwrap();
+    let dir = (*route - from).x.atan2((*route - from).y);
+    let last = headings.last().unwrap();
+    assert_eq!(last.frame, turn_end - 1);
+    assert!(crate::skeleton::rotation::wrap_angle(last.heading - dir).abs() < 1e-3);
+    // The turn eases out of the start heading (-90 degrees) and goes the short way (under 180).
+    let start_heading = -std::f32::consts::FRAC_PI_2;
+    let turned = last.heading - start_heading;
+    assert!(turned.abs() > 100f32.to_radians() && turned.abs() < 180f32.to_radians(), "{turned}");
+    assert!((headings[0].heading - start_heading).abs() < turned.abs() * 0.2);
+    // The pelvis stays where it stands while it turns.
+    for a in plan.motion.pelvis.iter().filter(|a| a.frame < turn_end) {
+        assert!(xz(a.position).distance(from) < 0.05, "frame {}", a.frame);
+    }
+    // Facing roughly along the route: no turn, the walk starts at once.
+    let plan = planner().plan(&nav, &standing_at(from, Vec2::new(1.0, 0.3)), &task).unwrap();
+    assert_eq!(plan.walks[0].start, 0);
+    assert!(plan.motion.headings.is_empty());
+}
+
+#[test]
 fn relocate_carries_the_object_from_its_place_to_the_target() {
     let nav = test_nav_scene(true).unwrap();
     let start = standing_at(Vec2::new(0.0, -1.5), Vec2::Y);
@@ -144,6 +178,38 @@ fn failures_are_typed() {
     assert!(matches!(runner.state(), RunnerState::Failed(TaskFailure::Unreachable(_))));
     assert!(matches!(runner.step(), Err(TaskFailure::Unreachable(_))));
     assert_eq!(runner.phase_at(0), TaskPhase::Failed);
+}
+
+#[test]
+fn an_object_in_the_hand_is_put_back_where_it_was_taken_from() {
+    let nav = test_nav_scene(true).unwrap();
+    let start = standing_at(Vec2::new(0.0, -1.5), Vec2::Y);
+    let target = crate::grasp::ObjectPose::new(TEST_PLACE, 0.5);
+    let task = Task::Relocate { object: ObjectRef::Name("bottle".into()), target };
+    let p = planner();
+    let plan = p.plan(&nav, &start, &task).unwrap();
+    let rule = plan.object.clone().unwrap();
+    let pick = plan.pick.clone().unwrap();
+    // Half way through the carry: the character stands on the planned route there.
+    let frame = (rule.grasp_frame + rule.release_frame) / 2;
+    let here = plan.planned_floor_at(frame).unwrap();
+    let now = crate::grasp::ObjectPose::new(Vec3::new(here.x, 1.0, here.y), 0.0);
+    let back = p.put_back(&nav, &standing_at(here, Vec2::Y), &plan, frame, None, now).unwrap();
+    let back_rule = back.object.clone().unwrap();
+    assert_eq!(back_rule.target, rule.start, "it goes back where it stood");
+    assert_eq!(back_rule.grasp_frame, 0, "it is in the hand from the first frame");
+    assert_eq!(back_rule.start, now);
+    let release = back.motion.hands.iter().find(|h| h.frame == back_rule.release_frame).unwrap();
+    assert!(release.wrist_position.distance(Vec3::from_array(pick.anchors.wrist)) < 1e-5, "the pick-up grasp, undone");
+    let stance = Vec2::new(pick.anchors.pelvis[0], pick.anchors.pelvis[2]);
+    assert!(xz(back.final_pelvis).distance(stance) < 0.05);
+    let phases: Vec<TaskPhase> = back.spans.iter().map(|s| s.phase).collect();
+    assert_eq!(phases, [TaskPhase::Carrying, TaskPhase::Placing]);
+    // Before the grasp or after the release there is nothing to put back.
+    for frame in [rule.grasp_frame - 1, rule.release_frame] {
+        let r = p.put_back(&nav, &start, &plan, frame, None, now);
+        assert!(matches!(r, Err(TaskFailure::NothingInHand(_))), "frame {frame}: {r:?}");
+    }
 }
 
 #[test]

@@ -67,6 +67,9 @@ pub struct TrainScomogenArgs {
     /// `hint_entry: main` (see `TrainConfig::control_weight`).
     #[arg(long)]
     control_weight: Option<f32>,
+    /// Largest noise on the given prefix, in normalized units (see `TrainConfig::prefix_noise`).
+    #[arg(long)]
+    prefix_noise: Option<f32>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -104,6 +107,9 @@ pub fn train_scomogen(a: TrainScomogenArgs) -> Result<(), String> {
     }
     if let Some(w) = a.control_weight {
         tc.control_weight = w;
+    }
+    if let Some(n) = a.prefix_noise {
+        tc.prefix_noise = n;
     }
     tc.init = a.init;
     let run = RunPaths { dir: a.run };

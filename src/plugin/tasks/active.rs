@@ -66,6 +66,8 @@ pub struct ActiveTask {
     pub(super) checked_revision: Option<u64>,
     pub(super) check: Option<(u64, BgTask<Option<RouteSample>>)>,
     pub(super) replan: Option<Replan>,
+    /// The task was cancelled with `put_down` and now carries its object back: it ends `Cancelled`.
+    pub(super) putting_back: bool,
     /// The plugin's workers, which free the task's frames when it ends.
     pub(super) workers: HosigWorkers,
 }
@@ -103,6 +105,7 @@ impl ActiveTask {
             checked_revision: None,
             check: None,
             replan: None,
+            putting_back: false,
             workers,
         }
     }
@@ -124,6 +127,12 @@ impl ActiveTask {
         self.replan.is_some()
     }
 
+    /// Whether the task was cancelled with [`super::CancelTask::put_down`] and is putting its object
+    /// back (it reports `Cancelled` when the object is down).
+    pub fn is_putting_back(&self) -> bool {
+        self.putting_back
+    }
+
     /// The frame being played.
     pub fn current_frame(&self) -> usize {
         self.timeline.current_frame()
@@ -137,9 +146,12 @@ impl ActiveTask {
     }
 }
 
-/// Marks a character whose task is to be cancelled this frame.
+/// Marks a character whose task is to be cancelled this frame (`put_down`: as
+/// [`super::CancelTask::put_down`]).
 #[derive(Component)]
-pub(super) struct CancelRequested;
+pub(super) struct CancelRequested {
+    pub put_down: bool,
+}
 
 /// What each running task would need to clean up if its character vanished.
 #[derive(Resource, Default)]

@@ -151,6 +151,12 @@ impl IssueTask {
 /// Command: cancel a task of `character`: the current one (`task: None`, or its id), or a queued one
 /// (its id; it leaves the queue). The task reports [`TaskFailed`] with `Cancelled`; the queue goes on.
 /// An id the character does not have is ignored.
+///
+/// With `put_down`, a running relocation whose object is in the hand carries it back to where it
+/// was taken from and puts it down there, in generated motion (a route and a place grasp planned
+/// from where the character is), and reports `Cancelled` once it is down. Without it, or when the
+/// object is not in the hand, or when no route back is found, the task ends at once and the
+/// object rests where it was taken from (or on its target once it is down there).
 #[derive(EntityEvent, Clone, Copy, Debug)]
 pub struct CancelTask {
     /// The character whose task ends.
@@ -158,17 +164,25 @@ pub struct CancelTask {
     pub character: Entity,
     /// Which task (`None`: the current one).
     pub task: Option<TaskId>,
+    /// Put a carried object back down before the task ends (see the type's docs).
+    pub put_down: bool,
 }
 
 impl CancelTask {
     /// Cancels the task `character` runs now.
     pub fn current(character: Entity) -> Self {
-        Self { character, task: None }
+        Self { character, task: None, put_down: false }
     }
 
     /// Cancels task `id` of `character`, running or queued.
     pub fn task(character: Entity, id: TaskId) -> Self {
-        Self { character, task: Some(id) }
+        Self { character, task: Some(id), put_down: false }
+    }
+
+    /// Cancels the task `character` runs now; an object in its hand is first carried back and put
+    /// down where it was taken from.
+    pub fn put_down(character: Entity) -> Self {
+        Self { character, task: None, put_down: true }
     }
 }
 

@@ -52,6 +52,10 @@ pub const BODY_RADIUS: f32 = 0.3;
 pub const CONTACT: f32 = 0.7;
 /// How far ahead walks are compared (s).
 pub const HORIZON_S: f32 = 1.5;
+/// How far ahead of the other body a detour keeps clear (s): longer than the horizon, so a body
+/// that stands now and walks soon (turning on the spot before its walk) is gone round where it
+/// will walk, not only where it stands.
+pub const DETOUR_HORIZON_S: f32 = 3.0;
 /// A character re-plans around another body at most this often (s of its playback).
 pub const YIELD_COOLDOWN_S: f32 = 4.0;
 /// Radius of the discs a re-plan walks around (m): the other body and some room.
@@ -80,11 +84,11 @@ fn floor(t: &Transform) -> Vec2 {
     Vec2::new(t.translation.x, t.translation.z)
 }
 
-/// A body's floor positions over the horizon, every [`STEP_FRAMES`] frames from now: a walking
+/// A body's floor positions over `horizon_s`, every [`STEP_FRAMES`] frames from now: a walking
 /// character's generated frames and, past them, its plan's walk (moved to where its `Transform`
-/// actually is), or where it stands.
-fn future_positions(active: Option<&ActiveTask>, transform: &Transform) -> (Vec<Vec2>, bool) {
-    let steps = (HORIZON_S * 30.0) as usize / STEP_FRAMES + 1;
+/// actually is), or where it stands. Also whether it moves over that time.
+fn future_positions(active: Option<&ActiveTask>, transform: &Transform, horizon_s: f32) -> (Vec<Vec2>, bool) {
+    let steps = (horizon_s * 30.0) as usize / STEP_FRAMES + 1;
     let here = floor(transform);
     let Some(a) = active else { return (vec![here; steps], false) };
     let frames = &a.timeline.frames;
@@ -121,7 +125,10 @@ fn future_positions(active: Option<&ActiveTask>, transform: &Transform) -> (Vec<
 /// One body as avoidance sees it.
 struct Body {
     entity: Entity,
+    /// Over [`HORIZON_S`].
     path: Vec<Vec2>,
+    /// Over [`DETOUR_HORIZON_S`], for the discs of a detour around it.
+    ahead: Vec<Vec2>,
     walking: bool,
     /// Re-planning already (around someone): nobody yields to it meanwhile, or two would turn away
     /// from each other at once.
@@ -138,7 +145,7 @@ pub(super) fn standing_bodies<'a>(
 ) -> Vec<(Vec2, f32)> {
     let mut out: Vec<(Vec2, f32)> = characters
         .filter(|(e, _, _)| *e != me)
-        .filter(|(_, t, a)| !future_positions(*a, t).1)
+        .filter(|(_, t, a)| !future_positions(*a, t, HORIZON_S).1)
         .map(|(_, t, _)| (floor(t), AVOID_RADIUS))
         .collect();
     out.extend(obstacles.map(|(t, o)| (floor(t), o.radius + AVOID_RADIUS - BODY_RADIUS)));
@@ -175,20 +182,23 @@ pub(super) fn avoid_bodies(
     let mut bodies: Vec<Body> = tasks
         .iter()
         .map(|(e, a, t)| {
-            let (path, walking) = future_positions(Some(a), t);
-            Body { entity: e, path, walking, replanning: a.is_replanning(), radius: BODY_RADIUS }
+            let (path, walking) = future_positions(Some(a), t, HORIZON_S);
+            let ahead = future_positions(Some(a), t, DETOUR_HORIZON_S).0;
+            Body { entity: e, path, ahead, walking, replanning: a.is_replanning(), radius: BODY_RADIUS }
         })
         .collect();
     bodies.extend(idle.iter().map(|(e, t)| Body {
         entity: e,
-        path: future_positions(None, t).0,
+        path: future_positions(None, t, HORIZON_S).0,
+        ahead: future_positions(None, t, HORIZON_S).0,
         walking: false,
         replanning: false,
         radius: BODY_RADIUS,
     }));
     bodies.extend(obstacles.iter().map(|(e, t, o)| Body {
         entity: e,
-        path: future_positions(None, t).0,
+        path: future_positions(None, t, HORIZON_S).0,
+        ahead: future_positions(None, t, HORIZON_S).0,
         walking: false,
         replanning: false,
         radius: o.radius,
@@ -217,10 +227,10 @@ pub(super) fn avoid_bodies(
         }) else {
             continue;
         };
-        // Around the other's path over the horizon, and around everything standing nearby.
+        // Around the other's path over the detour horizon, and around everything standing nearby.
         let here = me.path[0];
         let mut discs: Vec<(Vec2, f32)> =
-            other.path.iter().map(|p| (*p, other.radius + AVOID_RADIUS - BODY_RADIUS)).collect();
+            other.ahead.iter().map(|p| (*p, other.radius + AVOID_RADIUS - BODY_RADIUS)).collect();
         discs.extend(
             bodies
                 .iter()
@@ -241,7 +251,7 @@ pub(super) fn avoid_bodies(
         };
         debug!("bevy_hosig: {e} re-plans around another body from frame {after}");
         let planner = TaskPlanner { config: active.config.clone(), sgap: models.sgap.ready(), avoid: discs };
-        let job = ReplanJob { after, revision: scene.revision, planner, model: model.clone(), old };
+        let job = ReplanJob { after, revision: scene.revision, planner, model: model.clone(), old, put_back: false };
         start_replan(active, scene, job, &workers);
         active.avoid_after_s = active.timeline.time_s + YIELD_COOLDOWN_S;
         stats.avoidance_replans += 1;

@@ -94,7 +94,9 @@ pub(super) fn play_tasks(
             ends.reports.progress(TaskProgress { character: e, task: active.id, phase: frame.phase });
         }
         if frame.finished {
-            ends.end(e, active, Ok(()));
+            // A task cancelled with `put_down` has put its object back: it was still cancelled.
+            let result = if active.putting_back { Err(TaskFailure::Cancelled) } else { Ok(()) };
+            ends.end(e, active, result);
         }
     }
 }

@@ -71,7 +71,7 @@ pub(super) fn check_routes(
             blocked.position.x, blocked.position.y
         );
         let planner = TaskPlanner { config: active.config.clone(), sgap: models.sgap.ready(), avoid: Vec::new() };
-        start_replan(active, scene, ReplanJob { after, revision, planner, model, old }, pool);
+        start_replan(active, scene, ReplanJob { after, revision, planner, model, old, put_back: false }, pool);
         stats.replans += 1;
     }
 }
@@ -86,12 +86,15 @@ pub(super) struct ReplanJob {
     pub model: Arc<ScoMoGen>,
     /// The plan the task follows now.
     pub old: Arc<TaskPlan>,
+    /// Plan putting the object back where it was taken from ([`TaskPlanner::put_back`]) instead of
+    /// the rest of the task.
+    pub put_back: bool,
 }
 
 /// Re-plans `active` from task frame `job.after` (the frames up to there keep playing; playback
 /// waits there if the new plan is late) on the workers.
 pub(super) fn start_replan(active: &mut ActiveTask, scene: &SceneNav, job: ReplanJob, pool: &HosigWorkers) {
-    let ReplanJob { after, revision, planner, model, old } = job;
+    let ReplanJob { after, revision, planner, model, old, put_back } = job;
     let local = after - active.timeline.plan_offset;
     let object_id = active.object.and_then(|(e, _, _)| scene.objects.get(&e).copied());
     if let (Some(o), Some(id)) = (active.object.as_mut(), object_id) {
@@ -106,7 +109,11 @@ pub(super) fn start_replan(active: &mut ActiveTask, scene: &SceneNav, job: Repla
     let core = old.task.clone();
     let task = pool.spawn(async move {
         let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
-        let plan = planner.replan(&nav, &start, &old, local, object_id, object_now)?;
+        let plan = if put_back {
+            planner.put_back(&nav, &start, &old, local, object_id, object_now)?
+        } else {
+            planner.replan(&nav, &start, &old, local, object_id, object_now)?
+        };
         let route = route_samples(&plan, nav.map(), after + 1).into();
         let mut runner = TaskRunner::new(core, start);
         runner.start_plan(plan.clone(), model)?;
@@ -129,6 +136,12 @@ pub(super) fn poll_replans(mut ends: TaskEnds, mut tasks: Query<(Entity, &mut Ac
                 active.adopt(planned, after + 1);
                 // The new route was planned on the map of `revision` or later.
                 active.checked_revision = Some(revision);
+            }
+            Err(reason) if active.putting_back => {
+                // No way back (the stance became unreachable): the cancel ends here, and the
+                // object rests where it was taken from.
+                warn!("bevy_hosig: {e} cannot put its object back ({reason}); it rests where it was taken from");
+                ends.end(e, &active, Err(TaskFailure::Cancelled));
             }
             Err(reason) => ends.end(e, &active, Err(reason)),
         }

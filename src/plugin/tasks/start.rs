@@ -41,7 +41,7 @@ pub(super) fn on_issue_task(
     if ev.replace {
         drop_queued(&mut reports, ev.character, &mut q, |_| true);
         if active.contains(ev.character) {
-            reports.commands.entity(ev.character).insert(CancelRequested);
+            reports.commands.entity(ev.character).insert(CancelRequested { put_down: false });
         }
     }
     q.tasks.push_back((ev.id, ev.task.clone()));
@@ -64,12 +64,13 @@ pub(super) fn on_cancel_task(
     mut queues: Query<&mut TaskQueue>,
 ) {
     let running = active.get(ev.character).ok().map(|a| a.id);
+    let request = CancelRequested { put_down: ev.put_down };
     match ev.task {
         None if running.is_some() => {
-            reports.commands.entity(ev.character).insert(CancelRequested);
+            reports.commands.entity(ev.character).insert(request);
         }
         Some(id) if running == Some(id) => {
-            reports.commands.entity(ev.character).insert(CancelRequested);
+            reports.commands.entity(ev.character).insert(request);
         }
         Some(id) => {
             if let Ok(mut q) = queues.get_mut(ev.character) {
@@ -113,8 +114,44 @@ pub(super) fn detect_despawned(mut ends: TaskEnds, characters: Query<(), With<Ac
     }
 }
 
-pub(super) fn cancel_requested(mut ends: TaskEnds, cancelled: Query<(Entity, &ActiveTask), With<CancelRequested>>) {
-    for (e, active) in &cancelled {
+/// Ends cancelled tasks, or, for a `put_down` cancel with the object in the hand, re-plans the rest
+/// of the task as carrying it back ([`TaskPlanner::put_back`]); the task ends `Cancelled` when that
+/// plan has played (or at once when it cannot be made: [`super::routes::poll_replans`]).
+pub(super) fn cancel_requested(
+    mut ends: TaskEnds,
+    settings: Res<TaskSettings>,
+    workers: Res<HosigWorkers>,
+    models: Res<HosigModels>,
+    scenes: Query<&SceneNav>,
+    mut cancelled: Query<(Entity, &mut ActiveTask, &CancelRequested)>,
+) {
+    for (e, mut active, request) in &mut cancelled {
+        let active = &mut *active;
+        if request.put_down && !active.putting_back {
+            let plan = active.timeline.plan.clone();
+            let after = active.timeline.replan_frame(settings.replan_lead_frames);
+            let offset = active.timeline.plan_offset;
+            let in_hand = |plan: &crate::task::TaskPlan, after: usize| {
+                after.checked_sub(offset).is_some_and(|local| plan.object_in_hand(local).is_some())
+            };
+            if let (Some(scene), Some(model), Some(old), Some(after)) =
+                (scenes.iter().next(), models.motion.ready(), plan, after)
+                && in_hand(&old, after)
+            {
+                let planner =
+                    TaskPlanner { config: active.config.clone(), sgap: models.sgap.ready(), avoid: Vec::new() };
+                let job =
+                    super::routes::ReplanJob { after, revision: scene.revision, planner, model, old, put_back: true };
+                super::routes::start_replan(active, scene, job, &workers);
+                active.putting_back = true;
+                ends.reports.commands.entity(e).remove::<CancelRequested>();
+                continue;
+            }
+        } else if request.put_down {
+            // Already putting it back: a second put-down cancel changes nothing.
+            ends.reports.commands.entity(e).remove::<CancelRequested>();
+            continue;
+        }
         ends.end(e, active, Err(TaskFailure::Cancelled));
     }
 }
