@@ -710,7 +710,7 @@ fn idle_characters_move_on_their_spot_and_a_cancelled_walk_ends_in_generated_mot
     // Never the bind pose: a character stands before any motion is ready.
     assert!(app.world().get::<CurrentPose>(w.character).unwrap().0.is_some());
     let playing = |a: &App| a.world().get::<IdleMotion>(w.character).is_some_and(|i| i.is_playing());
-    assert!(run_until(&mut app, 600, playing), "an idle is generated");
+    assert!(run_until(&mut app, 6000, playing), "an idle is generated");
     let spot = *app.world().get::<Transform>(w.character).unwrap();
     let pose_now = |a: &App| a.world().get::<CurrentPose>(w.character).unwrap().0.clone().unwrap();
     let first = pose_now(&app);
@@ -732,7 +732,9 @@ fn idle_characters_move_on_their_spot_and_a_cancelled_walk_ends_in_generated_mot
     assert!(run_until(&mut app, 10, |a| finished(a, id)));
     let stopped_at = *app.world().get::<Transform>(w.character).unwrap();
     let held = pose_now(&app);
-    assert!(run_until(&mut app, 600, playing), "an idle follows the cancel");
+    // Generated on the workers in wall time: with the other tests of this file running at once on
+    // 2 cores it took more than 600 frames (0.6 s) here.
+    assert!(run_until(&mut app, 6000, playing), "an idle follows the cancel");
     let idle_start = app.world().get::<IdleMotion>(w.character).unwrap();
     assert!(idle_start.is_playing());
     assert_eq!(*app.world().get::<Transform>(w.character).unwrap(), stopped_at);
