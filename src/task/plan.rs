@@ -280,12 +280,22 @@ fn nav_failure(e: NavError) -> TaskFailure {
     }
 }
 
+/// When the first walk of a plan starts by turning on the spot.
+#[derive(Clone, Copy)]
+struct TurnFirst {
+    /// Where the character faces before frame 0 (rad).
+    heading: f32,
+    /// A walk leaving more than this from `heading` turns first (rad).
+    above: f32,
+    /// Frames of a half turn.
+    half_turn_frames: usize,
+}
+
 /// Builds labels, anchors and phase spans frame by frame.
 #[derive(Default)]
 struct Timeline {
-    /// Where the character faces before frame 0 and when a first walk turns on the spot
-    /// (`turn_on_spot_above_deg` in radians, half-turn frames); `None`: it never turns first.
-    turn_first: Option<(f32, f32, usize)>,
+    /// `None`: the plan never turns on the spot first (re-plans, standing up).
+    turn_first: Option<TurnFirst>,
     labels: Vec<ActionLabel>,
     pelvis: Vec<PelvisAnchor>,
     headings: Vec<HeadingAnchor>,
@@ -318,9 +328,9 @@ impl Timeline {
             return self.frame();
         }
         if self.frame() == 0
-            && let Some((heading, above, half_turn)) = self.turn_first
+            && let Some(turn) = self.turn_first
         {
-            self.turn_on_spot(points, heading, above, half_turn, height, phase);
+            self.turn_on_spot(points, turn, height, phase);
         }
         let (anchors, frames) = walk_anchors(points, speed, WAYPOINT_SPACING, height, 0);
         let arrive = frames.saturating_sub(1).max(1);
@@ -337,25 +347,18 @@ impl Timeline {
     }
 
     /// Turns on the spot at `points[0]` to face along the walk's first 0.4 m, when that direction
-    /// is more than `above` (rad) from `heading`: a `Turn` span whose heading anchors ease from
-    /// `heading` to the walk's direction, the pelvis held where it stands.
-    fn turn_on_spot(
-        &mut self,
-        points: &[Vec2],
-        heading: f32,
-        above: f32,
-        half_turn: usize,
-        height: f32,
-        phase: TaskPhase,
-    ) {
+    /// is more than `first.above` from `first.heading`: a `Turn` span whose heading anchors ease
+    /// from the start heading to the walk's direction, the pelvis held where it stands.
+    fn turn_on_spot(&mut self, points: &[Vec2], first: TurnFirst, height: f32, phase: TaskPhase) {
         let Some(ahead) = points.iter().find(|p| p.distance(points[0]) > 0.4) else { return };
         let d = *ahead - points[0];
-        let target = d.x.atan2(d.y);
-        let turn = wrap_angle(target - heading);
-        if !turn.is_finite() || turn.abs() <= above {
+        let heading = first.heading;
+        let turn = wrap_angle(d.x.atan2(d.y) - heading);
+        if !turn.is_finite() || turn.abs() <= first.above {
             return;
         }
-        let frames = ((turn.abs() / std::f32::consts::PI * half_turn as f32).round() as usize).max(MIN_TURN_FRAMES);
+        let frames =
+            ((turn.abs() / std::f32::consts::PI * first.half_turn_frames as f32).round() as usize).max(MIN_TURN_FRAMES);
         let (_, end) = self.push(frames, ActionLabel::Turn, phase);
         let ease = |t: f32| t * t * (3.0 - 2.0 * t);
         for frame in (TURN_ANCHOR_EVERY..end).step_by(TURN_ANCHOR_EVERY).chain(std::iter::once(end - 1)) {
@@ -854,10 +857,9 @@ impl<'a> Draft<'a> {
     /// An empty timeline whose first walk may start by turning on the spot.
     fn timeline(&self, c: &TaskPlannerConfig) -> Timeline {
         let heading = heading_of(self.start.local_rotations[PELVIS]);
-        Timeline {
-            turn_first: Some((heading, c.turn_on_spot_above_deg.to_radians(), c.half_turn_frames)),
-            ..Timeline::default()
-        }
+        let turn =
+            TurnFirst { heading, above: c.turn_on_spot_above_deg.to_radians(), half_turn_frames: c.half_turn_frames };
+        Timeline { turn_first: Some(turn), ..Timeline::default() }
     }
 
     /// A plan without an object: no grasps, no holds, no scene field.

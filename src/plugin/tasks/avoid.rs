@@ -187,22 +187,13 @@ pub(super) fn avoid_bodies(
             Body { entity: e, path, ahead, walking, replanning: a.is_replanning(), radius: BODY_RADIUS }
         })
         .collect();
-    bodies.extend(idle.iter().map(|(e, t)| Body {
-        entity: e,
-        path: future_positions(None, t, HORIZON_S).0,
-        ahead: future_positions(None, t, HORIZON_S).0,
-        walking: false,
-        replanning: false,
-        radius: BODY_RADIUS,
-    }));
-    bodies.extend(obstacles.iter().map(|(e, t, o)| Body {
-        entity: e,
-        path: future_positions(None, t, HORIZON_S).0,
-        ahead: future_positions(None, t, HORIZON_S).0,
-        walking: false,
-        replanning: false,
-        radius: o.radius,
-    }));
+    // Standing bodies: where they stand is all of their path, over either horizon.
+    let standing = |entity: Entity, t: &Transform, radius: f32| {
+        let path = future_positions(None, t, HORIZON_S).0;
+        Body { entity, ahead: path.clone(), path, walking: false, replanning: false, radius }
+    };
+    bodies.extend(idle.iter().map(|(e, t)| standing(e, t, BODY_RADIUS)));
+    bodies.extend(obstacles.iter().map(|(e, t, o)| standing(e, t, o.radius)));
     // One re-plan at a time: each throws away sampled frames and plans again on the workers, and
     // a crowd re-planning at once starves the sampler (measured: `cargo bench --bench crowd`).
     if bodies.iter().any(|b| b.replanning) {

@@ -128,15 +128,11 @@ pub(super) fn cancel_requested(
     for (e, mut active, request) in &mut cancelled {
         let active = &mut *active;
         if request.put_down && !active.putting_back {
-            let plan = active.timeline.plan.clone();
+            let (plan, offset) = (active.timeline.plan.clone(), active.timeline.plan_offset);
             let after = active.timeline.replan_frame(settings.replan_lead_frames);
-            let offset = active.timeline.plan_offset;
-            let in_hand = |plan: &crate::task::TaskPlan, after: usize| {
-                after.checked_sub(offset).is_some_and(|local| plan.object_in_hand(local).is_some())
-            };
             if let (Some(scene), Some(model), Some(old), Some(after)) =
                 (scenes.iter().next(), models.motion.ready(), plan, after)
-                && in_hand(&old, after)
+                && old.object_in_hand(after - offset).is_some()
             {
                 let planner =
                     TaskPlanner { config: active.config.clone(), sgap: models.sgap.ready(), avoid: Vec::new() };
