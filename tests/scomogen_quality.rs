@@ -268,3 +268,47 @@ fn a_character_facing_away_turns_on_the_spot_to_face_its_route() {
     assert!(error < 20.0, "after the turn the body faces its route: {error:.1} deg off");
     assert!(moved < 0.3, "it turned on the spot: the pelvis moved {moved:.2} m");
 }
+
+const OWN_PREFIX_MODEL: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models/scomogen_own_prefix.safetensors");
+
+/// The network's frames of the six-waypoint walk with the guidance's pelvis terms off: how far the
+/// network alone keeps to the route's pace over its own chained segments (waypoint error), and its
+/// realism distance when the CMU reference is there.
+fn unguided_pace(model: ScoMoGen, reference: Option<&RealismReference>) -> MotionQuality {
+    let points: Vec<Vec2> =
+        [(0.0, 0.0), (1.5, 0.5), (3.0, 2.0), (3.5, 4.0), (2.0, 5.5), (0.0, 6.0)].map(|(x, z)| Vec2::new(x, z)).to_vec();
+    let opts = WalkOptions {
+        speed: 1.1,
+        label: ActionLabel::Walk,
+        seed: 7,
+        scene_points: Vec::new(),
+        guidance: GuidanceConfig { root_weight: 0.0, ..GuidanceConfig::default() },
+    };
+    let mut blocks = Default::default();
+    add_walk(&mut blocks, &walk_along(Arc::new(model), &points, &opts).unwrap());
+    finish_blocks(blocks, reference).network
+}
+
+#[test]
+fn trained_on_its_own_prefixes_the_network_keeps_the_pace_of_a_route_by_itself() {
+    let reference = RealismReference::load_cmu().map_err(|e| eprintln!("realism distance not compared: {e}")).ok();
+    let own = unguided_pace(ScoMoGen::load(Path::new(OWN_PREFIX_MODEL)).unwrap(), reference.as_ref());
+    let path = unguided_pace(ScoMoGen::load(Path::new(PATH_MODEL)).unwrap(), reference.as_ref());
+    let random = unguided_pace(ScoMoGen::load_random(Path::new(OWN_PREFIX_MODEL), 16).unwrap(), reference.as_ref());
+    let error = |q: &MotionQuality| q.waypoint_error_m.expect("the walk has waypoints");
+    for (name, q) in [("own prefix", &own), ("path", &path), ("random", &random)] {
+        eprintln!(
+            "{name}: waypoint error {:.3} m, realism FD {:?}, foot skating {:.3}",
+            error(q),
+            q.realism_fd,
+            q.foot_skating_ratio
+        );
+    }
+    // Measured 2026-12-21: 1.07 m, the path weights (real prefixes only) 3.41 m.
+    assert!(error(&own) < 1.6, "own-prefix weights fall behind: {own:?}");
+    assert!(error(&path) > 2.0 * error(&own), "no gain over the path weights: {} vs {}", error(&path), error(&own));
+    assert!(error(&random) > 2.5, "random weights kept the pace: {random:?}");
+    if let (Some(o), Some(p)) = (own.realism_fd, path.realism_fd) {
+        assert!(o < p, "own-prefix weights are not nearer real capture: FD {o} vs {p}");
+    }
+}

@@ -16,6 +16,11 @@ use bevy_hosig::skeleton::Skeleton;
 /// A fresh temporary folder `name` holding a corpus of the first `clips` real CMU clips in 10 + 40
 /// frame windows; `None` (printed) without the capture.
 fn small_corpus(name: &str, clips: usize) -> Option<(PathBuf, PathBuf)> {
+    small_corpus_with_stride(name, clips, 25)
+}
+
+/// [`small_corpus`] with windows every `stride` frames.
+fn small_corpus_with_stride(name: &str, clips: usize, stride: usize) -> Option<(PathBuf, PathBuf)> {
     let root = default_cmu_root();
     if !root.is_dir() {
         eprintln!("skipping: CMU mocap not found at {}", root.display());
@@ -25,7 +30,7 @@ fn small_corpus(name: &str, clips: usize) -> Option<(PathBuf, PathBuf)> {
     let _ = std::fs::remove_dir_all(&tmp);
     let corpus = tmp.join("corpus");
     let clips: Vec<_> = load_real_clips(&root).unwrap().into_iter().take(clips).collect();
-    let spec = WindowSpec { prefix: 10, frames: 40, stride: 25, min_interval: 10, max_interval: 20 };
+    let spec = WindowSpec { prefix: 10, frames: 40, stride, min_interval: 10, max_interval: 20 };
     save_corpus(&corpus, &clips, &spec, 3, &Skeleton::canonical()).unwrap();
     Some((tmp, corpus))
 }
@@ -166,5 +171,30 @@ fn hints_in_the_main_branch_train_in_one_stage_and_steer_the_loaded_model() {
     // Without guidance the hints reach the motion through the network alone.
     let moved = hinted.features.iter().zip(&unhinted.features).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(moved > 1e-4, "the hints changed nothing: {moved}");
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+#[test]
+fn own_prefix_training_samples_the_earlier_segment_and_needs_consecutive_windows() {
+    use bevy_hosig::diffusion::config::HintEntry;
+    let cfg = ScoMoGenConfig { hint_entry: HintEntry::Main, ..small_config() };
+    // Windows 25 frames apart never pair with the one 40 frames earlier: a typed error, not a silent
+    // run on real prefixes only.
+    let Some((tmp, corpus)) = small_corpus("hosig_scomogen_own_prefix_bad", 4) else { return };
+    let mut tc = TrainConfig::new(Stage::Main);
+    (tc.steps, tc.batch, tc.log_every, tc.holdout_every, tc.own_prefix) = (1, 4, 1, 0, 0.5);
+    let run = RunPaths { dir: tmp.join("run") };
+    let out = tmp.join("m.safetensors");
+    assert!(
+        matches!(train(&corpus, &run, &out, &cfg, &tc, false), Err(TrainError::Invalid(m)) if m.contains("own-prefix"))
+    );
+    std::fs::remove_dir_all(&tmp).ok();
+    // Every 20 frames they do, and half of each batch then continues the model's own frames.
+    let Some((tmp, corpus)) = small_corpus_with_stride("hosig_scomogen_own_prefix", 10, 20) else { return };
+    let run = RunPaths { dir: tmp.join("run") };
+    let out = tmp.join("m.safetensors");
+    let r = train(&corpus, &run, &out, &cfg, &tc, false).unwrap();
+    assert_eq!(r.last_step, 1);
+    assert!(r.final_loss.is_finite());
     std::fs::remove_dir_all(&tmp).ok();
 }

@@ -97,7 +97,21 @@ pub struct TrainConfig {
     /// prefix and glides from its own (docs/MODELS.md). The losses still see the clean prefix.
     #[serde(default)]
     pub prefix_noise: f32,
+    /// Fraction of each batch whose prefix is the network's own: the window `frames` earlier in the
+    /// same clip is sampled by the model being trained (DDIM, its `sample_steps`, with its hints, no
+    /// guidance), and its last `prefix` generated frames, which stand where this window's prefix
+    /// stands, replace the real ones. The target is the real continuation with the prefix's offset
+    /// at the seam fading out over [`OWN_PREFIX_FADE`] frames, so the network learns to continue its
+    /// own frames and to recover towards the hints, without a jump at the seam. 0 turns it off.
+    /// Why: in the product every segment continues the network's own frames; trained on real
+    /// prefixes only, the path weights step from capture and glide on the product's routes.
+    #[serde(default)]
+    pub own_prefix: f32,
 }
+
+/// Frames (one e-folding) over which an own-prefix window's target moves from where the network's
+/// prefix ended to the real continuation ([`TrainConfig::own_prefix`]).
+pub const OWN_PREFIX_FADE: f32 = 10.0;
 
 impl TrainConfig {
     /// The default settings of `stage` (stage `control` takes half the learning rate of `main`).
@@ -126,6 +140,7 @@ impl TrainConfig {
             min_noise_step: 0,
             init: None,
             prefix_noise: 0.0,
+            own_prefix: 0.0,
         }
     }
 }
@@ -241,6 +256,21 @@ impl<'a> BatchMaker<'a> {
         augment: bool,
         noise_prefix: bool,
     ) -> candle_core::Result<Batch> {
+        self.make_with(windows, &[], rng, augment, noise_prefix)
+    }
+
+    /// [`BatchMaker::make`] where `own[i]`, for each of the first `own.len()` windows, is its prefix
+    /// as the network made it (`prefix x FEATURE_DIM`, normalized): it replaces the real prefix, and
+    /// the target fades from its offset at the seam to the real continuation
+    /// ([`TrainConfig::own_prefix`]).
+    fn make_with(
+        &self,
+        windows: &[Window],
+        own: &[Vec<f32>],
+        rng: &mut NoiseRng,
+        augment: bool,
+        noise_prefix: bool,
+    ) -> candle_core::Result<Batch> {
         let cfg = self.cfg;
         let (l, fdim) = (cfg.window(), FEATURE_DIM);
         let b = windows.len();
@@ -254,9 +284,17 @@ impl<'a> BatchMaker<'a> {
         let mut targets = Vec::with_capacity(b * l * CONTROL_DIM);
         let mut target_mask = Vec::with_capacity(b * l * 3);
         let mut contacts = Vec::with_capacity(b * l * 4);
-        for w in windows {
+        for (i, w) in windows.iter().enumerate() {
             let first = self.data.manifest.clips[w.clip as usize].frame_offset + w.start as usize;
-            let x0 = &self.normalized[first * fdim..(first + l) * fdim];
+            let real = &self.normalized[first * fdim..(first + l) * fdim];
+            let own_window;
+            let x0 = match own.get(i) {
+                Some(prefix) => {
+                    own_window = own_prefix_window(real, prefix, cfg.prefix);
+                    &own_window[..]
+                }
+                None => real,
+            };
             let raw = self.data.window_features(w);
             let t = self.min_step + rng.below(self.schedule.steps() - self.min_step);
             let ab = self.schedule.alpha_bar[t];
@@ -325,6 +363,82 @@ impl<'a> BatchMaker<'a> {
             contacts: Tensor::from_vec(contacts, (b, l, 4), dev)?,
         })
     }
+}
+
+/// A window (normalized, `len x FEATURE_DIM`) whose prefix is `own` (`prefix x FEATURE_DIM`) instead
+/// of the real one, and whose later frames are the real ones plus the seam's offset (own last prefix
+/// frame less the real one) fading over [`OWN_PREFIX_FADE`] frames. Foot contacts stay the real
+/// ones: they are labels, not motion.
+fn own_prefix_window(real: &[f32], own: &[f32], prefix: usize) -> Vec<f32> {
+    let fdim = FEATURE_DIM;
+    let mut out = real.to_vec();
+    out[..prefix * fdim].copy_from_slice(own);
+    let last = (prefix - 1) * fdim;
+    let offset: Vec<f32> = (0..fdim).map(|k| own[last + k] - real[last + k]).collect();
+    for (f, row) in out.chunks_exact_mut(fdim).enumerate().skip(prefix) {
+        let fade = (-((f + 1 - prefix) as f32) / OWN_PREFIX_FADE).exp();
+        for (k, v) in row.iter_mut().enumerate() {
+            if !FOOT_CONTACT.contains(&k) {
+                *v += fade * offset[k];
+            }
+        }
+    }
+    out
+}
+
+/// Pairs of training windows (this window, the one `frames` earlier in the same clip): the earlier
+/// one's generated frames end where this one's prefix ends, as consecutive segments do in the product.
+fn segment_pairs(windows: &[Window], frames: usize) -> Vec<(Window, Window)> {
+    let by_start: std::collections::HashMap<(u32, u32), Window> =
+        windows.iter().map(|w| ((w.clip, w.start), *w)).collect();
+    windows
+        .iter()
+        .filter_map(|w| {
+            let start = w.start.checked_sub(frames as u32)?;
+            by_start.get(&(w.clip, start)).map(|before| (*w, *before))
+        })
+        .collect()
+}
+
+/// Samples `windows` with `model` as the product's sampler does (DDIM over `cfg.sample_steps`, from
+/// each window's real prefix, with its hints, no guidance) and returns each one's last `prefix`
+/// generated frames (normalized, `prefix x FEATURE_DIM`): the prefix the next segment would get.
+fn own_prefixes(
+    model: &Denoiser,
+    cfg: &ScoMoGenConfig,
+    maker: &BatchMaker,
+    windows: &[Window],
+    rng: &mut NoiseRng,
+) -> candle_core::Result<Vec<Vec<f32>>> {
+    let (b, p, l) = (windows.len(), cfg.prefix, cfg.window());
+    let batch = maker.make(windows, rng, false, false)?;
+    let prefix = batch.clean.narrow(1, 0, p)?;
+    let known: Vec<f32> = (0..b * l).map(|i| ((i % l) < p) as u8 as f32).collect();
+    let known = Tensor::from_vec(known, (b, l, 1), &maker.device)?;
+    let steps = maker.schedule.sampling_steps(cfg.sample_steps);
+    let mut x = rng.normal((b, l, FEATURE_DIM), &maker.device)?;
+    let mut x0 = x.clone();
+    for (i, &t) in steps.iter().enumerate() {
+        let ab = maker.schedule.alpha_bar[t] as f64;
+        let with_prefix = Tensor::cat(&[&prefix, &x.narrow(1, p, cfg.frames)?], 1)?;
+        let frames = denoiser_frames(cfg, &with_prefix, &known, &vec![ab as f32; b])?;
+        let time = timestep_embedding(&vec![t as f32; b], cfg.d_model, &maker.device)?;
+        let input = DenoiserInput {
+            frames: &frames,
+            time: &time,
+            labels: &batch.labels,
+            hints: model.takes_hints().then_some(&batch.hints),
+        };
+        let pred = model.forward(&input, Mode::Infer)?.detach();
+        x0 = Tensor::cat(&[&prefix, &pred.narrow(1, p, cfg.frames)?], 1)?;
+        if let Some(&next) = steps.get(i + 1) {
+            let ab_next = maker.schedule.alpha_bar[next] as f64;
+            let eps = ((&x - (&x0 * ab.sqrt())?)? / (1.0 - ab).sqrt())?;
+            x = ((&x0 * ab_next.sqrt())? + (eps * (1.0 - ab_next).sqrt())?)?;
+        }
+    }
+    let tail = x0.narrow(1, l - p, p)?.flatten_all()?.to_vec1::<f32>()?;
+    Ok(tail.chunks_exact(p * FEATURE_DIM).map(<[f32]>::to_vec).collect())
 }
 
 /// Feature statistics as tensors `[1, 1, F]` for denormalizing inside the graph.
@@ -550,6 +664,13 @@ pub fn train(
     }
     let device = Device::Cpu;
     let maker = BatchMaker::new(cfg, &data, tc.min_noise_step, tc.prefix_noise);
+    let pairs = if tc.own_prefix > 0.0 { segment_pairs(&train_windows, cfg.frames) } else { Vec::new() };
+    if tc.own_prefix > 0.0 && pairs.is_empty() {
+        return Err(TrainError::Invalid(format!(
+            "--own-prefix needs windows {} frames apart in the same clip (a corpus cut with a stride that divides {})",
+            cfg.frames, cfg.frames
+        )));
+    }
     let stats = StatTensors::new(&data.stats, &device)?;
 
     // Variables: stage 1 trains `main.*`; stage 2 holds the stage-1 weights as constants and trains `control.*`.
@@ -652,8 +773,18 @@ pub fn train(
             tc.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * progress_frac).cos()))
         };
         optimizer.set_learning_rate(lr);
-        let picks: Vec<Window> = (0..tc.batch).map(|_| train_windows[rng.below(train_windows.len())]).collect();
-        let batch = maker.make(&picks, &mut rng, model.takes_hints(), true)?;
+        let own_count =
+            if pairs.is_empty() { 0 } else { (tc.own_prefix.clamp(0.0, 1.0) * tc.batch as f32).round() as usize };
+        let mut picks: Vec<Window> = Vec::with_capacity(tc.batch);
+        let mut before: Vec<Window> = Vec::with_capacity(own_count);
+        for _ in 0..own_count {
+            let (w, b) = pairs[rng.below(pairs.len())];
+            picks.push(w);
+            before.push(b);
+        }
+        picks.extend((own_count..tc.batch).map(|_| train_windows[rng.below(train_windows.len())]));
+        let own = if own_count > 0 { own_prefixes(&model, cfg, &maker, &before, &mut rng)? } else { Vec::new() };
+        let batch = maker.make_with(&picks, &own, &mut rng, model.takes_hints(), true)?;
         let losses = batch_losses(&model, cfg, tc, &stats, &batch, Mode::Train)?;
         let loss = losses.total.to_scalar::<f32>()? as f64;
         if !loss.is_finite() {
@@ -728,4 +859,43 @@ pub fn train(
         parameters,
         weights,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::motion::{FOOT_CONTACT, RootState};
+
+    fn window(clip: u32, start: u32) -> Window {
+        Window { clip, start, interval: 10, root: RootState { position: [0.0, 0.0], heading: 0.0 } }
+    }
+
+    #[test]
+    fn consecutive_segments_pair_within_a_clip_only() {
+        let windows = [window(0, 0), window(0, 10), window(0, 40), window(0, 50), window(1, 40), window(2, 0)];
+        let pairs = segment_pairs(&windows, 40);
+        let starts: Vec<(u32, u32, u32)> = pairs.iter().map(|(w, b)| (w.clip, w.start, b.start)).collect();
+        assert_eq!(starts, vec![(0, 40, 0), (0, 50, 10)]);
+    }
+
+    #[test]
+    fn an_own_prefix_window_starts_at_the_own_seam_and_fades_to_the_real_motion() {
+        let (p, l) = (4, 60);
+        let real: Vec<f32> = (0..l * FEATURE_DIM).map(|i| (i / FEATURE_DIM) as f32 * 0.1).collect();
+        let own = vec![5.0f32; p * FEATURE_DIM];
+        let w = own_prefix_window(&real, &own, p);
+        assert_eq!(&w[..p * FEATURE_DIM], &own[..]);
+        let k = 3; // a motion feature
+        assert!(!FOOT_CONTACT.contains(&k));
+        let at = |f: usize| w[f * FEATURE_DIM + k];
+        let offset = 5.0 - real[(p - 1) * FEATURE_DIM + k];
+        // The first generated frame keeps most of the offset, and it fades monotonically.
+        assert!((at(p) - real[p * FEATURE_DIM + k] - offset * (-1.0 / OWN_PREFIX_FADE).exp()).abs() < 1e-5);
+        let gap = |f: usize| at(f) - real[f * FEATURE_DIM + k];
+        assert!((p..l - 1).all(|f| gap(f + 1) < gap(f)));
+        assert!(gap(l - 1) < 0.01 * offset);
+        // Contacts are labels: the real ones stay.
+        let c = FOOT_CONTACT.start;
+        assert_eq!(w[p * FEATURE_DIM + c], real[p * FEATURE_DIM + c]);
+    }
 }

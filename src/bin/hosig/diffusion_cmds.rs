@@ -70,6 +70,9 @@ pub struct TrainScomogenArgs {
     /// Largest noise on the given prefix, in normalized units (see `TrainConfig::prefix_noise`).
     #[arg(long)]
     prefix_noise: Option<f32>,
+    /// Fraction of each batch trained on the network's own prefix (see `TrainConfig::own_prefix`).
+    #[arg(long)]
+    own_prefix: Option<f32>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -110,6 +113,9 @@ pub fn train_scomogen(a: TrainScomogenArgs) -> Result<(), String> {
     }
     if let Some(n) = a.prefix_noise {
         tc.prefix_noise = n;
+    }
+    if let Some(f) = a.own_prefix {
+        tc.own_prefix = f;
     }
     tc.init = a.init;
     let run = RunPaths { dir: a.run };
@@ -154,6 +160,10 @@ pub struct MotionArgs {
     /// Turn all gradient guidance off (ablation: the control branch alone follows the waypoints).
     #[arg(long)]
     no_guidance: bool,
+    /// Turn the pelvis terms of the guidance off, keep the others (ablation: the network alone keeps
+    /// the pace of the route, the guidance neither pushes the pelvis nor turns it).
+    #[arg(long)]
+    no_root_guidance: bool,
     /// Sample with the paper's settings (1000 DDPM steps, classifier-free guidance 2.5, 14,900
     /// guidance iterations per segment): minutes per segment, an offline reference.
     #[arg(long)]
@@ -202,6 +212,7 @@ pub fn motion(a: MotionArgs) -> Result<(), String> {
                 GuidanceConfig::off()
             } else {
                 GuidanceConfig {
+                    root_weight: if a.no_root_guidance { 0.0 } else { GuidanceConfig::default().root_weight },
                     scene_weight: if a.no_scene_guidance { 0.0 } else { SCENE_WEIGHT },
                     sampler: if a.paper_sampler { SamplerKind::Paper { cfg_scale: 2.5 } } else { SamplerKind::Fast },
                     ..GuidanceConfig::default()
