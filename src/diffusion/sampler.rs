@@ -548,11 +548,7 @@ impl Sampler {
         } else {
             let ab_next = self.steps[self.next].1;
             self.x_t = match self.guidance.sampler {
-                SamplerKind::Fast => {
-                    // DDIM (deterministic): the same noise direction at the next level.
-                    let eps = ((&self.x_t - (&x0 * ab.sqrt())?)? / (1.0 - ab).sqrt())?;
-                    ((&x0 * ab_next.sqrt())? + (eps * (1.0 - ab_next).sqrt())?)?
-                }
+                SamplerKind::Fast => crate::diffusion::schedule::ddim_step(&self.x_t, &x0, ab, ab_next)?,
                 SamplerKind::Paper { .. } => {
                     // DDPM: a draw from the posterior q(x_next | x_t, x0).
                     let alpha = ab / ab_next;

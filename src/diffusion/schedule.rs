@@ -30,6 +30,19 @@ impl NoiseSchedule {
     }
 }
 
+/// One deterministic DDIM step: from `x_t` at signal level `alpha_bar` and the model's clean
+/// prediction `x0`, the sample at the next level `alpha_bar_next`, along the same noise direction.
+/// The sampler and the own-prefix training (`diffusion::train`) step with it.
+pub fn ddim_step(
+    x_t: &candle_core::Tensor,
+    x0: &candle_core::Tensor,
+    alpha_bar: f64,
+    alpha_bar_next: f64,
+) -> candle_core::Result<candle_core::Tensor> {
+    let eps = ((x_t - (x0 * alpha_bar.sqrt())?)? / (1.0 - alpha_bar).sqrt())?;
+    (x0 * alpha_bar_next.sqrt())? + (eps * (1.0 - alpha_bar_next).sqrt())?
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -432,9 +432,7 @@ fn own_prefixes(
         let pred = model.forward(&input, Mode::Infer)?.detach();
         x0 = Tensor::cat(&[&prefix, &pred.narrow(1, p, cfg.frames)?], 1)?;
         if let Some(&next) = steps.get(i + 1) {
-            let ab_next = maker.schedule.alpha_bar[next] as f64;
-            let eps = ((&x - (&x0 * ab.sqrt())?)? / (1.0 - ab).sqrt())?;
-            x = ((&x0 * ab_next.sqrt())? + (eps * (1.0 - ab_next).sqrt())?)?;
+            x = crate::diffusion::schedule::ddim_step(&x, &x0, ab, maker.schedule.alpha_bar[next] as f64)?;
         }
     }
     let tail = x0.narrow(1, l - p, p)?.flatten_all()?.to_vec1::<f32>()?;
@@ -665,6 +663,9 @@ pub fn train(
     let device = Device::Cpu;
     let maker = BatchMaker::new(cfg, &data, tc.min_noise_step, tc.prefix_noise);
     let pairs = if tc.own_prefix > 0.0 { segment_pairs(&train_windows, cfg.frames) } else { Vec::new() };
+    // Windows per batch that continue the network's own prefix.
+    let own_count =
+        if pairs.is_empty() { 0 } else { (tc.own_prefix.clamp(0.0, 1.0) * tc.batch as f32).round() as usize };
     if tc.own_prefix > 0.0 && pairs.is_empty() {
         return Err(TrainError::Invalid(format!(
             "--own-prefix needs windows {} frames apart in the same clip (a corpus cut with a stride that divides {})",
@@ -773,8 +774,6 @@ pub fn train(
             tc.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * progress_frac).cos()))
         };
         optimizer.set_learning_rate(lr);
-        let own_count =
-            if pairs.is_empty() { 0 } else { (tc.own_prefix.clamp(0.0, 1.0) * tc.batch as f32).round() as usize };
         let mut picks: Vec<Window> = Vec::with_capacity(tc.batch);
         let mut before: Vec<Window> = Vec::with_capacity(own_count);
         for _ in 0..own_count {
