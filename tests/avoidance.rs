@@ -18,6 +18,11 @@ fn collect(mut r: ResMut<Results>, mut done: MessageReader<TaskCompleted>, mut f
     r.0.extend(failed.read().map(|m| (m.task, Err(m.reason.clone()))));
 }
 
+/// Held by each test for its whole run: the walks are paced by wall time, so the file's tests run
+/// one at a time (run side by side, the head-on walkers started frames apart and passed each other
+/// 0.37 m apart without avoidance, where alone they meet within 0.15 m).
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn app(avoidance: Avoidance) -> App {
     let mut app = headless_app(20.0, 1.0 / 30.0);
     app.world_mut().resource_mut::<TaskSettings>().avoidance = avoidance;
@@ -71,6 +76,7 @@ fn head_on(avoidance: Avoidance) -> (f32, u64) {
 
 #[test]
 fn characters_walking_head_on_go_around_each_other() {
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (apart, replans) = head_on(Avoidance::Replan);
     assert!(replans >= 1 && apart > 0.35, "with avoidance: {apart:.3} m apart at the closest, {replans} re-plans");
     // The same walks without it run into each other: the measure sees the difference.
@@ -80,6 +86,7 @@ fn characters_walking_head_on_go_around_each_other() {
 
 #[test]
 fn a_standing_character_and_an_obstacle_are_planned_around() {
+    let _alone = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut app = app(Avoidance::PlanAround);
     let w = spawn_test_level(app.world_mut());
     app.world_mut().entity_mut(w.character).insert(Transform::from_xyz(0.0, 0.0, -3.0));
