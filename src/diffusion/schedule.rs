@@ -32,7 +32,7 @@ impl NoiseSchedule {
 
 /// One deterministic DDIM step: from `x_t` at signal level `alpha_bar` and the model's clean
 /// prediction `x0`, the sample at the next level `alpha_bar_next`, along the same noise direction.
-/// The sampler and the own-prefix training (`diffusion::train`) step with it.
+/// The sampler steps with it, and so do the training rollouts of `TrainConfig::own_prefix`.
 pub fn ddim_step(
     x_t: &candle_core::Tensor,
     x0: &candle_core::Tensor,
