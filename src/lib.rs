@@ -55,10 +55,10 @@ pub unsafe fn single_threaded_candle() {
 pub mod prelude {
     pub use crate::motion::{ActionLabel, MotionClip};
     pub use crate::plugin::{
-        BackgroundPriority, CancelTask, CharacterSettings, ClearQueue, EMBEDDED_HUMANOID, HosigCharacter, HosigModels,
-        HosigModelsPlugin, HosigObject, HosigObstacle, HosigPlugins, HosigScene, HosigScenePlugin, HosigSystems,
-        HosigTask, HosigTasksPlugin, IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed, TaskId,
-        TaskProgress, TaskQueue, TaskStarted, TaskStatus,
+        BackgroundPriority, CancelTask, CharacterSettings, ClearQueue, EMBEDDED_HUMANOID, Holding, HosigCharacter,
+        HosigModels, HosigModelsPlugin, HosigObject, HosigObstacle, HosigPlugins, HosigScene, HosigScenePlugin,
+        HosigSystems, HosigTask, HosigTasksPlugin, IssueTask, RootMotion, RootMotionMode, TaskCompleted, TaskFailed,
+        TaskId, TaskProgress, TaskQueue, TaskStarted, TaskStatus,
     };
     pub use crate::plugin::{
         BodyMask, BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PoseBlend, PosePlayback, PoseSystems,

@@ -418,10 +418,16 @@ fn published_root_motion_leaves_the_transform_to_the_game() {
     let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
     // Nothing applies the motion: the character stays, the plan walks on, the body is drawn at the
     // character (its model-space pose stays near the origin).
-    let (mut path, mut moving) = (0.0f32, 0usize);
+    let (mut path, mut net, mut moving) = (0.0f32, Vec3::ZERO, 0usize);
+    let (mut first, mut last) = (None, Vec3::ZERO);
     assert!(run_until(&mut app, 2000, |a| {
         let m = a.world().get::<RootMotion>(w.character).unwrap();
         path += m.delta.length();
+        net += m.delta;
+        if m.planned != Transform::default() {
+            first.get_or_insert(m.planned.translation);
+            last = m.planned.translation;
+        }
         moving += usize::from(m.velocity.length() > 0.2);
         let pose = a.world().get::<CurrentPose>(w.character).unwrap().0.as_ref();
         assert!(pose.is_none_or(|p| Vec2::new(p.root_translation.x, p.root_translation.z).length() < 0.3));
@@ -430,15 +436,21 @@ fn published_root_motion_leaves_the_transform_to_the_game() {
     assert_eq!(failure(&app, id), None);
     let t = app.world().get::<Transform>(w.character).unwrap().translation;
     assert!((t - start).length() < 1e-5, "the plugin left the transform alone: {t}");
+    // The deltas add up to the plan's own move, which ends at the goal. (Their summed length is
+    // no measure: the random model's root jitters, 7-14 m of it on this 4.3 m walk.)
     let straight = goal.distance(Vec2::new(start.x, start.z));
-    assert!(path > 0.8 * straight && path < 3.0 * straight, "the published walk: {path} m for {straight} m");
+    let planned = last - first.unwrap();
+    assert!(Vec2::new(net.x - planned.x, net.z - planned.z).length() < 1e-3, "published {net}, planned {planned}");
+    assert!(Vec2::new(last.x, last.z).distance(goal) < 0.3, "the plan ends at {last}, the goal is {goal}");
+    assert!(path > 0.8 * straight, "the published walk: {path} m for {straight} m");
+    println!("published path {path:.2} m, net {:.2} m, planned end {last}", net.length());
     assert!(moving > 30, "a walking velocity was published on {moving} frames");
     app.update();
     assert_eq!(*app.world().get::<RootMotion>(w.character).unwrap(), RootMotion::default(), "at rest after");
     // A controller that applies it arrives where the plan does.
     app.world_mut().entity_mut(w.character).insert(Controlled);
     let id = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: goal }));
-    let (mut first, mut last) = (None, Vec3::ZERO);
+    let (mut first, mut last) = (None::<Vec3>, Vec3::ZERO);
     assert!(run_until(&mut app, 2000, |a| {
         let m = a.world().get::<RootMotion>(w.character).unwrap();
         if m.planned != Transform::default() {
@@ -610,7 +622,7 @@ fn a_route_blocked_mid_walk_is_replanned_and_completes() {
 }
 
 #[test]
-fn a_target_closed_off_mid_carry_fails_as_unreachable_and_the_object_rests() {
+fn a_target_closed_off_mid_carry_fails_as_unreachable_and_the_object_stays_in_the_hand() {
     let mut app = app();
     let w = spawn(&mut app);
     let target = ObjectPose::new(TEST_PLACE, 0.0);
@@ -623,10 +635,13 @@ fn a_target_closed_off_mid_carry_fails_as_unreachable_and_the_object_rests() {
     close_route_and_wait(&mut app, id, &walls);
     assert!(run_until(&mut app, 2000, |a| finished(a, id)));
     assert!(matches!(failure(&app, id), Some(TaskFailure::Unreachable(_))), "{:?}", failure(&app, id));
-    // Carried objects go back where they were taken from (always a valid resting place).
-    let t = app.world().get::<Transform>(w.bottle).unwrap();
-    assert!(t.translation.distance(TEST_BOTTLE) < 1e-5, "{}", t.translation);
-    assert!(app.world().get::<Carried>(w.bottle).is_none());
+    // Never dropped over a gap, never teleported: it stays in the hand (the carry had just begun:
+    // the hand is still by the table), for a later relocation to take on.
+    app.update();
+    let (at, hand) = object_and_hand(&app, w.character).expect("held");
+    assert!(at.distance(hand) < 1e-3, "in the hand at {at}, the hand at {hand}");
+    assert_eq!(app.world().get::<Holding>(w.character).map(|h| h.object), Some(w.bottle));
+    assert!(app.world().get::<Carried>(w.bottle).is_some());
 }
 
 #[test]
@@ -647,28 +662,117 @@ fn a_route_blocked_mid_carry_is_replanned_and_the_object_reaches_its_target() {
     assert!(app.world().get::<Carried>(w.bottle).is_none());
 }
 
+/// Where the hand of a character holding an object has it now (the canonical wrist with the grip's
+/// offset, on the character's world pose), and where the object is.
+fn object_and_hand(app: &App, character: Entity) -> Option<(Vec3, Vec3)> {
+    let holding = app.world().get::<Holding>(character)?;
+    let grip = holding.grip()?;
+    let t = app.world().get::<Transform>(character)?;
+    let mut pose = app.world().get::<CurrentPose>(character)?.0.clone()?;
+    let q = Quat::from_rotation_y(bevy_hosig::skeleton::rotation::heading_of(t.rotation));
+    pose.root_translation = t.translation + q * pose.root_translation;
+    pose.local_rotations[bevy_hosig::skeleton::PELVIS] = q * pose.local_rotations[bevy_hosig::skeleton::PELVIS];
+    let w = bevy_hosig::skeleton::Skeleton::canonical().forward_kinematics(&pose);
+    let wrist = grip.rule.hand.wrist();
+    let hand = grip.rule.in_hand((w.positions[wrist], w.rotations[wrist])).0;
+    Some((app.world().get::<Transform>(holding.object)?.translation, hand))
+}
+
+/// Cancels `character`'s relocation of the bottle half-way through the carry; returns where the
+/// bottle was on the last frame the task played.
+fn cancel_mid_carry(app: &mut App, w: &TestLevel) -> Vec3 {
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let id = issue(app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(app, 3000, |a| half_way_through(a, w.character, TaskPhase::Carrying)));
+    let before = app.world().get::<Transform>(w.bottle).unwrap().translation;
+    assert!(before.distance(TEST_BOTTLE) > 0.05, "the bottle is in the hand: {before}");
+    app.world_mut().commands().trigger(CancelTask::current(w.character));
+    assert!(run_until(app, 10, |a| finished(a, id)));
+    assert_eq!(failure(app, id), Some(TaskFailure::Cancelled));
+    before
+}
+
 #[test]
-fn cancelling_mid_carry_leaves_the_object_resting_where_it_was() {
+fn a_plain_cancel_mid_carry_keeps_the_object_in_the_hand_until_a_relocation_puts_it_down() {
     let mut app = app();
     let w = spawn(&mut app);
-    let target = ObjectPose::new(TEST_PLACE, 0.0);
-    let id = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
-    // Half-way through the carry (its first frames still lift the bottle off the table).
-    assert!(run_until(&mut app, 3000, |a| half_way_through(a, w.character, TaskPhase::Carrying)));
-    let held = app.world().get::<Transform>(w.bottle).unwrap().translation;
-    assert!(held.distance(TEST_BOTTLE) > 0.05, "the bottle is in the hand: {held}");
-    app.world_mut().commands().trigger(CancelTask::current(w.character));
-    assert!(run_until(&mut app, 10, |a| finished(a, id)));
-    assert_eq!(failure(&app, id), Some(TaskFailure::Cancelled));
+    let before = cancel_mid_carry(&mut app, &w);
     app.update();
-    let t = app.world().get::<Transform>(w.bottle).unwrap();
-    assert!(t.translation.distance(TEST_BOTTLE) < 1e-5, "{}", t.translation);
-    assert!(app.world().get::<Carried>(w.bottle).is_none());
-    // The scene has it at rest there too: another task can take it.
-    let again = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
-    assert!(run_until(&mut app, 3000, |a| finished(a, again)));
-    assert_eq!(failure(&app, again), None);
+    assert_eq!(app.world().get::<Holding>(w.character).map(|h| h.object), Some(w.bottle), "it is held");
+    assert!(app.world().get::<Carried>(w.bottle).is_some(), "the scene still has it where it was taken from");
+    let (at, hand) = object_and_hand(&app, w.character).unwrap();
+    assert!(at.distance(before) < 0.05, "no teleport: {before} -> {at}");
+    assert!(at.distance(hand) < 1e-3, "in the hand: {at} vs {hand}");
+    // While the character idles (generated on the workers in wall time) the object stays in its hand.
+    let mut idled = 0;
+    assert!(run_until(&mut app, 6000, |a| {
+        let (at, hand) = object_and_hand(a, w.character).unwrap();
+        assert!(at.distance(hand) < 1e-3, "in the hand: {at} vs {hand}");
+        idled += usize::from(a.world().get::<IdleMotion>(w.character).is_some_and(|i| i.is_playing()));
+        idled > 30
+    }));
+    // A task that needs the hand fails, typed, and the object stays in it.
+    let seat = bevy_hosig::task::ChairRef::Seat { position: Vec3::new(0.0, 0.45, 1.5), facing_deg: 180.0 };
+    let sit = issue(&mut app, IssueTask::new(w.character, HosigTask::SitOn { chair: seat }));
+    assert!(run_until(&mut app, 200, |a| finished(a, sit)));
+    assert!(matches!(failure(&app, sit), Some(TaskFailure::HandsFull(_))), "{:?}", failure(&app, sit));
+    app.update();
+    assert!(app.world().get::<Holding>(w.character).is_some());
+    // A walk carries it along and ends with it still in the hand.
+    let from = app.world().get::<Transform>(w.bottle).unwrap().translation;
+    let walk = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(0.0, -1.5) }));
+    assert!(run_until(&mut app, 3000, |a| finished(a, walk)));
+    assert_eq!(failure(&app, walk), None);
+    app.update();
+    let (at, hand) = object_and_hand(&app, w.character).expect("still held after the walk");
+    assert!(at.distance(hand) < 1e-3 && at.distance(from) > 1.0, "carried along from {from} to {at}");
+    // Its relocation carries it to the target and puts it down there.
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let put = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 3000, |a| finished(a, put)));
+    assert_eq!(failure(&app, put), None);
+    assert!(!reached(&app, put, TaskPhase::Grasping), "no second pick-up");
+    app.update();
     assert!(app.world().get::<Transform>(w.bottle).unwrap().translation.distance(TEST_PLACE) < 0.05);
+    assert!(app.world().get::<Holding>(w.character).is_none());
+    assert!(app.world().get::<Carried>(w.bottle).is_none());
+}
+
+#[test]
+fn a_character_despawned_or_an_object_despawned_while_held_leaves_the_rest_valid() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    cancel_mid_carry(&mut app, &w);
+    app.update();
+    assert!(app.world().get::<Holding>(w.character).is_some());
+    // Nobody else can take it from the hand.
+    let other = app.world_mut().spawn((HosigCharacter, Transform::from_xyz(-1.0, 0.0, -1.5))).id();
+    let target = ObjectPose::new(TEST_PLACE, 0.0);
+    let take = issue(&mut app, IssueTask::new(other, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 50, |a| finished(a, take)));
+    assert!(matches!(failure(&app, take), Some(TaskFailure::ObjectInUse(_))), "{:?}", failure(&app, take));
+    // Its character vanishes: the bottle goes back where it was taken from, free again.
+    app.world_mut().despawn(w.character);
+    app.update();
+    app.update();
+    assert!(app.world().get::<Transform>(w.bottle).unwrap().translation.distance(TEST_BOTTLE) < 1e-5);
+    assert!(app.world().get::<Carried>(w.bottle).is_none());
+    let again = issue(&mut app, IssueTask::new(other, HosigTask::Relocate { object: w.bottle, target }));
+    assert!(run_until(&mut app, 4000, |a| finished(a, again)));
+    assert_eq!(failure(&app, again), None);
+    // A held object despawned: the holding ends and its character takes any task again.
+    let mut app = self::app();
+    let w = spawn(&mut app);
+    cancel_mid_carry(&mut app, &w);
+    app.update();
+    app.world_mut().despawn(w.bottle);
+    app.update();
+    app.update();
+    assert!(app.world().get::<Holding>(w.character).is_none());
+    let seat = bevy_hosig::task::ChairRef::Seat { position: Vec3::new(0.0, 0.45, 1.5), facing_deg: 180.0 };
+    let sit = issue(&mut app, IssueTask::new(w.character, HosigTask::SitOn { chair: seat }));
+    assert!(run_until(&mut app, 3000, |a| finished(a, sit)));
+    assert_eq!(failure(&app, sit), None);
 }
 
 #[test]

@@ -91,6 +91,8 @@ fn sixteen_characters_ten_thousand_frames_of_chaos_leave_nothing_behind() {
     let mut issued: Vec<TaskId> = Vec::new();
     let (mut memory_at_start, mut memory_at_middle) = (None, None);
     let (mut despawned_characters, mut despawned_objects, mut level_swaps) = (0, 0, 0);
+    // Character-frames with an object in the hand (cancels and failures mid-carry keep it there).
+    let mut holding_frames = 0usize;
 
     for frame in 0..FRAMES {
         // Commands: new tasks for idle characters; cancels and clears now and then.
@@ -108,6 +110,15 @@ fn sixteen_characters_ten_thousand_frames_of_chaos_leave_nothing_behind() {
             }
             if rng.random_bool(0.0001) {
                 app.world_mut().commands().trigger(ClearQueue { character: c });
+            }
+        }
+        // Now and then a carry cancelled: the object stays in the hand for the tasks that follow.
+        if frame % 300 == 150 {
+            let carrying = characters.iter().copied().find(|&c| {
+                app.world().get::<ActiveTask>(c).is_some_and(|a| a.phase == bevy_hosig::task::TaskPhase::Carrying)
+            });
+            if let Some(c) = carrying {
+                app.world_mut().commands().trigger(CancelTask::current(c));
             }
         }
         // A task for an entity that is not a character (an object) fails, typed.
@@ -141,6 +152,8 @@ fn sixteen_characters_ten_thousand_frames_of_chaos_leave_nothing_behind() {
         app.update();
         // Time for the workers (one thread on two cores), as a game's frame leaves them.
         std::thread::sleep(Duration::from_micros(500));
+        let world = app.world_mut();
+        holding_frames += world.query::<&Holding>().iter(world).count();
         if frame == 2000 {
             memory_at_start = resident_bytes();
         }
@@ -195,7 +208,11 @@ fn sixteen_characters_ten_thousand_frames_of_chaos_leave_nothing_behind() {
 
     let world = app.world_mut();
     assert_eq!(world.query::<&ActiveTask>().iter(world).count(), 0, "no task is left");
-    assert_eq!(world.query::<&Carried>().iter(world).count(), 0, "no object is left carried");
+    // Objects still carried are in a hand (a cancel mid-carry keeps them there), nowhere else.
+    let held: Vec<Entity> = world.query::<&Holding>().iter(world).map(|h| h.object).collect();
+    let carried: Vec<Entity> = world.query_filtered::<Entity, With<Carried>>().iter(world).collect();
+    assert!(carried.iter().all(|o| held.contains(o)) && held.len() == carried.len(), "{carried:?} vs {held:?}");
+    println!("soak: {holding_frames} character-frames with an object in the hand, {} held at the end", held.len());
     assert_eq!(world.query::<&HosigCharacter>().iter(world).count(), CHARACTERS);
     assert_eq!(world.query::<&HosigObject>().iter(world).count(), objects.len());
     let results = app.world().resource::<Results>();

@@ -105,9 +105,9 @@ pub use pose::{
 };
 pub use scene::{Carried, HosigObject, HosigScene, HosigScenePlugin, HosigSceneSource, SceneNav};
 pub use tasks::{
-    ActiveTask, Avoidance, CancelTask, CharacterSettings, ClearQueue, HosigCharacter, HosigObstacle, HosigStats,
-    HosigTask, HosigTasksPlugin, IdleMotion, IssueTask, LEVEL_WAIT_S, RootMotion, RootMotionMode, TaskCompleted,
-    TaskFailed, TaskId, TaskProgress, TaskQueue, TaskSettings, TaskStarted, TaskStatus,
+    ActiveTask, Avoidance, CancelTask, CharacterSettings, ClearQueue, Holding, HosigCharacter, HosigObstacle,
+    HosigStats, HosigTask, HosigTasksPlugin, IdleMotion, IssueTask, LEVEL_WAIT_S, RootMotion, RootMotionMode,
+    TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskSettings, TaskStarted, TaskStatus,
 };
 pub use workers::{BackgroundPriority, HosigWorkers};
 

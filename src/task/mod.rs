@@ -17,8 +17,10 @@
 //! playback, earliest-deadline order, held objects), `track.rs` (the object's track rules and the
 //! root correction), `route_check.rs` (is the rest of a route still open?), `tests.rs`.
 //!
-//! A failed or cancelled task leaves the object resting where it was (when it had not yet been put
-//! down) or at its target (when it had), see [`TaskRunner::resting_object_pose`].
+//! A failed or cancelled task leaves the object resting where it was (when it had not yet been
+//! taken) or at its target (when it had been put down), see [`TaskRunner::resting_object_pose`];
+//! one that ends with the object in the hand leaves it there, and the next task is planned from
+//! the hand ([`HeldGrip`], [`TaskPlanner::plan_holding`]).
 
 mod plan;
 mod route_check;
@@ -32,7 +34,7 @@ pub use plan::{
 pub use route_check::{ROUTE_MIN_CLEARANCE, RouteSample, first_blocked, route_samples};
 pub use runner::{RunnerState, TaskRunner};
 pub use timeline::{HeldObject, PlaybackFrame, TaskTimeline, earliest_deadline_first, playback_position};
-pub use track::{ObjectTrackRule, RootCorrection, finger_hold_weight};
+pub use track::{HeldGrip, ObjectTrackRule, RootCorrection, finger_hold_weight};
 
 use bevy::math::{Vec2, Vec3};
 
@@ -169,6 +171,10 @@ pub enum TaskFailure {
     /// Putting an object back needs it in the hand, and the task holds none at that frame.
     #[error("nothing in the hand: {0}")]
     NothingInHand(String),
+    /// The character holds an object, and the task needs a free hand (sitting, standing up,
+    /// taking another object): relocate the held one first.
+    #[error("the hands are full: {0}")]
+    HandsFull(String),
 }
 
 /// The object's resting pose before a task, after it, or where a failed task left it.

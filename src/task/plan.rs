@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use bevy::math::{Quat, Vec2, Vec3};
 
-use super::track::ObjectTrackRule;
+use super::track::{HeldGrip, ObjectTrackRule};
 use super::{ChairRef, ObjectRef, Task, TaskFailure, TaskPhase};
 use crate::diffusion::autoregress::{ARRIVAL_IDLE_FRAMES, WALK_PELVIS_HEIGHT, WAYPOINT_SPACING};
 use crate::diffusion::plan::{FingerHold, HandAnchor, HeadingAnchor, MotionPlan, PelvisAnchor, walk_anchors};
@@ -256,6 +256,35 @@ fn scene_without(scene: &TriangleScene, id: ObjectId) -> Result<Arc<SceneSdf>, T
         .map_err(|e| TaskFailure::NoScene(format!("scene without the object: {e}")))
 }
 
+/// The scene's points without object `id`'s (the context of its grasps).
+fn points_without(nav: &NavScene, id: ObjectId) -> Vec<Vec3> {
+    let points = nav.points();
+    points.positions.iter().zip(&points.objects).filter(|(_, o)| **o != id.0).map(|(p, _)| *p).collect()
+}
+
+/// A relocation's target is finite and puts no part of the object (`shape`) deeper than
+/// `tolerance` inside the scene without it (`env`).
+fn check_target(env: &SceneSdf, shape: &GraspObject, target: &ObjectPose, tolerance: f32) -> Result<(), TaskFailure> {
+    if !target.position.is_finite() || !target.yaw.is_finite() {
+        return Err(TaskFailure::NonFinite("the target pose".into()));
+    }
+    let step = (shape.surface_points.len() / 400).max(1);
+    let deepest = shape
+        .surface_points
+        .iter()
+        .step_by(step)
+        .map(|p| env.signed_distance(target.to_world(*p)))
+        .fold(f32::INFINITY, f32::min)
+        .min(env.signed_distance(target.to_world(shape.local_center())));
+    if deepest < -tolerance {
+        return Err(TaskFailure::TargetInsideFurniture(format!(
+            "the {} at ({:.2}, {:.2}, {:.2}) would be {:.3} m inside the scene",
+            shape.kind, target.position.x, target.position.y, target.position.z, -deepest
+        )));
+    }
+    Ok(())
+}
+
 /// The id of the object a task refers to, alive and movable.
 pub fn resolve_object(scene: &TriangleScene, object: &ObjectRef) -> Result<ObjectId, TaskFailure> {
     let id = match object {
@@ -383,7 +412,7 @@ fn wrist_of(outcome: &GraspOutcome) -> (Vec3, Quat) {
     (Vec3::from_array(outcome.anchors.wrist), quat_from_6d(&outcome.anchors.wrist_6d).normalize())
 }
 
-fn fingers_of(outcome: &GraspOutcome) -> [Quat; FINGER_JOINTS_PER_HAND] {
+pub(super) fn fingers_of(outcome: &GraspOutcome) -> [Quat; FINGER_JOINTS_PER_HAND] {
     let mut out = [Quat::IDENTITY; FINGER_JOINTS_PER_HAND];
     for (k, f) in outcome.anchors.fingers_6d.iter().take(FINGER_JOINTS_PER_HAND).enumerate() {
         out[k] = quat_from_6d(f).normalize();
@@ -426,31 +455,57 @@ impl TaskPlanner {
         let here = Vec2::new(start.root_translation.x, start.root_translation.z);
         let draft = Draft { task, start, nav, started, here, floor, walk_height: floor + WALK_PELVIS_HEIGHT };
         match task {
-            Task::GoTo { target } => self.plan_go_to(draft, target),
+            Task::GoTo { target } => self.plan_go_to(draft, target, None),
             Task::Relocate { object, target } => self.plan_relocate(draft, object, target),
             Task::SitOn { chair } => self.plan_sit_on(draft, chair),
             Task::StandUp => self.plan_stand_up(draft),
         }
     }
 
-    /// Walk the route to `target`, then stand.
-    fn plan_go_to(&self, d: Draft, target: &Vec2) -> Result<TaskPlan, TaskFailure> {
+    /// Walk the route to `target`, then stand; with `carrying` (a held object and its pose now), at
+    /// the carrying speed with the object in the hand from the first frame to the last.
+    fn plan_go_to(
+        &self,
+        d: Draft,
+        target: &Vec2,
+        carrying: Option<(&HeldGrip, ObjectPose)>,
+    ) -> Result<TaskPlan, TaskFailure> {
         let (c, here, walk_height) = (&self.config, d.here, d.walk_height);
         let (nav, mut t, mut key_points) = (d.nav, d.timeline(&self.config), d.key_points());
-        let (route, final_pelvis);
         if !target.is_finite() {
             return Err(TaskFailure::NonFinite("the goal".into()));
         }
+        let (speed, label, phase) = match carrying {
+            Some(_) => (c.carry_speed, ActionLabel::Carry, TaskPhase::Carrying),
+            None => (c.walk_speed, ActionLabel::Walk, TaskPhase::Approaching),
+        };
         key_points.push(KeyPoint { position: *target, height: None });
         let r = nav.plan_avoiding(&self.avoid, &key_points, &c.planner, &c.path).map_err(nav_failure)?;
         let pts = r.floor_points();
-        t.walk(&pts, c.walk_speed, walk_height, ActionLabel::Walk, TaskPhase::Approaching);
+        t.walk(&pts, speed, walk_height, label, phase);
         let end = pts.last().copied().unwrap_or(here);
-        final_pelvis = Vec3::new(end.x, walk_height, end.y);
-        let (_, e) = t.push(c.idle_frames, ActionLabel::Idle, TaskPhase::Approaching);
+        let final_pelvis = Vec3::new(end.x, walk_height, end.y);
+        let (_, e) = t.push(c.idle_frames, ActionLabel::Idle, phase);
         t.anchor(e.saturating_sub(1), final_pelvis);
-        route = Some(r);
-        Ok(self.finish(d.args(t, route, key_points, final_pelvis)))
+        let mut args = d.args(t, Some(r), key_points, final_pelvis);
+        if let Some((held, now)) = carrying {
+            // Never released within the plan: the object is still in the hand when it ends.
+            let total = args.t.frame();
+            let id = held.rule.id;
+            args.object = Some(ObjectTrackRule {
+                start: now,
+                target: now,
+                grasp_frame: 0,
+                release_frame: total,
+                blend_frames: 0,
+                ..held.rule.clone()
+            });
+            args.holds = vec![held.finger_hold(total)];
+            args.pick = Some(held.pick.clone());
+            args.exclude = Some(id);
+            args.scene = Some(scene_without(nav.scene(), id)?);
+        }
+        Ok(self.finish(args))
     }
 
     /// Walk to the pick-up stance, reach, grasp, carry to the place stance, put down, let go, stand.
@@ -458,9 +513,6 @@ impl TaskPlanner {
         let (c, here, floor, walk_height) = (&self.config, d.here, d.floor, d.walk_height);
         let (nav, mut t, mut key_points) = (d.nav, d.timeline(&self.config), d.key_points());
         let (route, pick, place, object, exclude, final_pelvis);
-        if !target.position.is_finite() || !target.yaw.is_finite() {
-            return Err(TaskFailure::NonFinite("the target pose".into()));
-        }
         let scene = nav.scene();
         let id = resolve_object(scene, which)?;
         exclude = Some(id);
@@ -469,29 +521,8 @@ impl TaskPlanner {
         let (_, rotation, position) = o.transform.to_scale_rotation_translation();
         let from = ObjectPose::new(position, yaw_of(rotation));
         let env = scene_without(scene, id)?;
-        // The target: no part of the object may sit inside the scene.
-        let step = (shape.surface_points.len() / 400).max(1);
-        let deepest = shape
-            .surface_points
-            .iter()
-            .step_by(step)
-            .map(|p| env.signed_distance(target.to_world(*p)))
-            .fold(f32::INFINITY, f32::min)
-            .min(env.signed_distance(target.to_world(shape.local_center())));
-        if deepest < -c.inside_tolerance {
-            return Err(TaskFailure::TargetInsideFurniture(format!(
-                "the {} at ({:.2}, {:.2}, {:.2}) would be {:.3} m inside the scene",
-                shape.kind, target.position.x, target.position.y, target.position.z, -deepest
-            )));
-        }
-        let cloud: Vec<Vec3> = nav
-            .points()
-            .positions
-            .iter()
-            .zip(&nav.points().objects)
-            .filter(|(_, o)| **o != id.0)
-            .map(|(p, _)| *p)
-            .collect();
+        check_target(&env, &shape, target, c.inside_tolerance)?;
+        let cloud = points_without(nav, id);
         // Both stances where the character can walk from where it stands.
         let standing = StandingFloor::reachable_from(nav.map(), here);
         let around = GraspSurroundings { env: &env, cloud: &cloud, floor, standing: &standing };
@@ -657,11 +688,12 @@ impl TaskPlanner {
     }
 
     /// Plans putting back the object of relocation `old`, in the hand at `old`'s frame `from_frame`,
-    /// where the task took it from, for a character standing in `start` there: a carry to the
-    /// pick-up stance, the pick-up grasp played as a placing, the idle frames. For a cancel that
-    /// must not drop or teleport the object: that place is always valid (the object stood there).
-    /// `object` and `object_now` as in [`TaskPlanner::replan`]. Fails with
+    /// at `back_to`, where it rested before the task took it, for a character standing in `start`
+    /// there: a carry to the pick-up stance, the pick-up grasp played as a placing, the idle frames.
+    /// For a cancel that must not drop or teleport the object: that place is always valid (the
+    /// object stood there). `object` and `object_now` as in [`TaskPlanner::replan`]. Fails with
     /// [`TaskFailure::NothingInHand`] when the object is not in the hand at `from_frame`.
+    #[allow(clippy::too_many_arguments)]
     pub fn put_back(
         &self,
         nav: &NavScene,
@@ -670,14 +702,64 @@ impl TaskPlanner {
         from_frame: usize,
         object: Option<ObjectId>,
         object_now: ObjectPose,
+        back_to: ObjectPose,
     ) -> Result<TaskPlan, TaskFailure> {
         let (Some(rule), Some(pick)) = (old.object_in_hand(from_frame), &old.pick) else {
             return Err(TaskFailure::NothingInHand(format!("frame {from_frame} of the task holds no object")));
         };
         let id = object.unwrap_or(rule.id);
-        let task = Task::Relocate { object: ObjectRef::Id(id), target: rule.start };
-        let back = ObjectTrackRule { target: rule.start, ..rule.clone() };
+        let task = Task::Relocate { object: ObjectRef::Id(id), target: back_to };
+        let back = ObjectTrackRule { target: back_to, ..rule.clone() };
         self.plan_carry(nav, start, &task, &back, pick, pick, id, object_now)
+    }
+
+    /// Plans `task` for a character standing in `start` with an object in the hand (`held`, at
+    /// `object_now`). A relocation of that object carries it to its target and puts it down there,
+    /// with a place grasp of the holding hand; a walk carries it along and ends with it still in the
+    /// hand. Sitting, standing up or relocating another object need a free hand:
+    /// [`TaskFailure::HandsFull`] (the character keeps holding it).
+    pub fn plan_holding(
+        &self,
+        nav: &NavScene,
+        start: &Pose,
+        task: &Task,
+        held: &HeldGrip,
+        object_now: ObjectPose,
+    ) -> Result<TaskPlan, TaskFailure> {
+        let started = Instant::now();
+        if !start.is_finite() {
+            return Err(TaskFailure::NonFinite("the character's current pose".into()));
+        }
+        if !object_now.position.is_finite() || !object_now.yaw.is_finite() {
+            return Err(TaskFailure::NonFinite("the held object's pose".into()));
+        }
+        self.config.check_speeds()?;
+        let c = &self.config;
+        let id = held.rule.id;
+        let scene = nav.scene();
+        let holding = || format!("the {} in the {:?} hand", held.rule.kind, held.rule.hand);
+        match task {
+            Task::GoTo { target } => {
+                let floor = nav.map().floor();
+                let here = Vec2::new(start.root_translation.x, start.root_translation.z);
+                let d = Draft { task, start, nav, started, here, floor, walk_height: floor + WALK_PELVIS_HEIGHT };
+                self.plan_go_to(d, target, Some((held, object_now)))
+            }
+            Task::Relocate { object, target } if resolve_object(scene, object)? == id => {
+                let shape = GraspObject::new(&held.rule.kind).map_err(|e| TaskFailure::NoGrasp(e.to_string()))?;
+                let env = scene_without(scene, id)?;
+                check_target(&env, &shape, target, c.inside_tolerance)?;
+                let cloud = points_without(nav, id);
+                let here = Vec2::new(start.root_translation.x, start.root_translation.z);
+                let standing = StandingFloor::reachable_from(nav.map(), here);
+                let floor = nav.map().floor();
+                let around = GraspSurroundings { env: &env, cloud: &cloud, floor, standing: &standing };
+                let place = self.grasp(&shape, *target, &around, Some(held.rule.hand), c.seed.wrapping_add(1))?;
+                let rule = ObjectTrackRule { target: *target, ..held.rule.clone() };
+                self.plan_carry(nav, start, task, &rule, &held.pick, &place, id, object_now)
+            }
+            _ => Err(TaskFailure::HandsFull(format!("{} must be put down first", holding()))),
+        }
     }
 
     #[allow(clippy::too_many_arguments)]

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use bevy::math::{Quat, Vec2, Vec3};
 
 use super::plan::{TaskPlan, TaskPlanner};
-use super::track::{RootCorrection, finger_hold_weight};
+use super::track::{HeldGrip, RootCorrection, finger_hold_weight};
 use super::{Task, TaskFailure, TaskPhase};
 use crate::diffusion::autoregress::{MotionGenerator, SegmentTiming};
 use crate::diffusion::cleanup::{Cleanup, CleanupInputs, KeyPose};
@@ -82,10 +82,33 @@ impl TaskRunner {
 
     /// Plans the task and prepares its generation. A failure is also kept as the runner's state.
     pub fn plan(&mut self, planner: &TaskPlanner, nav: &NavScene, model: Arc<ScoMoGen>) -> Result<(), TaskFailure> {
+        self.plan_with(model, |start, task| planner.plan(nav, start, task))
+    }
+
+    /// Plans the task for a character holding an object ([`TaskPlanner::plan_holding`]: `held`,
+    /// at `object_now`) and starts generating it; fails as [`TaskRunner::plan`] does.
+    pub fn plan_holding(
+        &mut self,
+        planner: &TaskPlanner,
+        nav: &NavScene,
+        model: Arc<ScoMoGen>,
+        held: &HeldGrip,
+        object_now: ObjectPose,
+    ) -> Result<(), TaskFailure> {
+        self.plan_with(model, |start, task| planner.plan_holding(nav, start, task, held, object_now))
+    }
+
+    /// Plans with `plan` (from the start pose and the task) once, and starts generating; a failure
+    /// leaves the runner failed.
+    fn plan_with(
+        &mut self,
+        model: Arc<ScoMoGen>,
+        plan: impl FnOnce(&Pose, &Task) -> Result<TaskPlan, TaskFailure>,
+    ) -> Result<(), TaskFailure> {
         if self.state != RunnerState::Planning {
             return Err(self.failure().unwrap_or(TaskFailure::ModelError("the task was already planned".into())));
         }
-        let result = planner.plan(nav, &self.start, &self.task).and_then(|plan| self.start_plan(plan, model));
+        let result = plan(&self.start, &self.task).and_then(|plan| self.start_plan(plan, model));
         if let Err(e) = &result {
             self.state = RunnerState::Failed(e.clone());
         }
@@ -259,12 +282,14 @@ impl TaskRunner {
                 pose.root_translation += Vec3::new(o.x, 0.0, o.y);
             }
             // The planned grasp poses at pick-up and release: the body bends into them, the feet step
-            // and stay planted, the wrists meet their anchors.
+            // and stay planted, the wrists meet their anchors. A plan that starts with the object in
+            // the hand (a carry re-planned, an object held from an earlier task) has no pick-up.
             let keys: Vec<KeyPose> = plan
                 .object
                 .as_ref()
                 .map(|rule| {
-                    [(rule.grasp_frame, &plan.pick), (rule.release_frame, &plan.place)]
+                    let pick = if rule.grasp_frame > 0 { &plan.pick } else { &None };
+                    [(rule.grasp_frame, pick), (rule.release_frame, &plan.place)]
                         .into_iter()
                         .filter_map(|(frame, g)| g.as_ref().map(|g| KeyPose { frame, pose: g.pose.clone() }))
                         .collect()

@@ -5,6 +5,7 @@ use super::*;
 use crate::diffusion::autoregress::start_pose_facing;
 use crate::diffusion::plan::{FingerHold, PelvisAnchor};
 use crate::diffusion::sampler::GuidanceConfig;
+use crate::motion::ActionLabel;
 use crate::skeleton::{Hand, Pose, Skeleton};
 
 fn planner() -> TaskPlanner {
@@ -180,21 +181,37 @@ fn failures_are_typed() {
     assert_eq!(runner.phase_at(0), TaskPhase::Failed);
 }
 
-#[test]
-fn an_object_in_the_hand_is_put_back_where_it_was_taken_from() {
+/// The bottle's relocation planned from (0, -1.5), and half way through its carry: the frame, where
+/// the plan has the character there, and an object pose in the hand.
+struct MidCarry {
+    nav: crate::nav::NavScene,
+    start: Pose,
+    plan: TaskPlan,
+    rule: ObjectTrackRule,
+    frame: usize,
+    here: Vec2,
+    now: crate::grasp::ObjectPose,
+}
+
+fn mid_carry(p: &TaskPlanner) -> MidCarry {
     let nav = test_nav_scene(true).unwrap();
     let start = standing_at(Vec2::new(0.0, -1.5), Vec2::Y);
     let target = crate::grasp::ObjectPose::new(TEST_PLACE, 0.5);
     let task = Task::Relocate { object: ObjectRef::Name("bottle".into()), target };
-    let p = planner();
     let plan = p.plan(&nav, &start, &task).unwrap();
     let rule = plan.object.clone().unwrap();
-    let pick = plan.pick.clone().unwrap();
-    // Half way through the carry: the character stands on the planned route there.
     let frame = (rule.grasp_frame + rule.release_frame) / 2;
     let here = plan.planned_floor_at(frame).unwrap();
     let now = crate::grasp::ObjectPose::new(Vec3::new(here.x, 1.0, here.y), 0.0);
-    let back = p.put_back(&nav, &standing_at(here, Vec2::Y), &plan, frame, None, now).unwrap();
+    MidCarry { nav, start, plan, rule, frame, here, now }
+}
+
+#[test]
+fn an_object_in_the_hand_is_put_back_where_it_was_taken_from() {
+    let p = planner();
+    let MidCarry { nav, start, plan, rule, frame, here, now } = mid_carry(&p);
+    let pick = plan.pick.clone().unwrap();
+    let back = p.put_back(&nav, &standing_at(here, Vec2::Y), &plan, frame, None, now, rule.start).unwrap();
     let back_rule = back.object.clone().unwrap();
     assert_eq!(back_rule.target, rule.start, "it goes back where it stood");
     assert_eq!(back_rule.grasp_frame, 0, "it is in the hand from the first frame");
@@ -207,9 +224,52 @@ fn an_object_in_the_hand_is_put_back_where_it_was_taken_from() {
     assert_eq!(phases, [TaskPhase::Carrying, TaskPhase::Placing]);
     // Before the grasp or after the release there is nothing to put back.
     for frame in [rule.grasp_frame - 1, rule.release_frame] {
-        let r = p.put_back(&nav, &start, &plan, frame, None, now);
+        let r = p.put_back(&nav, &start, &plan, frame, None, now, rule.start);
         assert!(matches!(r, Err(TaskFailure::NothingInHand(_))), "frame {frame}: {r:?}");
     }
+}
+
+#[test]
+fn a_held_object_is_carried_on_a_walk_put_down_by_its_relocation_and_blocks_the_rest() {
+    let p = planner();
+    let MidCarry { nav, plan, rule, frame, here, now, .. } = mid_carry(&p);
+    // Cancelled half way through the carry: what the hand holds there.
+    assert!(HeldGrip::from_plan(&plan, rule.grasp_frame - 1, rule.start).is_none(), "not yet taken");
+    assert!(HeldGrip::from_plan(&plan, rule.release_frame, rule.start).is_none(), "already put down");
+    let held = HeldGrip::from_plan(&plan, frame, rule.start).unwrap();
+    let body = standing_at(here, Vec2::Y);
+    // A walk carries it: in the hand, fingers closed, from the first frame to the last.
+    let walk = p.plan_holding(&nav, &body, &Task::GoTo { target: Vec2::new(-1.0, -1.0) }, &held, now).unwrap();
+    let n = walk.total_frames();
+    assert!(walk.object_in_hand(0).is_some() && walk.object_in_hand(n - 1).is_some());
+    assert!(walk.motion.labels.contains(&ActionLabel::Carry));
+    assert_eq!(walk.motion.finger_holds[0].release_frame, n);
+    assert_eq!(walk.object.as_ref().unwrap().hand, rule.hand);
+    assert!(HeldGrip::from_plan(&walk, n - 1, rule.start).is_some(), "still held when the walk ends");
+    // Its relocation carries it on and puts it down on the target, with the hand that holds it.
+    let other = crate::grasp::ObjectPose::new(TEST_PLACE, 0.0);
+    let put = Task::Relocate { object: ObjectRef::Name("bottle".into()), target: other };
+    let down = p.plan_holding(&nav, &body, &put, &held, now).unwrap();
+    let r = down.object.clone().unwrap();
+    assert_eq!((r.grasp_frame, r.blend_frames, r.target, r.start), (0, 0, other, now));
+    assert!(r.release_frame < down.total_frames());
+    assert_eq!(down.place.as_ref().unwrap().hand, rule.hand);
+    let phases: Vec<TaskPhase> = down.spans.iter().map(|s| s.phase).collect();
+    assert_eq!(phases, [TaskPhase::Carrying, TaskPhase::Placing]);
+    // A target inside the table is refused as for any relocation.
+    let inside = Task::Relocate {
+        object: ObjectRef::Name("bottle".into()),
+        target: crate::grasp::ObjectPose::new(TEST_TABLE_CENTRE, 0.0),
+    };
+    assert!(matches!(p.plan_holding(&nav, &body, &inside, &held, now), Err(TaskFailure::TargetInsideFurniture(_))));
+    // Anything that needs the hand is refused, typed.
+    let seat = ChairRef::Seat { position: Vec3::new(0.0, 0.45, 1.5), facing_deg: 180.0 };
+    for task in [Task::SitOn { chair: seat }, Task::StandUp] {
+        let r = p.plan_holding(&nav, &body, &task, &held, now);
+        assert!(matches!(r, Err(TaskFailure::HandsFull(_))), "{task:?}: {r:?}");
+    }
+    let nan = crate::grasp::ObjectPose::new(Vec3::NAN, 0.0);
+    assert!(matches!(p.plan_holding(&nav, &body, &put, &held, nan), Err(TaskFailure::NonFinite(_))));
 }
 
 #[test]

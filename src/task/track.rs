@@ -5,6 +5,7 @@ use bevy::math::{Quat, Vec2, Vec3};
 
 use crate::diffusion::plan::{FINGER_HOLD_MARGIN, FingerHold, PelvisAnchor};
 use crate::grasp::ObjectPose;
+use crate::grasp::select::GraspOutcome;
 use crate::scene::ObjectId;
 use crate::skeleton::Hand;
 
@@ -164,5 +165,41 @@ impl ObjectTrackRule {
     /// until it has been put down, at its target after.
     pub fn resting_after(&self, played: usize) -> ObjectPose {
         if played >= self.release_frame { self.target } else { self.start }
+    }
+
+    /// The object's pose in the hand (no blends) for the wrist's world pose.
+    pub fn in_hand(&self, wrist: (Vec3, Quat)) -> (Vec3, Quat) {
+        let (wp, wr) = wrist;
+        (wp + wr * self.offset_position, (wr * self.offset_rotation).normalize())
+    }
+}
+
+/// An object a character still holds when a task ends in the middle of carrying it (a cancel, a
+/// route that closed for good) or after a walk with it: how it sits in the hand, the grasp that took
+/// it, and where it rested before. The next task starts from it ([`super::TaskPlanner::plan_holding`]).
+#[derive(Clone, Debug)]
+pub struct HeldGrip {
+    /// The object, its hand and its offset in the wrist's frame (the rule of the plan that held it).
+    pub rule: ObjectTrackRule,
+    /// The grasp it was taken with: its fingers stay closed, and putting it back reuses it.
+    pub pick: GraspOutcome,
+    /// Where it rested before it was taken (always a valid place to put it back).
+    pub taken_from: ObjectPose,
+}
+
+impl HeldGrip {
+    /// What `plan` holds at its frame `frame` (`None`: nothing in the hand there, or no pick-up
+    /// grasp to hold it with). `taken_from`: where the object rested before the task took it.
+    pub fn from_plan(plan: &super::TaskPlan, frame: usize, taken_from: ObjectPose) -> Option<Self> {
+        let rule = plan.object_in_hand(frame)?;
+        let pick = plan.pick.clone()?;
+        Some(Self { rule: rule.clone(), pick, taken_from })
+    }
+
+    /// The grasp's fingers held closed over frames `0..frames` (for motion generated while the
+    /// object stays in the hand).
+    pub fn finger_hold(&self, frames: usize) -> FingerHold {
+        let fingers = super::plan::fingers_of(&self.pick);
+        FingerHold { hand: self.rule.hand, grasp_frame: 0, release_frame: frames, fingers }
     }
 }

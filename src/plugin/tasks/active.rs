@@ -8,12 +8,15 @@ use bevy::prelude::*;
 use bevy::tasks::Task as BgTask;
 
 use super::api::{HosigCharacter, HosigTask, TaskCompleted, TaskFailed, TaskId};
+use super::hold::Holding;
 use super::report::TaskReports;
 use crate::grasp::ObjectPose;
 use crate::plugin::HosigWorkers;
 use crate::plugin::scene::{Carried, HosigObject};
 use crate::scene::ObjectId;
-use crate::task::{RouteSample, TaskFailure, TaskPhase, TaskPlan, TaskPlannerConfig, TaskRunner, TaskTimeline};
+use crate::task::{
+    HeldGrip, RouteSample, TaskFailure, TaskPhase, TaskPlan, TaskPlannerConfig, TaskRunner, TaskTimeline,
+};
 
 /// A plan ready to run, made on the async compute pool: the runner, a copy of its plan (for debug
 /// views and re-plans) and the samples of its route (for closure checks).
@@ -48,8 +51,11 @@ pub struct ActiveTask {
     pub task: HosigTask,
     /// The phase being played.
     pub phase: TaskPhase,
-    /// The object moved (entity, scene id, where it stood when the task started).
+    /// The object moved (entity, scene id, where it rested before it was taken: when the task
+    /// started, or before an earlier task took it into the hand).
     pub object: Option<(Entity, ObjectId, ObjectPose)>,
+    /// What the character held when the task started (planned from the hand).
+    pub(super) held: Option<Arc<HeldGrip>>,
     /// The frames, phases and playback time (engine-free; see [`TaskTimeline`]).
     pub timeline: TaskTimeline,
     /// Re-plans after route closures and to walk around other bodies.
@@ -96,6 +102,7 @@ impl ActiveTask {
             task,
             phase: TaskPhase::Planning,
             object,
+            held: None,
             timeline: TaskTimeline::default(),
             replans: 0,
             config,
@@ -153,10 +160,13 @@ pub(super) struct CancelRequested {
     pub put_down: bool,
 }
 
-/// What each running task would need to clean up if its character vanished.
+/// What each running task, and each character holding an object, would need to clean up if its
+/// character vanished.
 #[derive(Resource, Default)]
 pub(crate) struct TaskRegistry {
     pub running: HashMap<Entity, (TaskId, Option<(Entity, ObjectPose)>)>,
+    /// Characters with an object in the hand: the object and where it rested before.
+    pub holding: HashMap<Entity, (Entity, ObjectPose)>,
 }
 
 /// Everything ending a task touches: the object comes to rest at a valid place, the result is
@@ -172,7 +182,17 @@ impl TaskEnds<'_, '_> {
     pub fn end(&mut self, character: Entity, active: &ActiveTask, result: Result<(), TaskFailure>) {
         self.registry.running.remove(&character);
         if let Some((e, _, start)) = active.object {
-            self.rest_object(e, active.timeline.resting_object(result.is_ok(), start));
+            match self.still_held(active, start).filter(|_| self.objects.contains(e)) {
+                Some(grip) => {
+                    self.registry.holding.insert(character, (e, grip.taken_from));
+                    self.reports.commands.entity(character).insert(Holding::new(e, grip));
+                }
+                None => {
+                    self.rest_object(e, active.timeline.resting_object(result.is_ok(), start));
+                    self.registry.holding.remove(&character);
+                    self.reports.commands.entity(character).remove::<Holding>();
+                }
+            }
         }
         self.reports.commands.entity(character).remove::<(ActiveTask, CancelRequested)>();
         match result {
@@ -184,6 +204,16 @@ impl TaskEnds<'_, '_> {
                 self.reports.failed(TaskFailed { character, task: active.id, reason });
             }
         }
+    }
+
+    /// What the hand holds where playback of `active` stands (`start`: where the object rested
+    /// before it was taken); before the task has a plan, what it held when it started.
+    fn still_held(&self, active: &ActiveTask, start: ObjectPose) -> Option<HeldGrip> {
+        let Some(plan) = active.timeline.plan.as_deref() else {
+            return active.held.as_deref().cloned();
+        };
+        let frame = active.current_frame().checked_sub(active.timeline.plan_offset)?;
+        HeldGrip::from_plan(plan, frame, start)
     }
 
     /// Puts an object down at `rest` and lets the scene see it again (it is no longer carried).

@@ -152,11 +152,12 @@ impl IssueTask {
 /// (its id; it leaves the queue). The task reports [`TaskFailed`] with `Cancelled`; the queue goes on.
 /// An id the character does not have is ignored.
 ///
-/// With `put_down`, a running relocation whose object is in the hand carries it back to where it
-/// was taken from and puts it down there, in generated motion (a route and a place grasp planned
-/// from where the character is), and reports `Cancelled` once it is down. Without it, or when the
-/// object is not in the hand, or when no route back is found, the task ends at once and the
-/// object rests where it was taken from (or on its target once it is down there).
+/// With `put_down`, a running task whose object is in the hand carries it back to where it was
+/// taken from and puts it down there, in generated motion (a route and a place grasp planned from
+/// where the character is), and reports `Cancelled` once it is down. Without it, the task ends at
+/// once: an object in the hand stays there ([`super::Holding`]; the next task is planned from the
+/// hand, and a relocation of the object puts it down), one not yet taken stays where it is, one
+/// already put down stays on its target. When no route back is found, the object stays in the hand.
 #[derive(EntityEvent, Clone, Copy, Debug)]
 pub struct CancelTask {
     /// The character whose task ends.

@@ -14,7 +14,8 @@ use bevy::tasks::futures_lite::future::yield_now;
 use super::TaskSettings;
 use super::active::ActiveTask;
 use super::api::{HosigCharacter, RootMotion, TaskQueue};
-use crate::diffusion::idle::{IdleGenerator, idle_plan};
+use super::hold::Holding;
+use crate::diffusion::idle::{IDLE_FRAMES, IdleGenerator, idle_plan};
 use crate::diffusion::sampler::SampleError;
 use crate::motion::looping::LoopedClip;
 use crate::plugin::{CurrentPose, HosigModels, HosigWorkers};
@@ -55,17 +56,18 @@ impl IdleMotion {
     }
 }
 
-type IdleCharacters<'a> = (Entity, &'a mut IdleMotion, &'a mut CurrentPose, &'a TaskQueue, &'a Transform);
+type IdleCharacters<'a> =
+    (Entity, &'a mut IdleMotion, &'a mut CurrentPose, &'a TaskQueue, &'a Transform, Option<&'a Holding>);
 
 /// Starts an idle for each character with no task and nothing queued; stands characters that have
-/// no pose yet.
+/// no pose yet. A character holding an object keeps the grasp's fingers closed on it.
 pub(super) fn start_idle(
     settings: Res<TaskSettings>,
     models: Res<HosigModels>,
     workers: Res<HosigWorkers>,
     mut characters: Query<IdleCharacters, (With<HosigCharacter>, Without<ActiveTask>)>,
 ) {
-    for (e, mut idle, mut current, queue, transform) in &mut characters {
+    for (e, mut idle, mut current, queue, transform, holding) in &mut characters {
         if current.0.is_none() {
             current.0 = Some(standing_pose(&Skeleton::canonical()));
         }
@@ -77,7 +79,10 @@ pub(super) fn start_idle(
         // The last task velocity, into model space (the character faces its +Z).
         let v = transform.rotation.inverse() * Vec3::new(idle.last_velocity.x, 0.0, idle.last_velocity.y);
         let seed = e.to_bits() ^ idle.periods.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let plan = idle_plan(&start, Vec2::new(v.x, v.z), seed, settings.planner.guidance.clone());
+        let mut plan = idle_plan(&start, Vec2::new(v.x, v.z), seed, settings.planner.guidance.clone());
+        if let Some(grip) = holding.and_then(Holding::grip) {
+            plan.finger_holds.push(grip.finger_hold(IDLE_FRAMES));
+        }
         idle.periods += 1;
         idle.last_velocity = Vec2::ZERO;
         idle.state = IdleState::Generating(workers.spawn(async move {

@@ -16,6 +16,7 @@
 //! - `avoid`: characters walk around each other and [`HosigObstacle`]s (re-planned detours).
 //! - `sampling`: the samplers stepped, earliest deadline first.
 //! - `idle`: between tasks, motion generated from the current pose and looped ([`IdleMotion`]).
+//! - `hold`: objects kept in the hand between tasks ([`Holding`]) and the next task planned from there.
 //! - `playback`: frames played into [`super::CurrentPose`], the character's and the object's transforms.
 //!
 //! Route closures: when the obstacle map changes ([`super::SceneNav::revision`]: an object moved, added
@@ -24,11 +25,13 @@
 //! is re-planned from the pose a few frames ahead of playback ([`TaskSettings::replan_lead_frames`];
 //! playback goes on up to there, and waits there if the new plan is not ready yet): a relocation
 //! with the object in the hand goes on carrying it to the same place. When no route exists any more
-//! the task fails with [`crate::task::TaskFailure::Unreachable`].
+//! the task fails with [`crate::task::TaskFailure::Unreachable`] (a carried object stays in the
+//! hand, [`Holding`]).
 
 mod active;
 pub mod api;
 mod avoid;
+mod hold;
 mod idle;
 mod playback;
 mod report;
@@ -47,6 +50,7 @@ pub use api::{
     TaskCompleted, TaskFailed, TaskId, TaskProgress, TaskQueue, TaskStarted, TaskStatus,
 };
 pub use avoid::{Avoidance, BODY_RADIUS, CONTACT, HORIZON_S, HosigObstacle, YIELD_COOLDOWN_S};
+pub use hold::Holding;
 pub use idle::IdleMotion;
 pub use start::LEVEL_WAIT_S;
 
@@ -177,6 +181,7 @@ impl Plugin for HosigTasksPlugin {
         .register_type::<RootMotion>()
         .register_type::<RootMotionMode>()
         .register_type::<HosigObstacle>()
+        .register_type::<Holding>()
         .register_type::<Avoidance>()
         .add_observer(start::on_issue_task)
         .add_observer(start::on_cancel_task)
@@ -200,7 +205,13 @@ impl Plugin for HosigTasksPlugin {
                     .chain()
                     .in_set(HosigSystems::Plan),
                 sampling::step_sampling.in_set(HosigSystems::Sample),
-                (idle::play_idle, playback::play_tasks, idle::track_tasks, playback::publish_status)
+                (
+                    idle::play_idle,
+                    playback::play_tasks,
+                    hold::hold_objects,
+                    idle::track_tasks,
+                    playback::publish_status,
+                )
                     .chain()
                     .in_set(HosigSystems::Apply),
             ),

@@ -105,12 +105,14 @@ pub(super) fn start_replan(active: &mut ActiveTask, scene: &SceneNav, job: Repla
     active.slot = None;
     let (start, object_now) = active.timeline.splice_after(after);
     let object_now = object_now.unwrap_or_else(|| active.object.map_or(ObjectPose::new(Vec3::ZERO, 0.0), |o| o.2));
+    // Where the object rested before it was taken: a put-back carries it there.
+    let back_to = active.object.map_or(object_now, |o| o.2);
     let nav = Arc::clone(&scene.nav);
     let core = old.task.clone();
     let task = pool.spawn(async move {
         let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
         let plan = if put_back {
-            planner.put_back(&nav, &start, &old, local, object_id, object_now)?
+            planner.put_back(&nav, &start, &old, local, object_id, object_now, back_to)?
         } else {
             planner.replan(&nav, &start, &old, local, object_id, object_now)?
         };
@@ -123,8 +125,8 @@ pub(super) fn start_replan(active: &mut ActiveTask, scene: &SceneNav, job: Repla
     active.replans += 1;
 }
 
-/// Adopts finished re-plans; when no route exists any more the task fails (unreachable) and the
-/// object comes to rest.
+/// Adopts finished re-plans; when no route exists any more the task fails (unreachable), with a
+/// carried object kept in the hand ([`super::hold`]).
 pub(super) fn poll_replans(mut ends: TaskEnds, mut tasks: Query<(Entity, &mut ActiveTask)>) {
     for (e, mut active) in &mut tasks {
         let Some(replan) = active.replan.as_mut() else { continue };
@@ -138,9 +140,9 @@ pub(super) fn poll_replans(mut ends: TaskEnds, mut tasks: Query<(Entity, &mut Ac
                 active.checked_revision = Some(revision);
             }
             Err(reason) if active.putting_back => {
-                // No way back (the stance became unreachable): the cancel ends here, and the
-                // object rests where it was taken from.
-                warn!("bevy_hosig: {e} cannot put its object back ({reason}); it rests where it was taken from");
+                // No way back (the stance became unreachable): the cancel ends here, with the
+                // object still in the hand.
+                warn!("bevy_hosig: {e} cannot put its object back ({reason}); it keeps it in the hand");
                 ends.end(e, &active, Err(TaskFailure::Cancelled));
             }
             Err(reason) => ends.end(e, &active, Err(reason)),

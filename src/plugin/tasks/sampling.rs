@@ -80,7 +80,7 @@ pub(super) fn step_sampling(
 /// The rig's grip point for the track rule's offset and its hand rotation (world) at a canonical
 /// world pose, in the retargeted pose the pose pipeline writes onto the joints; the character's
 /// transform is split from the pose as playback splits it.
-fn rig_grip(
+pub(super) fn rig_grip(
     retargeter: &Retargeter,
     pose: &Pose,
     y: f32,

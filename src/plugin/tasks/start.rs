@@ -13,6 +13,7 @@ use super::api::{
     TaskStarted,
 };
 use super::avoid::{Avoidance, HosigObstacle, standing_bodies};
+use super::hold::Holding;
 use super::playback::world_pose;
 use super::report::TaskReports;
 use super::{HosigStats, TaskSettings};
@@ -98,8 +99,20 @@ pub(super) fn on_queue_removed(ev: On<Remove, TaskQueue>, queues: Query<&TaskQue
 }
 
 /// A character despawned (or its task removed) mid-task: the task fails and its object rests where
-/// it stood.
-pub(super) fn detect_despawned(mut ends: TaskEnds, characters: Query<(), With<ActiveTask>>) {
+/// it stood. A character despawned with an object in the hand leaves it where it was taken from.
+pub(super) fn detect_despawned(mut ends: TaskEnds, characters: Query<(), With<ActiveTask>>, holders: Query<&Holding>) {
+    let dropped: Vec<Entity> = ends
+        .registry
+        .holding
+        .iter()
+        .filter(|(c, (o, _))| !holders.get(**c).is_ok_and(|h| h.object == *o))
+        .map(|(c, _)| *c)
+        .collect();
+    for character in dropped {
+        if let Some((object, rest)) = ends.registry.holding.remove(&character) {
+            ends.rest_object(object, rest);
+        }
+    }
     let gone: Vec<Entity> = ends.registry.running.keys().copied().filter(|e| !characters.contains(*e)).collect();
     for character in gone {
         let Some((task, object)) = ends.registry.running.remove(&character) else { continue };
@@ -172,7 +185,8 @@ pub(super) struct PlanningInputs<'w, 's> {
 /// How long a task waits for a level that is still loading before it fails (s of game time).
 pub const LEVEL_WAIT_S: f64 = 30.0;
 
-type IdleCharacters<'a> = (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose, Option<&'a CharacterSettings>);
+type IdleCharacters<'a> =
+    (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose, Option<&'a CharacterSettings>, Option<&'a Holding>);
 
 /// Starts the next queued task of each idle character: the model and the scene must be there (a task
 /// fails with a typed reason when they never will be), then planning runs on the plugin's workers.
@@ -186,7 +200,7 @@ pub(super) fn start_tasks(
 ) {
     let now = inputs.time.elapsed_secs_f64();
     let mut fronts = Vec::new();
-    for (character, mut queue, transform, current, own) in &mut characters {
+    for (character, mut queue, transform, current, own, holding) in &mut characters {
         let Some((id, _)) = queue.tasks.front() else { continue };
         let id = *id;
         fronts.push(id);
@@ -225,14 +239,28 @@ pub(super) fn start_tasks(
         {
             continue;
         }
+        // So is a held object (a rebuilt level adds it again): the task is planned from the hand.
+        if holding.is_some_and(|h| edits.is_adding(scene, h.object)) {
+            continue;
+        }
         let (id, task) = queue.tasks.pop_front().expect("front exists");
-        let mut object = None;
+        // What the hand holds: the task moves that object whatever it is (a walk carries it along),
+        // and it rests, if it must, where it was taken from. Its pose now is where the hand has it.
+        let held = holding.and_then(|h| {
+            let (grip, oid, now) =
+                (h.grip.clone()?, scene.objects.get(&h.object)?, inputs.object_poses.get(h.object).ok()?);
+            Some((h.object, *oid, grip, ObjectPose::new(now.translation, heading_of(now.rotation))))
+        });
+        let mut object = held.as_ref().map(|(e, oid, grip, _)| (*e, *oid, grip.taken_from));
         let core = task.clone().try_map_object(|e| match (scene.objects.get(&e), inputs.object_poses.get(e)) {
+            (Some(oid), _) if held.as_ref().is_some_and(|h| h.0 == e) => Ok(ObjectRef::Id(*oid)),
             _ if inputs.carried.contains(e) => {
                 Err(TaskFailure::ObjectInUse(format!("object {e} is being carried by another task")))
             }
             (Some(oid), Ok(t)) => {
-                object = Some((e, *oid, ObjectPose::new(t.translation, heading_of(t.rotation))));
+                if held.is_none() {
+                    object = Some((e, *oid, ObjectPose::new(t.translation, heading_of(t.rotation))));
+                }
                 Ok(ObjectRef::Id(*oid))
             }
             _ => Err(TaskFailure::ObjectMissing(format!("entity {e} is not an object of the scene"))),
@@ -259,10 +287,14 @@ pub(super) fn start_tasks(
             config.hand = own.hand.or(config.hand);
         }
         let planner = TaskPlanner { config: config.clone(), sgap: inputs.models.sgap.ready(), avoid: bodies };
+        let from_hand = held.as_ref().map(|(_, _, grip, now)| (Arc::clone(grip), *now));
         let bg = inputs.workers.spawn(async move {
             let nav = nav.read().map_err(|_| TaskFailure::NoScene("the scene lock was poisoned".into()))?;
             let mut runner = TaskRunner::new(core, start);
-            runner.plan(&planner, &nav, model)?;
+            match &from_hand {
+                Some((grip, now)) => runner.plan_holding(&planner, &nav, model, grip, *now)?,
+                None => runner.plan(&planner, &nav, model)?,
+            }
             let plan = runner.plan_ref().cloned().ok_or_else(|| TaskFailure::ModelError("no plan".into()))?;
             let route = route_samples(&plan, nav.map(), 0).into();
             Ok(Planned { runner: Box::new(runner), plan: Arc::new(plan), route })
@@ -275,6 +307,7 @@ pub(super) fn start_tasks(
             messages.commands.entity(e).insert(Carried { resting });
         }
         let mut active = ActiveTask::new(id, task, object, Slot::Planning(bg), config, inputs.workers.clone());
+        active.held = held.map(|(_, _, grip, _)| grip);
         // The plan reads the scene as it is now; later changes are checked against its route.
         active.checked_revision = Some(scene.revision);
         messages.commands.entity(character).insert(active);
