@@ -408,6 +408,37 @@ fn controller(mut npcs: Query<(&mut Transform, &RootMotion), With<Controlled>>) 
 struct Controlled;
 
 #[test]
+fn a_character_whose_rig_cannot_be_driven_fails_its_tasks_typed() {
+    let mut app = app();
+    let w = spawn(&mut app);
+    // A skinned mesh below the character whose joints match no humanoid: a chain of five bones.
+    let world = app.world_mut();
+    let mut joints: Vec<Entity> = Vec::new();
+    for j in 0..5 {
+        let parent = joints.last().copied().unwrap_or(w.character);
+        joints.push(
+            world.spawn((Name::new(format!("Bone.00{j}")), Transform::from_xyz(0.0, 0.2, 0.0), ChildOf(parent))).id(),
+        );
+    }
+    world.spawn((
+        bevy::mesh::skinning::SkinnedMesh { joints, ..default() },
+        Transform::default(),
+        ChildOf(w.character),
+    ));
+    // Issued before the rig is bound: the task starts, then fails once the binding has.
+    let early = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
+    assert!(run_until(&mut app, 50, |a| finished(a, early)));
+    assert!(app.world().get::<RigBindError>(w.character).is_some());
+    assert!(matches!(failure(&app, early), Some(TaskFailure::RigUnusable(_))), "{:?}", failure(&app, early));
+    // Issued after: it fails as it starts, naming what is missing.
+    let late = issue(&mut app, IssueTask::new(w.character, HosigTask::GoTo { target: Vec2::new(2.5, 2.0) }));
+    assert!(run_until(&mut app, 10, |a| finished(a, late)));
+    let reason = failure(&app, late);
+    assert!(matches!(&reason, Some(TaskFailure::RigUnusable(why)) if why.contains("no joint")), "{reason:?}");
+    assert!(app.world().get::<ActiveTask>(w.character).is_none());
+}
+
+#[test]
 fn published_root_motion_leaves_the_transform_to_the_game() {
     let mut app = app();
     app.add_systems(Update, controller.after(HosigSystems::Apply));
@@ -831,7 +862,10 @@ fn idle_characters_move_on_their_spot_and_a_cancelled_walk_ends_in_generated_mot
     // Planning runs on the workers, in wall time: on a loaded machine it can take more than a few
     // frames (this waited 5 frames once and failed once in a full test run).
     assert!(!playing(&app) || run_until(&mut app, 600, |a| !playing(a)), "a task stops the idle");
-    assert!(run_until(&mut app, 3000, |a| half_way_through(a, w.character, TaskPhase::Approaching)));
+    // Sampled on the workers in wall time: twice in full test runs 3,000 frames were not enough
+    // (never when the file runs alone, even beside two busy loops).
+    let half_way = run_until(&mut app, 20_000, |a| half_way_through(a, w.character, TaskPhase::Approaching));
+    assert!(half_way, "half-way through the walk: it ended {:?}", finished(&app, id).then(|| failure(&app, id)));
     app.world_mut().commands().trigger(CancelTask::current(w.character));
     assert!(run_until(&mut app, 10, |a| finished(a, id)));
     let stopped_at = *app.world().get::<Transform>(w.character).unwrap();

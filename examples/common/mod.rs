@@ -660,10 +660,25 @@ pub fn kitchen_tasks(meta: &SceneMetadata) -> Result<KitchenTasks, String> {
     })
 }
 
-/// The main demo's content: apartment `options.seed`, one character (`rig`) with three queued tasks
-/// (bottle from the counter to the dining table, a cup from the table to a shelf, sit on a chair),
-/// a camera following it.
-pub fn add_kitchen_scenario(app: &mut App, options: &Options, rig: String, name: &'static str) {
+/// What a kitchen example builds at startup, once the apartment is spawned and its kitchen found.
+pub struct KitchenStartup<'a, 'w, 's, 'x> {
+    pub commands: &'a mut Commands<'w, 's>,
+    pub assets: &'a AssetServer,
+    pub meshes: &'a mut Assets<Mesh>,
+    pub materials: &'a mut Assets<StandardMaterial>,
+    pub exit: &'a mut MessageWriter<'x, AppExit>,
+    pub level: Level,
+    pub kitchen: KitchenTasks,
+}
+
+/// At startup: apartment `options.seed` (walls cut at 1.1 m), its kitchen scenario found
+/// ([`kitchen_tasks`]), then `build` (an error exits the app with it, under `name`).
+pub fn add_kitchen_startup(
+    app: &mut App,
+    options: &Options,
+    name: &'static str,
+    build: impl Fn(KitchenStartup) + Send + Sync + 'static,
+) {
     let seed = options.seed;
     app.add_systems(
         Startup,
@@ -674,42 +689,55 @@ pub fn add_kitchen_scenario(app: &mut App, options: &Options, rig: String, name:
               mut exit: MessageWriter<AppExit>| {
             let result = spawn_apartment(&mut commands, &mut meshes, &mut materials, seed, Some(1.1))
                 .and_then(|level| kitchen_tasks(&level.metadata).map(|k| (level, k)));
-            let Some((level, k)) = ok_or_exit(result, name, &mut exit) else { return };
-            info!("{name}: scenario {k:?}");
-            let Some(&bottle) = level.objects.get(&k.bottle) else {
-                error!("{name}: the bottle {} was not spawned", k.bottle);
-                exit.write(AppExit::error());
-                return;
-            };
-            let Some(cup) =
-                spawn_object(&mut commands, &mut meshes, &mut materials, "cup", "cup (demo)", k.cup_at, 0.4)
-            else {
-                exit.write(AppExit::error());
-                return;
-            };
-            let start = Vec3::new(k.start.x, level.metadata.floor_height, k.start.y);
-            let to_bottle = k.bottle_target.xz() - k.start;
-            let npc = spawn_character(&mut commands, &assets, &rig, "npc", start, to_bottle.x.atan2(to_bottle.y));
-            let mut queue = TaskQueue::default();
-            queue.push(HosigTask::Relocate {
-                object: bottle,
-                target: bevy_hosig::grasp::ObjectPose::new(k.bottle_target, k.bottle_yaw),
+            let Some((level, kitchen)) = ok_or_exit(result, name, &mut exit) else { return };
+            info!("{name}: scenario {kitchen:?}");
+            build(KitchenStartup {
+                commands: &mut commands,
+                assets: &assets,
+                meshes: &mut meshes,
+                materials: &mut materials,
+                exit: &mut exit,
+                level,
+                kitchen,
             });
-            queue.push(HosigTask::Relocate {
-                object: cup,
-                target: bevy_hosig::grasp::ObjectPose::new(k.cup_target, 0.4),
-            });
-            queue.push(HosigTask::SitOn { chair: ChairRef::Id(k.chair.clone()) });
-            commands.entity(npc).insert(queue);
-            let offset = Vec3::new(-2.3, 1.9, -2.0);
-            commands.spawn((
-                Camera3d::default(),
-                FollowCamera { target: npc, offset, look_height: 0.9, ease: 0.08 },
-                Transform::from_translation(start + Vec3::Y * 0.9 + offset).looking_at(start + Vec3::Y * 0.9, Vec3::Y),
-            ));
-            let c = (Vec3::from_array(level.metadata.bounds.min) + Vec3::from_array(level.metadata.bounds.max)) * 0.5;
-            spawn_lights(&mut commands, Vec3::new(start.x, 0.0, start.z).lerp(c, 0.3));
         },
-    )
-    .add_systems(PostUpdate, follow_camera.before(bevy::transform::TransformSystems::Propagate));
+    );
+}
+
+/// The main demo's content: apartment `options.seed`, one character (`rig`) with three queued tasks
+/// (bottle from the counter to the dining table, a cup from the table to a shelf, sit on a chair),
+/// a camera following it.
+pub fn add_kitchen_scenario(app: &mut App, options: &Options, rig: String, name: &'static str) {
+    add_kitchen_startup(app, options, name, move |s| {
+        let KitchenStartup { commands, assets, meshes, materials, exit, level, kitchen: k } = s;
+        let Some(&bottle) = level.objects.get(&k.bottle) else {
+            error!("{name}: the bottle {} was not spawned", k.bottle);
+            exit.write(AppExit::error());
+            return;
+        };
+        let Some(cup) = spawn_object(commands, meshes, materials, "cup", "cup (demo)", k.cup_at, 0.4) else {
+            exit.write(AppExit::error());
+            return;
+        };
+        let start = Vec3::new(k.start.x, level.metadata.floor_height, k.start.y);
+        let to_bottle = k.bottle_target.xz() - k.start;
+        let npc = spawn_character(commands, assets, &rig, "npc", start, to_bottle.x.atan2(to_bottle.y));
+        let mut queue = TaskQueue::default();
+        queue.push(HosigTask::Relocate {
+            object: bottle,
+            target: bevy_hosig::grasp::ObjectPose::new(k.bottle_target, k.bottle_yaw),
+        });
+        queue.push(HosigTask::Relocate { object: cup, target: bevy_hosig::grasp::ObjectPose::new(k.cup_target, 0.4) });
+        queue.push(HosigTask::SitOn { chair: ChairRef::Id(k.chair.clone()) });
+        commands.entity(npc).insert(queue);
+        let offset = Vec3::new(-2.3, 1.9, -2.0);
+        commands.spawn((
+            Camera3d::default(),
+            FollowCamera { target: npc, offset, look_height: 0.9, ease: 0.08 },
+            Transform::from_translation(start + Vec3::Y * 0.9 + offset).looking_at(start + Vec3::Y * 0.9, Vec3::Y),
+        ));
+        let c = (Vec3::from_array(level.metadata.bounds.min) + Vec3::from_array(level.metadata.bounds.max)) * 0.5;
+        spawn_lights(commands, Vec3::new(start.x, 0.0, start.z).lerp(c, 0.3));
+    });
+    app.add_systems(PostUpdate, follow_camera.before(bevy::transform::TransformSystems::Propagate));
 }

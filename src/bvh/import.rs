@@ -26,6 +26,19 @@ use crate::skeleton::{
 pub enum BoneDirection {
     /// Towards this source joint (its zero-pose position).
     Joint(String),
+    /// Towards source joint `joint`, turned about that direction so the line from source joint
+    /// `right` to source joint `left` (zero-pose positions) lies along the canonical left side
+    /// (+X). For joints whose children branch off sideways (the pelvis and its thighs, the chest and
+    /// its collars): a direction alone leaves their roll to the source's bone axes, which only CMU
+    /// files happen to share with the canonical skeleton.
+    JointSided {
+        /// The joint the bone points at.
+        joint: String,
+        /// A joint on the character's left of the bone (the left thigh or collar).
+        left: String,
+        /// Its right counterpart.
+        right: String,
+    },
     /// Towards the source joint's End Site.
     EndSite,
     /// No direction: the source frame is taken as it is (`A_j` = identity).
@@ -49,7 +62,8 @@ pub struct JointSource {
 /// How a BVH skeleton maps onto the canonical body joints.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BvhSkeletonMap {
-    /// Short identifier (`"cmu-motionbuilder"`, `"cmu-daz"`), copied into [`BvhImportReport::skeleton`].
+    /// Short identifier (`"cmu-motionbuilder"`, `"cmu-daz"`, `"auto"` for a map found from the
+    /// joint names), copied into [`BvhImportReport::skeleton`].
     pub name: String,
     /// Metres per BVH length unit.
     pub unit_to_m: f32,
@@ -144,20 +158,45 @@ impl BvhSkeletonMap {
         vec![Self::cmu_motionbuilder(), Self::cmu_daz()]
     }
 
-    /// The first built-in map whose joints all exist in `bvh`, or an error listing what the closest
-    /// one misses.
+    /// The first built-in map whose joints all exist in `bvh`, else the map found from the joint
+    /// names and hierarchy ([`BvhSkeletonMap::auto`]), else an error listing the canonical joints
+    /// that even the name matcher could not find.
     pub fn detect(bvh: &BvhFile) -> Result<Self, BvhImportError> {
-        let mut best: Option<(usize, Vec<String>)> = None;
-        for map in Self::builtin() {
-            let missing = map.missing_joints(bvh);
-            if missing.is_empty() {
-                return Ok(map);
-            }
-            if best.as_ref().is_none_or(|(n, _)| missing.len() < *n) {
-                best = Some((missing.len(), missing));
-            }
+        if let Some(map) = Self::builtin().into_iter().find(|m| m.missing_joints(bvh).is_empty()) {
+            return Ok(map);
         }
-        Err(BvhImportError::UnknownSkeleton { missing: best.map(|b| b.1).unwrap_or_default() })
+        Self::auto(bvh)
+    }
+
+    /// A map named `"auto"` from the joint names and hierarchy ([`crate::rig::names::match_joints`]):
+    /// each matched joint's bone points at the source joint of its canonical child (the next
+    /// matched spine segment, a finger for the wrist), else at its End Site or only child; a joint
+    /// the source lacks (toes, collars, wrists, spine segments) inherits its parent's rotation. The
+    /// pelvis and the chest are also rolled by the thighs and collars ([`BoneDirection::JointSided`]),
+    /// so bone axes other than CMU's import the same. `unit_to_m` is guessed from the leg length
+    /// ([`guess_unit_to_m`]). Fails with [`BvhImportError::UnknownSkeleton`] listing the canonical
+    /// [`crate::rig::names::REQUIRED_JOINTS`] not found.
+    pub fn auto(bvh: &BvhFile) -> Result<Self, BvhImportError> {
+        let names: Vec<String> = bvh.joints.iter().map(|j| j.name.clone()).collect();
+        let parents: Vec<Option<usize>> = bvh.joints.iter().map(|j| j.parent).collect();
+        let found = crate::rig::names::match_joints(&names, &parents);
+        // The importer finds sources by name: a joint sharing its name with an earlier one is unusable.
+        let matched: Vec<Option<usize>> =
+            found.joints.iter().map(|k| k.filter(|&k| bvh.joint_by_name(&names[k]) == Some(k))).collect();
+        let missing: Vec<String> = crate::rig::names::REQUIRED_JOINTS
+            .iter()
+            .filter(|&&j| matched[j].is_none())
+            .map(|&j| JOINT_NAMES[j].to_string())
+            .collect();
+        if !missing.is_empty() {
+            return Err(BvhImportError::UnknownSkeleton { missing });
+        }
+        let zero = zero_pose_positions(bvh);
+        let at = |j: JointId| zero[matched[j].expect("required joints are matched")];
+        use crate::skeleton::{LEFT_HIP, LEFT_KNEE};
+        let leg = (at(LEFT_KNEE) - at(LEFT_HIP)).length() + (at(LEFT_ANKLE) - at(LEFT_KNEE)).length();
+        let joints = (0..BODY_JOINTS).map(|j| auto_source(bvh, &zero, &matched, j)).collect();
+        Ok(Self { name: "auto".into(), unit_to_m: guess_unit_to_m(leg), joints })
     }
 
     fn missing_joints(&self, bvh: &BvhFile) -> Vec<String> {
@@ -167,8 +206,10 @@ impl BvhSkeletonMap {
             if e.direction != BoneDirection::InheritParent {
                 need.push(&e.source);
             }
-            if let BoneDirection::Joint(d) = &e.direction {
-                need.push(d);
+            match &e.direction {
+                BoneDirection::Joint(d) => need.push(d),
+                BoneDirection::JointSided { joint, left, right } => need.extend([joint, left, right]),
+                _ => {}
             }
             for n in need {
                 if bvh.joint_by_name(n).is_none() && !missing.contains(n) {
@@ -180,17 +221,118 @@ impl BvhSkeletonMap {
     }
 }
 
+/// Length units of BVH files, in metres: metres, centimetres, inches, millimetres and the CMU ASF
+/// unit.
+const UNITS_TO_M: [f32; 5] = [1.0, 0.01, 0.0254, 0.001, 0.056444];
+/// A typical adult leg (hip to ankle), in metres.
+const TYPICAL_LEG_M: f32 = 0.85;
+
+/// Metres per file unit for a skeleton whose leg (hip to ankle) measures `leg` file units: the
+/// unit of [`UNITS_TO_M`] that makes the leg nearest 0.85 m, when that is within a factor 1.5 of
+/// it (a child, a tall adult), else the scale that makes the leg exactly 0.85 m.
+pub fn guess_unit_to_m(leg: f32) -> f32 {
+    if !(leg.is_finite() && leg > 0.0) {
+        return 1.0; // nothing to measure: the importer reports the unusable leg itself
+    }
+    let off = |unit: f32| (leg * unit / TYPICAL_LEG_M).ln().abs();
+    let best = UNITS_TO_M.into_iter().min_by(|a, b| off(*a).total_cmp(&off(*b))).expect("units are listed");
+    if off(best) <= 1.5f32.ln() { best } else { TYPICAL_LEG_M / leg }
+}
+
+/// The [`JointSource`] of canonical body joint `j` in an automatic map (`matched`: per canonical
+/// joint, the source joint index; `zero`: the source's zero-pose positions).
+fn auto_source(bvh: &BvhFile, zero: &[Vec3], matched: &[Option<usize>], j: JointId) -> JointSource {
+    let name = |k: usize| bvh.joints[k].name.clone();
+    let Some(s) = matched[j] else {
+        return JointSource { canonical: j, source: String::new(), direction: BoneDirection::InheritParent };
+    };
+    let direction = match (sided_pair(zero, matched, j), auto_target(bvh, zero, matched, j, s)) {
+        (Some((l, r)), BoneDirection::Joint(joint)) => {
+            BoneDirection::JointSided { joint, left: name(l), right: name(r) }
+        }
+        (_, direction) => direction,
+    };
+    JointSource { canonical: j, source: name(s), direction }
+}
+
+/// Shorter than this (file units) a bone or a side has no direction (CMU's `LowerBack` and
+/// `LeftShoulder` sit exactly on their parents).
+const MIN_LENGTH: f32 = 1e-4;
+
+/// The left and right source joints that fix the roll of canonical joint `j`: the thighs for the
+/// pelvis; for the last matched spine segment (the one the arms hang from) the collars, or the
+/// upper arms when the collars coincide.
+fn sided_pair(zero: &[Vec3], matched: &[Option<usize>], j: JointId) -> Option<(usize, usize)> {
+    use crate::skeleton::*;
+    let pair = |l: JointId, r: JointId| {
+        let (l, r) = (matched[l]?, matched[r]?);
+        ((zero[l] - zero[r]).length() > MIN_LENGTH).then_some((l, r))
+    };
+    let chest = [SPINE3, SPINE2, SPINE1].into_iter().find(|&s| matched[s].is_some());
+    if j == PELVIS {
+        pair(LEFT_HIP, RIGHT_HIP)
+    } else if Some(j) == chest {
+        pair(LEFT_COLLAR, RIGHT_COLLAR).or_else(|| pair(LEFT_SHOULDER, RIGHT_SHOULDER))
+    } else {
+        None
+    }
+}
+
+/// Where the bone of canonical joint `j` (source joint `s`) points: at the first source joint
+/// along its canonical chain ([`chain_targets`]) that does not sit on `s`, else its End Site, else
+/// its only child joint; with none of these it inherits its parent's rotation (`Frame` would assume
+/// CMU's bone axes).
+fn auto_target(bvh: &BvhFile, zero: &[Vec3], matched: &[Option<usize>], j: JointId, s: usize) -> BoneDirection {
+    let apart = |k: usize| (zero[k] - zero[s]).length() > MIN_LENGTH;
+    if let Some(c) = chain_targets(matched, j).into_iter().find(|&k| apart(k)) {
+        return BoneDirection::Joint(bvh.joints[c].name.clone());
+    }
+    if bvh.joints[s].end_site.is_some_and(|e| e.length() > MIN_LENGTH) {
+        return BoneDirection::EndSite;
+    }
+    let mut children = (0..bvh.joints.len()).filter(|&c| bvh.joints[c].parent == Some(s));
+    match (children.next(), children.next()) {
+        (Some(c), None) if apart(c) && bvh.joint_by_name(&bvh.joints[c].name) == Some(c) => {
+            BoneDirection::Joint(bvh.joints[c].name.clone())
+        }
+        _ => BoneDirection::InheritParent,
+    }
+}
+
+/// The matched source joints along canonical joint `j`'s bone, nearest first: its bone child, that
+/// one's bone child and so on (missing spine segments skipped, so a single `Chest` bone points at
+/// the neck); for a wrist the finger bases, the middle finger first.
+fn chain_targets(matched: &[Option<usize>], j: JointId) -> Vec<usize> {
+    use crate::skeleton::{SPINE2, SPINE3, bone_child};
+    if let Some(hand) = Hand::BOTH.into_iter().find(|h| h.wrist() == j) {
+        let f = hand.fingers().start;
+        return [f + 6, f + 3, f + 9, f + 12, f].into_iter().filter_map(|c| matched[c]).collect();
+    }
+    let mut out = Vec::new();
+    let mut c = bone_child(j);
+    while let Some(x) = c {
+        match matched[x] {
+            Some(k) => out.push(k),
+            None if x == SPINE2 || x == SPINE3 => {}
+            None => break,
+        }
+        c = bone_child(x);
+    }
+    out
+}
+
 /// Why a BVH file could not be imported.
 #[derive(Debug, thiserror::Error)]
 pub enum BvhImportError {
     /// The text is not valid BVH.
     #[error(transparent)]
     Parse(#[from] BvhError),
-    /// No built-in [`BvhSkeletonMap`] finds all its joints in the file (or a map names a joint the
-    /// file lacks).
-    #[error("unknown skeleton: no built-in joint map fits (missing joints: {})", missing.join(", "))]
+    /// No built-in [`BvhSkeletonMap`] finds all its joints in the file and the name matcher misses
+    /// required joints (or a given map names a joint the file lacks).
+    #[error("unknown skeleton: no joint map fits (missing joints: {})", missing.join(", "))]
     UnknownSkeleton {
-        /// Source joint names that the closest built-in map (or the given map) needs but the file lacks.
+        /// The canonical joints the name matcher could not find (`pelvis`, `left_knee`, ...), or,
+        /// from [`import_bvh`] with a given map, the source joint names it needs but the file lacks.
         missing: Vec<String>,
     },
     /// The map is inconsistent: a joint mapped twice or not a body joint, a body joint without a
@@ -349,14 +491,17 @@ impl RetargetPlan {
                 continue;
             }
             let s = find(&e.source)?;
-            let source_dir = match &e.direction {
-                BoneDirection::Joint(d) => Some(zero[find(d)?] - zero[s]),
-                BoneDirection::EndSite => bvh.joints[s].end_site,
-                BoneDirection::Frame | BoneDirection::InheritParent => None,
-            };
-            let align = match source_dir {
-                Some(d) => rotation_between(canonical_bone_direction(e.canonical, &rest), d),
-                None => Quat::IDENTITY,
+            let canonical_dir = canonical_bone_direction(e.canonical, &rest);
+            let align = match &e.direction {
+                BoneDirection::Joint(d) => rotation_between(canonical_dir, zero[find(d)?] - zero[s]),
+                BoneDirection::JointSided { joint, left, right } => rotation_between_frames(
+                    (canonical_dir, Vec3::X),
+                    (zero[find(joint)?] - zero[s], zero[find(left)?] - zero[find(right)?]),
+                ),
+                BoneDirection::EndSite => {
+                    bvh.joints[s].end_site.map_or(Quat::IDENTITY, |d| rotation_between(canonical_dir, d))
+                }
+                BoneDirection::Frame | BoneDirection::InheritParent => Quat::IDENTITY,
             };
             sources[e.canonical] = (Some(s), align);
         }
@@ -421,6 +566,21 @@ fn canonical_bone_direction(j: JointId, rest: &[Vec3]) -> Vec3 {
         Some(c) => rest[c] - rest[j],
         None if j == crate::skeleton::HEAD => Vec3::Y,
         None => Vec3::Z,
+    }
+}
+
+/// The rotation taking direction `from.0` to `to.0` and, about it, side `from.1` to where `to.1`
+/// lies across `to.0`; the shortest rotation between the directions when a side is parallel to its
+/// direction (or zero).
+fn rotation_between_frames(from: (Vec3, Vec3), to: (Vec3, Vec3)) -> Quat {
+    let basis = |(dir, side): (Vec3, Vec3)| {
+        let x = dir.try_normalize()?;
+        let y = (side - x * x.dot(side)).try_normalize()?;
+        Some(bevy::math::Mat3::from_cols(x, y, x.cross(y)))
+    };
+    match (basis(from), basis(to)) {
+        (Some(a), Some(b)) => Quat::from_mat3(&(b * a.transpose())).normalize(),
+        _ => rotation_between(from.0, to.0),
     }
 }
 
@@ -732,5 +892,228 @@ mod tests {
             let m = b[mirror_joint(j)];
             assert!((a[j] - Vec3::new(-m.x, m.y, m.z)).length() < 1e-4);
         }
+    }
+
+    #[test]
+    fn a_renamed_cmu_skeleton_imports_like_the_builtin_map() {
+        let frames: Vec<(f32, f32)> = (0..61).map(|i| (i as f32 * 0.2, 60.0)).collect();
+        let bvh = small_bvh(&frames);
+        let mut renamed = bvh.clone();
+        for j in &mut renamed.joints {
+            j.name = format!("mixamorig:{}", j.name);
+        }
+        let map = BvhSkeletonMap::detect(&renamed).unwrap();
+        assert_eq!(map.name, "auto");
+        assert_eq!(map.unit_to_m, 0.056444, "14 units of leg are CMU's ASF unit");
+        let (auto, _) = import_bvh(&renamed, &map, &Default::default()).unwrap();
+        let (builtin, _) = import_bvh(&bvh, &BvhSkeletonMap::detect(&bvh).unwrap(), &Default::default()).unwrap();
+        let sk = Skeleton::canonical();
+        use crate::skeleton::*;
+        let a = sk.forward_kinematics(&auto.pose(10)).positions;
+        let b = sk.forward_kinematics(&builtin.pose(10)).positions;
+        for (j, c) in
+            [(LEFT_HIP, LEFT_KNEE), (RIGHT_KNEE, RIGHT_ANKLE), (LEFT_SHOULDER, LEFT_ELBOW), (LEFT_ELBOW, LEFT_WRIST)]
+        {
+            let angle = (a[c] - a[j]).angle_between(b[c] - b[j]);
+            assert!(angle < 1e-3, "{}: {angle}", JOINT_NAMES[j]);
+        }
+        // Only the chest's tilt differs (CMU's map takes its frame as it is): joints stay close.
+        for j in 0..BODY_JOINTS {
+            assert!((a[j] - b[j]).length() < 0.03, "{}: {} vs {}", JOINT_NAMES[j], a[j], b[j]);
+        }
+    }
+
+    /// A studio-style hierarchy (name, parent, world rest position in centimetres, world End Site),
+    /// whose bones run along their joints' local +X with arbitrary rolls, as Maya-like exporters
+    /// write them.
+    const STUDIO: &[TestJoint] = &[
+        ("Hips", None, [0.0, 95.0, 0.0], None),
+        ("Chest", Some(0), [0.0, 120.0, -2.0], None),
+        ("Neck", Some(1), [0.0, 150.0, 0.0], None),
+        ("Head", Some(2), [0.0, 160.0, 1.0], Some([0.0, 180.0, 1.0])),
+        ("Shoulder_L", Some(1), [4.0, 145.0, 0.0], None),
+        ("UpperArm_L", Some(4), [17.0, 145.0, 0.0], None),
+        ("LowerArm_L", Some(5), [45.0, 145.0, 0.0], None),
+        ("Hand_L", Some(6), [70.0, 145.0, 0.0], Some([80.0, 145.0, 0.0])),
+        ("Shoulder_R", Some(1), [-4.0, 145.0, 0.0], None),
+        ("UpperArm_R", Some(8), [-17.0, 145.0, 0.0], None),
+        ("LowerArm_R", Some(9), [-45.0, 145.0, 0.0], None),
+        ("Hand_R", Some(10), [-70.0, 145.0, 0.0], Some([-80.0, 145.0, 0.0])),
+        ("UpperLeg_L", Some(0), [9.0, 90.0, 0.0], None),
+        ("LowerLeg_L", Some(12), [9.0, 47.0, 0.0], None),
+        ("Foot_L", Some(13), [9.0, 5.0, 0.0], None),
+        ("Toe_L", Some(14), [9.0, 0.0, 12.0], Some([9.0, 0.0, 18.0])),
+        ("UpperLeg_R", Some(0), [-9.0, 90.0, 0.0], None),
+        ("LowerLeg_R", Some(16), [-9.0, 47.0, 0.0], None),
+        ("Foot_R", Some(17), [-9.0, 5.0, 0.0], None),
+        ("Toe_R", Some(18), [-9.0, 0.0, 12.0], Some([-9.0, 0.0, 18.0])),
+    ];
+
+    /// Rest world rotations of [`STUDIO`]: local +X along the bone (towards the first child or the
+    /// End Site), rolled about it by a different angle per joint.
+    fn studio_rest_rotations() -> Vec<Quat> {
+        (0..STUDIO.len())
+            .map(|j| {
+                let p = Vec3::from(STUDIO[j].2);
+                let target = (0..STUDIO.len()).find(|&c| STUDIO[c].1 == Some(j)).map(|c| Vec3::from(STUDIO[c].2));
+                let target = target.or(STUDIO[j].3.map(Vec3::from)).unwrap();
+                Quat::from_rotation_arc(Vec3::X, (target - p).normalize())
+                    * Quat::from_rotation_x(0.9 * (j as f32 + 1.0))
+            })
+            .collect()
+    }
+
+    /// A walking-like pose of [`STUDIO`] as world-space turns of each joint (applied down the chain).
+    fn studio_turn(j: usize) -> Quat {
+        match STUDIO[j].0 {
+            "Hips" => Quat::from_rotation_y(0.3),
+            "Chest" => Quat::from_rotation_x(0.1),
+            "UpperLeg_L" => Quat::from_rotation_x(-0.4),
+            "LowerLeg_L" => Quat::from_rotation_x(0.5),
+            "UpperLeg_R" => Quat::from_rotation_x(0.3),
+            "LowerLeg_R" => Quat::from_rotation_x(0.2),
+            "UpperArm_L" => Quat::from_rotation_z(-1.2),
+            "LowerArm_L" => Quat::from_rotation_y(-0.4),
+            "UpperArm_R" => Quat::from_rotation_z(1.2),
+            "Head" => Quat::from_rotation_y(0.2),
+            _ => Quat::IDENTITY,
+        }
+    }
+
+    /// The BVH text of [`STUDIO`] in the walking-like pose, six channels on every joint, `frames`
+    /// frames stepping 2 cm forward each; and the posed world positions (cm) of its last frame.
+    fn studio_bvh(frames: usize) -> (String, Vec<Vec3>) {
+        let rest = studio_rest_rotations();
+        let n = STUDIO.len();
+        let (mut turn, mut posed) = (vec![Quat::IDENTITY; n], vec![Vec3::ZERO; n]);
+        let mut text = String::from("HIERARCHY\n");
+        let mut row = Vec::new();
+        for (j, (name, parent, p, end)) in STUDIO.iter().enumerate() {
+            let p = Vec3::from(*p);
+            let (offset, local) = match *parent {
+                Some(q) => {
+                    let q_rest = Vec3::from(STUDIO[q].2);
+                    turn[j] = turn[q] * studio_turn(j);
+                    posed[j] = posed[q] + turn[q] * (p - q_rest);
+                    (rest[q].inverse() * (p - q_rest), rest[q].inverse() * studio_turn(j) * rest[j])
+                }
+                None => {
+                    turn[j] = studio_turn(j);
+                    posed[j] = p;
+                    (Vec3::ZERO, turn[j] * rest[j])
+                }
+            };
+            let depth = std::iter::successors(*parent, |&q| STUDIO[q].1).count();
+            let pad = "  ".repeat(depth);
+            let kw = if parent.is_none() { "ROOT" } else { "JOINT" };
+            text += &format!("{pad}{kw} {name}\n{pad}{{\n{pad}  OFFSET {} {} {}\n", offset.x, offset.y, offset.z);
+            text += &format!("{pad}  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n");
+            if let Some(e) = end {
+                let e = rest[j].inverse() * (Vec3::from(*e) - p);
+                text += &format!("{pad}  End Site\n{pad}  {{\n{pad}    OFFSET {} {} {}\n{pad}  }}\n", e.x, e.y, e.z);
+            }
+            // Close this joint and any ancestors the next joint in file order is not below.
+            let next_parent = STUDIO.get(j + 1).and_then(|c| c.1);
+            let mut open = Some(j);
+            while let Some(o) = open {
+                if Some(o) == next_parent {
+                    break;
+                }
+                let d = std::iter::successors(STUDIO[o].1, |&q| STUDIO[q].1).count();
+                text += &format!("{}}}\n", "  ".repeat(d));
+                open = STUDIO[o].1;
+            }
+            let (z, y, x) = local.to_euler(bevy::math::EulerRot::ZYX);
+            let position = if parent.is_none() { p } else { Vec3::ZERO };
+            row.push([position.x, position.y, position.z, z.to_degrees(), y.to_degrees(), x.to_degrees()]);
+        }
+        text += &format!("MOTION\nFrames: {frames}\nFrame Time: 0.0333333\n");
+        for f in 0..frames {
+            let mut values: Vec<f32> = row.iter().flatten().copied().collect();
+            values[2] += 2.0 * f as f32;
+            text += &values.iter().map(|v| v.to_string()).collect::<Vec<_>>().join(" ");
+            text.push('\n');
+        }
+        let last = Vec3::new(0.0, 0.0, 2.0 * (frames - 1) as f32);
+        (text, posed.iter().map(|p| *p + last).collect())
+    }
+
+    #[test]
+    fn a_studio_capture_with_bones_along_x_imports_by_name() {
+        let (text, posed) = studio_bvh(6);
+        let bvh = parse_bvh(&text).unwrap();
+        let source: Vec<Vec3> = bvh.world_positions(5);
+        for (j, p) in posed.iter().enumerate() {
+            assert!((source[j] - *p).length() < 0.01, "test file: {} at {} not {p}", STUDIO[j].0, source[j]);
+        }
+        let map = BvhSkeletonMap::detect(&bvh).unwrap();
+        assert_eq!(map.name, "auto");
+        assert_eq!(map.unit_to_m, 0.01, "centimetres");
+        let opts = BvhImportOptions { drop_first_frame: false, ..Default::default() };
+        let (clip, report) = import_bvh(&bvh, &map, &opts).unwrap();
+        assert_eq!((report.skeleton.as_str(), report.frames), ("auto", 6));
+        let sk = Skeleton::canonical();
+        let w = sk.forward_kinematics(&clip.pose(5)).positions;
+        use crate::skeleton::*;
+        let at = |name: &str| posed[STUDIO.iter().position(|j| j.0 == name).unwrap()];
+        // Every canonical bone points where the source bone does, whatever the source's bone axes.
+        let bones = [
+            (LEFT_HIP, LEFT_KNEE, "UpperLeg_L", "LowerLeg_L"),
+            (LEFT_KNEE, LEFT_ANKLE, "LowerLeg_L", "Foot_L"),
+            (RIGHT_HIP, RIGHT_KNEE, "UpperLeg_R", "LowerLeg_R"),
+            (RIGHT_KNEE, RIGHT_ANKLE, "LowerLeg_R", "Foot_R"),
+            (LEFT_ANKLE, LEFT_FOOT, "Foot_L", "Toe_L"),
+            (LEFT_COLLAR, LEFT_SHOULDER, "Shoulder_L", "UpperArm_L"),
+            (LEFT_SHOULDER, LEFT_ELBOW, "UpperArm_L", "LowerArm_L"),
+            (LEFT_ELBOW, LEFT_WRIST, "LowerArm_L", "Hand_L"),
+            (RIGHT_SHOULDER, RIGHT_ELBOW, "UpperArm_R", "LowerArm_R"),
+            (NECK, HEAD, "Neck", "Head"),
+            // The hips and collars branch sideways: right only with the pelvis and chest rolled.
+            (RIGHT_HIP, LEFT_HIP, "UpperLeg_R", "UpperLeg_L"),
+            (RIGHT_COLLAR, LEFT_COLLAR, "Shoulder_R", "Shoulder_L"),
+        ];
+        for (j, c, sj, sc) in bones {
+            let angle = (w[c] - w[j]).angle_between(at(sc) - at(sj)).to_degrees();
+            assert!(angle < 0.5, "{} -> {}: {angle:.2} deg", JOINT_NAMES[j], JOINT_NAMES[c]);
+        }
+        // Sensible as a body: feet below the hips, the head above, the left leg forward.
+        assert!(w[LEFT_ANKLE].y < w[LEFT_HIP].y - 0.6 && w[RIGHT_ANKLE].y < w[RIGHT_HIP].y - 0.6);
+        assert!(w[HEAD].y > w[PELVIS].y + 0.4, "{} vs {}", w[HEAD], w[PELVIS]);
+        let forward = Quat::from_rotation_y(0.3) * Vec3::Z;
+        assert!((w[LEFT_ANKLE] - w[RIGHT_ANKLE]).dot(forward) > 0.1);
+        assert!((w[LEFT_HIP] - w[RIGHT_HIP]).dot(Quat::from_rotation_y(0.3) * Vec3::X) > 0.0, "left stays left");
+        let leg_m = ((at("LowerLeg_L") - at("UpperLeg_L")).length() + (at("Foot_L") - at("LowerLeg_L")).length())
+            * map.unit_to_m;
+        assert!((leg_m - 0.85).abs() < 0.01, "{leg_m}");
+    }
+
+    #[test]
+    fn units_are_guessed_from_the_leg() {
+        assert_eq!(guess_unit_to_m(85.0), 0.01);
+        assert_eq!(guess_unit_to_m(0.9), 1.0);
+        assert_eq!(guess_unit_to_m(33.0), 0.0254);
+        assert_eq!(guess_unit_to_m(870.0), 0.001);
+        assert_eq!(guess_unit_to_m(14.0), 0.056444);
+        assert!((guess_unit_to_m(4.0) * 4.0 - 0.85).abs() < 1e-6, "no unit fits: scaled to 0.85 m");
+    }
+
+    #[test]
+    fn a_chain_of_bones_is_an_unknown_skeleton_naming_what_is_missing() {
+        let mut text = String::from(
+            "HIERARCHY\nROOT Bone\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n",
+        );
+        for i in 1..5 {
+            text += &format!("JOINT Bone.{i:03}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Yrotation Xrotation\n");
+        }
+        text += "End Site\n{\nOFFSET 0 1 0\n}\n";
+        text += &"}\n".repeat(5);
+        text += &format!("MOTION\nFrames: 2\nFrame Time: 0.1\n{}\n{}\n", ["0"; 18].join(" "), ["0"; 18].join(" "));
+        let bvh = parse_bvh(&text).unwrap();
+        assert_eq!(bvh.joints.len(), 5);
+        let err = BvhSkeletonMap::detect(&bvh).unwrap_err();
+        assert!(err.to_string().contains("missing joints: pelvis, left_hip"), "{err}");
+        let BvhImportError::UnknownSkeleton { missing } = err else { panic!("not an unknown skeleton") };
+        let want: Vec<&str> = crate::rig::names::REQUIRED_JOINTS.iter().map(|&j| JOINT_NAMES[j]).collect();
+        assert_eq!(missing, want);
     }
 }

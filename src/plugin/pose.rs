@@ -18,7 +18,7 @@ use bevy::transform::TransformSystems;
 
 use crate::motion::MotionClip;
 use crate::rig::{Retargeter, RigMap, RigSkeleton};
-use crate::skeleton::{JointId, PARENTS, Pose, SPINE1};
+use crate::skeleton::{Hand, JointId, LEFT_COLLAR, PARENTS, Pose, RIGHT_COLLAR, SPINE1};
 
 /// The system sets of the pose pipeline, chained in this order.
 #[derive(SystemSet, Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -98,16 +98,19 @@ pub enum BodyMask {
     UpperBody,
     /// The pelvis (position and rotation) and the legs.
     LowerBody,
+    /// Everything but one arm (collar, shoulder, elbow, wrist and fingers): the game's clip moves
+    /// that arm (a wave, a torch held up) while the plugin walks the rest.
+    WithoutArm(Hand),
 }
 
 impl BodyMask {
     /// Whether canonical joint `j` is driven by the plugin under this mask.
     pub fn contains(self, j: JointId) -> bool {
-        let upper = {
+        let below = |root: JointId| {
             let mut k = Some(j);
             loop {
                 match k {
-                    Some(SPINE1) => break true,
+                    Some(x) if x == root => break true,
                     Some(x) => k = PARENTS[x],
                     None => break false,
                 }
@@ -115,8 +118,9 @@ impl BodyMask {
         };
         match self {
             Self::WholeBody => true,
-            Self::UpperBody => upper,
-            Self::LowerBody => !upper,
+            Self::UpperBody => below(SPINE1),
+            Self::LowerBody => !below(SPINE1),
+            Self::WithoutArm(hand) => !below(if hand == Hand::Left { LEFT_COLLAR } else { RIGHT_COLLAR }),
         }
     }
 }
@@ -356,5 +360,29 @@ fn apply_poses(rigs: Query<(&BoundRig, &CurrentPose, Option<&PoseBlend>)>, mut t
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::skeleton::{HEAD, JOINT_COUNT, LEFT_KNEE, LEFT_WRIST, PELVIS, RIGHT_ELBOW, RIGHT_WRIST};
+
+    #[test]
+    fn masks_split_the_body_where_they_say() {
+        let arm: Vec<JointId> = (0..JOINT_COUNT).filter(|j| !BodyMask::WithoutArm(Hand::Right).contains(*j)).collect();
+        // The collar, shoulder, elbow, wrist and the 15 finger joints of that side, nothing else.
+        assert_eq!(arm.len(), 4 + 15, "{arm:?}");
+        assert!(arm.contains(&RIGHT_COLLAR) && arm.contains(&RIGHT_ELBOW) && arm.contains(&RIGHT_WRIST));
+        assert!(Hand::Right.fingers().all(|f| arm.contains(&f)));
+        for j in [PELVIS, HEAD, LEFT_KNEE, LEFT_WRIST] {
+            assert!(BodyMask::WithoutArm(Hand::Right).contains(j), "{j}");
+        }
+        assert!(!BodyMask::WithoutArm(Hand::Left).contains(LEFT_WRIST));
+        for j in 0..JOINT_COUNT {
+            assert_ne!(BodyMask::UpperBody.contains(j), BodyMask::LowerBody.contains(j), "{j}");
+            assert!(BodyMask::WholeBody.contains(j));
+        }
+        assert!(BodyMask::UpperBody.contains(HEAD) && BodyMask::LowerBody.contains(LEFT_KNEE));
     }
 }

@@ -15,9 +15,11 @@
 //! placing what is held in it (a grasped object in the wrist's) on the rig's own bone.
 //!
 //! Files: `mod.rs` ([`RigSkeleton`], [`RigMap`], [`Retargeter`]), [`gltf_rig`] (a rig's skeleton read
-//! from a skinned glTF).
+//! from a skinned glTF), [`names`] (canonical joints found from joint names and the hierarchy, for
+//! rigs and BVH captures no built-in map fits).
 
 pub mod gltf_rig;
+pub mod names;
 
 use bevy::math::{Affine3A, Quat, Vec3};
 use serde::{Deserialize, Serialize};
@@ -210,12 +212,27 @@ impl RigMap {
         out
     }
 
-    /// The built-in map that resolves the most body joints of `rig`.
+    /// The map for `rig`: the built-in map that resolves the most body joints when it resolves all
+    /// of them; otherwise the map found from the rig's joint names and hierarchy
+    /// ([`names::match_joints`], named `"auto"`) when that resolves more body joints, else that
+    /// built-in map. So our own, Rigify and Mixamo rigs keep their exact maps, and other rigs
+    /// (Unreal, VRM, Character Creator, ...) get a matched one. A matched joint whose name
+    /// [`RigMap::resolve`] would find elsewhere first (an `ik_hand_l` before `hand_l`) is left out.
     pub fn detect(rig: &RigSkeleton) -> Self {
-        Self::builtin()
-            .into_iter()
-            .max_by_key(|m| m.resolve(rig).iter().take(crate::skeleton::BODY_JOINTS).filter(|j| j.is_some()).count())
-            .expect("there are built-in maps")
+        let body =
+            |m: &RigMap| m.resolve(rig).iter().take(crate::skeleton::BODY_JOINTS).filter(|j| j.is_some()).count();
+        let builtin = Self::builtin().into_iter().max_by_key(body).expect("there are built-in maps");
+        let resolved = body(&builtin);
+        if resolved == crate::skeleton::BODY_JOINTS {
+            return builtin;
+        }
+        let found = names::match_joints(&rig.names, &rig.parents);
+        let mut auto = found.to_rig_map(&rig.names);
+        // `resolve` also takes a name after a `_` prefix (`ik_hand_l` for `hand_l`): a pair that
+        // resolves to another joint than the matched one would drive the wrong bone, so it goes.
+        let via_names = auto.resolve(rig);
+        auto.joints.retain(|(c, _)| crate::skeleton::joint_by_name(c).is_some_and(|j| via_names[j] == found.joints[j]));
+        if body(&auto) > resolved { auto } else { builtin }
     }
 }
 

@@ -171,6 +171,10 @@ pub enum TaskFailure {
     /// Putting an object back needs it in the hand, and the task holds none at that frame.
     #[error("nothing in the hand: {0}")]
     NothingInHand(String),
+    /// The character's rig could not be bound (its joints match no humanoid: see the
+    /// `RigBindError` on it), so nothing would show the task (Bevy layer).
+    #[error("the character's rig cannot be driven: {0}")]
+    RigUnusable(String),
     /// The character holds an object, and the task needs a free hand (sitting, standing up,
     /// taking another object): relocate the held one first.
     #[error("the hands are full: {0}")]

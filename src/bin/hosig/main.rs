@@ -9,6 +9,7 @@ mod eval_cmds;
 mod grasp_cmds;
 mod models;
 mod motion_cmds;
+mod rig_cmds;
 mod scene_cmds;
 
 use clap::{Parser, Subcommand};
@@ -46,6 +47,8 @@ enum Command {
     Info(motion_cmds::InfoArgs),
     /// Write our skinned humanoid character as a GLB file.
     MakeHumanoid(motion_cmds::MakeHumanoidArgs),
+    /// Check which canonical joints a skinned glTF rig's joints drive (built-in or name-matched map).
+    RigCheck(rig_cmds::RigCheckArgs),
     /// Generate a seeded apartment-like indoor scene (GLB with its metadata).
     MakeScene(scene_cmds::MakeSceneArgs),
     /// Plan a collision-free root path through a scene (heuristic A* on the obstacle map).
@@ -80,6 +83,7 @@ fn main() {
         Command::ImportBvh(a) => motion_cmds::import_bvh(a),
         Command::Info(a) => motion_cmds::info(a),
         Command::MakeHumanoid(a) => motion_cmds::make_humanoid(a),
+        Command::RigCheck(a) => rig_cmds::rig_check(a),
         Command::MakeScene(a) => scene_cmds::make_scene(a),
         Command::Nav(a) => scene_cmds::nav(a),
         Command::GraspDataset(a) => grasp_cmds::grasp_dataset(a),

@@ -193,6 +193,7 @@ impl Plugin for HosigTasksPlugin {
             (
                 start::detect_despawned.in_set(HosigSystems::Perceive),
                 (
+                    start::fail_undrivable,
                     start::cancel_requested,
                     idle::start_idle,
                     idle::poll_idle,

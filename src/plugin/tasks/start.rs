@@ -20,7 +20,7 @@ use super::{HosigStats, TaskSettings};
 use crate::grasp::ObjectPose;
 use crate::plugin::HosigWorkers;
 use crate::plugin::scene::{Carried, HosigObject, HosigScene, SceneBuild, SceneEdits, SceneNav};
-use crate::plugin::{CurrentPose, HosigModels};
+use crate::plugin::{CurrentPose, HosigModels, RigBindError};
 use crate::skeleton::rotation::heading_of;
 use crate::task::{ObjectRef, Task, TaskFailure, TaskPhase, TaskPlanner, TaskRunner, route_samples};
 
@@ -127,6 +127,17 @@ pub(super) fn detect_despawned(mut ends: TaskEnds, characters: Query<(), With<Ac
     }
 }
 
+/// A task that started before its character's rig was bound, and whose rig then failed to bind,
+/// fails: nothing would show it.
+pub(super) fn fail_undrivable(
+    mut ends: TaskEnds,
+    failed: Query<(Entity, &ActiveTask, &RigBindError), Added<RigBindError>>,
+) {
+    for (e, active, RigBindError(why)) in &failed {
+        ends.end(e, active, Err(TaskFailure::RigUnusable(why.clone())));
+    }
+}
+
 /// Ends cancelled tasks, or, for a `put_down` cancel with the object in the hand, re-plans the rest
 /// of the task as carrying it back ([`TaskPlanner::put_back`]); the task ends `Cancelled` when that
 /// plan has played (or at once when it cannot be made: [`super::routes::poll_replans`]).
@@ -185,8 +196,15 @@ pub(super) struct PlanningInputs<'w, 's> {
 /// How long a task waits for a level that is still loading before it fails (s of game time).
 pub const LEVEL_WAIT_S: f64 = 30.0;
 
-type IdleCharacters<'a> =
-    (Entity, &'a mut TaskQueue, &'a Transform, &'a CurrentPose, Option<&'a CharacterSettings>, Option<&'a Holding>);
+type IdleCharacters<'a> = (
+    Entity,
+    &'a mut TaskQueue,
+    &'a Transform,
+    &'a CurrentPose,
+    Option<&'a CharacterSettings>,
+    Option<&'a Holding>,
+    Option<&'a RigBindError>,
+);
 
 /// Starts the next queued task of each idle character: the model and the scene must be there (a task
 /// fails with a typed reason when they never will be), then planning runs on the plugin's workers.
@@ -200,10 +218,16 @@ pub(super) fn start_tasks(
 ) {
     let now = inputs.time.elapsed_secs_f64();
     let mut fronts = Vec::new();
-    for (character, mut queue, transform, current, own, holding) in &mut characters {
+    for (character, mut queue, transform, current, own, holding, unusable) in &mut characters {
         let Some((id, _)) = queue.tasks.front() else { continue };
         let id = *id;
         fronts.push(id);
+        if let Some(RigBindError(why)) = unusable {
+            // It would complete its tasks unseen, frozen in its bind pose.
+            queue.tasks.pop_front();
+            messages.failed(TaskFailed { character, task: id, reason: TaskFailure::RigUnusable(why.clone()) });
+            continue;
+        }
         let model = match inputs.models.motion.ready() {
             Some(m) => m,
             None if inputs.models.motion.is_loading() => continue,
