@@ -22,14 +22,22 @@ fn app() -> App {
 
 /// Spawns a character the way a glTF scene would: root -> armature -> joints, plus a skinned mesh.
 fn spawn_character(world: &mut World, names: impl Fn(usize) -> String) -> (Entity, Vec<Entity>) {
+    spawn_scaled_character(world, names, 1.0)
+}
+
+/// The same, its bones `units` times ours (a rig authored in centimetres: 100).
+fn spawn_scaled_character(world: &mut World, names: impl Fn(usize) -> String, units: f32) -> (Entity, Vec<Entity>) {
     let sk = Skeleton::canonical();
     let character = world.spawn((HosigRig::default(), Transform::default())).id();
     let armature = world.spawn((Name::new("armature"), Transform::default(), ChildOf(character))).id();
     let mut joints: Vec<Entity> = Vec::new();
     for j in 0..JOINT_COUNT {
         let parent = PARENTS[j].map_or(armature, |p| joints[p]);
-        joints
-            .push(world.spawn((Name::new(names(j)), Transform::from_translation(sk.offsets[j]), ChildOf(parent))).id());
+        joints.push(
+            world
+                .spawn((Name::new(names(j)), Transform::from_translation(sk.offsets[j] * units), ChildOf(parent)))
+                .id(),
+        );
     }
     world.spawn((SkinnedMesh { joints: joints.clone(), ..default() }, Transform::default(), ChildOf(armature)));
     (character, joints)
@@ -206,4 +214,31 @@ fn a_blend_weight_mixes_the_two_and_fades_control_back_to_the_game() {
     assert!(weights.windows(2).all(|w| w[1] <= w[0] && w[0] - w[1] <= 2.0 / 30.0 + 1e-5), "{weights:?}");
     assert_eq!(*weights.last().unwrap(), 0.0);
     assert!(rotation(&app, joints[LEFT_ELBOW]).angle_between(game) < 1e-4, "the game's pose alone");
+}
+
+#[test]
+fn a_rig_authored_in_centimetres_is_fitted_to_our_size_unless_kept() {
+    for keep in [false, true] {
+        let mut app = app();
+        let (character, joints) = spawn_scaled_character(app.world_mut(), |j| JOINT_NAMES[j].to_string(), 100.0);
+        app.world_mut().get_mut::<HosigRig>(character).unwrap().keep_authored_scale = keep;
+        app.world_mut().entity_mut(character).insert(PosePlayback::looping(Arc::new(walking_clip())));
+        for _ in 0..3 {
+            app.update();
+        }
+        let bound = app.world().get::<BoundRig>(character).expect("bound");
+        let pelvis = app.world().get::<GlobalTransform>(joints[PELVIS]).unwrap().translation();
+        let head = app.world().get::<GlobalTransform>(joints[HEAD]).unwrap().translation();
+        println!("keep {keep}: pelvis at {pelvis}, head at {head}, root scale {}", bound.retargeter.root_scale());
+        if keep {
+            assert!(pelvis.y > 50.0, "kept at its authored size: {pelvis}");
+            assert!((bound.retargeter.root_scale() - 100.0).abs() < 1.0);
+        } else {
+            // Our size: the pelvis at our standing height, the head above it by ours.
+            let sk = Skeleton::canonical();
+            assert!((pelvis.y - sk.rest_pelvis_height()).abs() < 0.05, "{pelvis}");
+            assert!((head.y - pelvis.y - (sk.rest_positions()[HEAD].y - sk.rest_positions()[PELVIS].y)).abs() < 0.05);
+            assert!((bound.retargeter.root_scale() - 1.0).abs() < 0.01, "{}", bound.retargeter.root_scale());
+        }
+    }
 }

@@ -101,7 +101,8 @@ pub use assets::{
 #[cfg(feature = "viewer")]
 pub use debug::{ClickMode, HosigDebugPlugin, HosigDebugView};
 pub use pose::{
-    BodyMask, BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PoseBlend, PosePlayback, PoseSystems, RigBindError,
+    AUTHORED_SCALE_RANGE, BodyMask, BoundRig, CurrentPose, HosigPosePlugin, HosigRig, PoseBlend, PosePlayback,
+    PoseSystems, RigBindError,
 };
 pub use scene::{Carried, HosigObject, HosigScene, HosigScenePlugin, HosigSceneSource, SceneNav};
 pub use tasks::{

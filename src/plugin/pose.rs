@@ -67,7 +67,15 @@ impl Plugin for HosigPosePlugin {
 pub struct HosigRig {
     /// Which rig joint is which canonical joint (`None`: detected from the joint names).
     pub map: Option<RigMap>,
+    /// Keep the rig's size as authored even when its legs are outside [`AUTHORED_SCALE_RANGE`]
+    /// times ours (by default such a rig, authored in other units, is scaled to our size).
+    pub keep_authored_scale: bool,
 }
+
+/// Leg lengths, over ours, that a rig keeps as authored (a child, a tall adult, a troll). Outside
+/// it the rig was authored in other units (centimetres, a tool's own) and is scaled to our size
+/// when it is bound: its armature node (the joints' parent) gets the scale.
+pub const AUTHORED_SCALE_RANGE: std::ops::RangeInclusive<f32> = 0.5..=2.0;
 
 /// The canonical pose to show this frame (written by playback or by the motion sampler).
 #[derive(Component, Clone, Debug, Default)]
@@ -211,8 +219,11 @@ fn bind_rigs(
             continue;
         };
         match bind_one(character, rig, skin, &parents, &transforms, &names) {
-            Ok(bound) => {
+            Ok((bound, refit)) => {
                 commands.entity(character).insert(bound);
+                if let Some((armature, transform)) = refit {
+                    commands.entity(armature).insert(transform);
+                }
             }
             Err(message) => {
                 warn!("bevy_hosig: cannot drive character {character}: {message}");
@@ -229,7 +240,7 @@ fn bind_one(
     parents: &Query<&ChildOf>,
     transforms: &Query<&Transform>,
     names: &Query<&Name>,
-) -> Result<BoundRig, String> {
+) -> Result<(BoundRig, Option<(Entity, Transform)>), String> {
     let depth = |mut e: Entity| {
         let mut d = 0usize;
         while let Ok(p) = parents.get(e) {
@@ -274,9 +285,26 @@ fn bind_one(
     let map = rig.map.clone().unwrap_or_else(|| RigMap::detect(&skeleton));
     // The character's transform says where it faces: the rig faces its +Z whatever way the file
     // turns it (a glTF armature node a quarter turn round, say), as our humanoid does.
-    let retargeter = Retargeter::new(skeleton, &map).map_err(|e| e.to_string())?.face_forward();
+    let mut retargeter = Retargeter::new(skeleton.clone(), &map).map_err(|e| e.to_string())?.face_forward();
+    let mut refit = None;
+    let size = retargeter.root_scale();
+    if !rig.keep_authored_scale && !AUTHORED_SCALE_RANGE.contains(&size) && top_parent != character && size > 0.0 {
+        // Scale the model space about the character's origin: the armature node carries it, and
+        // the rig's rest is read through it.
+        let scale = Affine3A::from_scale(Vec3::splat(1.0 / size));
+        let top_local = transforms.get(top_parent).map_err(|_| "the armature has no Transform".to_string())?;
+        let above = skeleton.root_parent * top_local.compute_affine().inverse();
+        let local = above.inverse() * scale * skeleton.root_parent;
+        skeleton.root_parent = scale * skeleton.root_parent;
+        retargeter = Retargeter::new(skeleton, &map).map_err(|e| e.to_string())?.face_forward();
+        info!(
+            "bevy_hosig: the rig of {character} is {size:.2} times our size (other units?): scaled by {:.4}",
+            1.0 / size
+        );
+        refit = Some((top_parent, Transform::from_matrix(bevy::math::Mat4::from(local))));
+    }
     let canonical = followed_canonical_joints(&retargeter);
-    Ok(BoundRig { joints, retargeter, canonical })
+    Ok((BoundRig { joints, retargeter, canonical }, refit))
 }
 
 /// For each rig joint, the canonical joint mapped onto it or onto its nearest mapped ancestor.
