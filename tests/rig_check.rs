@@ -157,3 +157,22 @@ fn unreadable_files_are_one_line_errors() {
     std::fs::write(&unskinned, doc).unwrap();
     assert_clean_failure(&rig_check(&[unskinned.to_str().unwrap(), "--json"]), "no skin");
 }
+
+#[test]
+fn the_png_draws_the_rig_in_a_stride_beside_ours() {
+    // Our own humanoid ships with the crate: no skip.
+    let rig = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/humanoid.glb");
+    let png = std::env::temp_dir().join(format!("hosig_rig_check_{}.png", std::process::id()));
+    let out = rig_check(&[rig.to_str().unwrap(), "--png", png.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let img = image::open(&png).unwrap().to_rgb8();
+    let _ = std::fs::remove_file(&png);
+    assert_eq!(img.dimensions(), (960, 560));
+    // Left bones blue, right bones red, in both figures (each half of the picture).
+    let count = |x0: u32, colour: [u8; 3]| {
+        img.enumerate_pixels().filter(|(x, y, p)| *y > 60 && (x0..x0 + 480).contains(x) && p.0 == colour).count()
+    };
+    for half in [0, 480] {
+        assert!(count(half, [40, 90, 200]) > 500 && count(half, [200, 60, 40]) > 500, "half at {half}");
+    }
+}
