@@ -467,14 +467,15 @@ impl Retargeter {
                 self.root_rest_world.y + (c.y - rest_h) * self.root_scale,
                 c.z * self.root_scale,
             );
+        let mut out = RigPose { translations, rotations };
+        // Into the pelvis's parent space: the root parent's, or that of the joints above the pelvis
+        // (an Unreal `root`, a Character Creator `CC_Base_Hip`), which keep their rest pose.
         let to_parent = match self.rig.parents[self.root] {
-            Some(_) => None, // a mapped pelvis below other joints: keep its rest offset
-            None => Some(self.rig.root_parent.inverse()),
+            Some(p) => self.joint_model_transform(&out, p).inverse(),
+            None => self.rig.root_parent.inverse(),
         };
-        if let Some(inv) = to_parent {
-            translations[self.root] = inv.transform_point3(target);
-        }
-        RigPose { translations, rotations }
+        out.translations[self.root] = to_parent.transform_point3(target);
+        out
     }
 }
 
@@ -601,6 +602,28 @@ mod tests {
         let (s, r, t) = root_local.to_scale_rotation_translation();
         rest_local[0] = (t, r, s);
         RigSkeleton { names, parents: PARENTS.to_vec(), rest_local, root_parent: armature }
+    }
+
+    #[test]
+    fn a_pelvis_below_a_root_joint_still_carries_the_root_motion() {
+        // Our skeleton under an extra, unmapped `root` joint (turned and offset, as an exporter's
+        // root bone may be): the pelvis goes where the motion puts it, not to its rest offset.
+        let mut rig = RigSkeleton::canonical();
+        let root_rest = (Vec3::new(0.1, 0.0, -0.2), Quat::from_rotation_y(0.3), Vec3::ONE);
+        let (t0, r0, s0) = rig.rest_local[PELVIS];
+        let root_model = Affine3A::from_scale_rotation_translation(root_rest.2, root_rest.1, root_rest.0);
+        let pelvis_local = root_model.inverse() * Affine3A::from_scale_rotation_translation(s0, r0, t0);
+        let (s1, r1, t1) = pelvis_local.to_scale_rotation_translation();
+        rig.rest_local[PELVIS] = (t1, r1, s1);
+        rig.names.insert(0, "root".into());
+        rig.rest_local.insert(0, root_rest);
+        rig.parents = std::iter::once(None).chain(PARENTS.iter().map(|p| Some(p.map_or(0, |p| p + 1)))).collect();
+        let r = Retargeter::new(rig.clone(), &RigMap::detect(&rig)).unwrap();
+        let mut pose = bent_pose();
+        pose.root_translation = Vec3::new(0.5, Skeleton::canonical().rest_pelvis_height() - 0.4, 1.0);
+        let out = r.retarget(&pose);
+        let pelvis = Vec3::from(r.joint_model_transform(&out, PELVIS + 1).translation);
+        assert!((pelvis - pose.root_translation).length() < 1e-4, "{pelvis} vs {}", pose.root_translation);
     }
 
     #[test]
