@@ -1,7 +1,8 @@
 //! Integration tests of the grasp module (SGAP): the data set builder is deterministic whatever the
 //! thread count, a briefly trained model ships and loads, selection keeps its rules on a held-out
-//! evaluation scene, the optimizer grasps there, infeasible requests are typed errors, and the GLB
-//! of the chosen pose is valid glTF.
+//! evaluation scene, the optimizer grasps there, infeasible requests are typed errors, the GLB
+//! of the chosen pose is valid glTF, and the shipped model's own candidates (before refinement)
+//! beat random weights of the same shapes.
 
 use std::path::PathBuf;
 
@@ -10,13 +11,16 @@ use bevy_hosig::grasp::dataset::{DatasetConfig, GraspDataset, build_dataset};
 use bevy_hosig::grasp::eval::scene_cases;
 use bevy_hosig::grasp::features::RECORD_LEN;
 use bevy_hosig::grasp::optimizer::FnField;
-use bevy_hosig::grasp::select::{GraspMethod, GraspRequest, grasp_glb, grasp_pose, grasp_with_model, precheck};
+use bevy_hosig::grasp::select::{
+    GraspMethod, GraspRequest, RawCandidate, evaluate_raw_candidates, grasp_glb, grasp_pose, grasp_with_model, precheck,
+};
 use bevy_hosig::grasp::{AnyFloor, BodyModel, GraspError, GraspObject, ObjectPose, SgapModel, StandingArea};
 use bevy_hosig::grasp::{
     cvae::SgapConfig,
     train::{TrainOptions, train},
 };
 use bevy_hosig::nn::ModelFileError;
+use bevy_hosig::skeleton::Hand;
 
 fn temp(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("hosig_grasp_it_{name}_{}", std::process::id()));
@@ -201,4 +205,60 @@ fn grasps_stand_only_where_the_standing_area_allows() {
     assert!(matches!(sgap, GraspError::NoStandingRoom(_)), "{sgap}");
     let optimizer = grasp_pose(None, body, &req).unwrap_err();
     assert!(matches!(optimizer, GraspError::NoStandingRoom(_)), "{optimizer}");
+}
+
+/// The raw candidates (decoded poses, before refinement) of `model` on the held-out cases of
+/// `seeds`, as `grasp-eval` samples them (10 per case, sampling seed 1000 + case index).
+fn raw_candidates(model: &SgapModel, seeds: std::ops::Range<u64>) -> Vec<RawCandidate> {
+    let body = BodyModel::canonical();
+    let mut out = Vec::new();
+    let mut k = 0;
+    for seed in seeds {
+        for case in scene_cases(seed, &["bottle", "cup", "mouse"]).expect("evaluation cases") {
+            let object = GraspObject::new(&case.kind).unwrap();
+            let req = case.request(&object, 10, 1000 + k);
+            k += 1;
+            out.extend(evaluate_raw_candidates(model, body, &req, Hand::Right).expect("raw candidates"));
+        }
+    }
+    out
+}
+
+/// (median wrist distance to its target in metres, share within 3 cm, contact rate).
+fn raw_summary(candidates: &[RawCandidate]) -> (f32, f64, f64) {
+    let mut d: Vec<f32> = candidates.iter().map(|c| c.wrist_distance).collect();
+    d.sort_by(f32::total_cmp);
+    let n = candidates.len() as f64;
+    let near = candidates.iter().filter(|c| c.wrist_distance <= 0.03).count() as f64 / n;
+    let contact = candidates.iter().filter(|c| c.contact).count() as f64 / n;
+    (d[d.len() / 2], near, contact)
+}
+
+/// SGAP must earn its place: refinement and selection (and the optimizer fallback) can make good
+/// grasps out of poor proposals, so the learning shows only in the network's own candidates. On
+/// held-out cases the shipped model's decoded wrists land near their targets and some hold the
+/// object with the fingers closed where they are; random weights of the same shapes
+/// ([`SgapModel::load_random`], the `--model random` ablation) put them far off and never hold.
+#[test]
+fn the_shipped_models_raw_candidates_beat_random_weights() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/models/sgap.safetensors");
+    let shipped = SgapModel::load(&path).expect("the shipped SGAP model loads");
+    // The seed `hosig grasp-eval --model random` uses (src/bin/hosig/models.rs).
+    let random = SgapModel::load_random(&path, 0x5EED_0016).expect("random weights of the same shapes");
+    let seeds = 100_000..100_005;
+    let trained = raw_candidates(&shipped, seeds.clone());
+    let noise = raw_candidates(&random, seeds);
+    assert_eq!(trained.len(), noise.len());
+    let (t_median, t_near, t_contact) = raw_summary(&trained);
+    let (r_median, r_near, r_contact) = raw_summary(&noise);
+    println!(
+        "raw candidates ({}): shipped median wrist {t_median:.4} m, within 3 cm {t_near:.3}, contact {t_contact:.3}; \
+         random median wrist {r_median:.4} m, within 3 cm {r_near:.3}, contact {r_contact:.3}",
+        trained.len()
+    );
+    // Measured (15 cases, 150 candidates each): shipped 0.141 m, 0.24 within 3 cm, contact 0.187;
+    // random 0.634 m, 0.00, 0.000. The bounds leave about half of each gap as margin.
+    assert!(t_median < 0.5 * r_median, "shipped median wrist {t_median} m against random {r_median} m");
+    assert!(t_near >= r_near + 0.1, "shipped within 3 cm {t_near} against random {r_near}");
+    assert!(t_contact >= r_contact + 0.08, "shipped contact {t_contact} against random {r_contact}");
 }

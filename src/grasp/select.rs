@@ -194,6 +194,8 @@ pub struct GraspOutcome {
     pub contact: bool,
     /// What closing the fingers achieved for the chosen pose.
     pub fingers: FingerReport,
+    /// Distance of the chosen wrist from its target (metres): the refined candidate's, or the optimizer's.
+    pub wrist_error: f32,
     /// How each cVAE candidate fared, in sampling order (empty on the optimizer path).
     pub scores: Vec<CandidateScore>,
     /// Wall-clock time of the grasp call (milliseconds).
@@ -266,6 +268,12 @@ const MAX_WRIST_ERROR: f32 = 0.03;
 /// Approaches refined and gripped per candidate before it is given up.
 const APPROACHES_PER_CANDIDATE: usize = 3;
 
+/// The wrist position and rotation that refinement moves a candidate to for an approach (3 mm
+/// between palm and object); the raw evaluation measures the network's wrist against the same target.
+fn refine_target(req: &GraspRequest, hand: Hand, approach: f32) -> (Vec3, Quat) {
+    hand_target(req.object, &req.pose, hand, approach, 0.003)
+}
+
 /// Refines a candidate world pose in place for an approach; returns the wrist error.
 fn refine(body: &BodyModel, req: &GraspRequest, pose: &mut Pose, hand: Hand, approach: f32) -> f32 {
     let sk = &body.skeleton;
@@ -281,8 +289,7 @@ fn refine(body: &BodyModel, req: &GraspRequest, pose: &mut Pose, hand: Hand, app
         let w = sk.forward_kinematics(pose);
         set_world_rotation(pose, &w.rotations, ankle, Quat::from_rotation_y(heading));
     }
-    // The hand target for the approach.
-    let (wrist, rotation) = hand_target(req.object, &req.pose, hand, approach, 0.003);
+    let (wrist, rotation) = refine_target(req, hand, approach);
     let chain = TwoBoneChain::arm(hand);
     let mut error = f32::INFINITY;
     for _ in 0..3 {
@@ -315,6 +322,37 @@ fn grip(body: &BodyModel, req: &GraspRequest, pose: &mut Pose, hand: Hand) -> Fi
     close_fingers(&body.skeleton, pose, hand, &object_sd, &scene_sd)
 }
 
+/// One cVAE candidate before refinement.
+struct NetworkCandidate {
+    /// The decoded pose in the world.
+    pose: Pose,
+    /// Approaches to refine it for, best first ([`approaches_for`]; never empty).
+    approaches: Vec<f32>,
+}
+
+/// The cVAE's candidates for a prepared condition (its frame says the hand), before any
+/// refinement: each one's world pose as decoded, and the approaches to try for it, best first.
+/// Selection and both evaluations start from this, so they judge the same candidates.
+fn network_candidates(
+    model: &SgapModel,
+    body: &BodyModel,
+    req: &GraspRequest,
+    condition: &GraspCondition,
+) -> Result<(Hand, Vec<NetworkCandidate>), GraspError> {
+    let hand = if condition.frame.mirrored { Hand::Left } else { Hand::Right };
+    let frame: CanonicalFrame = condition.frame;
+    let canonical = model.sample(condition, req.candidates.max(1), req.seed)?;
+    let raw = canonical
+        .iter()
+        .map(|c| {
+            let pose = frame.pose_from_canonical(c);
+            let approaches = approaches_for(req, hand, forearm_approach(body, &pose, hand));
+            NetworkCandidate { pose, approaches }
+        })
+        .collect();
+    Ok((hand, raw))
+}
+
 /// The cVAE path: candidates, refinement, selection. See the [module docs](self).
 pub fn grasp_with_model(model: &SgapModel, body: &BodyModel, req: &GraspRequest) -> Result<GraspOutcome, GraspError> {
     let started = Instant::now();
@@ -343,26 +381,15 @@ pub fn select_candidates(
     condition: &GraspCondition,
 ) -> Result<GraspOutcome, GraspError> {
     let started = Instant::now();
-    let hand = if condition.frame.mirrored { Hand::Left } else { Hand::Right };
-    let frame: CanonicalFrame = condition.frame;
-    let canonical = model.sample(condition, req.candidates.max(1), req.seed)?;
-    // Each candidate: its network pose, the approaches to try, and the pose refined for the first.
-    let raw: Vec<(Pose, Vec<f32>)> = canonical
-        .iter()
-        .map(|c| {
-            let pose = frame.pose_from_canonical(c);
-            let approaches = approaches_for(req, hand, forearm_approach(body, &pose, hand));
-            (pose, approaches)
-        })
-        .collect();
+    let (hand, raw) = network_candidates(model, body, req, condition)?;
     // A stance that touches the furniture is stepped back from the object (the arm has slack),
     // keeping the first that is free or the least penetrating; each step stays on standing floor.
     let refined = |k: usize, approach: f32| {
         let object = req.pose.position;
-        let root = raw[k].0.root_translation;
+        let root = raw[k].pose.root_translation;
         let away = Vec3::new(root.x - object.x, 0.0, root.z - object.z).normalize_or(Vec3::Z);
         let at = |step: f32| {
-            let mut pose = raw[k].0.clone();
+            let mut pose = raw[k].pose.clone();
             pose.root_translation += away * step;
             let wrist_error = refine(body, req, &mut pose, hand, approach);
             let (count, depth) = scene_penetration(body, req, &pose);
@@ -387,7 +414,8 @@ pub fn select_candidates(
         }
         best
     };
-    let mut candidates: Vec<(Pose, CandidateScore)> = (0..raw.len()).map(|k| refined(k, raw[k].1[0])).collect();
+    let mut candidates: Vec<(Pose, CandidateScore)> =
+        (0..raw.len()).map(|k| refined(k, raw[k].approaches[0])).collect();
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     let key = |s: &CandidateScore| {
         let pen = if s.scene_penetration < PENETRATION_FLOOR { 0.0 } else { s.scene_penetration };
@@ -399,11 +427,11 @@ pub fn select_candidates(
     let mut gripped = 0;
     // Refinement keeps the root, so a candidate's stance is known before any grip.
     let stands = |i: usize| {
-        let root = raw[i].0.root_translation;
+        let root = raw[i].pose.root_translation;
         req.standing.can_stand(Vec2::new(root.x, root.z))
     };
     for &i in order.iter().filter(|&&i| stands(i)) {
-        for (n, &approach) in raw[i].1.iter().enumerate() {
+        for (n, &approach) in raw[i].approaches.iter().enumerate() {
             if n > 0 {
                 candidates[i] = refined(i, approach);
             }
@@ -427,6 +455,7 @@ pub fn select_candidates(
                     scene_penetration: depth,
                     contact: true,
                     fingers,
+                    wrist_error: candidates[i].1.wrist_error,
                     scores: candidates.into_iter().map(|c| c.1).collect(),
                     grasp_ms: started.elapsed().as_secs_f64() * 1e3,
                 });
@@ -494,6 +523,7 @@ pub fn grasp_with_optimizer(
         scene_penetration: solved.scene_penetration,
         contact: solved.contact(),
         fingers: solved.fingers,
+        wrist_error: solved.wrist_error,
         scores: vec![],
         pose: solved.pose,
         grasp_ms: started.elapsed().as_secs_f64() * 1e3,
@@ -553,6 +583,18 @@ pub struct CandidateEval {
     pub wrist_error: f32,
 }
 
+/// The candidates of `hand` (or of `req.hand` when the request names one), as selection samples them.
+fn candidates_for_hand(
+    model: &SgapModel,
+    body: &BodyModel,
+    req: &GraspRequest,
+    hand: Hand,
+) -> Result<(Hand, Vec<NetworkCandidate>), GraspError> {
+    let hand = req.hand.unwrap_or(hand);
+    let condition = GraspCondition::new(req.object, &req.pose, req.scene_points, req.floor, hand);
+    network_candidates(model, body, req, &condition)
+}
+
 /// Every candidate for one hand, refined and gripped (no selection): the all-candidates statistics.
 pub fn evaluate_candidates(
     model: &SgapModel,
@@ -560,16 +602,12 @@ pub fn evaluate_candidates(
     req: &GraspRequest,
     hand: Hand,
 ) -> Result<Vec<CandidateEval>, GraspError> {
-    let hand = req.hand.unwrap_or(hand);
-    let condition = GraspCondition::new(req.object, &req.pose, req.scene_points, req.floor, hand);
-    let canonical = model.sample(&condition, req.candidates.max(1), req.seed)?;
-    Ok(canonical
-        .iter()
-        .map(|c| {
-            let mut pose = condition.frame.pose_from_canonical(c);
+    let (hand, raw) = candidates_for_hand(model, body, req, hand)?;
+    Ok(raw
+        .into_iter()
+        .map(|NetworkCandidate { mut pose, approaches }| {
             // The first approach the selection would try for this candidate.
-            let approach = approaches_for(req, hand, forearm_approach(body, &pose, hand))[0];
-            let wrist_error = refine(body, req, &mut pose, hand, approach);
+            let wrist_error = refine(body, req, &mut pose, hand, approaches[0]);
             let fingers = grip(body, req, &mut pose, hand);
             let (_, depth) = scene_penetration(body, req, &pose);
             CandidateEval {
@@ -577,6 +615,52 @@ pub fn evaluate_candidates(
                 contact: fingers.holds(),
                 object_penetration: fingers.object_penetration,
                 wrist_error,
+            }
+        })
+        .collect())
+}
+
+/// One candidate as the network decoded it (no refinement), for evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RawCandidate {
+    /// Distance of the decoded wrist from the target that refinement would move it to (metres):
+    /// the hand target of the first approach selection tries for this candidate.
+    pub wrist_distance: f32,
+    /// Summed interior depth of the checked body vertices in the scene (metres), feet where the network put them.
+    pub scene_penetration: f32,
+    /// Checked body vertices deeper than 1 mm inside the scene.
+    pub penetrating_vertices: usize,
+    /// Whether the fingers, closed where the decoded wrist is, hold the object.
+    pub contact: bool,
+    /// Depth of the deepest finger or palm point inside the object (metres; 0 when none).
+    pub object_penetration: f32,
+}
+
+/// Every candidate for one hand as the network decoded it, measured like [`evaluate_candidates`]
+/// measures the refined ones: what the cVAE contributes before refinement corrects it. Contact is
+/// the same test: the grip step closes the fingers from open until they touch (replacing the
+/// network's finger rotations, as it does for a refined candidate); it moves no other joint, so the
+/// wrist stays where the network put it. The feet stay where the network put them too.
+pub fn evaluate_raw_candidates(
+    model: &SgapModel,
+    body: &BodyModel,
+    req: &GraspRequest,
+    hand: Hand,
+) -> Result<Vec<RawCandidate>, GraspError> {
+    let (hand, raw) = candidates_for_hand(model, body, req, hand)?;
+    Ok(raw
+        .into_iter()
+        .map(|NetworkCandidate { mut pose, approaches }| {
+            let (target, _) = refine_target(req, hand, approaches[0]);
+            let wrist = body.skeleton.forward_kinematics(&pose).positions[hand.wrist()];
+            let fingers = grip(body, req, &mut pose, hand);
+            let (count, depth) = scene_penetration(body, req, &pose);
+            RawCandidate {
+                wrist_distance: wrist.distance(target),
+                scene_penetration: depth,
+                penetrating_vertices: count,
+                contact: fingers.holds(),
+                object_penetration: fingers.object_penetration,
             }
         })
         .collect())
