@@ -865,7 +865,15 @@ fn idle_characters_move_on_their_spot_and_a_cancelled_walk_ends_in_generated_mot
     // Sampled on the workers in wall time: twice in full test runs 3,000 frames were not enough
     // (never when the file runs alone, even beside two busy loops).
     let half_way = run_until(&mut app, 20_000, |a| half_way_through(a, w.character, TaskPhase::Approaching));
-    assert!(half_way, "half-way through the walk: it ended {:?}", finished(&app, id).then(|| failure(&app, id)));
+    let state = app.world().get::<ActiveTask>(w.character).map(|a| {
+        let t = &a.timeline;
+        (a.sampler_state(), a.current_frame(), t.frames.len(), t.total_frames, t.spans.clone(), t.stalls)
+    });
+    assert!(
+        half_way,
+        "half-way through the walk: it ended {:?}; (sampler, frame, ready, total, spans, stalls) {state:?}",
+        finished(&app, id).then(|| failure(&app, id))
+    );
     app.world_mut().commands().trigger(CancelTask::current(w.character));
     assert!(run_until(&mut app, 10, |a| finished(a, id)));
     let stopped_at = *app.world().get::<Transform>(w.character).unwrap();
