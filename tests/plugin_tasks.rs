@@ -756,7 +756,15 @@ fn a_plain_cancel_mid_carry_keeps_the_object_in_the_hand_until_a_relocation_puts
     assert_eq!(failure(&app, walk), None);
     app.update();
     let (at, hand) = object_and_hand(&app, w.character).expect("still held after the walk");
-    assert!(at.distance(hand) < 1e-3 && at.distance(from) > 1.0, "carried along from {from} to {at}");
+    // Where the walk starts depends on when the cancel came (wall-time sampling): the bottle is
+    // checked against the character that carried it, not against a distance.
+    let body = app.world().get::<Transform>(w.character).unwrap().translation;
+    assert!(Vec2::new(body.x, body.z).distance(Vec2::new(0.0, -1.5)) < 0.3, "the walk ended at {body}");
+    assert!(at.distance(hand) < 1e-3, "in the hand: {at} vs {hand}");
+    assert!(
+        Vec2::new(at.x - body.x, at.z - body.z).length() < 1.0,
+        "carried along from {from} to {at}, body at {body}"
+    );
     // Its relocation carries it to the target and puts it down there.
     let target = ObjectPose::new(TEST_PLACE, 0.0);
     let put = issue(&mut app, IssueTask::new(w.character, HosigTask::Relocate { object: w.bottle, target }));
