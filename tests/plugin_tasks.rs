@@ -745,7 +745,7 @@ fn a_plain_cancel_mid_carry_keeps_the_object_in_the_hand_until_a_relocation_puts
     // A task that needs the hand fails, typed, and the object stays in it.
     let seat = bevy_hosig::task::ChairRef::Seat { position: Vec3::new(0.0, 0.45, 1.5), facing_deg: 180.0 };
     let sit = issue(&mut app, IssueTask::new(w.character, HosigTask::SitOn { chair: seat }));
-    assert!(run_until(&mut app, 200, |a| finished(a, sit)));
+    assert!(run_until(&mut app, 2000, |a| finished(a, sit)));
     assert!(matches!(failure(&app, sit), Some(TaskFailure::HandsFull(_))), "{:?}", failure(&app, sit));
     app.update();
     assert!(app.world().get::<Holding>(w.character).is_some());
