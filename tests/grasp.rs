@@ -12,7 +12,7 @@ use bevy_hosig::grasp::eval::scene_cases;
 use bevy_hosig::grasp::features::RECORD_LEN;
 use bevy_hosig::grasp::optimizer::FnField;
 use bevy_hosig::grasp::select::{
-    GraspMethod, GraspRequest, RawCandidate, evaluate_raw_candidates, grasp_glb, grasp_pose, grasp_with_model, precheck,
+    GraspMethod, GraspRequest, RawCandidate, evaluate_candidates, grasp_glb, grasp_pose, grasp_with_model, precheck,
 };
 use bevy_hosig::grasp::{AnyFloor, BodyModel, GraspError, GraspObject, ObjectPose, SgapModel, StandingArea};
 use bevy_hosig::grasp::{
@@ -218,7 +218,9 @@ fn raw_candidates(model: &SgapModel, seeds: std::ops::Range<u64>) -> Vec<RawCand
             let object = GraspObject::new(&case.kind).unwrap();
             let req = case.request(&object, 10, 1000 + k);
             k += 1;
-            out.extend(evaluate_raw_candidates(model, body, &req, Hand::Right).expect("raw candidates"));
+            out.extend(
+                evaluate_candidates(model, body, &req, Hand::Right).expect("candidates").into_iter().map(|c| c.raw),
+            );
         }
     }
     out

@@ -13,8 +13,8 @@ use super::object::{GraspObject, ObjectPose};
 use super::optimizer::AnyFloor;
 use super::optimizer::OptimizerConfig;
 use super::select::{
-    GraspMethod, GraspOutcome, GraspRequest, SgapModel, evaluate_candidates, evaluate_raw_candidates, grasp_pose,
-    grasp_with_model, grasp_with_optimizer,
+    GraspMethod, GraspOutcome, GraspRequest, SgapModel, evaluate_candidates, grasp_pose, grasp_with_model,
+    grasp_with_optimizer,
 };
 use crate::procedural::{ApartmentConfig, generate_apartment};
 use crate::scene::TriangleScene;
@@ -225,15 +225,13 @@ pub fn evaluate(model: Option<&SgapModel>, cases: &[GraspCase], candidates: usiz
         let req = case.request(&object, candidates, 1000 + k as u64);
         let outcome = match model {
             Some(m) => {
-                if let Ok(c) = evaluate_raw_candidates(m, body, &req, Hand::Right) {
-                    raw.extend(c.iter().map(|c| Trial {
-                        scene_penetration: c.scene_penetration,
-                        contact: c.contact,
-                        object_penetration: c.object_penetration,
-                        wrist: Some(c.wrist_distance),
-                    }));
-                }
                 if let Ok(c) = evaluate_candidates(m, body, &req, Hand::Right) {
+                    raw.extend(c.iter().map(|c| Trial {
+                        scene_penetration: c.raw.scene_penetration,
+                        contact: c.raw.contact,
+                        object_penetration: c.raw.object_penetration,
+                        wrist: Some(c.raw.wrist_distance),
+                    }));
                     all.extend(c.iter().map(|c| Trial {
                         scene_penetration: c.scene_penetration,
                         contact: c.contact,

@@ -570,61 +570,26 @@ pub fn grasp_glb(
     glb.to_bytes()
 }
 
-/// One candidate, refined and gripped, for evaluation.
+/// One candidate, for evaluation: as the network decoded it, and refined and gripped.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CandidateEval {
-    /// Summed interior depth of the checked body vertices in the scene (metres).
+    /// Summed interior depth of the checked body vertices in the scene after refinement (metres).
     pub scene_penetration: f32,
-    /// Whether the closed fingers hold the object.
+    /// Whether the closed fingers of the refined pose hold the object.
     pub contact: bool,
-    /// Depth of the deepest finger or palm point inside the object (metres; 0 when none).
+    /// Depth of the deepest finger or palm point inside the object after refinement (metres; 0 when none).
     pub object_penetration: f32,
     /// Distance of the refined wrist from its target (metres).
     pub wrist_error: f32,
-}
-
-/// The candidates of `hand` (or of `req.hand` when the request names one), as selection samples them.
-fn candidates_for_hand(
-    model: &SgapModel,
-    body: &BodyModel,
-    req: &GraspRequest,
-    hand: Hand,
-) -> Result<(Hand, Vec<NetworkCandidate>), GraspError> {
-    let hand = req.hand.unwrap_or(hand);
-    let condition = GraspCondition::new(req.object, &req.pose, req.scene_points, req.floor, hand);
-    network_candidates(model, body, req, &condition)
-}
-
-/// Every candidate for one hand, refined and gripped (no selection): the all-candidates statistics.
-pub fn evaluate_candidates(
-    model: &SgapModel,
-    body: &BodyModel,
-    req: &GraspRequest,
-    hand: Hand,
-) -> Result<Vec<CandidateEval>, GraspError> {
-    let (hand, raw) = candidates_for_hand(model, body, req, hand)?;
-    Ok(raw
-        .into_iter()
-        .map(|NetworkCandidate { mut pose, approaches }| {
-            // The first approach the selection would try for this candidate.
-            let wrist_error = refine(body, req, &mut pose, hand, approaches[0]);
-            let fingers = grip(body, req, &mut pose, hand);
-            let (_, depth) = scene_penetration(body, req, &pose);
-            CandidateEval {
-                scene_penetration: depth,
-                contact: fingers.holds(),
-                object_penetration: fingers.object_penetration,
-                wrist_error,
-            }
-        })
-        .collect())
+    /// The same candidate before refinement.
+    pub raw: RawCandidate,
 }
 
 /// One candidate as the network decoded it (no refinement), for evaluation.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RawCandidate {
-    /// Distance of the decoded wrist from the target that refinement would move it to (metres):
-    /// the hand target of the first approach selection tries for this candidate.
+    /// Distance of the decoded wrist from the target that refinement moves it to (metres): the hand
+    /// target of the first approach selection tries for this candidate.
     pub wrist_distance: f32,
     /// Summed interior depth of the checked body vertices in the scene (metres), feet where the network put them.
     pub scene_penetration: f32,
@@ -636,31 +601,47 @@ pub struct RawCandidate {
     pub object_penetration: f32,
 }
 
-/// Every candidate for one hand as the network decoded it, measured like [`evaluate_candidates`]
-/// measures the refined ones: what the cVAE contributes before refinement corrects it. Contact is
-/// the same test: the grip step closes the fingers from open until they touch (replacing the
-/// network's finger rotations, as it does for a refined candidate); it moves no other joint, so the
-/// wrist stays where the network put it. The feet stay where the network put them too.
-pub fn evaluate_raw_candidates(
+/// Every candidate for one hand (or `req.hand` when the request names one), sampled as selection
+/// samples them, measured twice, without selection (the all-candidates statistics):
+/// - as decoded: what the cVAE contributes before refinement corrects it. Contact is the same test
+///   as for the refined pose: the grip step closes the fingers from open until they touch; it moves
+///   no other joint, so the wrist and feet stay where the network put them;
+/// - refined for the first approach selection would try, then gripped.
+pub fn evaluate_candidates(
     model: &SgapModel,
     body: &BodyModel,
     req: &GraspRequest,
     hand: Hand,
-) -> Result<Vec<RawCandidate>, GraspError> {
-    let (hand, raw) = candidates_for_hand(model, body, req, hand)?;
-    Ok(raw
+) -> Result<Vec<CandidateEval>, GraspError> {
+    let hand = req.hand.unwrap_or(hand);
+    let condition = GraspCondition::new(req.object, &req.pose, req.scene_points, req.floor, hand);
+    let (hand, candidates) = network_candidates(model, body, req, &condition)?;
+    Ok(candidates
         .into_iter()
-        .map(|NetworkCandidate { mut pose, approaches }| {
-            let (target, _) = refine_target(req, hand, approaches[0]);
-            let wrist = body.skeleton.forward_kinematics(&pose).positions[hand.wrist()];
-            let fingers = grip(body, req, &mut pose, hand);
-            let (count, depth) = scene_penetration(body, req, &pose);
-            RawCandidate {
+        .map(|NetworkCandidate { pose, approaches }| {
+            let approach = approaches[0];
+            let mut decoded = pose.clone();
+            let (target, _) = refine_target(req, hand, approach);
+            let wrist = body.skeleton.forward_kinematics(&decoded).positions[hand.wrist()];
+            let fingers = grip(body, req, &mut decoded, hand);
+            let (count, depth) = scene_penetration(body, req, &decoded);
+            let raw = RawCandidate {
                 wrist_distance: wrist.distance(target),
                 scene_penetration: depth,
                 penetrating_vertices: count,
                 contact: fingers.holds(),
                 object_penetration: fingers.object_penetration,
+            };
+            let mut refined = pose;
+            let wrist_error = refine(body, req, &mut refined, hand, approach);
+            let fingers = grip(body, req, &mut refined, hand);
+            let (_, depth) = scene_penetration(body, req, &refined);
+            CandidateEval {
+                scene_penetration: depth,
+                contact: fingers.holds(),
+                object_penetration: fingers.object_penetration,
+                wrist_error,
+                raw,
             }
         })
         .collect())

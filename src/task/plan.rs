@@ -451,9 +451,7 @@ impl TaskPlanner {
             return Err(TaskFailure::NonFinite("the character's current pose".into()));
         }
         self.config.check_speeds()?;
-        let floor = nav.map().floor();
-        let here = Vec2::new(start.root_translation.x, start.root_translation.z);
-        let draft = Draft { task, start, nav, started, here, floor, walk_height: floor + WALK_PELVIS_HEIGHT };
+        let draft = Draft::new(task, start, nav, started);
         match task {
             Task::GoTo { target } => self.plan_go_to(draft, target, None),
             Task::Relocate { object, target } => self.plan_relocate(draft, object, target),
@@ -740,10 +738,7 @@ impl TaskPlanner {
         let holding = || format!("the {} in the {:?} hand", held.rule.kind, held.rule.hand);
         match task {
             Task::GoTo { target } => {
-                let floor = nav.map().floor();
-                let here = Vec2::new(start.root_translation.x, start.root_translation.z);
-                let d = Draft { task, start, nav, started, here, floor, walk_height: floor + WALK_PELVIS_HEIGHT };
-                self.plan_go_to(d, target, Some((held, object_now)))
+                self.plan_go_to(Draft::new(task, start, nav, started), target, Some((held, object_now)))
             }
             Task::Relocate { object, target } if resolve_object(scene, object)? == id => {
                 let shape = GraspObject::new(&held.rule.kind).map_err(|e| TaskFailure::NoGrasp(e.to_string()))?;
@@ -931,6 +926,13 @@ struct Draft<'a> {
 }
 
 impl<'a> Draft<'a> {
+    /// A task for a character standing in `start` on `nav`, planned from `started`.
+    fn new(task: &'a Task, start: &'a Pose, nav: &'a NavScene, started: Instant) -> Self {
+        let floor = nav.map().floor();
+        let here = Vec2::new(start.root_translation.x, start.root_translation.z);
+        Self { task, start, nav, started, here, floor, walk_height: floor + WALK_PELVIS_HEIGHT }
+    }
+
     /// The route's key points so far: where the character stands.
     fn key_points(&self) -> Vec<KeyPoint> {
         vec![KeyPoint { position: self.here, height: None }]
